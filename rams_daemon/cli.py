@@ -1,0 +1,155 @@
+"""The ``rams`` command: argument parsing only; the work lives in the modules."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+from . import __version__
+from .config import EX_CONFIG, POLICY_NAMES, load_config
+from .errors import ConfigError, ModelError, RamsError
+
+EX_SOFTWARE = 1
+
+
+def _config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="PATH",
+                   help="configuration file (default: $RAMS_CONFIG, else /etc/rams.toml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override one key (TOML value), e.g. --set policy.safety2.window_s=0.8")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rams", description="RAMS perception appliance")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run the daemon")
+    _config_args(p)
+    p.add_argument("--source", metavar="URI", help="v4l2:///dev/videoN, gst:PIPELINE, file:PATH, dir:PATH")
+    p.add_argument("--record-dir", metavar="DIR", help="where MCAP recordings go")
+    p.add_argument("--policy", choices=POLICY_NAMES)
+    p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
+    p.add_argument("--max-frames", type=int, metavar="N", help="stop after N processed frames")
+
+    p = sub.add_parser("calibrate", help="measure idle pressure and print the thresholds")
+    _config_args(p)
+    p.add_argument("--no-save", action="store_true", help="do not persist the result")
+
+    p = sub.add_parser("check-config", help="validate a configuration file (exit 78 if invalid)")
+    p.add_argument("path", nargs="?", help="file to check (default: $RAMS_CONFIG, else /etc/rams.toml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+
+    p = sub.add_parser("recover", help="turn leftover *.mcap.active files into valid MCAP")
+    p.add_argument("paths", nargs="+", metavar="PATH", help="files or recording directories")
+
+    p = sub.add_parser("status", help="print the running daemon's state")
+    _config_args(p)
+    p.add_argument("--runtime-dir", metavar="DIR", help="where status.json is (default from config)")
+    p.add_argument("--json", action="store_true")
+
+    sub.add_parser("version", help="print the version")
+    return parser
+
+
+def _setup_logging(cfg_level: str = "info", fmt: str = "auto") -> None:
+    from .logsetup import configure
+
+    configure(cfg_level, fmt)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .daemon import RunOptions, effective_config, run
+
+    opts = RunOptions(args.config, args.overrides, args.source, args.record_dir, args.policy,
+                      args.duration, args.max_frames)
+    cfg = effective_config(opts)
+    _setup_logging(cfg.logging.level, cfg.logging.format)
+    return run(opts)
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from . import calibration
+    from .pressure import PressureSampler
+
+    cfg = load_config(args.config, args.overrides)
+    _setup_logging(cfg.logging.level, cfg.logging.format)
+    sampler = PressureSampler(cfg.monitor)
+    ccfg = cfg.calibration
+    if ccfg.mode == "fixed":
+        ccfg = replace(ccfg, mode="boot")
+    cal = calibration.calibrate(sampler.sample, ccfg, cfg.monitor.hz)
+    if not args.no_save:
+        try:
+            calibration.save(cal, ccfg.state_file)
+            print(f"saved to {ccfg.state_file}", file=sys.stderr)
+        except OSError as exc:
+            print(f"warning: not saved to {ccfg.state_file}: {exc.strerror}", file=sys.stderr)
+    print(json.dumps(cal.to_dict(), indent=2))
+    return 0
+
+
+def cmd_check_config(args: argparse.Namespace) -> int:
+    load_config(args.path, args.overrides)
+    print(f"{args.path or 'configuration'}: OK")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from .recording import recover_dir, recover_file
+
+    _setup_logging("warning")
+    total = 0
+    for raw in args.paths:
+        path = Path(raw)
+        reports = recover_dir(path) if path.is_dir() else [recover_file(path)]
+        for rep in reports:
+            total += 1
+            note = f" (truncated: {rep.error})" if rep.truncated else ""
+            print(f"{rep.source} -> {rep.output}: {rep.messages} messages on {rep.channels} channels{note}")
+    if total == 0:
+        print("nothing to recover")
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from .status import format_status, read_status
+
+    runtime_dir = args.runtime_dir or load_config(args.config, args.overrides).daemon.runtime_dir
+    try:
+        st = read_status(runtime_dir)
+    except FileNotFoundError:
+        print(f"rams is not running (no status file in {runtime_dir})", file=sys.stderr)
+        return 3
+    print(json.dumps(st, indent=2) if args.json else format_status(st))
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "calibrate": cmd_calibrate, "check-config": cmd_check_config,
+            "recover": cmd_recover, "status": cmd_status,
+            "version": lambda _a: print(f"rams {__version__}") or 0}
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_CONFIG
+    except ModelError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_CONFIG
+    except RamsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_SOFTWARE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

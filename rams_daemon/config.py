@@ -1,0 +1,407 @@
+"""Typed, immutable configuration loaded from TOML and validated in full.
+
+Every key has a default here; ``etc/rams.toml`` documents them all. A file
+only needs the keys it changes. Validation collects every problem (unknown
+key, wrong type, out-of-range value) with its key path before raising
+:class:`~rams_daemon.errors.ConfigError`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping, Sequence
+
+from .errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+DEFAULT_CONFIG_PATH = Path("/etc/rams.toml")
+EX_CONFIG = 78
+
+
+def _f(default: Any, *, lo: float | None = None, hi: float | None = None,
+       lo_open: bool = False, path: bool = False) -> Any:
+    """A field with a default, an optional range and a 'resolve as path' flag."""
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "path": path}
+    if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
+        return field(default_factory=lambda: default, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _sub(cls: type) -> Any:
+    return field(default_factory=cls, metadata={})
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    hz: float = _f(10.0, lo=0.1, hi=1000.0)
+    cpu_source: Literal["system", "external"] = _f("external")
+    w_c: float = _f(0.50, lo=0.0, hi=1.0)
+    w_m: float = _f(0.25, lo=0.0, hi=1.0)
+    w_T: float = _f(0.15, lo=0.0, hi=1.0)
+    w_b: float = _f(0.10, lo=0.0, hi=1.0)
+    T_min: float = _f(70.0, lo=-50.0, hi=200.0)
+    T_max: float = _f(90.0, lo=-50.0, hi=200.0)
+    temp_sensor: str = _f("auto")
+    thermal_root: str = _f("/sys/class/thermal", path=True)
+    battery: Literal["auto", "off"] = _f("auto")
+    battery_on_ac: Literal["count", "ignore"] = _f("ignore")
+    stall_tolerance: float = _f(1.0, lo=0.0, lo_open=True, hi=100.0)
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    mode: Literal["boot", "cached", "fixed"] = _f("boot")
+    n_idle: int = _f(60, lo=2, hi=100000)
+    delta_low: float = _f(0.10, lo=0.0, hi=1.0)
+    delta_high: float = _f(0.25, lo=0.0, hi=1.0)
+    state_file: str = _f("/var/lib/rams/calibration.json", path=True)
+    max_age_s: float = _f(86400.0, lo=0.0)
+    max_std: float = _f(0.05, lo=0.0, hi=1.0)
+    retries: int = _f(2, lo=0, hi=100)
+    theta_low: float = _f(0.35, lo=0.0, hi=1.0)
+    theta_high: float = _f(0.60, lo=0.0, hi=1.0)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    path: str = _f("", path=True)
+    input_size: int = _f(640, lo=32, hi=4096)
+    accuracy: float = _f(0.5, lo=0.0, hi=1.0)
+    providers: list[str] = _f(["CPUExecutionProvider"])
+    fallback_providers: list[str] = _f([])
+
+
+def _model(name: str, size: int, acc: float) -> Any:
+    return field(default_factory=lambda: ModelConfig(
+        path=f"/var/lib/rams/models/{name}", input_size=size, accuracy=acc), metadata={})
+
+
+@dataclass(frozen=True)
+class ModelsConfig:
+    nano: ModelConfig = _model("yolov8n-320.onnx", 320, 0.372)
+    small: ModelConfig = _model("yolov8n-416.onnx", 416, 0.448)
+    medium: ModelConfig = _model("yolov8n-640.onnx", 640, 0.503)
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    intra_op_threads: int = _f(0, lo=0, hi=256)
+    inter_op_threads: int = _f(1, lo=0, hi=256)
+    allow_spinning: bool = _f(False)
+    conf_threshold: float = _f(0.25, lo=0.0, hi=1.0)
+    iou_threshold: float = _f(0.45, lo=0.0, hi=1.0)
+    max_detections: int = _f(300, lo=1, hi=100000)
+
+
+@dataclass(frozen=True)
+class ThresholdParams:
+    hysteresis: int = _f(3, lo=1, hi=1000)
+
+
+@dataclass(frozen=True)
+class PredictiveParams:
+    alpha: float = _f(0.35, lo=0.0, lo_open=True, hi=1.0)
+
+
+@dataclass(frozen=True)
+class AdaptiveParams:
+    alpha_min: float = _f(0.10, lo=0.0, lo_open=True, hi=1.0)
+    alpha_max: float = _f(0.70, lo=0.0, lo_open=True, hi=1.0)
+    sigma_0: float = _f(0.30, lo=0.0, lo_open=True, hi=10.0)
+    k: int = _f(15, lo=2, hi=100000)
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    hysteresis: int = _f(3, lo=1, hi=1000)
+    window_s: float = _f(0.5, lo=0.0, hi=3600.0)
+
+
+@dataclass(frozen=True)
+class Safety2Params:
+    hysteresis: int = _f(3, lo=1, hi=1000)
+    window_s: float = _f(0.5, lo=0.0, hi=3600.0)
+    area_threshold: float = _f(8000.0, lo=0.0)
+    s_ref: int = _f(640, lo=1, hi=10000)
+
+
+POLICY_NAMES = ("threshold", "predictive", "adaptive", "safety", "safety2",
+                "fixed-nano", "fixed-small", "fixed-medium")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    name: Literal["threshold", "predictive", "adaptive", "safety", "safety2",
+                  "fixed-nano", "fixed-small", "fixed-medium"] = _f("safety2")
+    vru_conf: float = _f(0.25, lo=0.0, hi=1.0)
+    threshold: ThresholdParams = _sub(ThresholdParams)
+    predictive: PredictiveParams = _sub(PredictiveParams)
+    adaptive: AdaptiveParams = _sub(AdaptiveParams)
+    safety: SafetyParams = _sub(SafetyParams)
+    safety2: Safety2Params = _sub(Safety2Params)
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    uri: str = _f("v4l2:///dev/video0")
+    width: int = _f(0, lo=0, hi=16384)
+    height: int = _f(0, lo=0, hi=16384)
+    fps: float = _f(0.0, lo=0.0, hi=1000.0)
+    fourcc: str = _f("")
+    loop: bool = _f(False)
+    realtime: bool = _f(True)
+    dir_fps: float = _f(10.0, lo=0.0, lo_open=True, hi=1000.0)
+    reconnect_initial_s: float = _f(0.5, lo=0.0, lo_open=True, hi=3600.0)
+    reconnect_max_s: float = _f(30.0, lo=0.0, lo_open=True, hi=3600.0)
+    reconnect_attempts: int = _f(0, lo=0)
+
+
+@dataclass(frozen=True)
+class ImagesConfig:
+    enabled: bool = _f(False)
+    rate_hz: float = _f(1.0, lo=0.0, lo_open=True, hi=1000.0)
+    quality: int = _f(80, lo=1, hi=100)
+    annotations: bool = _f(False)
+
+
+@dataclass(frozen=True)
+class RecordingConfig:
+    enabled: bool = _f(True)
+    dir: str = _f("/var/lib/rams/recordings", path=True)
+    max_file_bytes: int = _f(64 * 1024 * 1024, lo=4096)
+    max_file_s: float = _f(600.0, lo=1.0)
+    flush_interval_s: float = _f(1.0, lo=0.0, lo_open=True, hi=3600.0)
+    compression: Literal["zstd", "lz4", "none"] = _f("zstd")
+    budget_bytes: int = _f(8 * 1024**3, lo=0)
+    min_free_bytes: int = _f(512 * 1024**2, lo=0)
+    retry_s: float = _f(5.0, lo=0.0, lo_open=True)
+    images: ImagesConfig = _sub(ImagesConfig)
+
+
+@dataclass(frozen=True)
+class LoggingConfig:
+    level: Literal["debug", "info", "warning", "error"] = _f("info")
+    format: Literal["auto", "json", "console"] = _f("auto")
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    runtime_dir: str = _f("/run/rams", path=True)
+    status_interval_s: float = _f(2.0, lo=0.1, hi=3600.0)
+
+
+@dataclass(frozen=True)
+class Config:
+    monitor: MonitorConfig = _sub(MonitorConfig)
+    calibration: CalibrationConfig = _sub(CalibrationConfig)
+    models: ModelsConfig = _sub(ModelsConfig)
+    inference: InferenceConfig = _sub(InferenceConfig)
+    policy: PolicyConfig = _sub(PolicyConfig)
+    source: SourceConfig = _sub(SourceConfig)
+    recording: RecordingConfig = _sub(RecordingConfig)
+    logging: LoggingConfig = _sub(LoggingConfig)
+    daemon: DaemonConfig = _sub(DaemonConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (for recording the effective configuration)."""
+        return dataclasses.asdict(self)
+
+
+# ---------------------------------------------------------------- validation
+
+_TYPE_NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+_PLURALS = {int: "integers", float: "numbers", bool: "booleans", str: "strings"}
+
+
+def _check_scalar(value: Any, tp: Any, key: str, problems: list[str]) -> Any:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value not in choices:
+            problems.append(f"{key}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
+            return None
+        return value
+    if origin is list:
+        (item,) = typing.get_args(tp)
+        if not isinstance(value, list) or not all(isinstance(v, item) for v in value):
+            problems.append(f"{key}: expected a list of {_PLURALS[item]}, got {value!r}")
+            return None
+        return list(value)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            problems.append(f"{key}: expected a number, got {type(value).__name__} {value!r}")
+            return None
+        return float(value)
+    if tp is int and isinstance(value, bool) or not isinstance(value, tp):
+        problems.append(f"{key}: expected {_TYPE_NAMES[tp]}, got {type(value).__name__} {value!r}")
+        return None
+    return value
+
+
+def _check_range(value: Any, meta: Mapping[str, Any], key: str, problems: list[str]) -> bool:
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return True
+    too_low = lo is not None and (value <= lo if meta.get("lo_open") else value < lo)
+    too_high = hi is not None and value > hi
+    if too_low or too_high:
+        left = "(" if meta.get("lo_open") else "["
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        problems.append(f"{key}: {value!r} is out of range, expected a value in {left}{lo_s}, {hi_s}]")
+        return False
+    return True
+
+
+def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: list[str]) -> Any:
+    if not isinstance(data, dict):
+        problems.append(f"{prefix.rstrip('.') or '<root>'}: expected a table, got {type(data).__name__}")
+        return cls()
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            problems.append(f"{prefix}{key}: unknown key (valid keys: {', '.join(fields)})")
+    kwargs: dict[str, Any] = {}
+    for name, fld in fields.items():
+        if name not in data:
+            continue
+        key, tp, value = prefix + name, hints[name], data[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, value, key + ".", base_dir, problems)
+            continue
+        checked = _check_scalar(value, tp, key, problems)
+        if checked is None or not _check_range(checked, fld.metadata, key, problems):
+            continue
+        if fld.metadata.get("path") and checked and base_dir is not None:
+            checked = str((base_dir / os.path.expanduser(checked)).resolve()) \
+                if not os.path.isabs(os.path.expanduser(checked)) else os.path.expanduser(checked)
+        kwargs[name] = checked
+    try:
+        obj = cls(**kwargs)
+    except TypeError as exc:  # pragma: no cover - guarded by the checks above
+        problems.append(f"{prefix or '<root>'}: {exc}")
+        return cls()
+    return obj
+
+
+def _cross_checks(cfg: Config, problems: list[str]) -> None:
+    mon = cfg.monitor
+    total = mon.w_c + mon.w_m + mon.w_T + mon.w_b
+    if abs(total - 1.0) > 1e-6:
+        problems.append(f"monitor.w_c+w_m+w_T+w_b: weights must sum to 1.0, got {total:g}")
+    if mon.T_min >= mon.T_max:
+        problems.append(f"monitor.T_max: must be above monitor.T_min ({mon.T_min:g}), got {mon.T_max:g}")
+    cal = cfg.calibration
+    if cal.delta_low >= cal.delta_high:
+        problems.append(f"calibration.delta_high: must be above calibration.delta_low "
+                        f"({cal.delta_low:g}), got {cal.delta_high:g}")
+    if cal.theta_low >= cal.theta_high:
+        problems.append(f"calibration.theta_high: must be above calibration.theta_low "
+                        f"({cal.theta_low:g}), got {cal.theta_high:g}")
+    ad = cfg.policy.adaptive
+    if ad.alpha_min > ad.alpha_max:
+        problems.append(f"policy.adaptive.alpha_max: must be at least alpha_min "
+                        f"({ad.alpha_min:g}), got {ad.alpha_max:g}")
+    src = cfg.source
+    if src.reconnect_initial_s > src.reconnect_max_s:
+        problems.append("source.reconnect_max_s: must be at least source.reconnect_initial_s")
+    for tier in ("nano", "small", "medium"):
+        model = getattr(cfg.models, tier)
+        if not model.providers:
+            problems.append(f"models.{tier}.providers: at least one execution provider is required")
+
+
+# ---------------------------------------------------------------- overrides
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Parse ``key.path=value``; the value is read as TOML, else taken as a string."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ConfigError("--set", [f"{text!r}: expected key.path=value"])
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return key.split("."), value
+
+
+def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Return a copy of ``data`` with each ``key.path=value`` override set."""
+    import copy
+
+    out = copy.deepcopy(data)
+    for text in overrides:
+        parts, value = parse_override(text)
+        node = out
+        for part in parts[:-1]:
+            nxt = node.setdefault(part, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError("--set", [f"{'.'.join(parts)}: {part!r} is not a table"])
+            node = nxt
+        node[parts[-1]] = value
+    return out
+
+
+# ---------------------------------------------------------------- loading
+
+def resolve_config_path(path: str | os.PathLike[str] | None) -> Path | None:
+    """Explicit path, else ``$RAMS_CONFIG``, else ``/etc/rams.toml`` if it exists."""
+    if path is not None:
+        return Path(path)
+    env = os.environ.get("RAMS_CONFIG")
+    if env:
+        return Path(env)
+    return DEFAULT_CONFIG_PATH if DEFAULT_CONFIG_PATH.exists() else None
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<dict>",
+                     base_dir: Path | None = None) -> Config:
+    """Validate plain data into a :class:`Config`; raise ConfigError listing every problem."""
+    problems: list[str] = []
+    cfg = _build(Config, data, "", base_dir, problems)
+    if not problems:
+        _cross_checks(cfg, problems)
+    if problems:
+        raise ConfigError(source, problems)
+    return cfg
+
+
+def load_config(path: str | os.PathLike[str] | None = None,
+                overrides: Sequence[str] = ()) -> Config:
+    """Load, override and validate the configuration.
+
+    ``path`` None means ``$RAMS_CONFIG`` or ``/etc/rams.toml`` (defaults when
+    neither exists). Relative paths inside the file resolve against the
+    file's directory.
+    """
+    resolved = resolve_config_path(path)
+    data: dict[str, Any] = {}
+    base_dir: Path | None = None
+    source = "<defaults>"
+    if resolved is not None:
+        source = str(resolved)
+        try:
+            with open(resolved, "rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(source, ["file not found"]) from None
+        except OSError as exc:
+            raise ConfigError(source, [f"cannot read: {exc.strerror}"]) from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(source, [f"not valid TOML: {exc}"]) from None
+        base_dir = resolved.resolve().parent
+    if overrides:
+        data = apply_overrides(data, overrides)
+        source += " (with --set overrides)"
+    return config_from_dict(data, source, base_dir or Path.cwd())

@@ -1,0 +1,121 @@
+"""One control step: pressure -> tier -> infer -> observe, with the MEDIUM fail-safe."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Iterator, Optional
+
+import numpy as np
+import structlog
+
+from .models import InferenceResult
+from .policies import Policy, vru_events
+from .pressure import PressureSample, PressureSource
+from .tiers import Tier
+
+log = structlog.get_logger(__name__)
+
+FAILSAFE_TIER = Tier.MEDIUM
+
+InferFn = Callable[[Tier, Any], InferenceResult]
+
+
+@dataclass(frozen=True, slots=True)
+class TierSwitch:
+    t: float
+    from_tier: Optional[Tier]
+    to_tier: Tier
+    r: Optional[float]
+    reason: str  # pressure | vru-lock | stall | stall-recovered | start
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """Everything one controller step decided and measured."""
+
+    frame_seq: int
+    t: float
+    tier: Tier
+    policy: str
+    pressure: Optional[PressureSample]
+    stalled: bool
+    result: InferenceResult
+    switch: Optional[TierSwitch]
+    vru: bool
+
+
+class Controller:
+    """Selects a tier per frame; knows nothing of where frames come from or results go.
+
+    ``stall_after_s``: a newest sample older than this (or none at all) makes
+    the step a stall: MEDIUM for that step only, no sample fed to the policy.
+    """
+
+    def __init__(self, infer: InferFn, policy: Policy, pressure: PressureSource, *,
+                 stall_after_s: float, clock: Callable[[], float] = time.monotonic,
+                 on_switch: Optional[Callable[[TierSwitch], None]] = None):
+        self.infer = infer
+        self.policy = policy
+        self.pressure = pressure
+        self.stall_after_s = stall_after_s
+        self.clock = clock
+        self.on_switch = on_switch
+        self.tier: Optional[Tier] = None
+        self.frames = 0
+        self.stalls = 0
+        self.switches = 0
+        self.tier_counts: Counter[Tier] = Counter()
+        self._was_stalled = False
+
+    def is_stalled(self, sample: Optional[PressureSample], now: float) -> bool:
+        return sample is None or now - sample.t > self.stall_after_s
+
+    def select(self, now: float, t: float,
+               frame_size: Optional[tuple[int, int]]) -> tuple[Tier, Optional[PressureSample], bool, str]:
+        """Choose this step's tier; returns (tier, sample, stalled, reason)."""
+        sample = self.pressure.latest()
+        if self.is_stalled(sample, now):
+            self.stalls += 1
+            log.warning("pressure monitor stalled, using fail-safe tier", tier=FAILSAFE_TIER.name,
+                        sample_age_s=None if sample is None else round(now - sample.t, 3),
+                        stalls=self.stalls)
+            return FAILSAFE_TIER, sample, True, "stall"
+        tier = self.policy.select_tier(sample, self.tier, now=t, frame_size=frame_size)
+        reason = "stall-recovered" if self._was_stalled else self.policy.reason
+        return tier, sample, False, reason
+
+    def step(self, frame: Any, *, t: Optional[float] = None, frame_seq: Optional[int] = None,
+             frame_size: Optional[tuple[int, int]] = None) -> StepResult:
+        """Run one frame through the controller. ``t`` is the frame time (monotonic s)."""
+        now = self.clock()
+        t = now if t is None else t
+        if frame_size is None and isinstance(frame, np.ndarray):
+            frame_size = (frame.shape[1], frame.shape[0])
+        tier, sample, stalled, reason = self.select(now, t, frame_size)
+        switch = None
+        if tier != self.tier:
+            switch = TierSwitch(t, self.tier, tier, None if stalled or sample is None else sample.r,
+                                reason if self.tier is not None else "start")
+            if self.tier is not None:
+                self.switches += 1
+            log.info("tier switch", from_tier=self.tier.name if self.tier is not None else None,
+                     to_tier=tier.name, R=switch.r, reason=switch.reason, t=t)
+            if self.on_switch:
+                self.on_switch(switch)
+        self.tier = tier
+        self._was_stalled = stalled
+        result = self.infer(tier, frame)
+        # Detections of a stalled cycle are still observed (the VRU window stays live).
+        self.policy.observe(result.detections, t=t, frame_size=result.frame_size or frame_size)
+        self.frames += 1
+        self.tier_counts[tier] += 1
+        vru = bool(vru_events(result.detections, self.policy.vru_conf))
+        return StepResult(self.frames if frame_seq is None else frame_seq, t, tier, self.policy.name,
+                          sample, stalled, result, switch, vru)
+
+    def run(self, frames: Iterable[tuple[Any, float]]) -> Iterator[StepResult]:
+        """Step through ``(frame, t)`` pairs."""
+        for seq, (frame, t) in enumerate(frames, 1):
+            yield self.step(frame, t=t, frame_seq=seq)

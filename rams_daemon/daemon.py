@@ -1,0 +1,310 @@
+"""``rams run``: the appliance's lifecycle around the shared controller and recorder.
+
+Start: recover leftover recordings, calibrate, load and warm every tier, open
+the source, start recording, then READY=1. Loop: newest frame -> controller
+-> recorder. SIGTERM/SIGINT stop cleanly; SIGHUP reloads what can change live.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import structlog
+
+from . import calibration as calib
+from .config import Config, load_config
+from .controller import Controller, StepResult
+from .errors import ConfigError
+from .models import ModelLibrary
+from .policies import policy_from_config
+from .pressure import PressureMonitor, PressureSampler
+from .recording import Recorder, recover_dir, schemas
+from .sources import Capture, open_source
+from .status import write_status
+from .systemd import Notifier
+
+log = structlog.get_logger(__name__)
+
+# Sections SIGHUP applies live; anything else changed is logged as needing a restart.
+LIVE_SECTIONS = ("policy", "recording")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Command-line overrides for one run (each overrides the config)."""
+
+    config_path: Optional[str] = None
+    overrides: Sequence[str] = ()
+    source: Optional[str] = None
+    record_dir: Optional[str] = None
+    policy: Optional[str] = None
+    duration_s: Optional[float] = None
+    max_frames: Optional[int] = None
+
+
+def effective_config(opts: RunOptions) -> Config:
+    cfg = load_config(opts.config_path, opts.overrides)
+    if opts.source:
+        cfg = replace(cfg, source=replace(cfg.source, uri=opts.source))
+    if opts.record_dir:
+        cfg = replace(cfg, recording=replace(cfg.recording, dir=str(Path(opts.record_dir).resolve())))
+    if opts.policy:
+        cfg = replace(cfg, policy=replace(cfg.policy, name=opts.policy))
+    return cfg
+
+
+class Daemon:
+    def __init__(self, opts: RunOptions, cfg: Config, notifier: Optional[Notifier] = None):
+        self.opts, self.cfg = opts, cfg
+        self.notifier = notifier or Notifier()
+        self.stop_event = threading.Event()
+        self.reload_event = threading.Event()
+        self.frame_errors = 0
+        self._times: deque[float] = deque(maxlen=64)
+        self._last_r: Optional[float] = None
+        self._dropped_reported = 0
+        self.calibration: Optional[calib.Calibration] = None
+        self.state = "starting"
+
+    # ------------------------------------------------------------ signals
+    def install_signals(self) -> None:
+        signal.signal(signal.SIGTERM, lambda *_: self.stop_event.set())
+        signal.signal(signal.SIGINT, lambda *_: self.stop_event.set())
+        signal.signal(signal.SIGHUP, lambda *_: self.reload_event.set())
+
+    # ------------------------------------------------------------ start-up
+    def start(self) -> None:
+        cfg, nt = self.cfg, self.notifier
+        nt.status("recovering recordings")
+        Path(cfg.recording.dir).mkdir(parents=True, exist_ok=True)
+        for rep in recover_dir(cfg.recording.dir):
+            log.info("recovered leftover recording", output=str(rep.output), messages=rep.messages,
+                     truncated=rep.truncated)
+        nt.status("calibrating")
+        self.sampler = PressureSampler(cfg.monitor)
+        nt.extend_timeout(cfg.calibration.n_idle / cfg.monitor.hz * (cfg.calibration.retries + 1) + 30)
+        self.calibration = calib.resolve(cfg.calibration, self.sampler.sample, cfg.monitor.hz)
+        log.info("calibration in force", **self.calibration.to_dict())
+        nt.status("loading models")
+        nt.extend_timeout(120)
+        self.library = ModelLibrary.from_config(cfg)
+        nt.status("opening source")
+        self.capture = Capture(open_source(cfg.source.uri, cfg.source),
+                               lossless=not cfg.source.realtime and cfg.source.uri.startswith(("file:", "dir:")),
+                               initial_backoff_s=cfg.source.reconnect_initial_s,
+                               max_backoff_s=cfg.source.reconnect_max_s,
+                               max_attempts=cfg.source.reconnect_attempts,
+                               on_state=self._on_source_state)
+        self.recorder: Optional[Recorder] = None
+        if cfg.recording.enabled:
+            self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
+            self.recorder.event("start", policy=cfg.policy.name, source=cfg.source.uri)
+        policy = policy_from_config(cfg.policy, self.calibration.theta_low, self.calibration.theta_high)
+        self.monitor = PressureMonitor(self.sampler, cfg.monitor.hz, on_sample=self._on_sample).start()
+        self.controller = Controller(self.library.infer, policy, self.monitor,
+                                     stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
+                                     on_switch=self._on_switch)
+        self.capture.start()
+        self.state = "running"
+        self.started = time.monotonic()
+        self._last_status = 0.0
+        nt.ready()
+        log.info("ready", policy=policy.name, source=cfg.source.uri,
+                 theta_low=self.calibration.theta_low, theta_high=self.calibration.theta_high)
+
+    def _header(self) -> dict[str, dict]:
+        assert self.calibration is not None
+        return {schemas.CALIBRATION: self.calibration.to_dict(),
+                schemas.CONFIG: {"config": self.cfg.to_dict()}}
+
+    # ------------------------------------------------------------ callbacks
+    def _on_sample(self, sample: Any) -> None:
+        if self.recorder:
+            self.recorder.pressure(sample)
+
+    def _on_switch(self, switch: Any) -> None:
+        if self.recorder:
+            self.recorder.tier_switch(switch)
+
+    def _on_source_state(self, state: str, detail: dict) -> None:
+        if getattr(self, "recorder", None):
+            self.recorder.event(f"source-{state}", **detail)
+
+    def _on_rec_event(self, kind: str, detail: dict) -> None:
+        log.info("recording event", kind=kind, **detail)
+        rec = getattr(self, "recorder", None)
+        if rec and rec.active_path:
+            rec.event(kind, **detail)
+
+    # ------------------------------------------------------------ loop
+    def run(self) -> int:
+        """The main loop until stopped, the source ends, or a limit is reached; exit code."""
+        opts, ctl = self.opts, self.controller
+        deadline = None if opts.duration_s is None else self.started + opts.duration_s
+        code = 0
+        while not self.stop_event.is_set():
+            if self.reload_event.is_set():
+                self.reload_event.clear()
+                self.reload()
+            if deadline is not None and time.monotonic() >= deadline:
+                log.info("duration reached", duration_s=opts.duration_s)
+                break
+            if opts.max_frames is not None and ctl.frames >= opts.max_frames:
+                log.info("frame limit reached", frames=ctl.frames)
+                break
+            frame = self.capture.get(timeout=0.25)
+            if frame is None:
+                if self.capture.ended.is_set():
+                    if self.capture.state == "failed":
+                        log.error("source failed for good", uri=self.cfg.source.uri)
+                        code = 1
+                    else:
+                        log.info("source ended", uri=self.cfg.source.uri)
+                    break
+                if self.capture.state != "connected":
+                    self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera
+                self._periodic()
+                continue
+            self._process(frame)
+            self.notifier.watchdog()
+            self._periodic()
+        return code
+
+    def _process(self, frame: Any) -> Optional[StepResult]:
+        try:
+            step = self.controller.step(frame.image, t=frame.t, frame_seq=frame.seq)
+        except Exception as exc:  # one bad frame never kills the daemon
+            self.frame_errors += 1
+            log.exception("frame failed", seq=frame.seq, errors=self.frame_errors)
+            if self.recorder:
+                self.recorder.event("frame-error", seq=frame.seq, error=f"{type(exc).__name__}: {exc}")
+            return None
+        self._times.append(time.monotonic())
+        if step.pressure is not None and not step.stalled:
+            self._last_r = step.pressure.r
+        if self.recorder:
+            if step.stalled and (step.switch is not None):
+                self.recorder.event("stall", seq=step.frame_seq, stalls=self.controller.stalls)
+            self.recorder.inference(step, source=self.cfg.source.uri, capture_ns=frame.capture_ns)
+            self.recorder.image(frame.image, capture_ns=frame.capture_ns, t=frame.t,
+                                detections=step.result.detections)
+        return step
+
+    def fps(self) -> float:
+        if len(self._times) < 2:
+            return 0.0
+        span = self._times[-1] - self._times[0]
+        return (len(self._times) - 1) / span if span > 0 else 0.0
+
+    def status(self) -> dict[str, Any]:
+        ctl, cal, rec = self.controller, self.calibration, self.recorder
+        return {
+            "state": self.state, "pid": __import__("os").getpid(),
+            "tier": ctl.tier.name if ctl.tier is not None else None, "policy": ctl.policy.name,
+            "fps": self.fps(), "frames": ctl.frames, "R": self._last_r,
+            "theta_low": cal.theta_low if cal else None, "theta_high": cal.theta_high if cal else None,
+            "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
+            "switches": ctl.switches, "stalls": ctl.stalls, "dropped": self.capture.dropped,
+            "frame_errors": self.frame_errors,
+            "recording": {"file": str(rec.active_path) if rec and rec.active_path else None,
+                          "bytes": rec.active_bytes if rec else 0,
+                          "degraded": rec.degraded if rec else None,
+                          "messages": rec.stats.messages if rec else 0,
+                          "dropped": rec.stats.dropped if rec else 0},
+            "source": self.cfg.source.uri, "source_state": self.capture.state,
+            "status_interval_s": self.cfg.daemon.status_interval_s,
+        }
+
+    def _periodic(self) -> None:
+        now = time.monotonic()
+        if now - self._last_status < self.cfg.daemon.status_interval_s:
+            return
+        self._last_status = now
+        st = self.status()
+        rec_state = "off" if not self.recorder else ("degraded" if st["recording"]["degraded"] else "ok")
+        r = "-" if st["R"] is None else f"{st['R']:.2f}"
+        self.notifier.status(f"tier={st['tier']} fps={st['fps']:.1f} R={r} rec={rec_state} "
+                             f"src={st['source_state']}")
+        try:
+            write_status(self.cfg.daemon.runtime_dir, st)
+        except OSError as exc:
+            log.warning("cannot write status file", dir=self.cfg.daemon.runtime_dir, error=str(exc))
+        dropped = self.capture.dropped
+        if self.recorder and dropped > self._dropped_reported:
+            self.recorder.event("dropped-frames", count=dropped - self._dropped_reported, total=dropped)
+            self._dropped_reported = dropped
+
+    # ------------------------------------------------------------ reload / stop
+    def reload(self) -> None:
+        """SIGHUP: re-read the config; apply policy and recording options live."""
+        self.notifier.reloading()
+        try:
+            new = effective_config(self.opts)
+        except ConfigError as exc:
+            log.error("reload rejected, keeping the running configuration", error=str(exc))
+            self.notifier.ready()
+            return
+        old = self.cfg
+        restart = [s for s in ("monitor", "calibration", "models", "inference", "source", "logging", "daemon")
+                   if getattr(old, s) != getattr(new, s)]
+        if new.recording.dir != old.recording.dir:
+            restart.append("recording.dir")
+            new = replace(new, recording=replace(new.recording, dir=old.recording.dir))
+        applied = [s for s in LIVE_SECTIONS if getattr(old, s) != getattr(new, s)]
+        if new.policy != old.policy and self.calibration:
+            self.controller.policy = policy_from_config(new.policy, self.calibration.theta_low,
+                                                        self.calibration.theta_high)
+        if self.recorder:
+            self.recorder.cfg = new.recording
+        live = replace(old, policy=new.policy, recording=new.recording)
+        self.cfg = live
+        log.info("configuration reloaded", applied=applied, needs_restart=restart)
+        if self.recorder:
+            self.recorder.event("reload", applied=applied, needs_restart=restart)
+        self.notifier.ready()
+
+    def shutdown(self) -> None:
+        self.state = "stopping"
+        self.notifier.stopping()
+        for part in ("capture", "monitor"):
+            obj = getattr(self, part, None)
+            if obj is not None:
+                obj.stop()
+        rec = getattr(self, "recorder", None)
+        final = None
+        if rec is not None:
+            rec.event("stop", frames=self.controller.frames if hasattr(self, "controller") else 0)
+            final = rec.close()
+        if hasattr(self, "controller"):
+            st = self.status()
+            st["state"] = "stopped"
+            st["recording"]["file"] = str(final) if final else None
+            try:
+                write_status(self.cfg.daemon.runtime_dir, st)
+            except OSError:
+                pass
+            log.info("stopped", frames=self.controller.frames, tier_counts=st["tier_counts"],
+                     stalls=self.controller.stalls, dropped=self.capture.dropped, recording=str(final))
+        self.final_recording = final
+
+
+def run(opts: RunOptions, notifier: Optional[Notifier] = None) -> int:
+    """Run the daemon; returns the process exit code."""
+    cfg = effective_config(opts)
+    daemon = Daemon(opts, cfg, notifier)
+    daemon.install_signals()
+    try:
+        daemon.start()
+        if daemon.stop_event.is_set():
+            return 0
+        return daemon.run()
+    finally:
+        daemon.shutdown()
+        if getattr(daemon, "final_recording", None):
+            print(f"recording: {daemon.final_recording}", flush=True)

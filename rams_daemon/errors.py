@@ -1,0 +1,37 @@
+"""The exception hierarchy: every error RAMS raises on purpose derives from RamsError."""
+
+from __future__ import annotations
+
+
+class RamsError(Exception):
+    """Root of all RAMS errors."""
+
+
+class ConfigError(RamsError):
+    """The configuration is invalid; ``problems`` lists every problem found."""
+
+    def __init__(self, source: str, problems: list[str]):
+        self.source = source
+        self.problems = list(problems)
+        lines = "\n".join(f"  - {p}" for p in self.problems)
+        super().__init__(f"{source}: {len(self.problems)} configuration problem(s):\n{lines}")
+
+
+class ModelError(RamsError):
+    """A detector model could not be loaded or run."""
+
+
+class CalibrationError(RamsError):
+    """Calibration could not produce thresholds."""
+
+
+class TraceError(RamsError):
+    """A pressure/detection trace file is malformed."""
+
+
+class RecordingError(RamsError):
+    """An MCAP recording could not be written or recovered."""
+
+
+class SourceError(RamsError):
+    """A frame source could not be opened or read."""

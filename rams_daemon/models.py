@@ -1,0 +1,156 @@
+"""The warm model library: one resident ONNX Runtime session per tier."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Optional, Sequence
+
+import numpy as np
+import onnxruntime as ort
+import structlog
+
+from .config import Config, InferenceConfig, ModelConfig
+from .errors import ModelError
+from .tiers import Tier
+from .yolo import Detection, parse_names, postprocess, preprocess
+
+log = structlog.get_logger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class Latency:
+    """Wall-clock milliseconds of one inference, split by stage."""
+
+    pre: float
+    infer: float
+    post: float
+
+    @property
+    def total(self) -> float:
+        return self.pre + self.infer + self.post
+
+
+@dataclass(frozen=True, slots=True)
+class InferenceResult:
+    tier: Tier
+    detections: list[Detection]
+    latency_ms: Latency
+    frame_size: tuple[int, int]  # (width, height)
+
+
+def choose_providers(tier: Tier, requested: Sequence[str], fallback: Sequence[str],
+                     available: Sequence[str]) -> list[str]:
+    """Requested providers if all exist; else the first usable fallback list; else an error."""
+    missing = [p for p in requested if p not in available]
+    if not missing:
+        return list(requested)
+    usable = [p for p in fallback if p in available]
+    if fallback and usable:
+        log.warning("execution provider missing, using fallback", tier=tier.name,
+                    missing=missing, using=usable)
+        return usable
+    raise ModelError(f"tier {tier.name}: execution provider(s) {', '.join(missing)} not available "
+                     f"(this onnxruntime has {', '.join(available)}); set "
+                     f"models.{tier.key}.fallback_providers to run anyway")
+
+
+def session_options(cfg: InferenceConfig) -> ort.SessionOptions:
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if cfg.intra_op_threads:
+        opts.intra_op_num_threads = cfg.intra_op_threads
+    if cfg.inter_op_threads:
+        opts.inter_op_num_threads = cfg.inter_op_threads
+    # Spinning worker threads of one resident session steal the cores of the next
+    # one when tiers interleave; measured 1.3-1.65x slowdowns with spinning on.
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if cfg.allow_spinning else "0")
+    opts.add_session_config_entry("session.inter_op.allow_spinning", "1" if cfg.allow_spinning else "0")
+    return opts
+
+
+class TierModel:
+    """One loaded, warmed YOLOv8 session."""
+
+    def __init__(self, tier: Tier, cfg: ModelConfig, inference: InferenceConfig,
+                 available: Sequence[str]):
+        self.tier, self.cfg, self.inference = tier, cfg, inference
+        path = Path(cfg.path)
+        if not path.is_file():
+            raise ModelError(f"tier {tier.name}: model file not found: {path}")
+        providers = choose_providers(tier, cfg.providers, cfg.fallback_providers, available)
+        try:
+            self.session = ort.InferenceSession(str(path), sess_options=session_options(inference),
+                                                providers=providers)
+        except Exception as exc:  # onnxruntime raises its own untyped errors
+            raise ModelError(f"tier {tier.name}: cannot load model {path}: {exc}") from None
+        inp = self.session.get_inputs()[0]
+        self.input_name = inp.name
+        shape = inp.shape
+        if len(shape) != 4 or any(isinstance(d, int) and d != cfg.input_size for d in shape[2:]):
+            raise ModelError(f"tier {tier.name}: {path} expects input {shape}, but "
+                             f"models.{tier.key}.input_size is {cfg.input_size}")
+        out_shape = self.session.get_outputs()[0].shape
+        meta = self.session.get_modelmeta().custom_metadata_map
+        self.names = parse_names(meta.get("names"))
+        if len(out_shape) != 3 or (isinstance(out_shape[1], int) and out_shape[1] != 4 + len(self.names)):
+            raise ModelError(f"tier {tier.name}: {path} output {out_shape} is not the YOLOv8 "
+                             f"[1, 4+C, N] layout for {len(self.names)} classes")
+        self.providers = self.session.get_providers()
+        self.input_size = cfg.input_size
+
+    def run(self, blob: np.ndarray) -> np.ndarray:
+        return self.session.run(None, {self.input_name: blob})[0]
+
+    def warm(self) -> float:
+        """One inference on a blank frame; returns its milliseconds."""
+        t0 = time.perf_counter()
+        self.run(np.zeros((1, 3, self.input_size, self.input_size), np.float32))
+        return (time.perf_counter() - t0) * 1000.0
+
+
+class ModelLibrary:
+    """All tiers loaded and warmed at construction; ``infer(tier, frame)`` runs one."""
+
+    def __init__(self, models: Mapping[Tier, ModelConfig], inference: Optional[InferenceConfig] = None):
+        self.inference = inference or InferenceConfig()
+        available = ort.get_available_providers()
+        self.models: dict[Tier, TierModel] = {}
+        for tier in sorted(models):
+            t0 = time.perf_counter()
+            model = TierModel(tier, models[tier], self.inference, available)
+            warm_ms = model.warm()
+            self.models[tier] = model
+            log.info("tier loaded", tier=tier.name, path=models[tier].path,
+                     input_size=model.input_size, providers=model.providers,
+                     load_ms=round((time.perf_counter() - t0) * 1000.0, 1), warm_ms=round(warm_ms, 1))
+
+    @classmethod
+    def from_config(cls, config: Config) -> "ModelLibrary":
+        return cls({t: getattr(config.models, t.key) for t in Tier}, config.inference)
+
+    @classmethod
+    def from_paths(cls, paths: Mapping[Tier, tuple[str, int]],
+                   inference: Optional[InferenceConfig] = None) -> "ModelLibrary":
+        """Build from ``{tier: (path, input_size)}``."""
+        return cls({t: ModelConfig(path=str(p), input_size=s) for t, (p, s) in paths.items()}, inference)
+
+    @property
+    def tiers(self) -> list[Tier]:
+        return list(self.models)
+
+    def infer(self, tier: Tier, frame_bgr: np.ndarray) -> InferenceResult:
+        """Detect objects in one BGR frame with the given tier."""
+        model = self.models[tier]
+        cfg = self.inference
+        t0 = time.perf_counter()
+        blob, lb = preprocess(frame_bgr, model.input_size)
+        t1 = time.perf_counter()
+        out = model.run(blob)
+        t2 = time.perf_counter()
+        dets = postprocess(out, lb, model.names, conf_threshold=cfg.conf_threshold,
+                           iou_threshold=cfg.iou_threshold, max_detections=cfg.max_detections)
+        t3 = time.perf_counter()
+        return InferenceResult(tier, dets, Latency((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3),
+                               (lb.width, lb.height))

@@ -1,0 +1,257 @@
+"""The switching policies: threshold, predictive, adaptive, safety, safety2, fixed baselines.
+
+Every policy answers ``select_tier(pressure, last_tier, recent_detections)``
+and learns from ``observe(detections, t=..., frame_size=...)``. ``pressure`` is
+a :class:`~rams_daemon.pressure.PressureSample` (or a bare float, taken as a
+new sample each call). State advances once per monitor sample (by ``seq``):
+a frame that sees the sample of the previous frame does not advance it.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from collections import deque
+from typing import Any, Iterable, Optional, Sequence, Union
+
+from .config import POLICY_NAMES, PolicyConfig
+from .pressure import PressureSample
+from .tiers import Tier
+from .yolo import Detection
+
+VRU_LABELS = frozenset({"person", "pedestrian", "cyclist", "bicycle", "motorbike", "motorcycle"})
+# Float slack for the inclusive window edge (t - t_vru <= window_s).
+_EDGE_EPS = 1e-9
+
+Pressure = Union[PressureSample, float]
+
+
+def raw_tier(r: float, theta_low: float, theta_high: float) -> Tier:
+    """MEDIUM if R < theta_low; SMALL if theta_low <= R < theta_high; else NANO."""
+    if r < theta_low:
+        return Tier.MEDIUM
+    if r < theta_high:
+        return Tier.SMALL
+    return Tier.NANO
+
+
+def vru_events(detections: Iterable[Detection], conf_floor: float = 0.25) -> list[Detection]:
+    """Detections that count as a VRU event (VRU label, confidence >= floor)."""
+    return [d for d in detections if d.label in VRU_LABELS and d.conf >= conf_floor]
+
+
+class Policy:
+    """Base: turns each monitor sample into a committed tier; fixed policies override."""
+
+    name = "policy"
+
+    def __init__(self, theta_low: float, theta_high: float, *, vru_conf: float = 0.25):
+        self.theta_low, self.theta_high, self.vru_conf = theta_low, theta_high, vru_conf
+        self._seq: Optional[int] = None
+        self._auto_seq = 0
+        self._tier = Tier.SMALL
+        self.reason = "pressure"  # why the last output is what it is: pressure | vru-lock
+
+    # -- sample bookkeeping
+    def _as_sample(self, pressure: Pressure) -> tuple[int, float, float]:
+        if isinstance(pressure, PressureSample):
+            return pressure.seq, pressure.t, pressure.r
+        self._auto_seq -= 1  # negative, so never equal to a monitor seq
+        return self._auto_seq, time.monotonic(), float(pressure)
+
+    def select_tier(self, pressure: Pressure, last_tier: Optional[Tier] = None,
+                    recent_detections: Sequence[Detection] = (), *,
+                    now: Optional[float] = None, frame_size: Optional[tuple[int, int]] = None) -> Tier:
+        """Tier for the next inference.
+
+        ``recent_detections`` are observed first (for callers that do not call
+        :meth:`observe` themselves); ``now`` is the frame time (default: the
+        sample's time), used by the VRU window.
+        """
+        seq, t, r = self._as_sample(pressure)
+        now = t if now is None else now
+        if recent_detections:
+            self.observe(recent_detections, t=now, frame_size=frame_size)
+        if seq != self._seq:
+            self._seq = seq
+            self._tier = self._update(r)
+        self.reason = "pressure"
+        return self._override(self._tier, now)
+
+    def observe(self, detections: Sequence[Detection], *, t: Optional[float] = None,
+                frame_size: Optional[tuple[int, int]] = None) -> None:
+        """Learn from one inference's detections (only the VRU policies use them)."""
+
+    @property
+    def committed(self) -> Tier:
+        """The pressure-driven (base) tier, before any VRU override."""
+        return self._tier
+
+    def _update(self, r: float) -> Tier:
+        raise NotImplementedError
+
+    def _override(self, base: Tier, now: float) -> Tier:
+        return base
+
+
+class FixedPolicy(Policy):
+    def __init__(self, tier: Tier, theta_low: float = 0.0, theta_high: float = 1.0, **kw: Any):
+        super().__init__(theta_low, theta_high, **kw)
+        self.tier = self._tier = tier
+        self.name = f"fixed-{tier.key}"
+
+    def _update(self, r: float) -> Tier:
+        return self.tier
+
+
+class ThresholdPolicy(Policy):
+    """Raw tier with W-sample hysteresis against the committed tier (initially SMALL)."""
+
+    name = "threshold"
+
+    def __init__(self, theta_low: float, theta_high: float, *, hysteresis: int = 3, **kw: Any):
+        super().__init__(theta_low, theta_high, **kw)
+        self.hysteresis = hysteresis
+        self.counter = 0
+
+    def _update(self, r: float) -> Tier:
+        raw = raw_tier(r, self.theta_low, self.theta_high)
+        if raw == self._tier:
+            self.counter = 0
+            return self._tier
+        self.counter += 1
+        if self.counter >= self.hysteresis:
+            self.counter = 0
+            return raw
+        return self._tier
+
+
+class PredictivePolicy(Policy):
+    """Raw tier of the EWMA forecast Rhat(t) = alpha R(t) + (1-alpha) Rhat(t-1), Rhat(0)=R(0)."""
+
+    name = "predictive"
+
+    def __init__(self, theta_low: float, theta_high: float, *, alpha: float = 0.35, **kw: Any):
+        super().__init__(theta_low, theta_high, **kw)
+        self.alpha = alpha
+        self.forecast: Optional[float] = None
+
+    def _alpha(self, r: float) -> float:
+        return self.alpha
+
+    def _update(self, r: float) -> Tier:
+        alpha = self._alpha(r)
+        self.forecast = r if self.forecast is None else alpha * r + (1.0 - alpha) * self.forecast
+        return raw_tier(self.forecast, self.theta_low, self.theta_high)
+
+
+class AdaptivePolicy(PredictivePolicy):
+    """Predictive with alpha(t) from the sample std of the last K raw samples."""
+
+    name = "adaptive"
+
+    def __init__(self, theta_low: float, theta_high: float, *, alpha_min: float = 0.10,
+                 alpha_max: float = 0.70, sigma_0: float = 0.30, k: int = 15, **kw: Any):
+        super().__init__(theta_low, theta_high, alpha=alpha_min, **kw)
+        self.alpha_min, self.alpha_max, self.sigma_0 = alpha_min, alpha_max, sigma_0
+        self.window: deque[float] = deque(maxlen=k)
+        self.last_alpha = alpha_min
+
+    def _alpha(self, r: float) -> float:
+        self.window.append(r)
+        sigma = statistics.stdev(self.window) if len(self.window) >= 2 else 0.0
+        frac = min(1.0, max(0.0, sigma / self.sigma_0))
+        self.last_alpha = self.alpha_min + (self.alpha_max - self.alpha_min) * frac
+        return self.last_alpha
+
+
+class SafetyPolicy(ThresholdPolicy):
+    """Threshold base; within ``window_s`` of the last VRU event, at least SMALL."""
+
+    name = "safety"
+
+    def __init__(self, theta_low: float, theta_high: float, *, window_s: float = 0.5, **kw: Any):
+        super().__init__(theta_low, theta_high, **kw)
+        self.window_s = window_s
+        self.t_vru = -math.inf
+
+    def _record_vru(self, vrus: list[Detection], frame_size: Optional[tuple[int, int]]) -> None:
+        pass
+
+    def observe(self, detections: Sequence[Detection], *, t: Optional[float] = None,
+                frame_size: Optional[tuple[int, int]] = None) -> None:
+        vrus = vru_events(detections, self.vru_conf)
+        if vrus:
+            self.t_vru = time.monotonic() if t is None else t
+            self._record_vru(vrus, frame_size)
+
+    def _in_window(self, now: float) -> bool:
+        return now - self.t_vru <= self.window_s + _EDGE_EPS
+
+    def _lock(self) -> Tier:
+        return Tier.SMALL
+
+    def _override(self, base: Tier, now: float) -> Tier:
+        if not self._in_window(now):
+            return base
+        out = max(base, self._lock())
+        if out != base:
+            self.reason = "vru-lock"
+        return out
+
+
+class Safety2Policy(SafetyPolicy):
+    """Two-level lock: MEDIUM for a near VRU (area >= A_theta at S_ref scale), else SMALL."""
+
+    name = "safety2"
+
+    def __init__(self, theta_low: float, theta_high: float, *, area_threshold: float = 8000.0,
+                 s_ref: int = 640, **kw: Any):
+        super().__init__(theta_low, theta_high, **kw)
+        self.area_threshold, self.s_ref = area_threshold, s_ref
+        self.a_vru = 0.0
+
+    def _record_vru(self, vrus: list[Detection], frame_size: Optional[tuple[int, int]]) -> None:
+        self.a_vru = scaled_area(max(d.area for d in vrus), frame_size, self.s_ref)
+
+    def _lock(self) -> Tier:
+        return Tier.MEDIUM if self.a_vru >= self.area_threshold else Tier.SMALL
+
+
+def scaled_area(area_px: float, frame_size: Optional[tuple[int, int]], s_ref: int) -> float:
+    """Box area in frame pixels expressed in the reference tier's input pixels."""
+    if not frame_size:
+        return area_px
+    return area_px * (s_ref / max(frame_size)) ** 2
+
+
+_CLASSES = {"threshold": ThresholdPolicy, "predictive": PredictivePolicy,
+            "adaptive": AdaptivePolicy, "safety": SafetyPolicy, "safety2": Safety2Policy}
+
+
+def make_policy(name: str, theta_low: float, theta_high: float, **params: Any) -> Policy:
+    """Build a policy by name; ``params`` are that policy's parameters (see ``[policy.NAME]``)."""
+    if name.startswith("fixed-"):
+        try:
+            tier = Tier.parse(name[len("fixed-"):])
+        except ValueError:
+            raise ValueError(f"unknown policy {name!r} (expected one of {', '.join(POLICY_NAMES)})") from None
+        return FixedPolicy(tier, theta_low, theta_high, **params)
+    try:
+        cls = _CLASSES[name]
+    except KeyError:
+        raise ValueError(f"unknown policy {name!r} (expected one of {', '.join(POLICY_NAMES)})") from None
+    return cls(theta_low, theta_high, **params)
+
+
+def policy_from_config(cfg: PolicyConfig, theta_low: float, theta_high: float,
+                       name: Optional[str] = None) -> Policy:
+    """The configured policy (or ``name``) with its ``[policy.NAME]`` parameters."""
+    name = name or cfg.name
+    params: dict[str, Any] = {"vru_conf": cfg.vru_conf}
+    if name in _CLASSES:
+        from dataclasses import asdict
+
+        params.update(asdict(getattr(cfg, name)))
+    return make_policy(name, theta_low, theta_high, **params)

@@ -1,0 +1,171 @@
+"""The resource-pressure index R(t) and the monitor thread that samples it."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Optional, Protocol
+
+import psutil
+import structlog
+
+from .config import MonitorConfig
+from .sensors import TempReader, open_temp_sensor, read_battery
+
+log = structlog.get_logger(__name__)
+
+DEFAULT_WEIGHTS = (0.50, 0.25, 0.15, 0.10)
+
+
+def _clip01(x: float) -> float:
+    return 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
+
+
+def pressure_index(cpu: float, mem: float, temp_c: Optional[float] = None,
+                   battery: Optional[float] = None, *,
+                   weights: tuple[float, float, float, float] = DEFAULT_WEIGHTS,
+                   t_min: float = 70.0, t_max: float = 90.0) -> float:
+    """R = w_c*c + w_m*m + w_T*That + w_b*(1-b); an unavailable signal's weight goes to w_c.
+
+    ``cpu``, ``mem`` and ``battery`` are in [0, 1], ``temp_c`` in deg C;
+    None marks a signal unavailable.
+    """
+    w_c, w_m, w_t, w_b = weights
+    r = w_m * _clip01(mem)
+    if temp_c is None:
+        w_c += w_t
+    else:
+        r += w_t * _clip01((temp_c - t_min) / (t_max - t_min))
+    if battery is None:
+        w_c += w_b
+    else:
+        r += w_b * (1.0 - _clip01(battery))
+    return r + w_c * _clip01(cpu)
+
+
+@dataclass(frozen=True, slots=True)
+class PressureSample:
+    """One monitor sample: R with its inputs, which signals were available, and when."""
+
+    seq: int
+    t: float  # time.monotonic() seconds
+    r: float
+    cpu: float
+    mem: float
+    temp_c: Optional[float]
+    battery: Optional[float]
+    available: tuple[str, ...]
+    cpu_source: str
+
+    def to_dict(self) -> dict:
+        return {"seq": self.seq, "t": self.t, "R": self.r, "c": self.cpu, "m": self.mem,
+                "T": self.temp_c, "b": self.battery, "available": list(self.available),
+                "cpu_source": self.cpu_source}
+
+
+class PressureSource(Protocol):
+    """Anything the controller can ask for the newest sample (the monitor, a script)."""
+
+    def latest(self) -> Optional[PressureSample]: ...
+
+
+class CpuMeter:
+    """CPU utilisation in [0, 1]: ``system`` wide, or ``external`` (minus this process).
+
+    The first psutil reading after construction is meaningless (always 0) and
+    is taken and discarded here.
+    """
+
+    def __init__(self, source: str = "external"):
+        self.source = source
+        self._ncpu = psutil.cpu_count() or 1
+        self._proc = psutil.Process(os.getpid())
+        psutil.cpu_percent(interval=None)
+        self._proc.cpu_percent(interval=None)
+
+    def read(self) -> float:
+        system = psutil.cpu_percent(interval=None) / 100.0
+        if self.source == "system":
+            return _clip01(system)
+        own = self._proc.cpu_percent(interval=None) / 100.0 / self._ncpu
+        return _clip01(system - own)
+
+
+class PressureSampler:
+    """Reads every signal once and computes R (no thread, no timing)."""
+
+    def __init__(self, cfg: MonitorConfig, *, cpu: Optional[CpuMeter] = None,
+                 temp: Optional[TempReader] | str = "open",
+                 battery: Optional[Callable[[], Optional[float]]] = None,
+                 clock: Callable[[], float] = time.monotonic):
+        self.cfg = cfg
+        self.cpu = cpu or CpuMeter(cfg.cpu_source)
+        self.temp = open_temp_sensor(cfg.temp_sensor, cfg.thermal_root) if temp == "open" else temp
+        if battery is None:
+            battery = (lambda: None) if cfg.battery == "off" else (lambda: read_battery(cfg.battery_on_ac))
+        self.battery = battery
+        self.clock = clock
+        self._seq = 0
+
+    def sample(self) -> PressureSample:
+        cfg = self.cfg
+        c = self.cpu.read()
+        m = psutil.virtual_memory().percent / 100.0
+        temp = self.temp.read() if self.temp else None
+        bat = self.battery()
+        available = ("cpu", "mem") + (("temp",) if temp is not None else ()) \
+            + (("battery",) if bat is not None else ())
+        r = pressure_index(c, m, temp, bat, weights=(cfg.w_c, cfg.w_m, cfg.w_T, cfg.w_b),
+                           t_min=cfg.T_min, t_max=cfg.T_max)
+        self._seq += 1
+        return PressureSample(self._seq, self.clock(), r, c, m, temp, bat, available, self.cpu.source)
+
+
+class PressureMonitor:
+    """A daemon thread sampling at ``hz``; ``latest()`` is the newest sample.
+
+    ``on_sample`` (optional) is called from the monitor thread with each sample
+    (the recorder uses it for ``/rams/pressure``).
+    """
+
+    def __init__(self, sampler: PressureSampler, hz: float,
+                 on_sample: Optional[Callable[[PressureSample], None]] = None):
+        self.sampler = sampler
+        self.period = 1.0 / hz
+        self.on_sample = on_sample
+        self._latest: Optional[PressureSample] = None
+        self._stop = threading.Event()
+        self._thread: Optional[threading.Thread] = None
+
+    def latest(self) -> Optional[PressureSample]:
+        return self._latest
+
+    def start(self) -> "PressureMonitor":
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="rams-monitor", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(timeout=2 * self.period + 1.0)
+
+    def _run(self) -> None:
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                sample = self.sampler.sample()
+                self._latest = sample
+                if self.on_sample:
+                    self.on_sample(sample)
+            except Exception:  # a sensor glitch must not kill the monitor
+                log.exception("pressure sample failed")
+            deadline += self.period
+            delay = deadline - time.monotonic()
+            if delay < 0:  # fell behind: skip missed slots rather than burst
+                deadline = time.monotonic()
+                delay = 0
+            self._stop.wait(delay)

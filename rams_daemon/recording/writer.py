@@ -1,0 +1,361 @@
+"""The rotating, crash-safe MCAP recorder.
+
+The file being written is ``*.mcap.active``; on rotation or close it gets its
+footer, is fsynced and renamed to ``*.mcap``. Chunks are flushed to the OS at
+least every ``flush_interval_s``, which bounds what a crash or power cut can
+lose. Write errors (ENOSPC, EFBIG, EIO) put the recorder in a degraded state:
+messages are dropped and counted, retention is run, and a new file is tried
+every ``retry_s``; files already closed are never touched by this path.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import re
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import cv2
+import numpy as np
+import structlog
+from mcap.writer import CompressionType, Writer
+
+from ..config import RecordingConfig
+from ..logsetup import json_default
+from . import schemas
+from .retention import enforce_retention
+
+log = structlog.get_logger(__name__)
+
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}
+ACTIVE_SUFFIX = ".active"
+
+
+def file_name(host: str, start_unix: float, seq: int) -> str:
+    """``rams-<host>-<UTC start>-<seq>.mcap``, sortable by host then time."""
+    host = re.sub(r"[^A-Za-z0-9_.]+", "_", host) or "host"
+    stamp = datetime.fromtimestamp(start_unix, timezone.utc).strftime("%Y%m%dT%H%M%S") \
+        + f"{int(start_unix * 1000) % 1000:03d}Z"
+    return f"rams-{host}-{stamp}-{seq:04d}.mcap"
+
+
+def encode(obj: dict) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), default=json_default).encode()
+
+
+@dataclass
+class RecorderStats:
+    files_closed: int = 0
+    messages: int = 0
+    dropped: int = 0
+    write_errors: int = 0
+    deleted_files: int = 0
+    deleted_bytes: int = 0
+    per_topic: dict[str, int] = field(default_factory=dict)
+
+
+class _OpenFile:
+    """One MCAP file being written."""
+
+    def __init__(self, path: Path, compression: str, chunk_size: int):
+        self.path = path
+        self.fh = open(path, "wb")
+        self.writer = Writer(self.fh, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self.writer.start(profile=schemas.PROFILE, library="rams-daemon")
+        self.channels: dict[str, int] = {}
+        for topic, (name, schema) in schemas.SCHEMAS.items():
+            sid = self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
+            self.channels[topic] = self.writer.register_channel(
+                topic, "json", sid, metadata={"schema_version": str(schemas.SCHEMA_VERSION)})
+        self.opened = time.monotonic()
+
+    @property
+    def size(self) -> int:
+        return self.fh.tell()
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def finish(self) -> Path:
+        """Footer, fsync, rename from ``.active``; returns the final path."""
+        self.writer.finish()
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+        self.fh.close()
+        final = self.path.with_name(self.path.name[: -len(ACTIVE_SUFFIX)])
+        os.replace(self.path, final)
+        _fsync_dir(final.parent)
+        return final
+
+    def abandon(self) -> None:
+        """Give up on a broken file; it stays ``.active`` for recovery."""
+        try:
+            self.fh.close()
+        except OSError:
+            pass
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:
+        pass
+
+
+class Recorder:
+    """Writes the RAMS channels into rotating MCAP files under ``cfg.dir``.
+
+    ``header`` returns the messages every file starts with (calibration and
+    config), so each file is self-contained. Thread-safe.
+    """
+
+    def __init__(self, cfg: RecordingConfig, *, host: Optional[str] = None,
+                 header: Callable[[], dict[str, dict]] = dict,
+                 clock_ns: Callable[[], int] = time.time_ns,
+                 on_event: Optional[Callable[[str, dict], None]] = None):
+        self.cfg = cfg
+        self.dir = Path(cfg.dir)
+        self.host = host or socket.gethostname()
+        self.header = header
+        self.clock_ns = clock_ns
+        self.on_event = on_event
+        self.stats = RecorderStats()
+        self.degraded: Optional[str] = None
+        self._lock = threading.RLock()
+        self._file: Optional[_OpenFile] = None
+        self._seq = 0
+        self._last_flush = time.monotonic()
+        self._retry_at = 0.0
+        self._last_image = -1e18
+        self._flusher: Optional[threading.Thread] = None
+        self._closing = threading.Event()
+        # Small chunks keep the loss bound tight even between timed flushes.
+        self._chunk_size = 256 * 1024
+
+    # ------------------------------------------------------------ lifecycle
+    def open(self) -> "Recorder":
+        self.dir.mkdir(parents=True, exist_ok=True)
+        with self._lock:
+            self._open_next()
+        self._flusher = threading.Thread(target=self._flush_loop, name="rams-recorder-flush",
+                                         daemon=True)
+        self._flusher.start()
+        return self
+
+    def close(self) -> Optional[Path]:
+        """Close the active file cleanly; returns its final path."""
+        self._closing.set()
+        if self._flusher:
+            self._flusher.join(timeout=5)
+        with self._lock:
+            return self._close_current()
+
+    @property
+    def active_path(self) -> Optional[Path]:
+        return self._file.path if self._file else None
+
+    @property
+    def active_bytes(self) -> int:
+        f = self._file
+        try:
+            return f.size if f else 0
+        except (ValueError, OSError):
+            return 0
+
+    def _open_next(self) -> None:
+        self._seq += 1
+        name = file_name(self.host, time.time(), self._seq) + ACTIVE_SUFFIX
+        try:
+            self._file = _OpenFile(self.dir / name, self.cfg.compression, self._chunk_size)
+            for topic, payload in self.header().items():
+                self._write(topic, payload)
+            self._file.flush()
+        except OSError as exc:
+            self._fail(exc)
+            return
+        if self.degraded:
+            log.info("recording resumed", path=str(self._file.path))
+            self.degraded = None
+            self._emit("recording-resumed", {"path": str(self._file.path)})
+        self._last_flush = time.monotonic()
+        log.info("recording file opened", path=str(self._file.path))
+
+    def _close_current(self) -> Optional[Path]:
+        f, self._file = self._file, None
+        if f is None:
+            return None
+        try:
+            final = f.finish()
+        except OSError as exc:
+            f.abandon()
+            self._fail(exc, reopen=False)
+            return None
+        self.stats.files_closed += 1
+        log.info("recording file closed", path=str(final), bytes=final.stat().st_size)
+        self._retention(protect=None)
+        return final
+
+    def rotate(self) -> Optional[Path]:
+        with self._lock:
+            final = self._close_current()
+            self._open_next()
+            return final
+
+    # ------------------------------------------------------------ errors
+    def _fail(self, exc: OSError, reopen: bool = True) -> None:
+        self.stats.write_errors += 1
+        if self._file is not None:
+            self._file.abandon()
+            self._file = None
+        reason = f"{type(exc).__name__}: {exc.strerror or exc}"
+        if not self.degraded:
+            log.error("recording degraded", error=reason, errno=exc.errno)
+        self.degraded = reason
+        self._retry_at = time.monotonic() + self.cfg.retry_s
+        self._retention(protect=None)
+        self._emit("recording-degraded", {"error": reason, "errno": exc.errno})
+
+    def _emit(self, kind: str, detail: dict) -> None:
+        if self.on_event:
+            self.on_event(kind, detail)
+
+    def _retention(self, protect: Optional[Path]) -> None:
+        try:
+            deleted = enforce_retention(self.dir, self.cfg.budget_bytes, self.cfg.min_free_bytes,
+                                        protect=self.active_path or protect)
+        except OSError as exc:
+            log.warning("retention failed", error=str(exc))
+            return
+        for path, size in deleted:
+            self.stats.deleted_files += 1
+            self.stats.deleted_bytes += size
+            log.info("retention deleted recording", path=str(path), bytes=size,
+                     total_deleted=self.stats.deleted_files)
+
+    # ------------------------------------------------------------ writing
+    def _write(self, topic: str, payload: dict, log_time_ns: Optional[int] = None) -> None:
+        assert self._file is not None
+        now = self.clock_ns() if log_time_ns is None else log_time_ns
+        payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
+        self._file.writer.add_message(self._file.channels[topic], log_time=now, data=encode(payload),
+                                      publish_time=now)
+        self.stats.messages += 1
+        self.stats.per_topic[topic] = self.stats.per_topic.get(topic, 0) + 1
+
+    def write(self, topic: str, payload: dict, log_time_ns: Optional[int] = None) -> bool:
+        """Record one message; False when it was dropped (degraded)."""
+        with self._lock:
+            if self._file is None:
+                if self._closing.is_set() or time.monotonic() < self._retry_at:
+                    self.stats.dropped += 1
+                    return False
+                self._open_next()
+                if self._file is None:
+                    self.stats.dropped += 1
+                    return False
+            try:
+                self._write(topic, payload, log_time_ns)
+                self._maybe_flush_or_rotate()
+            except OSError as exc:
+                self._fail(exc)
+                self.stats.dropped += 1
+                return False
+            return True
+
+    def _maybe_flush_or_rotate(self) -> None:
+        f = self._file
+        if f is None:
+            return
+        now = time.monotonic()
+        if f.size >= self.cfg.max_file_bytes or now - f.opened >= self.cfg.max_file_s:
+            self._close_current()
+            self._open_next()
+        elif now - self._last_flush >= self.cfg.flush_interval_s:
+            f.flush()
+            self._last_flush = now
+
+    def _flush_loop(self) -> None:
+        period = self.cfg.flush_interval_s / 2
+        while not self._closing.wait(period):
+            with self._lock:
+                if self._file is None:
+                    continue
+                try:
+                    self._maybe_flush_or_rotate()
+                except OSError as exc:
+                    self._fail(exc)
+
+    # ------------------------------------------------------------ channels
+    def event(self, kind: str, t: Optional[float] = None, **detail: Any) -> bool:
+        return self.write(schemas.EVENTS, {"kind": kind, "t": time.monotonic() if t is None else t,
+                                           "detail": detail})
+
+    def pressure(self, sample: Any) -> bool:
+        return self.write(schemas.PRESSURE, sample.to_dict())
+
+    def tier_switch(self, switch: Any) -> bool:
+        return self.write(schemas.TIER_SWITCH, {
+            "t": switch.t, "from": switch.from_tier.name if switch.from_tier is not None else None,
+            "to": switch.to_tier.name, "R": switch.r, "reason": switch.reason})
+
+    def inference(self, step: Any, *, source: str, capture_ns: int) -> bool:
+        """One ``/rams/inference`` message for a controller StepResult."""
+        res = step.result
+        w, h = res.frame_size
+        lat = res.latency_ms
+        return self.write(schemas.INFERENCE, {
+            "seq": step.frame_seq, "capture_ns": capture_ns, "inference_ns": self.clock_ns(),
+            "source": source, "frame_w": w, "frame_h": h, "tier": step.tier.name,
+            "policy": step.policy, "R": None if step.stalled or step.pressure is None else step.pressure.r,
+            "stalled": step.stalled, "probe": bool(getattr(step, "probe", False)),
+            "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
+            "detections": [d.to_dict() for d in res.detections], "vru": step.vru,
+        }, log_time_ns=capture_ns)
+
+    def image(self, frame: np.ndarray, *, capture_ns: int, t: float, frame_id: str = "camera",
+              detections: Any = ()) -> bool:
+        """JPEG frame (and optional box annotations), rate-limited by ``images.rate_hz``."""
+        icfg = self.cfg.images
+        if not icfg.enabled or t - self._last_image < 1.0 / icfg.rate_hz:
+            return False
+        ok, jpg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, icfg.quality])
+        if not ok:
+            return False
+        self._last_image = t
+        stamp = {"sec": capture_ns // 1_000_000_000, "nsec": capture_ns % 1_000_000_000}
+        written = self.write(schemas.IMAGE, {"timestamp": stamp, "frame_id": frame_id,
+                                             "data": base64.b64encode(jpg.tobytes()).decode(),
+                                             "format": "jpeg"}, log_time_ns=capture_ns)
+        if written and icfg.annotations:
+            self.write(schemas.ANNOTATIONS, annotations(detections, stamp), log_time_ns=capture_ns)
+        return written
+
+
+def annotations(detections: Any, stamp: dict) -> dict:
+    """``foxglove.ImageAnnotations`` with one closed box outline and label per detection."""
+    points, texts = [], []
+    for d in detections:
+        x1, y1, x2, y2 = d.box
+        points.append({"timestamp": stamp, "type": 2,  # LINE_LOOP
+                       "points": [{"x": x1, "y": y1}, {"x": x2, "y": y1},
+                                  {"x": x2, "y": y2}, {"x": x1, "y": y2}],
+                       "outline_color": {"r": 1.0, "g": 0.2, "b": 0.2, "a": 1.0},
+                       "outline_colors": [], "fill_color": {"r": 0, "g": 0, "b": 0, "a": 0},
+                       "thickness": 2.0})
+        texts.append({"timestamp": stamp, "position": {"x": x1, "y": max(0.0, y1 - 4)},
+                      "text": f"{d.label} {d.conf:.2f}", "font_size": 14.0,
+                      "text_color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
+                      "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.6}})
+    return {"circles": [], "points": points, "texts": texts}

@@ -1,0 +1,67 @@
+"""``dir:`` sources: a sorted folder of images (KITTI ``image_2`` works)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Optional
+
+import cv2
+import numpy as np
+import structlog
+
+from ..errors import SourceError
+
+log = structlog.get_logger(__name__)
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm"}
+
+
+def list_images(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+class DirSource:
+    """Images in name order at ``fps`` (when ``realtime``); unreadable images are skipped and counted."""
+
+    def __init__(self, folder: str, *, fps: float = 10.0, loop: bool = False, realtime: bool = True):
+        self.uri = f"dir:{folder}"
+        self.folder = Path(folder)
+        self.fps, self.loop, self.realtime = fps, loop, realtime
+        self.finite = not loop
+        self.skipped = 0
+        self._files: list[Path] = []
+        self._i = 0
+        self._next = 0.0
+
+    def open(self) -> None:
+        if not self.folder.is_dir():
+            raise SourceError(f"{self.folder}: image folder not found")
+        self._files = list_images(self.folder)
+        if not self._files:
+            raise SourceError(f"{self.folder}: no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
+        self._i = 0
+        self._next = time.monotonic()
+
+    def read(self) -> Optional[np.ndarray]:
+        while True:
+            if self._i >= len(self._files):
+                if not self.loop:
+                    return None
+                self._i = 0
+            path = self._files[self._i]
+            self._i += 1
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if image is not None:
+                break
+            self.skipped += 1
+            log.warning("unreadable image skipped", path=str(path), skipped=self.skipped)
+        if self.realtime:
+            delay = self._next - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            self._next = max(self._next + 1.0 / self.fps, time.monotonic() - 1.0 / self.fps)
+        return image
+
+    def close(self) -> None:
+        pass

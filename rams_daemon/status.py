@@ -1,0 +1,51 @@
+"""The daemon's status file (``/run/rams/status.json``), written atomically."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+STATUS_NAME = "status.json"
+
+
+def write_status(runtime_dir: str | os.PathLike[str], status: dict[str, Any]) -> Path:
+    path = Path(runtime_dir) / STATUS_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{STATUS_NAME}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps({**status, "updated_unix": time.time()}, indent=1, default=str))
+    os.replace(tmp, path)
+    return path
+
+
+def read_status(runtime_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    return json.loads((Path(runtime_dir) / STATUS_NAME).read_text())
+
+
+def format_status(status: dict[str, Any], now: float | None = None) -> str:
+    """A short human-readable block for ``rams status``."""
+    now = time.time() if now is None else now
+    age = now - status.get("updated_unix", 0)
+    interval = status.get("status_interval_s", 2.0)
+    stale = f"  (STALE: last update {age:.0f} s ago)" if age > 3 * interval + 1 else ""
+    rec = status.get("recording", {})
+    lines = [
+        f"state:      {status.get('state')}  pid {status.get('pid')}{stale}",
+        f"tier:       {status.get('tier')}  policy {status.get('policy')}",
+        f"fps:        {status.get('fps', 0):.2f}   frames {status.get('frames', 0)}",
+        f"pressure:   R={_fmt(status.get('R'))}  thresholds {_fmt(status.get('theta_low'))}"
+        f" / {_fmt(status.get('theta_high'))}",
+        f"tiers:      {status.get('tier_counts', {})}",
+        f"drops:      {status.get('dropped', 0)}   stalls {status.get('stalls', 0)}"
+        f"   frame errors {status.get('frame_errors', 0)}",
+        f"recording:  {rec.get('file')} ({rec.get('bytes', 0)} bytes)"
+        f"{'  DEGRADED: ' + rec['degraded'] if rec.get('degraded') else ''}",
+        f"source:     {status.get('source_state')}  {status.get('source')}",
+    ]
+    return "\n".join(lines)
+
+
+def _fmt(x: Any) -> str:
+    return "-" if x is None else f"{x:.3f}"

@@ -1,0 +1,120 @@
+"""The trace driver: run a policy through the real controller over a JSONL trace, no models.
+
+Each line is one controller step with a fresh monitor sample::
+
+    {"t": 0.10, "pressure": 0.52, "detections": [{"label": "person", "conf": 0.61,
+                                                   "box": [100, 80, 180, 300]}]}
+
+``pressure: null`` is a stalled monitor. A line's detections are that step's
+inference output, so they affect the following steps.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import IO, Iterable, Iterator, Optional
+
+from .controller import Controller
+from .errors import TraceError
+from .models import InferenceResult, Latency
+from .policies import Policy
+from .pressure import PressureSample
+from .tiers import Tier
+from .yolo import Detection
+
+_NO_LATENCY = Latency(0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class TraceStep:
+    line: int
+    t: float
+    pressure: Optional[float]
+    detections: list[Detection]
+
+
+def _detection(obj: object, where: str) -> Detection:
+    if not isinstance(obj, dict):
+        raise TraceError(f"{where}: a detection must be an object, got {obj!r}")
+    try:
+        box = [float(v) for v in obj["box"]]
+        if len(box) != 4:
+            raise ValueError("box needs 4 numbers")
+        return Detection(str(obj["label"]), int(obj.get("class_id", -1)), float(obj["conf"]),
+                         (box[0], box[1], box[2], box[3]))
+    except KeyError as exc:
+        raise TraceError(f"{where}: detection lacks {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise TraceError(f"{where}: bad detection {obj!r}: {exc}") from None
+
+
+def parse_trace(lines: Iterable[str], name: str = "<trace>") -> Iterator[TraceStep]:
+    """Parse and validate trace lines; a malformed line raises TraceError naming it."""
+    last_t = -math.inf
+    for no, text in enumerate(lines, 1):
+        if not text.strip():
+            continue
+        where = f"{name}:{no}"
+        try:
+            obj = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise TraceError(f"{where}: not valid JSON: {exc.msg}") from None
+        if not isinstance(obj, dict):
+            raise TraceError(f"{where}: expected a JSON object")
+        t, p = obj.get("t"), obj.get("pressure", "missing")
+        if isinstance(t, bool) or not isinstance(t, (int, float)):
+            raise TraceError(f"{where}: 't' must be a number, got {t!r}")
+        if t < last_t:
+            raise TraceError(f"{where}: 't' goes backwards ({t} after {last_t})")
+        if p is not None and (isinstance(p, bool) or not isinstance(p, (int, float))):
+            raise TraceError(f"{where}: 'pressure' must be a number or null, got {p!r}")
+        dets = obj.get("detections", [])
+        if not isinstance(dets, list):
+            raise TraceError(f"{where}: 'detections' must be a list")
+        last_t = float(t)
+        yield TraceStep(no, float(t), None if p is None else float(p),
+                        [_detection(d, where) for d in dets])
+
+
+class _TracePressure:
+    """The newest sample is the current line's (fresh), or None when it is null."""
+
+    def __init__(self) -> None:
+        self.sample: Optional[PressureSample] = None
+
+    def latest(self) -> Optional[PressureSample]:
+        return self.sample
+
+
+def run_trace(steps: Iterable[TraceStep], policy: Policy,
+              frame_size: tuple[int, int] = (1242, 375)) -> Iterator[dict]:
+    """One output object per step: t, tier, R, stalled, committed base tier, switch reason."""
+    pressure = _TracePressure()
+    now = [0.0]
+    current: list[list[Detection]] = [[]]
+
+    def infer(tier: Tier, frame: object) -> InferenceResult:
+        return InferenceResult(tier, current[0], _NO_LATENCY, frame_size)
+
+    ctl = Controller(infer, policy, pressure, stall_after_s=math.inf, clock=lambda: now[0])
+    seq = 0
+    for step in steps:
+        now[0] = step.t
+        current[0] = step.detections
+        if step.pressure is None:
+            pressure.sample = None
+        else:
+            seq += 1
+            pressure.sample = PressureSample(seq, step.t, step.pressure, step.pressure, 0.0,
+                                             None, None, ("trace",), "trace")
+        res = ctl.step(None, t=step.t, frame_seq=step.line, frame_size=frame_size)
+        yield {"t": step.t, "line": step.line, "tier": res.tier.name, "R": step.pressure,
+               "stalled": res.stalled, "base": policy.committed.name,
+               "switch": res.switch.reason if res.switch else None}
+
+
+def run_trace_file(fh: IO[str], policy: Policy, name: str,
+                   frame_size: tuple[int, int] = (1242, 375)) -> Iterator[dict]:
+    return run_trace(parse_trace(fh, name), policy, frame_size)

@@ -1,0 +1,133 @@
+"""The YOLOv8 ONNX contract: letterbox preprocessing, decoding and class-aware NMS."""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+PAD_VALUE = 114
+
+COCO80 = (
+    "person", "bicycle", "car", "motorcycle", "airplane", "bus", "train", "truck", "boat",
+    "traffic light", "fire hydrant", "stop sign", "parking meter", "bench", "bird", "cat", "dog",
+    "horse", "sheep", "cow", "elephant", "bear", "zebra", "giraffe", "backpack", "umbrella",
+    "handbag", "tie", "suitcase", "frisbee", "skis", "snowboard", "sports ball", "kite",
+    "baseball bat", "baseball glove", "skateboard", "surfboard", "tennis racket", "bottle",
+    "wine glass", "cup", "fork", "knife", "spoon", "bowl", "banana", "apple", "sandwich", "orange",
+    "broccoli", "carrot", "hot dog", "pizza", "donut", "cake", "chair", "couch", "potted plant",
+    "bed", "dining table", "toilet", "tv", "laptop", "mouse", "remote", "keyboard", "cell phone",
+    "microwave", "oven", "toaster", "sink", "refrigerator", "book", "clock", "vase", "scissors",
+    "teddy bear", "hair drier", "toothbrush",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """One detected object; ``box`` is (x1, y1, x2, y2) in original frame pixels."""
+
+    label: str
+    class_id: int
+    conf: float
+    box: tuple[float, float, float, float]
+
+    @property
+    def area(self) -> float:
+        x1, y1, x2, y2 = self.box
+        return max(0.0, x2 - x1) * max(0.0, y2 - y1)
+
+    def to_dict(self) -> dict:
+        return {"label": self.label, "class_id": self.class_id, "conf": self.conf,
+                "box": list(self.box)}
+
+
+@dataclass(frozen=True, slots=True)
+class Letterbox:
+    """How a frame was mapped into the square model input."""
+
+    scale: float
+    pad_x: float
+    pad_y: float
+    width: int
+    height: int
+
+
+def parse_names(raw: str | None) -> tuple[str, ...]:
+    """Class names from ONNX metadata (``"{0: 'person', ...}"``), else COCO-80."""
+    if raw:
+        try:
+            names = ast.literal_eval(raw)
+            if isinstance(names, dict):
+                return tuple(str(names[i]) for i in sorted(names))
+            if isinstance(names, (list, tuple)):
+                return tuple(str(n) for n in names)
+        except (ValueError, SyntaxError, KeyError, TypeError):
+            pass
+    return COCO80
+
+
+def preprocess(frame_bgr: np.ndarray, size: int) -> tuple[np.ndarray, Letterbox]:
+    """Centred letterbox to ``size`` x ``size`` (pad 114), BGR->RGB, [0,1], NCHW float32."""
+    h, w = frame_bgr.shape[:2]
+    scale = min(size / w, size / h)
+    nw, nh = max(1, round(w * scale)), max(1, round(h * scale))
+    resized = frame_bgr if (nw, nh) == (w, h) else cv2.resize(
+        frame_bgr, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    dx, dy = (size - nw) / 2, (size - nh) / 2
+    top, left = round(dy - 0.1), round(dx - 0.1)
+    padded = cv2.copyMakeBorder(resized, top, size - nh - top, left, size - nw - left,
+                                cv2.BORDER_CONSTANT, value=(PAD_VALUE,) * 3)
+    blob = cv2.dnn.blobFromImage(padded, scalefactor=1 / 255.0, swapRB=True)
+    return blob, Letterbox(scale, float(left), float(top), w, h)
+
+
+def postprocess(output: np.ndarray, lb: Letterbox, names: tuple[str, ...], *,
+                conf_threshold: float = 0.25, iou_threshold: float = 0.45,
+                max_detections: int = 300) -> list[Detection]:
+    """Decode ``[1, 4+C, N]``, filter by confidence, class-aware NMS, undo the letterbox."""
+    pred = output[0]
+    scores_all = pred[4:]
+    class_ids = scores_all.argmax(axis=0)
+    scores = scores_all[class_ids, np.arange(pred.shape[1])]
+    keep = scores >= conf_threshold
+    if not keep.any():
+        return []
+    cx, cy, bw, bh = pred[:4, keep]
+    scores, class_ids = scores[keep], class_ids[keep]
+    x1 = (cx - bw / 2 - lb.pad_x) / lb.scale
+    y1 = (cy - bh / 2 - lb.pad_y) / lb.scale
+    x2 = (cx + bw / 2 - lb.pad_x) / lb.scale
+    y2 = (cy + bh / 2 - lb.pad_y) / lb.scale
+    boxes = np.stack([x1, y1, x2, y2], axis=1)
+    np.clip(boxes[:, 0::2], 0, lb.width, out=boxes[:, 0::2])
+    np.clip(boxes[:, 1::2], 0, lb.height, out=boxes[:, 1::2])
+    order = nms(boxes, scores, class_ids, iou_threshold)[:max_detections]
+    n_names = len(names)
+    return [Detection(names[c] if c < n_names else str(c), int(c), float(scores[i]),
+                      (float(boxes[i, 0]), float(boxes[i, 1]), float(boxes[i, 2]), float(boxes[i, 3])))
+            for i in order for c in (int(class_ids[i]),)]
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou_threshold: float) -> list[int]:
+    """Class-aware NMS on (x1, y1, x2, y2) boxes; indices kept, by descending score."""
+    if len(boxes) == 0:
+        return []
+    # Offset each class into its own region so one pass never suppresses across classes.
+    offset = (class_ids.astype(np.float32) * (float(boxes.max()) + 1.0))[:, None]
+    shifted = boxes + offset
+    x1, y1, x2, y2 = shifted.T
+    areas = (x2 - x1) * (y2 - y1)
+    order = np.argsort(-scores, kind="stable")
+    kept: list[int] = []
+    while order.size:
+        i = int(order[0])
+        kept.append(i)
+        rest = order[1:]
+        w = np.clip(np.minimum(x2[i], x2[rest]) - np.maximum(x1[i], x1[rest]), 0, None)
+        h = np.clip(np.minimum(y2[i], y2[rest]) - np.maximum(y1[i], y1[rest]), 0, None)
+        inter = w * h
+        iou = inter / (areas[i] + areas[rest] - inter + 1e-9)
+        order = rest[iou <= iou_threshold]
+    return kept

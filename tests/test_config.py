@@ -1,0 +1,166 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rams_daemon import load_config
+from rams_daemon.config import Config, config_from_dict, parse_override
+from rams_daemon.errors import ConfigError
+
+REPO = Path(__file__).resolve().parent.parent
+RAMS = [sys.executable, "-m", "rams_daemon"]
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "rams.toml"
+    p.write_text(text)
+    return p
+
+
+def test_shipped_config_is_valid_and_equals_the_defaults():
+    cfg = load_config(REPO / "etc" / "rams.toml")
+    assert cfg == Config()  # etc/rams.toml documents exactly the built-in defaults
+
+
+def test_empty_file_gives_defaults(tmp_path):
+    cfg = load_config(write(tmp_path, ""))
+    assert cfg.policy.name == "safety2"
+    assert cfg.policy.safety2.window_s == 0.5
+    assert cfg.monitor.w_c == 0.5 and cfg.calibration.n_idle == 60
+
+
+def test_config_is_immutable(tmp_path):
+    cfg = load_config(write(tmp_path, ""))
+    with pytest.raises(Exception):
+        cfg.policy.name = "threshold"
+
+
+def test_all_three_problem_kinds_reported_with_key_paths(tmp_path):
+    p = write(tmp_path, """
+[policy.safety2]
+window_s = "long"
+colour = 3
+[monitor]
+hz = -5
+""")
+    with pytest.raises(ConfigError) as exc:
+        load_config(p)
+    problems = exc.value.problems
+    text = str(exc.value)
+    assert str(p) in text
+    assert any(s.startswith("policy.safety2.window_s: expected a number") for s in problems)
+    assert any(s.startswith("policy.safety2.colour: unknown key") for s in problems)
+    assert any(s.startswith("monitor.hz: -5.0 is out of range") for s in problems)
+    assert len(problems) == 3
+
+
+def test_wrong_choice_and_list_types(tmp_path):
+    p = write(tmp_path, """
+[policy]
+name = "fastest"
+[models.nano]
+providers = "CPUExecutionProvider"
+[recording]
+compression = "gzip"
+enabled = 1
+""")
+    with pytest.raises(ConfigError) as exc:
+        load_config(p)
+    joined = "\n".join(exc.value.problems)
+    assert "policy.name: expected one of" in joined
+    assert "models.nano.providers: expected a list of strings" in joined
+    assert "recording.compression: expected one of" in joined
+    assert "recording.enabled: expected true or false" in joined
+
+
+def test_bool_is_not_an_integer(tmp_path):
+    with pytest.raises(ConfigError, match="calibration.n_idle: expected an integer"):
+        load_config(write(tmp_path, "[calibration]\nn_idle = true\n"))
+
+
+def test_integer_is_accepted_as_float(tmp_path):
+    cfg = load_config(write(tmp_path, "[monitor]\nhz = 5\n"))
+    assert cfg.monitor.hz == 5.0 and isinstance(cfg.monitor.hz, float)
+
+
+def test_open_lower_bound(tmp_path):
+    with pytest.raises(ConfigError, match=r"policy.predictive.alpha: 0.0 is out of range, expected a value in \(0"):
+        load_config(write(tmp_path, "[policy.predictive]\nalpha = 0.0\n"))
+
+
+def test_cross_field_checks(tmp_path):
+    p = write(tmp_path, """
+[monitor]
+w_c = 0.9
+T_min = 95.0
+[calibration]
+delta_low = 0.3
+delta_high = 0.2
+""")
+    with pytest.raises(ConfigError) as exc:
+        load_config(p)
+    joined = "\n".join(exc.value.problems)
+    assert "weights must sum to 1.0" in joined
+    assert "monitor.T_max: must be above monitor.T_min" in joined
+    assert "calibration.delta_high: must be above" in joined
+
+
+def test_section_that_is_not_a_table(tmp_path):
+    with pytest.raises(ConfigError, match="monitor: expected a table"):
+        load_config(write(tmp_path, 'monitor = 3\n'))
+
+
+def test_bad_toml_names_the_file(tmp_path):
+    p = write(tmp_path, "[monitor\nhz = 1\n")
+    with pytest.raises(ConfigError, match="not valid TOML") as exc:
+        load_config(p)
+    assert str(p) in str(exc.value)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="file not found"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_relative_paths_resolve_against_the_file(tmp_path):
+    (tmp_path / "sub").mkdir()
+    p = tmp_path / "sub" / "rams.toml"
+    p.write_text('[recording]\ndir = "rec"\n[models.nano]\npath = "/abs/m.onnx"\n')
+    cfg = load_config(p)
+    assert cfg.recording.dir == str(tmp_path / "sub" / "rec")
+    assert cfg.models.nano.path == "/abs/m.onnx"
+
+
+def test_overrides_and_env(tmp_path, monkeypatch):
+    p = write(tmp_path, "[policy]\nname = \"threshold\"\n")
+    monkeypatch.setenv("RAMS_CONFIG", str(p))
+    cfg = load_config(None, ["policy.safety2.window_s=0.8", "source.uri=file:/x.avi",
+                             'models.nano.providers=["A", "B"]'])
+    assert cfg.policy.name == "threshold"
+    assert cfg.policy.safety2.window_s == 0.8
+    assert cfg.source.uri == "file:/x.avi"  # not TOML: taken as a string
+    assert cfg.models.nano.providers == ["A", "B"]
+
+
+def test_override_errors_are_validated(tmp_path):
+    with pytest.raises(ConfigError, match="policy.safety2.window_s: expected a number"):
+        config_from_dict({"policy": {"safety2": {"window_s": "x"}}})
+    with pytest.raises(ConfigError, match="expected key.path=value"):
+        parse_override("nokey")
+
+
+def test_check_config_exit_codes(tmp_path):
+    ok = subprocess.run(RAMS + ["check-config", str(REPO / "etc" / "rams.toml")],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    bad = write(tmp_path, "[policy.safety2]\nwindow_s = \"x\"\nbogus = 1\n[monitor]\nhz = 0\n")
+    res = subprocess.run(RAMS + ["check-config", str(bad)], capture_output=True, text=True)
+    assert res.returncode == 78
+    for key in ("policy.safety2.window_s", "policy.safety2.bogus", "monitor.hz"):
+        assert key in res.stderr
+
+
+def test_version_command():
+    res = subprocess.run(RAMS + ["version"], capture_output=True, text=True)
+    assert res.returncode == 0 and res.stdout.startswith("rams ")
