@@ -1,0 +1,81 @@
+import time
+
+import pytest
+
+from rams_daemon import pressure_index
+from rams_daemon.config import MonitorConfig
+from rams_daemon.pressure import PressureMonitor, PressureSampler
+
+
+class FixedCpu:
+    source = "system"
+
+    def __init__(self, value):
+        self.value = value
+
+    def read(self):
+        return self.value
+
+
+def test_all_signals():
+    # 0.5*0.4 + 0.25*0.6 + 0.15*((80-70)/20) + 0.10*(1-0.8)
+    assert pressure_index(0.4, 0.6, 80.0, 0.8) == pytest.approx(0.2 + 0.15 + 0.075 + 0.02)
+
+
+def test_missing_temperature_weight_goes_to_cpu():
+    assert pressure_index(0.4, 0.6, None, 0.8) == pytest.approx(0.65 * 0.4 + 0.25 * 0.6 + 0.02)
+
+
+def test_missing_battery_weight_goes_to_cpu():
+    assert pressure_index(0.4, 0.6, 80.0, None) == pytest.approx(0.6 * 0.4 + 0.15 + 0.075)
+
+
+def test_missing_both():
+    assert pressure_index(0.4, 0.6) == pytest.approx(0.75 * 0.4 + 0.25 * 0.6)
+
+
+def test_bounds_stay_in_unit_interval():
+    assert pressure_index(1.0, 1.0, 200.0, 0.0) == pytest.approx(1.0)
+    assert pressure_index(0.0, 0.0, 20.0, 1.0) == 0.0
+    assert pressure_index(1.0, 1.0) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("temp, expected", [(70.0, 0.0), (90.0, 0.15), (60.0, 0.0), (100.0, 0.15), (75.0, 0.0375)])
+def test_temperature_normalisation_clips(temp, expected):
+    assert pressure_index(0.0, 0.0, temp, 1.0) == pytest.approx(expected)
+
+
+def test_custom_weights_and_range():
+    r = pressure_index(0.0, 0.0, 85.0, 1.0, weights=(0.4, 0.2, 0.4, 0.0), t_min=80, t_max=90)
+    assert r == pytest.approx(0.2)
+
+
+def test_sampler_records_available_signals_and_seq():
+    cfg = MonitorConfig(cpu_source="system")
+    s = PressureSampler(cfg, cpu=FixedCpu(0.5), temp=None, battery=lambda: None)
+    a, b = s.sample(), s.sample()
+    assert (a.seq, b.seq) == (1, 2) and b.t >= a.t
+    assert a.available == ("cpu", "mem")
+    assert a.r == pytest.approx(pressure_index(0.5, a.mem))
+    assert a.cpu_source == "system"
+    s2 = PressureSampler(cfg, cpu=FixedCpu(0.5), temp=None, battery=lambda: 0.5)
+    assert s2.sample().available == ("cpu", "mem", "battery")
+
+
+def test_real_cpu_meter_discards_first_reading():
+    s = PressureSampler(MonitorConfig(), temp=None, battery=lambda: None)
+    time.sleep(0.05)
+    sample = s.sample()
+    assert 0.0 <= sample.cpu <= 1.0 and 0.0 <= sample.r <= 1.0
+    assert sample.cpu_source == "external"
+
+
+def test_monitor_thread_samples_at_rate():
+    s = PressureSampler(MonitorConfig(), cpu=FixedCpu(0.1), temp=None, battery=lambda: None)
+    seen = []
+    mon = PressureMonitor(s, hz=50.0, on_sample=seen.append).start()
+    time.sleep(0.5)
+    mon.stop()
+    assert 10 <= len(seen) <= 30
+    assert mon.latest().seq == seen[-1].seq
+    assert [x.seq for x in seen] == list(range(1, len(seen) + 1))
