@@ -124,7 +124,8 @@ class Recorder:
     def __init__(self, cfg: RecordingConfig, *, host: Optional[str] = None,
                  header: Callable[[], dict[str, dict]] = dict,
                  clock_ns: Callable[[], int] = time.time_ns,
-                 on_event: Optional[Callable[[str, dict], None]] = None):
+                 on_event: Optional[Callable[[str, dict], None]] = None,
+                 chunk_size: int = 256 * 1024):
         self.cfg = cfg
         self.dir = Path(cfg.dir)
         self.host = host or socket.gethostname()
@@ -141,8 +142,8 @@ class Recorder:
         self._last_image = -1e18
         self._flusher: Optional[threading.Thread] = None
         self._closing = threading.Event()
-        # Small chunks keep the loss bound tight even between timed flushes.
-        self._chunk_size = 256 * 1024
+        # Chunks close at this size or at flush_interval_s, whichever comes first.
+        self._chunk_size = chunk_size
 
     # ------------------------------------------------------------ lifecycle
     def open(self) -> "Recorder":
@@ -281,7 +282,8 @@ class Recorder:
         now = time.monotonic()
         if f.size >= self.cfg.max_file_bytes or now - f.opened >= self.cfg.max_file_s:
             self._close_current()
-            self._open_next()
+            if not self.degraded:  # a failed close waits retry_s like any write error
+                self._open_next()
         elif now - self._last_flush >= self.cfg.flush_interval_s:
             f.flush()
             self._last_flush = now
