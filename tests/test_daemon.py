@@ -1,0 +1,186 @@
+"""End-to-end: ``rams run`` as a subprocess with the real models, real sources, real MCAP."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from assets import asset, dev_overrides
+
+from rams_daemon.recording import schemas
+
+pytestmark = pytest.mark.slow
+RAMS = [sys.executable, "-m", "rams_daemon"]
+
+
+def start(tmp_path, source, *extra, env=None):
+    args = RAMS + ["run", "--config", "/dev/null", "--source", source]
+    for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.5", "logging.format=\"json\""]:
+        args += ["--set", o]
+    return subprocess.Popen(args + list(extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, **(env or {})})
+
+
+def wait_for(pred, timeout=60.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def frames_processed(tmp_path):
+    try:
+        return json.loads((tmp_path / "run" / "status.json").read_text()).get("frames", 0)
+    except (OSError, ValueError):
+        return 0
+
+
+def read_recordings(directory):
+    topics = {}
+    inference = []
+    for f in sorted(Path(directory).glob("rams-*.mcap")):
+        with open(f, "rb") as fh:
+            for _, ch, msg in make_reader(fh).iter_messages():
+                topics[ch.topic] = topics.get(ch.topic, 0) + 1
+                if ch.topic == schemas.INFERENCE:
+                    inference.append(json.loads(msg.data))
+    return topics, inference
+
+
+def stop(proc, timeout=30):
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def log_events(err):
+    events = []
+    for line in err.splitlines():
+        try:
+            events.append(json.loads(line))
+        except ValueError:
+            pass
+    return events
+
+
+def check_recording(tmp_path, err):
+    rec = tmp_path / "rec"
+    assert not list(rec.glob("*.active")), "clean exit leaves no active file"
+    topics, inference = read_recordings(rec)
+    stopped = [e for e in log_events(err) if e.get("event") == "stopped"]
+    assert stopped, err[-2000:]
+    assert len(inference) == stopped[-1]["frames"] > 0  # one message per processed frame
+    assert {m["tier"] for m in inference} <= {"NANO", "SMALL", "MEDIUM"}
+    assert [m["seq"] for m in inference] == sorted(m["seq"] for m in inference)
+    assert topics[schemas.CALIBRATION] >= 1 and topics[schemas.CONFIG] >= 1
+    assert topics[schemas.PRESSURE] > 0
+    return inference
+
+
+def test_demo_clip_sigterm_clean_recording(tmp_path):
+    proc = start(tmp_path, f"file:{asset('media', 'vtest.avi')}")
+    assert wait_for(lambda: frames_processed(tmp_path) >= 5 or proc.poll() is not None, 120)
+    code, out, err = stop(proc)
+    assert code == 0, err[-3000:]
+    inference = check_recording(tmp_path, err)
+    assert inference[0]["frame_w"] == 768 and inference[0]["frame_h"] == 576
+    assert "recording:" in out
+    persons = sum(1 for m in inference for d in m["detections"] if d["label"] == "person")
+    assert persons > 0 and any(m["vru"] for m in inference)
+
+
+def test_videotestsrc_pipeline(tmp_path):
+    pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
+    proc = start(tmp_path, "gst:videotestsrc is-live=true pattern=ball ! video/x-raw,width=320,height=240,framerate=15/1")
+    assert wait_for(lambda: frames_processed(tmp_path) >= 5 or proc.poll() is not None, 120)
+    code, out, err = stop(proc)
+    assert code == 0, err[-3000:]
+    inference = check_recording(tmp_path, err)
+    assert inference[0]["frame_w"] == 320 and inference[0]["frame_h"] == 240
+
+
+def test_max_frames_on_image_folder(tmp_path):
+    proc = start(tmp_path, f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
+                 "--max-frames", "4", "--policy", "fixed-nano", "--set", "source.realtime=false")
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-3000:]
+    inference = check_recording(tmp_path, err)
+    assert len(inference) == 4 and {m["tier"] for m in inference} == {"NANO"}
+    assert [m["seq"] for m in inference] == [1, 2, 3, 4]  # lossless: no frame dropped
+
+
+def test_sigkill_then_restart_recovers_leftover(tmp_path):
+    src = f"file:{asset('media', 'vtest.avi')}"
+    proc = start(tmp_path, src, "--set", "recording.flush_interval_s=0.2")
+    assert wait_for(lambda: frames_processed(tmp_path) >= 5 or proc.poll() is not None, 120)
+    time.sleep(0.5)
+    proc.kill()
+    proc.wait()
+    (leftover,) = (tmp_path / "rec").glob("*.mcap.active")
+    proc = start(tmp_path, src, "--max-frames", "2")
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err[-3000:]
+    assert not leftover.exists()
+    recovered = leftover.with_name(leftover.name[: -len(".active")])
+    with open(recovered, "rb") as fh:
+        n = sum(1 for _, c, _ in make_reader(fh).iter_messages() if c.topic == schemas.INFERENCE)
+    assert n >= 3
+    assert any(e.get("event") == "recovered leftover recording" for e in log_events(err))
+
+
+def test_source_disappears_reconnects_while_loop_and_recording_go_on(tmp_path):
+    clip = tmp_path / "clip.avi"
+    clip.write_bytes(asset("media", "vtest.avi").read_bytes()[:1_500_000])  # a short clip
+    proc = start(tmp_path, f"file:{clip}", "--set", "source.loop=true", "--set", "source.fps=60",
+                 "--set", "source.reconnect_initial_s=0.1", "--set", "source.reconnect_max_s=0.4")
+    assert wait_for(lambda: frames_processed(tmp_path) >= 3 or proc.poll() is not None, 120)
+    clip.unlink()
+    assert wait_for(lambda: '"reconnecting"' in (tmp_path / "run" / "status.json").read_text(), 60)
+    time.sleep(1.0)
+    assert proc.poll() is None  # still running
+    clip.write_bytes(asset("media", "vtest.avi").read_bytes()[:1_500_000])
+    before = frames_processed(tmp_path)
+    assert wait_for(lambda: frames_processed(tmp_path) > before, 60)
+    code, out, err = stop(proc)
+    assert code == 0, err[-3000:]
+    topics, _ = read_recordings(tmp_path / "rec")
+    events = []
+    for f in sorted((tmp_path / "rec").glob("rams-*.mcap")):
+        with open(f, "rb") as fh:
+            events += [json.loads(m.data)["kind"] for _, c, m in make_reader(fh).iter_messages(topics=[schemas.EVENTS])]
+    assert "source-reconnecting" in events and events.count("source-connected") >= 1
+    assert events[0] == "start" and events[-1] == "stop"
+
+
+def test_bad_config_exits_78(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[policy]\nname = 3\n")
+    res = subprocess.run(RAMS + ["run", "--config", str(bad)], capture_output=True, text=True)
+    assert res.returncode == 78 and "policy.name" in res.stderr
+
+
+def test_missing_model_exits_78(tmp_path):
+    res = subprocess.run(RAMS + ["run", "--config", "/dev/null", "--set", "calibration.mode=\"fixed\"",
+                                 "--set", f'recording.dir="{tmp_path}"', "--set", 'models.nano.path="/nope.onnx"',
+                                 "--source", "dir:/nonexistent"], capture_output=True, text=True)
+    assert res.returncode == 78 and "tier NANO: model file not found: /nope.onnx" in res.stderr
+
+
+def test_status_command(tmp_path):
+    (tmp_path / "run").mkdir()
+    res = subprocess.run(RAMS + ["status", "--runtime-dir", str(tmp_path / "run")], capture_output=True, text=True)
+    assert res.returncode == 3 and "not running" in res.stderr
+    from rams_daemon.status import write_status
+
+    write_status(tmp_path / "run", {"state": "running", "tier": "SMALL", "fps": 9.5, "R": 0.2,
+                                    "theta_low": 0.1, "theta_high": 0.3, "recording": {"file": "x.mcap"}})
+    res = subprocess.run(RAMS + ["status", "--runtime-dir", str(tmp_path / "run")], capture_output=True, text=True)
+    assert res.returncode == 0 and "SMALL" in res.stdout and "x.mcap" in res.stdout
