@@ -306,5 +306,25 @@ def run(opts: RunOptions, notifier: Optional[Notifier] = None) -> int:
         return daemon.run()
     finally:
         daemon.shutdown()
-        if getattr(daemon, "final_recording", None):
-            print(f"recording: {daemon.final_recording}", flush=True)
+        print(summary(daemon), flush=True)
+
+
+def summary(daemon: Daemon) -> str:
+    """The few lines printed when ``rams run`` ends."""
+    ctl = getattr(daemon, "controller", None)
+    if ctl is None:
+        return "rams: stopped before start-up finished"
+    span = time.monotonic() - daemon.started
+    mix = ", ".join(f"{t.name} {n}" for t, n in sorted(ctl.tier_counts.items()))
+    rec = daemon.recorder
+    lines = [f"frames:    {ctl.frames} in {span:.1f} s ({ctl.frames / span if span else 0:.1f} fps), "
+             f"policy {ctl.policy.name}",
+             f"tiers:     {mix or '-'}; switches {ctl.switches}, stalls {ctl.stalls}, "
+             f"dropped {daemon.capture.dropped}, frame errors {daemon.frame_errors}"]
+    if daemon.calibration:
+        c = daemon.calibration
+        lines.append(f"pressure:  R_idle {c.r_idle:.3f}, thresholds {c.theta_low:.3f} / {c.theta_high:.3f}")
+    if rec is not None:
+        lines.append(f"recording: {getattr(daemon, 'final_recording', None)} "
+                     f"({rec.stats.messages} messages, {rec.stats.files_closed} file(s) in {rec.dir})")
+    return "\n".join(lines)

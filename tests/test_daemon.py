@@ -92,7 +92,7 @@ def test_demo_clip_sigterm_clean_recording(tmp_path):
     assert code == 0, err[-3000:]
     inference = check_recording(tmp_path, err)
     assert inference[0]["frame_w"] == 768 and inference[0]["frame_h"] == 576
-    assert "recording:" in out
+    assert "recording:" in out and "frames:" in out
     persons = sum(1 for m in inference for d in m["detections"] if d["label"] == "person")
     assert persons > 0 and any(m["vru"] for m in inference)
 
