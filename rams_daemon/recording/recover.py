@@ -8,8 +8,6 @@ walk. No error in the input can escape as anything but a report.
 from __future__ import annotations
 
 import os
-import struct
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -24,9 +22,10 @@ from .writer import ACTIVE_SUFFIX, _fsync_dir
 
 log = structlog.get_logger(__name__)
 
-# What a damaged file can raise from inside the mcap reader and its decompressors.
-_DAMAGE = (EOFError, struct.error, zlib.error, ValueError, KeyError, IndexError, MemoryError,
-           RuntimeError, OverflowError, UnicodeDecodeError, Exception)
+# A damaged file can raise almost anything from inside the mcap reader and its
+# decompressors (struct.error, EndOfFile, McapError, CRCValidationError, zstd and
+# lz4 errors, UnicodeDecodeError, MemoryError): every one ends the walk.
+_DAMAGE = (Exception,)
 
 
 @dataclass(frozen=True)
