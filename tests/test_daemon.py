@@ -184,3 +184,26 @@ def test_status_command(tmp_path):
                                     "theta_low": 0.1, "theta_high": 0.3, "recording": {"file": "x.mcap"}})
     res = subprocess.run(RAMS + ["status", "--runtime-dir", str(tmp_path / "run")], capture_output=True, text=True)
     assert res.returncode == 0 and "SMALL" in res.stdout and "x.mcap" in res.stdout
+
+
+def test_sighup_applies_policy_live_and_logs_restart_needs(tmp_path):
+    cfg = tmp_path / "rams.toml"
+    cfg.write_text('[policy]\nname = "safety2"\n')
+    args = RAMS + ["run", "--config", str(cfg), "--source", f"file:{asset('media', 'vtest.avi')}"]
+    for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.5", 'logging.format="json"']:
+        args += ["--set", o]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert wait_for(lambda: frames_processed(tmp_path) >= 3 or proc.poll() is not None, 120)
+    cfg.write_text('[policy]\nname = "fixed-nano"\n[monitor]\nhz = 5.0\n')
+    proc.send_signal(signal.SIGHUP)
+    assert wait_for(lambda: '"fixed-nano"' in (tmp_path / "run" / "status.json").read_text(), 30)
+    before = frames_processed(tmp_path)
+    assert wait_for(lambda: frames_processed(tmp_path) >= before + 3, 30)
+    code, out, err = stop(proc)
+    assert code == 0, err[-3000:]
+    reloads = [e for e in log_events(err) if e.get("event") == "configuration reloaded"]
+    assert reloads and reloads[0]["applied"] == ["policy"] and reloads[0]["needs_restart"] == ["monitor"]
+    _, inference = read_recordings(tmp_path / "rec")
+    policies = [m["policy"] for m in inference]
+    assert policies[0] == "safety2" and policies[-1] == "fixed-nano"
+    assert inference[-1]["tier"] == "NANO"
