@@ -7,6 +7,7 @@ the source, start recording, then READY=1. Loop: newest frame -> controller
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -205,7 +206,7 @@ class Daemon:
     def status(self) -> dict[str, Any]:
         ctl, cal, rec = self.controller, self.calibration, self.recorder
         return {
-            "state": self.state, "pid": __import__("os").getpid(),
+            "state": self.state, "pid": os.getpid(),
             "tier": ctl.tier.name if ctl.tier is not None else None, "policy": ctl.policy.name,
             "fps": self.fps(), "frames": ctl.frames, "R": self._last_r,
             "theta_low": cal.theta_low if cal else None, "theta_high": cal.theta_high if cal else None,
