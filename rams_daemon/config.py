@@ -8,6 +8,7 @@ key, wrong type, out-of-range value) with its key path before raising
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 import sys
@@ -338,8 +339,6 @@ def parse_override(text: str) -> tuple[list[str], Any]:
 
 def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
     """Return a copy of ``data`` with each ``key.path=value`` override set."""
-    import copy
-
     out = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)

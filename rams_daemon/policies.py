@@ -13,6 +13,7 @@ import math
 import statistics
 import time
 from collections import deque
+from dataclasses import asdict
 from typing import Any, Iterable, Optional, Sequence, Union
 
 from .config import POLICY_NAMES, PolicyConfig
@@ -251,7 +252,5 @@ def policy_from_config(cfg: PolicyConfig, theta_low: float, theta_high: float,
     name = name or cfg.name
     params: dict[str, Any] = {"vru_conf": cfg.vru_conf}
     if name in _CLASSES:
-        from dataclasses import asdict
-
         params.update(asdict(getattr(cfg, name)))
     return make_policy(name, theta_low, theta_high, **params)

@@ -104,10 +104,13 @@ def postprocess(output: np.ndarray, lb: Letterbox, names: tuple[str, ...], *,
     np.clip(boxes[:, 0::2], 0, lb.width, out=boxes[:, 0::2])
     np.clip(boxes[:, 1::2], 0, lb.height, out=boxes[:, 1::2])
     order = nms(boxes, scores, class_ids, iou_threshold)[:max_detections]
-    n_names = len(names)
-    return [Detection(names[c] if c < n_names else str(c), int(c), float(scores[i]),
-                      (float(boxes[i, 0]), float(boxes[i, 1]), float(boxes[i, 2]), float(boxes[i, 3])))
-            for i in order for c in (int(class_ids[i]),)]
+    dets = []
+    for i in order:
+        c = int(class_ids[i])
+        x1_, y1_, x2_, y2_ = boxes[i].tolist()
+        dets.append(Detection(names[c] if c < len(names) else str(c), c, float(scores[i]),
+                              (x1_, y1_, x2_, y2_)))
+    return dets
 
 
 def nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou_threshold: float) -> list[int]:

@@ -41,7 +41,7 @@ class RecoveryReport:
 def salvage(path: Path) -> Iterator[Schema | Channel | Message]:
     """Yield schemas, channels and messages of every readable chunk, in file order.
 
-    Stops silently at the first damaged record; inspect ``salvage.last_error``.
+    A damaged record raises from inside the mcap reader; the caller stops there.
     """
     with open(path, "rb") as fh:
         reader = StreamReader(fh, emit_chunks=True, record_size_limit=256 * 2**20)

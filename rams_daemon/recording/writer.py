@@ -205,7 +205,7 @@ class Recorder:
             return None
         self.stats.files_closed += 1
         log.info("recording file closed", path=str(final), bytes=final.stat().st_size)
-        self._retention(protect=None)
+        self._retention()
         return final
 
     def rotate(self) -> Optional[Path]:
@@ -225,17 +225,17 @@ class Recorder:
             log.error("recording degraded", error=reason, errno=exc.errno)
         self.degraded = reason
         self._retry_at = time.monotonic() + self.cfg.retry_s
-        self._retention(protect=None)
+        self._retention()
         self._emit("recording-degraded", {"error": reason, "errno": exc.errno})
 
     def _emit(self, kind: str, detail: dict) -> None:
         if self.on_event:
             self.on_event(kind, detail)
 
-    def _retention(self, protect: Optional[Path]) -> None:
+    def _retention(self) -> None:
         try:
             deleted = enforce_retention(self.dir, self.cfg.budget_bytes, self.cfg.min_free_bytes,
-                                        protect=self.active_path or protect)
+                                        protect=self.active_path)
         except OSError as exc:
             log.warning("retention failed", error=str(exc))
             return
