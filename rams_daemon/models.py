@@ -99,6 +99,7 @@ class TierModel:
                              f"[1, 4+C, N] layout for {len(self.names)} classes")
         self.providers = self.session.get_providers()
         self.input_size = cfg.input_size
+        self.input_buffer = np.empty((1, 3, cfg.input_size, cfg.input_size), np.float32)
 
     def run(self, blob: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: blob})[0]
@@ -145,7 +146,7 @@ class ModelLibrary:
         model = self.models[tier]
         cfg = self.inference
         t0 = time.perf_counter()
-        blob, lb = preprocess(frame_bgr, model.input_size)
+        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer)
         t1 = time.perf_counter()
         out = model.run(blob)
         t2 = time.perf_counter()

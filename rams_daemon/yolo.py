@@ -68,8 +68,13 @@ def parse_names(raw: str | None) -> tuple[str, ...]:
     return COCO80
 
 
-def preprocess(frame_bgr: np.ndarray, size: int) -> tuple[np.ndarray, Letterbox]:
-    """Centred letterbox to ``size`` x ``size`` (pad 114), BGR->RGB, [0,1], NCHW float32."""
+def preprocess(frame_bgr: np.ndarray, size: int,
+               out: np.ndarray | None = None) -> tuple[np.ndarray, Letterbox]:
+    """Centred letterbox to ``size`` x ``size`` (pad 114), BGR->RGB, [0,1], NCHW float32.
+
+    ``out`` (shape ``[1, 3, size, size]`` float32) is filled and returned when
+    given, so a caller can reuse one buffer per model.
+    """
     h, w = frame_bgr.shape[:2]
     scale = min(size / w, size / h)
     nw, nh = max(1, round(w * scale)), max(1, round(h * scale))
@@ -79,7 +84,12 @@ def preprocess(frame_bgr: np.ndarray, size: int) -> tuple[np.ndarray, Letterbox]
     top, left = round(dy - 0.1), round(dx - 0.1)
     padded = cv2.copyMakeBorder(resized, top, size - nh - top, left, size - nw - left,
                                 cv2.BORDER_CONSTANT, value=(PAD_VALUE,) * 3)
-    blob = cv2.dnn.blobFromImage(padded, scalefactor=1 / 255.0, swapRB=True)
+    blob = np.empty((1, 3, size, size), np.float32) if out is None else out
+    # Per-channel copies into the NCHW buffer, reversed for RGB: ~5x faster than
+    # cv2.dnn.blobFromImage at 640 px (measured 0.7 vs 3.6 ms).
+    for i, channel in enumerate(cv2.split(padded)):
+        blob[0, 2 - i] = channel
+    np.multiply(blob, np.float32(1 / 255.0), out=blob)
     return blob, Letterbox(scale, float(left), float(top), w, h)
 
 

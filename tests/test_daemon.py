@@ -207,3 +207,22 @@ def test_sighup_applies_policy_live_and_logs_restart_needs(tmp_path):
     policies = [m["policy"] for m in inference]
     assert policies[0] == "safety2" and policies[-1] == "fixed-nano"
     assert inference[-1]["tier"] == "NANO"
+
+
+def test_pipeline_that_ends_reconnects_while_loop_and_recording_go_on(tmp_path):
+    pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
+    # A live pipeline that stops after 10 buffers stands in for a camera that drops out.
+    proc = start(tmp_path, "gst:videotestsrc is-live=true num-buffers=10 ! video/x-raw,width=160,height=120,framerate=20/1",
+                 "--set", "source.reconnect_initial_s=0.1", "--set", "source.reconnect_max_s=0.2")
+    assert wait_for(lambda: frames_processed(tmp_path) >= 25 or proc.poll() is not None, 120)
+    assert proc.poll() is None
+    code, out, err = stop(proc)
+    assert code == 0, err[-3000:]
+    events = []
+    for f in sorted((tmp_path / "rec").glob("rams-*.mcap")):
+        with open(f, "rb") as fh:
+            events += [json.loads(m.data) for _, c, m in make_reader(fh).iter_messages(topics=[schemas.EVENTS])]
+    kinds = [e["kind"] for e in events]
+    assert kinds.count("source-reconnecting") >= 2 and kinds.count("source-connected") >= 3
+    assert any(e["detail"].get("error") == "end of stream" for e in events if e["kind"] == "source-reconnecting")
+    check_recording(tmp_path, err)
