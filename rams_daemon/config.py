@@ -263,10 +263,17 @@ def _check_range(value: Any, meta: Mapping[str, Any], key: str, problems: list[s
     return True
 
 
-def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: list[str]) -> Any:
+def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: list[str],
+           base: Any = None) -> Any:
+    """Validate ``data`` into ``cls``; keys it lacks keep their values from ``base``.
+
+    ``base`` is the parent's default for this table (so ``[models.nano]`` with
+    only ``path`` keeps NANO's own ``input_size``), else ``cls()``.
+    """
+    base = cls() if base is None else base
     if not isinstance(data, dict):
         problems.append(f"{prefix.rstrip('.') or '<root>'}: expected a table, got {type(data).__name__}")
-        return cls()
+        return base
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
@@ -278,7 +285,7 @@ def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: l
             continue
         key, tp, value = prefix + name, hints[name], data[name]
         if dataclasses.is_dataclass(tp):
-            kwargs[name] = _build(tp, value, key + ".", base_dir, problems)
+            kwargs[name] = _build(tp, value, key + ".", base_dir, problems, getattr(base, name))
             continue
         checked = _check_scalar(value, tp, key, problems)
         if checked is None or not _check_range(checked, fld.metadata, key, problems):
@@ -287,12 +294,7 @@ def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: l
             checked = str((base_dir / os.path.expanduser(checked)).resolve()) \
                 if not os.path.isabs(os.path.expanduser(checked)) else os.path.expanduser(checked)
         kwargs[name] = checked
-    try:
-        obj = cls(**kwargs)
-    except TypeError as exc:  # pragma: no cover - guarded by the checks above
-        problems.append(f"{prefix or '<root>'}: {exc}")
-        return cls()
-    return obj
+    return dataclasses.replace(base, **kwargs)
 
 
 def _cross_checks(cfg: Config, problems: list[str]) -> None:

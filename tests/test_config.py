@@ -164,3 +164,10 @@ def test_check_config_exit_codes(tmp_path):
 def test_version_command():
     res = subprocess.run(RAMS + ["version"], capture_output=True, text=True)
     assert res.returncode == 0 and res.stdout.startswith("rams ")
+
+
+def test_partial_tier_table_keeps_that_tiers_defaults(tmp_path):
+    cfg = load_config(write(tmp_path, '[models.nano]\npath = "/m/n.onnx"\n[models.medium]\naccuracy = 0.6\n'))
+    assert (cfg.models.nano.path, cfg.models.nano.input_size, cfg.models.nano.accuracy) == ("/m/n.onnx", 320, 0.372)
+    assert (cfg.models.medium.input_size, cfg.models.medium.accuracy) == (640, 0.6)
+    assert cfg.models.small.input_size == 416

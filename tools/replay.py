@@ -1,11 +1,17 @@
 #!/usr/bin/env python3
 """Offline replay tool.
 
+    python tools/replay.py INPUT --out PATH [--format F] [--topic T] [--policy NAME]
+                           [--pressure live|const:R|profile:NAME|trace:FILE.mcap]
+                           [--r-idle X] [--fps F] [--max-frames N] [--config PATH] [--set k=v ...]
     python tools/replay.py trace TRACE.jsonl --policy NAME --r-idle X [--frame-size WxH]
-                                             [--config PATH] [--set policy.x.y=v ...]
+                           [--config PATH] [--set policy.x.y=v ...]
 
-``trace`` runs a policy through the real controller over a JSONL trace
-(no models) and prints one JSON object per step.
+INPUT: a KITTI object split (image_2 + label_2), a KITTI tracking root
+(image_02/<seq> + label_02), a KITTI raw drive (image_02/data), a ROS 1 .bag,
+a ROS 2 bag folder (sqlite3 or mcap storage), or a RAMS recording with
+/camera/image/compressed frames. ``trace`` runs a policy over a JSONL
+pressure/detection trace without models and prints one JSON object per step.
 """
 
 from __future__ import annotations
@@ -19,10 +25,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from rams_daemon.calibration import thresholds  # noqa: E402
 from rams_daemon.config import EX_CONFIG, POLICY_NAMES, load_config  # noqa: E402
-from rams_daemon.errors import ConfigError, TraceError  # noqa: E402
+from rams_daemon.errors import ConfigError, ModelError, RamsError, TraceError  # noqa: E402
 from rams_daemon.logsetup import configure as configure_logging  # noqa: E402
 from rams_daemon.policies import policy_from_config  # noqa: E402
 from rams_daemon.trace import run_trace_file  # noqa: E402
+
+EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
 
 
 def _frame_size(text: str) -> tuple[int, int]:
@@ -35,26 +43,28 @@ def _frame_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WxH, e.g. 1242x375, got {text!r}") from None
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="replay.py")
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("trace", help="run a policy over a JSONL pressure/detection trace")
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="PATH", help="configuration (default: built-in defaults)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+
+
+def trace_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="replay.py trace")
     p.add_argument("trace", help="JSONL trace file ('-' for stdin)")
     p.add_argument("--policy", required=True, choices=POLICY_NAMES)
     p.add_argument("--r-idle", type=float, required=True, help="idle pressure; thresholds = X + deltas")
     p.add_argument("--frame-size", type=_frame_size, default=(1242, 375), metavar="WxH")
-    p.add_argument("--config", metavar="PATH", help="configuration (default: built-in defaults)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
-    args = parser.parse_args(argv)
+    _common(p)
+    args = p.parse_args(argv)
     configure_logging("warning", "console", sys.stderr)
     try:
-        cfg = load_config(args.config or _no_file(), args.overrides)
+        cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
         lo, hi = thresholds(args.r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
         policy = policy_from_config(cfg.policy, lo, hi, name=args.policy)
         fh = sys.stdin if args.trace == "-" else open(args.trace, encoding="utf-8")
         with fh:
             for out in run_trace_file(fh, policy, args.trace, args.frame_size):
-                print(json.dumps(out), flush=False)
+                print(json.dumps(out))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EX_CONFIG
@@ -67,9 +77,47 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _no_file() -> str:
-    """An empty config (defaults only): /dev/null parses as an empty TOML document."""
-    return "/dev/null"
+def replay_main(argv: list[str]) -> int:
+    from rams_daemon.replay import FORMATS, format_summary, open_input, replay
+
+    p = argparse.ArgumentParser(prog="replay.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("input", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="an .mcap file, or a directory for rotated files")
+    p.add_argument("--format", choices=FORMATS)
+    p.add_argument("--topic", help="image topic of a bag")
+    p.add_argument("--sequence", help="KITTI tracking sequence (default: the first)")
+    p.add_argument("--policy", choices=POLICY_NAMES, help="default: policy.name of the config")
+    p.add_argument("--pressure", default="profile:moderate",
+                   help="live, const:R, profile:idle|light|moderate|heavy|burst|steps:0:0,5:0.8, "
+                        "or trace:RECORDING.mcap (default profile:moderate)")
+    p.add_argument("--r-idle", type=float, default=0.05, help="idle R for synthetic pressure (default 0.05)")
+    p.add_argument("--fps", type=float, default=10.0, help="frame rate when the input has no timestamps")
+    p.add_argument("--max-frames", type=int)
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
+    _common(p)
+    args = p.parse_args(argv)
+    configure_logging("warning", "console", sys.stderr)
+    try:
+        cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
+        frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence)
+        summary = replay(frames, cfg, out=args.out, policy=args.policy, pressure=args.pressure,
+                         r_idle=args.r_idle, max_frames=args.max_frames, progress=args.progress)
+    except (ConfigError, ModelError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_CONFIG
+    except RamsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 65
+    print(format_summary(summary))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "trace":
+        return trace_main(argv[1:])
+    return replay_main(argv)
 
 
 if __name__ == "__main__":

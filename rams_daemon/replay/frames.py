@@ -1,0 +1,35 @@
+"""What replay inputs yield: frames with a source time and optional ground truth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class GTObject:
+    """A ground-truth box: ``label`` person / cyclist / other; ``ignore`` for DontCare."""
+
+    label: str
+    kitti_type: str
+    box: tuple[float, float, float, float]
+    ignore: bool = False
+
+    @property
+    def vru(self) -> bool:
+        return self.label in ("person", "cyclist") and not self.ignore
+
+    def to_dict(self) -> dict:
+        return {"label": self.label, "kitti_type": self.kitti_type, "box": list(self.box),
+                "ignore": self.ignore}
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayFrame:
+    image: np.ndarray  # BGR
+    t: float  # seconds from the start of the input
+    source: str
+    name: str
+    gt: Optional[list[GTObject]]  # None: no labels for this input

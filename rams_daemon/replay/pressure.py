@@ -1,0 +1,129 @@
+"""Pressure during replay: constant, synthetic load profiles, a recorded trace, or live.
+
+Synthetic levels model a CPU load lambda on top of idle: ``R = R_idle + w_c * lambda``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+from pathlib import Path
+from typing import Optional
+
+from mcap.reader import NonSeekingReader
+
+from ..errors import RamsError
+from ..pressure import PressureSample
+
+PROFILES = {"idle": 0.0, "light": 0.15, "moderate": 0.45, "heavy": 0.75, "burst": 1.0}
+
+
+class PressureSpecError(RamsError):
+    """A ``--pressure`` value that cannot be used."""
+
+
+class ScheduledPressure:
+    """A fresh sample at every replay step; R is a function of replay time."""
+
+    def __init__(self, level_at, name: str):
+        self.level_at = level_at
+        self.name = name
+        self.t = 0.0
+        self._seq = 0
+
+    def at(self, t: float) -> None:
+        self.t = t
+        self._seq += 1
+
+    def latest(self) -> Optional[PressureSample]:
+        r = min(1.0, max(0.0, self.level_at(self.t)))
+        return PressureSample(self._seq, self.t, r, r, 0.0, None, None, ("synthetic",), self.name)
+
+
+class TracePressure:
+    """Pressure recorded in a RAMS MCAP (``/rams/pressure``), aligned by time from its start.
+
+    The newest recorded sample at or before the replay time is served with its
+    recorded age, so stalls on the device stay stalls in the replay.
+    """
+
+    def __init__(self, path: Path):
+        self.name = f"trace:{path}"
+        self.samples: list[PressureSample] = []
+        self.calibration: Optional[dict] = None
+        try:
+            with open(path, "rb") as fh:
+                for _s, ch, msg in NonSeekingReader(fh).iter_messages():
+                    if ch.topic == "/rams/pressure":
+                        d = json.loads(msg.data)
+                        self.samples.append(PressureSample(
+                            d["seq"], d["t"], d["R"], d["c"], d["m"], d.get("T"), d.get("b"),
+                            tuple(d.get("available", ())), d.get("cpu_source", "trace")))
+                    elif ch.topic == "/rams/calibration" and self.calibration is None:
+                        self.calibration = json.loads(msg.data)
+        except OSError as exc:
+            raise PressureSpecError(f"{path}: cannot read pressure trace: {exc.strerror}") from None
+        except Exception as exc:  # truncated: keep what was read
+            if not self.samples:
+                raise PressureSpecError(f"{path}: no readable /rams/pressure samples ({exc})") from None
+        if not self.samples:
+            raise PressureSpecError(f"{path}: no /rams/pressure samples")
+        self.samples.sort(key=lambda s: s.t)
+        self.t0 = self.samples[0].t
+        self._times = [s.t - self.t0 for s in self.samples]
+        self.t = 0.0
+
+    def at(self, t: float) -> None:
+        self.t = t
+
+    def latest(self) -> Optional[PressureSample]:
+        i = bisect.bisect_right(self._times, self.t) - 1
+        if i < 0:
+            return None
+        s = self.samples[i]
+        # re-express the sample's time on the replay clock, keeping its age
+        return PressureSample(s.seq, s.t - self.t0, s.r, s.cpu, s.mem, s.temp_c, s.battery,
+                              s.available, s.cpu_source)
+
+
+def parse_steps(text: str) -> list[tuple[float, float]]:
+    """``0:0,5:0.8,15:0`` -> [(0, 0.0), (5, 0.8), (15, 0.0)] (seconds, lambda)."""
+    steps = []
+    for part in text.split(","):
+        try:
+            t, level = part.split(":")
+            steps.append((float(t), float(level)))
+        except ValueError:
+            raise PressureSpecError(f"bad step {part!r} in {text!r} (expected seconds:level)") from None
+    if not steps or any(b[0] <= a[0] for a, b in zip(steps, steps[1:])):
+        raise PressureSpecError(f"steps must be in increasing time order: {text!r}")
+    return steps
+
+
+def make_pressure(spec: str, r_idle: float, w_c: float):
+    """Build the replay pressure source for ``--pressure`` (``live`` is handled by the caller)."""
+    if spec.startswith("const:"):
+        try:
+            value = float(spec[6:])
+        except ValueError:
+            raise PressureSpecError(f"--pressure {spec}: expected const:<R in [0,1]>") from None
+        return ScheduledPressure(lambda t: value, spec)
+    if spec.startswith("profile:"):
+        name = spec[8:]
+        if name in PROFILES:
+            lam = PROFILES[name]
+            return ScheduledPressure(lambda t: r_idle + w_c * lam, spec)
+        if name.startswith("steps:"):
+            steps = parse_steps(name[6:])
+            times = [s[0] for s in steps]
+
+            def level(t: float) -> float:
+                i = max(0, bisect.bisect_right(times, t) - 1)
+                return r_idle + w_c * steps[i][1]
+
+            return ScheduledPressure(level, spec)
+        raise PressureSpecError(f"--pressure {spec}: unknown profile (have {', '.join(PROFILES)}, "
+                                "or steps:0:0,5:0.8,...)")
+    if spec.startswith("trace:"):
+        return TracePressure(Path(spec[6:]))
+    raise PressureSpecError(f"--pressure {spec}: expected live, const:R, profile:NAME or trace:FILE.mcap")
