@@ -106,7 +106,7 @@ class RamsFrames:
         for path in self.paths:
             with open(path, "rb") as fh:
                 try:
-                    for _schema, channel, msg in NonSeekingReader(fh).iter_messages():
+                    for _schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
                         if channel.topic != "/camera/image/compressed":
                             continue
                         found = True

@@ -53,7 +53,7 @@ class TracePressure:
         self.calibration: Optional[dict] = None
         try:
             with open(path, "rb") as fh:
-                for _s, ch, msg in NonSeekingReader(fh).iter_messages():
+                for _s, ch, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
                     if ch.topic == "/rams/pressure":
                         d = json.loads(msg.data)
                         self.samples.append(PressureSample(

@@ -50,7 +50,7 @@ def _is_rams_recording(path: Path) -> bool:
 
     try:
         with open(path, "rb") as fh:
-            for record in NonSeekingReader(fh).iter_messages():
+            for record in NonSeekingReader(fh).iter_messages(log_time_order=False):
                 return record[1].topic.startswith(("/rams/", "/camera/image/compressed"))
     except Exception:
         return False

@@ -1,0 +1,153 @@
+"""Constant-memory accumulators and the report's formulas (SWAS, Wilson CI, AP)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Optional, Sequence
+
+
+def swas(accuracies: Sequence[float], vru: Sequence[bool], beta: float = 2.0) -> float:
+    """Eq. (SWAS): 1/(N(1+beta)) * sum a_i (1 + beta v_i)."""
+    n = len(accuracies)
+    if n == 0:
+        return float("nan")
+    return sum(a * (1 + beta * v) for a, v in zip(accuracies, vru)) / (n * (1 + beta))
+
+
+def swas_normalised(accuracies: Sequence[float], vru: Sequence[bool], beta: float = 2.0) -> float:
+    """sum a_i (1 + beta v_i) / sum (1 + beta v_i): bounded by [a_min, a_max] (Proposition 1)."""
+    den = sum(1 + beta * v for v in vru)
+    return sum(a * (1 + beta * v) for a, v in zip(accuracies, vru)) / den if den else float("nan")
+
+
+def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion; (nan, nan) for n = 0."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = successes / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+class Moments:
+    """Welford mean and sample standard deviation."""
+
+    def __init__(self) -> None:
+        self.n, self.mean, self._m2 = 0, 0.0, 0.0
+
+    def add(self, x: float) -> None:
+        self.n += 1
+        d = x - self.mean
+        self.mean += d / self.n
+        self._m2 += d * (x - self.mean)
+
+    @property
+    def sd(self) -> float:
+        return math.sqrt(self._m2 / (self.n - 1)) if self.n > 1 else 0.0
+
+
+class Histogram:
+    """Log-spaced bins (1 % wide) for percentiles of positive values in constant memory."""
+
+    def __init__(self, lo: float = 1e-3, hi: float = 1e6, ratio: float = 1.01):
+        self.lo, self.log_r = lo, math.log(ratio)
+        self.bins = [0] * (int(math.log(hi / lo) / self.log_r) + 2)
+        self.n = 0
+
+    def add(self, x: float) -> None:
+        i = 0 if x <= self.lo else min(len(self.bins) - 1, int(math.log(x / self.lo) / self.log_r) + 1)
+        self.bins[i] += 1
+        self.n += 1
+
+    def percentile(self, q: float) -> float:
+        """Value at quantile ``q`` in [0, 1] (bin geometric centre; within 0.5 %)."""
+        if self.n == 0:
+            return float("nan")
+        rank = max(1, math.ceil(q * self.n))
+        seen = 0
+        for i, c in enumerate(self.bins):
+            seen += c
+            if seen >= rank:
+                return self.lo if i == 0 else self.lo * math.exp((i - 0.5) * self.log_r)
+        return float("nan")  # pragma: no cover
+
+
+class APAccumulator:
+    """Average precision at one IoU from confidence-binned TP/FP counts (constant memory)."""
+
+    def __init__(self, bins: int = 1000):
+        self.tp = [0] * bins
+        self.fp = [0] * bins
+        self.npos = 0
+
+    def add(self, scored: Iterable[tuple[float, bool]], npos: int) -> None:
+        nb = len(self.tp)
+        for conf, is_tp in scored:
+            i = min(nb - 1, max(0, int(conf * nb)))
+            if is_tp:
+                self.tp[i] += 1
+            else:
+                self.fp[i] += 1
+        self.npos += npos
+
+    def ap(self) -> float:
+        """All-point interpolated AP (VOC 2010+ / COCO style, on binned scores)."""
+        if self.npos == 0:
+            return float("nan")
+        precisions, recalls = [], []
+        tp = fp = 0
+        for i in range(len(self.tp) - 1, -1, -1):
+            if self.tp[i] or self.fp[i]:
+                tp += self.tp[i]
+                fp += self.fp[i]
+                precisions.append(tp / (tp + fp))
+                recalls.append(tp / self.npos)
+        ap, prev_r = 0.0, 0.0
+        for k, r in enumerate(recalls):
+            ap += (r - prev_r) * max(precisions[k:])
+            prev_r = r
+        return ap
+
+
+@dataclass
+class DetectionCounts:
+    """VRU detection quality of one tier (or a whole run)."""
+
+    tp: int = 0
+    fp: int = 0
+    fn: int = 0
+    gt_frames: int = 0  # frames with a ground-truth VRU
+    missed_frames: int = 0  # ... and no matched VRU detection
+    ap: dict[str, APAccumulator] = field(default_factory=lambda: {"person": APAccumulator(),
+                                                                   "cyclist": APAccumulator()})
+
+    def summary(self) -> dict:
+        rec_n, prec_n = self.tp + self.fn, self.tp + self.fp
+        recall = self.tp / rec_n if rec_n else float("nan")
+        precision = self.tp / prec_n if prec_n else float("nan")
+        f1 = 2 * precision * recall / (precision + recall) if rec_n and prec_n and (precision + recall) else float("nan")
+        aps = [a.ap() for a in self.ap.values() if a.npos]
+        return {"tp": self.tp, "fp": self.fp, "fn": self.fn,
+                "recall": recall, "recall_ci95": list(wilson(self.tp, rec_n)),
+                "precision": precision, "precision_ci95": list(wilson(self.tp, prec_n)),
+                "f1": f1, "fnr": 1 - recall if rec_n else float("nan"),
+                "gt_frames": self.gt_frames,
+                "frame_miss_rate": self.missed_frames / self.gt_frames if self.gt_frames else float("nan"),
+                "map50": sum(aps) / len(aps) if aps else float("nan"),
+                "ap50": {k: a.ap() for k, a in self.ap.items()}}
+
+
+def weighted(values: dict[str, float], shares: dict[str, float]) -> Optional[float]:
+    """sum over tiers of share x value; None when a tier with a share has no value."""
+    total = 0.0
+    for tier, share in shares.items():
+        if share == 0:
+            continue
+        v = values.get(tier)
+        if v is None or math.isnan(v):
+            return None
+        total += share * v
+    return total

@@ -1,0 +1,171 @@
+"""Stream RAMS recordings into per-run statistics (one run = one policy on one input)."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Optional
+
+from mcap.reader import NonSeekingReader
+
+from ..recording import schemas
+from .matching import CLASS_DETS, match_class, match_vru
+from .metrics import DetectionCounts, Histogram, Moments
+
+TIERS = ("NANO", "SMALL", "MEDIUM")
+DEFAULT_ACCURACY = {"NANO": 0.372, "SMALL": 0.448, "MEDIUM": 0.503}
+SERIES_POINTS = 2000  # kept for R(t)/tier plots, decimated by doubling the stride
+
+
+@dataclass
+class FileReport:
+    path: Path
+    messages: int = 0
+    truncated: Optional[str] = None
+
+
+@dataclass
+class RunStats:
+    policy: str
+    source: str
+    accuracy: dict[str, float]
+    beta: float
+    vru_conf: float = 0.25
+    n: int = 0
+    tiers: Counter = field(default_factory=Counter)
+    latency: Moments = field(default_factory=Moments)
+    latency_hist: Histogram = field(default_factory=Histogram)
+    tier_latency: dict[str, Moments] = field(default_factory=dict)
+    switches: int = 0
+    stalls: int = 0
+    dropped: int = 0
+    _last_tier: Optional[str] = None
+    # SWAS sums
+    acc_sum: float = 0.0
+    swas_num: float = 0.0
+    swas_den_norm: float = 0.0
+    oracle_num: float = 0.0
+    oracle_den_norm: float = 0.0
+    gt_n: int = 0  # inference frames that carry ground truth
+    all_det: DetectionCounts = field(default_factory=DetectionCounts)
+    per_tier: dict[str, DetectionCounts] = field(default_factory=dict)
+    series: list[tuple[float, Optional[float], str]] = field(default_factory=list)
+    _stride: int = 1
+
+    def add(self, msg: dict, gt: Optional[list[dict]]) -> None:
+        tier = msg["tier"]
+        a = self.accuracy.get(tier, DEFAULT_ACCURACY.get(tier, 0.0))
+        v = bool(msg.get("vru"))
+        self.n += 1
+        self.tiers[tier] += 1
+        lat = msg.get("latency_ms") or {}
+        total = float(lat.get("pre", 0.0)) + float(lat.get("infer", 0.0)) + float(lat.get("post", 0.0))
+        self.latency.add(total)
+        self.latency_hist.add(total)
+        self.tier_latency.setdefault(tier, Moments()).add(total)
+        if self._last_tier is not None and tier != self._last_tier:
+            self.switches += 1
+        self._last_tier = tier
+        self.stalls += bool(msg.get("stalled"))
+        self.acc_sum += a
+        self.swas_num += a * (1 + self.beta * v)
+        self.swas_den_norm += 1 + self.beta * v
+        if self.n % self._stride == 0:
+            self.series.append((msg.get("capture_ns", 0) / 1e9, msg.get("R"), tier))
+            if len(self.series) >= SERIES_POINTS:
+                self.series = self.series[::2]
+                self._stride *= 2
+        if gt is None:
+            return
+        self.gt_n += 1
+        v_star = any(o["label"] in ("person", "cyclist") and not o.get("ignore") for o in gt)
+        self.oracle_num += a * (1 + self.beta * v_star)
+        self.oracle_den_norm += 1 + self.beta * v_star
+        dets = msg.get("detections", [])
+        m = match_vru(gt, dets, self.vru_conf)
+        for counts in (self.all_det, self.per_tier.setdefault(tier, DetectionCounts())):
+            counts.tp += m.tp
+            counts.fp += m.fp
+            counts.fn += m.fn
+            if v_star:
+                counts.gt_frames += 1
+                counts.missed_frames += m.tp == 0
+            for cls in CLASS_DETS:
+                cm = match_class(cls, gt, dets)
+                counts.ap[cls].add(cm.scored, cm.tp + cm.fn)
+
+    def summary(self) -> dict:
+        n = self.n
+        nan = float("nan")
+        shares = {t: self.tiers.get(t, 0) / n for t in TIERS} if n else {}
+        return {
+            "policy": self.policy, "source": self.source, "N": n,
+            "tier_share": shares,
+            "latency_ms": {"mean": self.latency.mean if n else nan, "sd": self.latency.sd,
+                           "p50": self.latency_hist.percentile(0.50),
+                           "p95": self.latency_hist.percentile(0.95),
+                           "p99": self.latency_hist.percentile(0.99)},
+            "tier_latency_ms": {t: m.mean for t, m in self.tier_latency.items()},
+            "switches": self.switches, "switches_per_inference": self.switches / n if n else nan,
+            "stalls": self.stalls, "dropped": self.dropped, "beta": self.beta,
+            "a_bar": self.acc_sum / n if n else nan,
+            "swas": self.swas_num / (n * (1 + self.beta)) if n else nan,
+            "swas_normalised": self.swas_num / self.swas_den_norm if n else nan,
+            "gt_frames": self.gt_n,
+            "swas_oracle": self.oracle_num / (self.gt_n * (1 + self.beta)) if self.gt_n else nan,
+            "swas_oracle_normalised": self.oracle_num / self.oracle_den_norm if self.gt_n else nan,
+            "vru": self.all_det.summary() if self.gt_n else None,
+            "per_tier": {t: c.summary() for t, c in sorted(self.per_tier.items(), key=lambda kv: TIERS.index(kv[0]))},
+        }
+
+
+def _accuracies(config: dict) -> dict[str, float]:
+    models = config.get("models", {})
+    return {t: float(models.get(t.lower(), {}).get("accuracy", DEFAULT_ACCURACY[t])) for t in TIERS}
+
+
+def read_runs(paths: Iterable[Path], beta: float = 2.0,
+              accuracy: Optional[dict[str, float]] = None) -> tuple[dict[tuple[str, str], RunStats], list[FileReport]]:
+    """Stream every file once, in order; tolerate truncation (reported per file).
+
+    Accuracy proxies come from each file's ``/rams/config`` unless ``accuracy`` is given.
+    """
+    runs: dict[tuple[str, str], RunStats] = {}
+    files: list[FileReport] = []
+    for path in paths:
+        rep = FileReport(path)
+        files.append(rep)
+        acc = dict(accuracy) if accuracy else dict(DEFAULT_ACCURACY)
+        vru_conf = 0.25
+        pending_gt: dict[int, list[dict]] = {}
+        current: Optional[RunStats] = None
+        try:
+            with open(path, "rb") as fh:
+                for _schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
+                    rep.messages += 1
+                    topic = channel.topic
+                    if topic == schemas.INFERENCE:
+                        d = json.loads(msg.data)
+                        key = (d.get("policy", "?"), d.get("source", "?"))
+                        run = runs.get(key)
+                        if run is None:
+                            run = runs[key] = RunStats(key[0], key[1], acc, beta, vru_conf)
+                        run.add(d, pending_gt.pop(d["seq"], None))
+                        current = run
+                    elif topic == schemas.GROUND_TRUTH:
+                        d = json.loads(msg.data)
+                        pending_gt[d["seq"]] = d["objects"]
+                    elif topic == schemas.CONFIG and not accuracy:
+                        cfg = json.loads(msg.data).get("config", {})
+                        acc = _accuracies(cfg)
+                        vru_conf = float(cfg.get("policy", {}).get("vru_conf", 0.25))
+                    elif topic == schemas.EVENTS:
+                        d = json.loads(msg.data)
+                        if d.get("kind") == "dropped-frames" and current is not None:
+                            current.dropped += int(d.get("detail", {}).get("count", 0))
+        except Exception as exc:  # truncated or corrupt: keep every message read before it
+            rep.truncated = f"{type(exc).__name__}: {exc}"
+    return runs, files
+

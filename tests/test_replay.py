@@ -1,0 +1,322 @@
+"""Replay real inputs built from the shared KITTI frames, end to end with the dev models."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from assets import asset, dev_overrides
+
+from rams_daemon import load_config
+from rams_daemon.config import ImagesConfig, RecordingConfig
+from rams_daemon.errors import SourceError
+from rams_daemon.recording import Recorder, schemas
+from rams_daemon.replay import detect_format, open_input, replay
+from rams_daemon.replay.pressure import PressureSpecError, make_pressure, parse_steps
+from rams_daemon.report import build_report
+
+REPO = Path(__file__).resolve().parent.parent
+N = 6
+
+
+@pytest.fixture(scope="module")
+def kitti():
+    return asset("data", "kitti_object", "training")
+
+
+@pytest.fixture
+def cfg(tmp_path):
+    return load_config("/dev/null", dev_overrides(tmp_path))
+
+
+def frames_of(kitti, n=N):
+    return sorted((kitti / "image_2").glob("*.png"))[:n]
+
+
+def topics(path):
+    out = {}
+    with open(path, "rb") as fh:
+        for _, ch, msg in make_reader(fh).iter_messages():
+            out.setdefault(ch.topic, []).append(json.loads(msg.data))
+    return out
+
+
+def run(frames, cfg, library, tmp_path, **kw):
+    out = tmp_path / "out.mcap"
+    summary = replay(frames, cfg, out=out, library=library, progress=False, **kw)
+    return summary, topics(out)
+
+
+def test_kitti_object_with_labels(kitti, cfg, library, tmp_path):
+    root = tmp_path / "training"
+    (root / "image_2").mkdir(parents=True)
+    (root / "label_2").mkdir()
+    for p in frames_of(kitti):
+        shutil.copy(p, root / "image_2")
+        shutil.copy(kitti / "label_2" / (p.stem + ".txt"), root / "label_2")
+    assert detect_format(root) == "kitti-object"
+    s, t = run(open_input(root), cfg, library, tmp_path, policy="fixed-medium")
+    assert s.frames == N and s.gt_frames == N and s.tier_counts == {"MEDIUM": N}
+    assert len(t[schemas.INFERENCE]) == N and len(t[schemas.GROUND_TRUTH]) == N
+    gt0 = t[schemas.GROUND_TRUTH][0]
+    assert gt0["seq"] == 1 and gt0["objects"][0]["label"] == "person"
+    assert any(o["ignore"] for g in t[schemas.GROUND_TRUTH] for o in g["objects"])  # DontCare kept
+    assert t[schemas.CALIBRATION][0]["mode"] == "replay" and t[schemas.CONFIG]
+
+
+def test_kitti_object_without_labels_and_missing_label(kitti, cfg, library, tmp_path):
+    img = tmp_path / "nolabels" / "image_2"
+    img.mkdir(parents=True)
+    for p in frames_of(kitti, 2):
+        shutil.copy(p, img)
+    s, t = run(open_input(img), cfg, library, tmp_path, policy="fixed-nano")
+    assert s.frames == 2 and s.gt_frames == 0 and schemas.GROUND_TRUTH not in t
+    (img.parent / "label_2").mkdir()
+    with pytest.raises(SourceError, match=r"label_2/000000.txt: label file missing"):
+        open_input(img.parent)
+
+
+def test_unreadable_frame_is_skipped_and_counted(kitti, cfg, library, tmp_path):
+    img = tmp_path / "x" / "image_2"
+    img.mkdir(parents=True)
+    for p in frames_of(kitti, 3):
+        shutil.copy(p, img)
+    (img / "000001.png").write_bytes(b"broken")
+    frames = open_input(img)
+    s, t = run(frames, cfg, library, tmp_path, policy="fixed-nano")
+    assert s.frames == 2 and s.skipped == 1
+
+
+def test_kitti_tracking(kitti, cfg, library, tmp_path):
+    root = tmp_path / "tracking"
+    seq = root / "image_02" / "0003"
+    seq.mkdir(parents=True)
+    (root / "label_02").mkdir()
+    lines = []
+    for i, p in enumerate(frames_of(kitti, 3)):
+        shutil.copy(p, seq / f"{i:06d}.png")
+        for k, ln in enumerate((kitti / "label_2" / (p.stem + ".txt")).read_text().splitlines()):
+            lines.append(f"{i} {k} {ln}")
+    (root / "label_02" / "0003.txt").write_text("\n".join(lines) + "\n")
+    assert detect_format(root) == "kitti-tracking"
+    s, t = run(open_input(root), cfg, library, tmp_path, policy="fixed-nano")
+    assert s.frames == 3 and s.gt_frames == 3
+    assert t[schemas.GROUND_TRUTH][0]["objects"][0]["kitti_type"] == "Pedestrian"
+
+
+def test_kitti_raw_with_timestamps(kitti, cfg, library, tmp_path):
+    data = tmp_path / "drive" / "image_02" / "data"
+    data.mkdir(parents=True)
+    for i, p in enumerate(frames_of(kitti, 3)):
+        shutil.copy(p, data / f"{i:010d}.png")
+    (tmp_path / "drive" / "image_02" / "timestamps.txt").write_text(
+        "2011-09-26 13:02:25.964389445\n2011-09-26 13:02:26.068700000\n2011-09-26 13:02:26.172000000\n")
+    assert detect_format(tmp_path / "drive") == "kitti-raw"
+    frames = list(open_input(tmp_path / "drive"))
+    assert [round(f.t, 3) for f in frames] == [0.0, 0.104, 0.208]
+    s, t = run(iter(frames), cfg, library, tmp_path, policy="fixed-nano")
+    assert s.frames == 3 and s.gt_frames == 0
+
+
+def _image_msg(typestore, img, compressed, stamp):
+    ts = typestore.types
+    time_msg = ts["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9)
+    fields = {"stamp": time_msg, "frame_id": "camera"}
+    if "seq" in ts["std_msgs/msg/Header"].__dataclass_fields__:  # ROS 1 headers carry a seq
+        fields["seq"] = 0
+    header = ts["std_msgs/msg/Header"](**fields)
+    if compressed:
+        ok, jpg = cv2.imencode(".jpg", img)
+        return ts["sensor_msgs/msg/CompressedImage"](header=header, format="jpeg", data=jpg.ravel()), \
+            "sensor_msgs/msg/CompressedImage"
+    rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    h, w = rgb.shape[:2]
+    return ts["sensor_msgs/msg/Image"](header=header, height=h, width=w, encoding="rgb8", is_bigendian=0,
+                                       step=w * 3, data=rgb.ravel()), "sensor_msgs/msg/Image"
+
+
+def write_ros2(path, images, storage, compressed):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9 if storage == "mcap" else 8, storage_plugin=plugin) as w:
+        conn = None
+        for i, img in enumerate(images):
+            stamp = 10**9 + i * 100_000_000
+            msg, msgtype = _image_msg(store, img, compressed, stamp)
+            if conn is None:
+                conn = w.add_connection("/kitti/camera_color_left/image_raw", msgtype, typestore=store)
+                w.add_connection("/other", "std_msgs/msg/String", typestore=store)
+            w.write(conn, stamp, store.serialize_cdr(msg, msgtype))
+
+
+def write_ros1(path, images):
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    with Writer(path) as w:
+        conn = None
+        for i, img in enumerate(images):
+            stamp = 10**9 + i * 100_000_000
+            msg, msgtype = _image_msg(store, img, False, stamp)
+            conn = conn or w.add_connection("/kitti/camera_color_left/image_raw", msgtype, typestore=store)
+            w.write(conn, stamp, store.serialize_ros1(msg, msgtype))
+
+
+@pytest.mark.parametrize("kind", ["ros1", "ros2-sqlite3", "ros2-mcap-compressed"])
+def test_bags(kind, kitti, cfg, library, tmp_path):
+    images = [cv2.imread(str(p)) for p in frames_of(kitti, 3)]
+    if kind == "ros1":
+        path = tmp_path / "kitti.bag"
+        write_ros1(path, images)
+    else:
+        path = tmp_path / "bag2"
+        write_ros2(path, images, "mcap" if "mcap" in kind else "sqlite3", "compressed" in kind)
+    assert detect_format(path) == "rosbag"
+    frames = open_input(path, topic="/kitti/camera_color_left/image_raw")
+    s, t = run(frames, cfg, library, tmp_path, policy="fixed-nano")
+    assert s.frames == 3
+    inf = t[schemas.INFERENCE]
+    assert (inf[0]["frame_w"], inf[0]["frame_h"]) == (images[0].shape[1], images[0].shape[0])
+    assert inf[1]["capture_ns"] - inf[0]["capture_ns"] == 100_000_000  # the bag's own timing
+    if kind == "ros1":  # lossless rgb8: the same detections as on the PNG
+        direct = library.infer(library.tiers[0], images[0]).detections
+        assert [d["label"] for d in inf[0]["detections"]] == [d.label for d in direct]
+    with pytest.raises(SourceError, match="unknown topic '/nope'"):
+        list(open_input(path, topic="/nope"))
+    with pytest.raises(SourceError, match="is std_msgs/msg/String, not an image") if kind != "ros1" else _noop():
+        if kind != "ros1":
+            list(open_input(path, topic="/other"))
+
+
+class _noop:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *a):
+        return False
+
+
+def test_truncated_bag_is_a_clear_error(kitti, tmp_path):
+    images = [cv2.imread(str(p)) for p in frames_of(kitti, 3)]
+    path = tmp_path / "k.bag"
+    write_ros1(path, images)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(SourceError, match=str(path)):
+        list(open_input(path, topic="/kitti/camera_color_left/image_raw"))
+
+
+def test_rams_recording_frames(kitti, cfg, library, tmp_path):
+    rec = Recorder(RecordingConfig(dir=str(tmp_path / "dev"), images=ImagesConfig(enabled=True, rate_hz=100)),
+                   header=lambda: {}).open()
+    for i, p in enumerate(frames_of(kitti, 3)):
+        rec.image(cv2.imread(str(p)), capture_ns=10**9 + i * 10**8, t=i * 0.1)
+    recording = rec.close()
+    assert detect_format(recording) == "rams"
+    s, t = run(open_input(recording), cfg, library, tmp_path, policy="fixed-nano")
+    first = cv2.imread(str(frames_of(kitti, 1)[0]))
+    assert s.frames == 3 and t[schemas.INFERENCE][0]["frame_w"] == first.shape[1]
+
+
+def test_pressure_specs():
+    p = make_pressure("profile:heavy", 0.05, 0.5)
+    p.at(1.0)
+    assert p.latest().r == pytest.approx(0.05 + 0.5 * 0.75)
+    steps = make_pressure("profile:steps:0:0,5:0.8,15:0", 0.1, 0.5)
+    got = []
+    for t in (0, 4.9, 5, 14.9, 15):
+        steps.at(t)
+        got.append(round(steps.latest().r, 3))
+    assert got == [0.1, 0.1, 0.5, 0.5, 0.1]
+    assert make_pressure("const:0.7", 0, 0.5).latest().r == 0.7
+    for bad in ("profile:nope", "const:x", "bogus", "profile:steps:5:1,2:0"):
+        with pytest.raises(PressureSpecError):
+            make_pressure(bad, 0, 0.5)
+    assert parse_steps("0:0,5:0.8") == [(0.0, 0.0), (5.0, 0.8)]
+
+
+def test_trace_pressure_replays_a_device_load(kitti, cfg, library, tmp_path):
+    dev = tmp_path / "device.mcap"
+    rec = Recorder(RecordingConfig(dir=str(tmp_path / "d")), header=lambda: {}).open()
+    from rams_daemon.pressure import PressureSample
+
+    for i in range(40):  # 10 Hz, high load after 0.25 s, a 1 s gap (stall) after 2 s
+        if 20 <= i < 30:
+            continue
+        r = 0.1 if i < 3 else 0.9
+        rec.pressure(PressureSample(i + 1, 100 + i * 0.1, r, r, 0.2, None, None, ("cpu", "mem"), "system"))
+    shutil.move(rec.close(), dev)
+    img = tmp_path / "seq" / "image_2"
+    img.mkdir(parents=True)
+    for i, p in enumerate(sorted((kitti / "image_2").glob("*.png"))[:30]):
+        shutil.copy(p, img / f"{i:06d}.png")
+    s, t = run(open_input(img), cfg, library, tmp_path, policy="threshold", pressure=f"trace:{dev}",
+               r_idle=0.0)
+    tiers = [m["tier"] for m in t[schemas.INFERENCE]]
+    stalled = [m["stalled"] for m in t[schemas.INFERENCE]]
+    assert tiers[:2] == ["SMALL", "SMALL"] and tiers[10] == "NANO"
+    assert any(stalled[21:30]) and tiers[25] == "MEDIUM"  # the device's monitor gap is a stall here too
+
+
+def test_report_recall_on_the_shared_kitti_frames(kitti, cfg, library, tmp_path):
+    """Hand-checked against data/README.md: 30 VRU boxes (23 Pedestrian + 7 Cyclist) in 16 frames;
+    frame 000000's pedestrian is found by the 640 tier (tests/test_models.py)."""
+    outs = []
+    for pol in ("fixed-nano", "fixed-small", "fixed-medium", "safety2"):
+        out = tmp_path / f"{pol}.mcap"
+        replay(open_input(kitti), cfg, out=out, policy=pol, library=library, pressure="profile:heavy",
+               progress=False)
+        outs.append(out)
+    summaries, files, _ = build_report(outs)
+    by = {s["policy"]: s for s in summaries}
+    for s in summaries:
+        v = s["vru"]
+        assert v["tp"] + v["fn"] == 30 and v["gt_frames"] == 16 and s["N"] == 50
+    nano, med = by["fixed-nano"]["vru"], by["fixed-medium"]["vru"]
+    assert med["recall"] > nano["recall"]
+    assert 0.3 <= med["recall"] <= 0.7 and nano["recall"] <= 0.35  # paper: NANO sees about a quarter
+    assert by["fixed-medium"]["swas_normalised"] == pytest.approx(0.503)
+    assert by["safety2"]["weighted_recall_ref"] == "fixed"
+    res = subprocess.run([sys.executable, str(REPO / "tools" / "swas_report.py"), str(tmp_path), "--json"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert len(json.loads(res.stdout)["runs"]) == 4
+
+
+def test_report_tolerates_truncated_files(kitti, cfg, library, tmp_path):
+    from dataclasses import replace as dc_replace
+
+    out = tmp_path / "r.mcap"
+    cfg = dc_replace(cfg, recording=dc_replace(cfg.recording, flush_interval_s=0.001))  # many chunks
+    replay(open_input(kitti), cfg, out=out, policy="fixed-nano", library=library, progress=False, max_frames=30)
+    data = out.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    summaries, files, _ = build_report([cut])
+    assert files[0]["truncated"] and 0 < summaries[0]["N"] < 30
+    res = subprocess.run([sys.executable, str(REPO / "tools" / "swas_report.py"), str(cut)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0 and "Truncated files" in res.stdout and "truncated" in res.stderr
+
+
+def test_replay_cli(kitti, tmp_path):
+    args = [sys.executable, str(REPO / "tools" / "replay.py"), str(kitti), "--out", str(tmp_path / "o"),
+            "--policy", "safety2", "--max-frames", "4", "--pressure", "profile:light"]
+    for o in dev_overrides(tmp_path):
+        args += ["--set", o]
+    res = subprocess.run(args, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "replayed:  4 frames" in res.stdout and len(list((tmp_path / "o").glob("rams-*.mcap"))) == 1
+    bad = subprocess.run([sys.executable, str(REPO / "tools" / "replay.py"), str(tmp_path / "none"),
+                          "--out", str(tmp_path / "x.mcap")], capture_output=True, text=True)
+    assert bad.returncode == 65 and "no such file or directory" in bad.stderr
