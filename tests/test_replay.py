@@ -320,3 +320,72 @@ def test_replay_cli(kitti, tmp_path):
     bad = subprocess.run([sys.executable, str(REPO / "tools" / "replay.py"), str(tmp_path / "none"),
                           "--out", str(tmp_path / "x.mcap")], capture_output=True, text=True)
     assert bad.returncode == 65 and "no such file or directory" in bad.stderr
+
+
+TRACKLETS = """<?xml version="1.0" encoding="UTF-8" standalone="yes" ?>
+<!DOCTYPE boost_serialization>
+<boost_serialization signature="serialization::archive" version="9">
+<tracklets class_id="0" tracking_level="0" version="0">
+  <count>2</count>
+  <item_version>1</item_version>
+  <item class_id="1" tracking_level="0" version="1">
+    <objectType>Pedestrian</objectType>
+    <h>1.8</h><w>0.6</w><l>0.6</l>
+    <first_frame>1</first_frame>
+    <poses class_id="2" tracking_level="0" version="0">
+      <count>2</count>
+      <item_version>2</item_version>
+      <item class_id="3" tracking_level="0" version="2">
+        <tx>10.0</tx><ty>0.0</ty><tz>-1.0</tz><rx>0</rx><ry>0</ry><rz>0</rz>
+        <state>1</state><occlusion>0</occlusion><occlusion_kf>0</occlusion_kf>
+        <truncation>0</truncation><amt_occlusion>0</amt_occlusion><amt_occlusion_kf>0</amt_occlusion_kf>
+        <amt_border_l>0</amt_border_l><amt_border_r>0</amt_border_r><amt_border_kf>0</amt_border_kf>
+      </item>
+      <item><tx>10.0</tx><ty>0.0</ty><tz>-1.0</tz><rx>0</rx><ry>0</ry><rz>0</rz><truncation>99</truncation></item>
+    </poses>
+    <finished>1</finished>
+  </item>
+  <item>
+    <objectType>Car</objectType>
+    <h>1.5</h><w>1.6</w><l>4.0</l>
+    <first_frame>0</first_frame>
+    <poses><count>1</count><item_version>2</item_version>
+      <item><tx>-10.0</tx><ty>0.0</ty><tz>-1.0</tz><rx>0</rx><ry>0</ry><rz>0</rz><truncation>0</truncation></item>
+    </poses>
+  </item>
+</tracklets>
+</boost_serialization>
+"""
+
+
+def test_kitti_raw_tracklets_projected_to_2d(kitti, cfg, library, tmp_path):
+    date = tmp_path / "2011_09_26"
+    drive = date / "2011_09_26_drive_0001_sync"
+    data = drive / "image_02" / "data"
+    data.mkdir(parents=True)
+    for i, p in enumerate(frames_of(kitti, 3)):
+        shutil.copy(p, data / f"{i:010d}.png")
+    # velodyne x forward, y left, z up -> camera x right, y down, z forward; f = 700, c = (600, 180)
+    (date / "calib_velo_to_cam.txt").write_text("calib_time: x\nR: 0 -1 0 0 0 -1 1 0 0\nT: 0 0 0\n")
+    (date / "calib_cam_to_cam.txt").write_text(
+        "R_rect_00: 1 0 0 0 1 0 0 0 1\nP_rect_02: 700 0 600 0 0 700 180 0 0 0 1 0\n")
+    (drive / "tracklet_labels.xml").write_text(TRACKLETS)
+    frames = list(open_input(drive))
+    assert [len(f.gt) for f in frames] == [0, 1, 0]  # the car is behind the camera; frame 2 is out of image
+    (ped,) = frames[1].gt
+    assert ped.label == "person" and ped.kitti_type == "Pedestrian"
+    # hand-computed: u = 600 + 700 X/Z, v = 180 + 700 Y/Z over the 8 corners
+    assert ped.box == pytest.approx((600 - 700 * 0.3 / 9.7, 180 - 700 * 0.8 / 9.7,
+                                     600 + 700 * 0.3 / 9.7, 180 + 700 * 1.0 / 9.7))
+    s, t = run(iter(frames), cfg, library, tmp_path, policy="fixed-nano")
+    assert s.gt_frames == 3
+    (drive / "tracklet_labels.xml").write_text("<broken")
+    with pytest.raises(SourceError, match="cannot parse tracklets"):
+        open_input(drive)
+
+
+def test_live_pressure_uses_the_real_monitor(kitti, cfg, library, tmp_path):
+    s, t = run(open_input(kitti), cfg, library, tmp_path, policy="threshold", pressure="live", max_frames=5)
+    assert s.frames == 5 and t[schemas.PRESSURE]
+    assert t[schemas.CALIBRATION][0]["mode"] == "measured"
+    assert {p["cpu_source"] for p in t[schemas.PRESSURE]} == {"external"}

@@ -115,11 +115,8 @@ def kitti_tracking(root: Path, seq: Optional[str], fps: float) -> ImageSequence:
 
 
 def kitti_raw(root: Path, fps: float) -> ImageSequence:
-    """``image_02/data/*.png`` with ``image_02/timestamps.txt`` when present.
-
-    ``tracklet_labels.xml`` holds 3D tracklets; projecting them to 2D boxes needs
-    the drive's calibration and is not done: raw drives replay without ground truth.
-    """
+    """``image_02/data/*.png`` with ``image_02/timestamps.txt`` when present, and ground
+    truth from ``tracklet_labels.xml`` projected through the drive's calibration."""
     data = root / "image_02" / "data"
     if not data.is_dir():
         raise SourceError(f"{root}: no image_02/data folder (KITTI raw layout)")
@@ -133,7 +130,21 @@ def kitti_raw(root: Path, fps: float) -> ImageSequence:
         if len(raw) >= len(images):
             parsed = [datetime.strptime(s[:26], "%Y-%m-%d %H:%M:%S.%f").timestamp() for s in raw]
             stamps = [p - parsed[0] for p in parsed[: len(images)]]
-    return ImageSequence(images, None, fps, str(data), timestamps=stamps)
+    labels = None
+    xml = root / "tracklet_labels.xml"
+    if xml.is_file():
+        from .tracklets import find_calib, read_tracklets, velo_to_image
+
+        calib = find_calib(root)
+        if calib is None:
+            raise SourceError(f"{xml}: needs calib_velo_to_cam.txt and calib_cam_to_cam.txt "
+                              f"in {root} or {root.parent}")
+        first = cv2.imread(str(images[0]))
+        if first is None:
+            raise SourceError(f"{images[0]}: unreadable image")
+        by_frame = read_tracklets(xml, velo_to_image(*calib), (first.shape[1], first.shape[0]))
+        labels = [by_frame.get(int(p.stem), []) for p in images]
+    return ImageSequence(images, labels, fps, str(data), timestamps=stamps)
 
 
 def detect_kitti(path: Path) -> Optional[str]:
