@@ -56,6 +56,8 @@ class MonitorConfig:
     battery: Literal["auto", "off"] = _f("auto")
     battery_on_ac: Literal["count", "ignore"] = _f("ignore")
     stall_tolerance: float = _f(1.0, lo=0.0, lo_open=True, hi=100.0)
+    throttle: Literal["off", "event", "pressure"] = _f("off")
+    throttle_source: str = _f("auto")
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,13 @@ class ModelsConfig:
 
 
 @dataclass(frozen=True)
+class TensorRTConfig:
+    fp16: bool = _f(True)
+    engine_cache_dir: str = _f("/var/lib/rams/trt-cache", path=True)
+    workspace_mb: int = _f(1024, lo=16, hi=65536)
+
+
+@dataclass(frozen=True)
 class InferenceConfig:
     intra_op_threads: int = _f(0, lo=0, hi=256)
     inter_op_threads: int = _f(1, lo=0, hi=256)
@@ -101,6 +110,7 @@ class InferenceConfig:
     conf_threshold: float = _f(0.25, lo=0.0, hi=1.0)
     iou_threshold: float = _f(0.45, lo=0.0, hi=1.0)
     max_detections: int = _f(300, lo=1, hi=100000)
+    tensorrt: TensorRTConfig = _sub(TensorRTConfig)
 
 
 @dataclass(frozen=True)
@@ -154,6 +164,7 @@ class PolicyConfig:
 @dataclass(frozen=True)
 class SourceConfig:
     uri: str = _f("v4l2:///dev/video0")
+    fallback_uris: list[str] = _f([])
     width: int = _f(0, lo=0, hi=16384)
     height: int = _f(0, lo=0, hi=16384)
     fps: float = _f(0.0, lo=0.0, hi=1000.0)
@@ -318,6 +329,12 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
     src = cfg.source
     if src.reconnect_initial_s > src.reconnect_max_s:
         problems.append("source.reconnect_max_s: must be at least source.reconnect_initial_s")
+    spec = mon.temp_sensor
+    if spec not in ("auto", "none") and not spec.startswith(("psutil:", "sysfs:")):
+        problems.append(f"monitor.temp_sensor: expected auto, none, psutil:NAME or sysfs:TYPE, got {spec!r}")
+    spec = mon.throttle_source
+    if spec not in ("auto", "none", "vcgencmd") and not spec.startswith("sysfs:"):
+        problems.append(f"monitor.throttle_source: expected auto, none, vcgencmd or sysfs:PATH, got {spec!r}")
     for tier in ("nano", "small", "medium"):
         model = getattr(cfg.models, tier)
         if not model.providers:

@@ -26,6 +26,7 @@ from .models import ModelLibrary
 from .policies import policy_from_config
 from .pressure import PressureMonitor, PressureSampler
 from .recording import Recorder, recover_dir, schemas
+from .sensors import describe_throttle
 from .sources import Capture, open_source
 from .status import write_status
 from .systemd import Notifier
@@ -70,6 +71,7 @@ class Daemon:
         self._times: deque[float] = deque(maxlen=64)
         self._last_r: Optional[float] = None
         self._dropped_reported = 0
+        self._throttled: Optional[int] = None
         self.calibration: Optional[calib.Calibration] = None
         self.state = "starting"
 
@@ -128,6 +130,13 @@ class Daemon:
     def _on_sample(self, sample: Any) -> None:
         if self.recorder:
             self.recorder.pressure(sample)
+        flags = sample.throttled
+        if flags is not None and flags != self._throttled:
+            self._throttled = flags
+            state = describe_throttle(flags)
+            log.warning("firmware throttling changed", flags=hex(flags), state=state)
+            if self.recorder:
+                self.recorder.event("throttle", flags=hex(flags), state=state)
 
     def _on_switch(self, switch: Any) -> None:
         if self.recorder:

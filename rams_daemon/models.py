@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Optional, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 import onnxruntime as ort
@@ -13,6 +13,7 @@ import structlog
 
 from .config import Config, InferenceConfig, ModelConfig
 from .errors import ModelError
+from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
 from .yolo import Detection, parse_names, postprocess, preprocess
 
@@ -56,6 +57,20 @@ def choose_providers(tier: Tier, requested: Sequence[str], fallback: Sequence[st
                      f"models.{tier.key}.fallback_providers to run anyway")
 
 
+def with_options(providers: Sequence[str], model: Path, input_size: int,
+                 inference: InferenceConfig) -> list[Any]:
+    """Providers as ONNX Runtime takes them; TensorRT gets its keyed engine cache."""
+    out: list[Any] = []
+    for name in providers:
+        if name == TRT_PROVIDER:
+            trt = inference.tensorrt
+            cache = engine_cache_dir(trt.engine_cache_dir, model, input_size, trt, tensorrt_version())
+            out.append((name, provider_options(cache, trt)))
+        else:
+            out.append(name)
+    return out
+
+
 def session_options(cfg: InferenceConfig) -> ort.SessionOptions:
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
@@ -82,7 +97,8 @@ class TierModel:
         providers = choose_providers(tier, cfg.providers, cfg.fallback_providers, available)
         try:
             self.session = ort.InferenceSession(str(path), sess_options=session_options(inference),
-                                                providers=providers)
+                                                providers=with_options(providers, path, cfg.input_size,
+                                                                       inference))
         except Exception as exc:  # onnxruntime raises its own untyped errors
             raise ModelError(f"tier {tier.name}: cannot load model {path}: {exc}") from None
         inp = self.session.get_inputs()[0]

@@ -12,7 +12,7 @@ import psutil
 import structlog
 
 from .config import MonitorConfig
-from .sensors import TempReader, open_temp_sensor, read_battery
+from .sensors import THROTTLE_NOW, ThrottleReader, TempReader, open_temp_sensor, open_throttle, read_battery
 
 log = structlog.get_logger(__name__)
 
@@ -58,11 +58,12 @@ class PressureSample:
     battery: Optional[float]
     available: tuple[str, ...]
     cpu_source: str
+    throttled: Optional[int] = None  # Raspberry Pi get_throttled flags, when read
 
     def to_dict(self) -> dict:
         return {"seq": self.seq, "t": self.t, "R": self.r, "c": self.cpu, "m": self.mem,
                 "T": self.temp_c, "b": self.battery, "available": list(self.available),
-                "cpu_source": self.cpu_source}
+                "cpu_source": self.cpu_source, "throttled": self.throttled}
 
 
 class PressureSource(Protocol):
@@ -99,6 +100,7 @@ class PressureSampler:
     def __init__(self, cfg: MonitorConfig, *, cpu: Optional[CpuMeter] = None,
                  temp: Optional[TempReader] | str = "open",
                  battery: Optional[Callable[[], Optional[float]]] = None,
+                 throttle: Optional[ThrottleReader] | str = "open",
                  clock: Callable[[], float] = time.monotonic):
         self.cfg = cfg
         self.cpu = cpu or CpuMeter(cfg.cpu_source)
@@ -106,6 +108,9 @@ class PressureSampler:
         if battery is None:
             battery = (lambda: None) if cfg.battery == "off" else (lambda: read_battery(cfg.battery_on_ac))
         self.battery = battery
+        if throttle == "open":
+            throttle = open_throttle(cfg.throttle_source) if cfg.throttle != "off" else None
+        self.throttle = throttle
         self.clock = clock
         self._seq = 0
 
@@ -115,12 +120,16 @@ class PressureSampler:
         m = psutil.virtual_memory().percent / 100.0
         temp = self.temp.read() if self.temp else None
         bat = self.battery()
+        flags = self.throttle.read() if self.throttle else None
+        if flags is not None and cfg.throttle == "pressure" and flags & THROTTLE_NOW:
+            temp = cfg.T_max  # throttled now: the thermal/power limit is reached
         available = ("cpu", "mem") + (("temp",) if temp is not None else ()) \
             + (("battery",) if bat is not None else ())
         r = pressure_index(c, m, temp, bat, weights=(cfg.w_c, cfg.w_m, cfg.w_T, cfg.w_b),
                            t_min=cfg.T_min, t_max=cfg.T_max)
         self._seq += 1
-        return PressureSample(self._seq, self.clock(), r, c, m, temp, bat, available, self.cpu.source)
+        return PressureSample(self._seq, self.clock(), r, c, m, temp, bat, available, self.cpu.source,
+                              flags)
 
 
 class PressureMonitor:

@@ -92,3 +92,72 @@ def read_battery(on_ac: str = "ignore") -> Optional[float]:
     if battery.power_plugged and on_ac == "ignore":
         return None
     return max(0.0, min(1.0, battery.percent / 100.0))
+
+
+# Raspberry Pi firmware get_throttled bits (the low nibble is "now", bits 16-19 "since boot").
+UNDER_VOLTAGE, FREQ_CAPPED, THROTTLED, SOFT_TEMP_LIMIT = 0x1, 0x2, 0x4, 0x8
+THROTTLE_NOW = UNDER_VOLTAGE | FREQ_CAPPED | THROTTLED | SOFT_TEMP_LIMIT
+PI_THROTTLE_SYSFS = ("/sys/devices/platform/soc/soc:firmware/get_throttled",
+                     "/sys/devices/platform/soc/soc:firmware/raspberrypi-hwmon/get_throttled")
+
+
+def describe_throttle(flags: int) -> list[str]:
+    names = {UNDER_VOLTAGE: "under-voltage", FREQ_CAPPED: "arm-frequency-capped",
+             THROTTLED: "throttled", SOFT_TEMP_LIMIT: "soft-temperature-limit"}
+    now = [n for bit, n in names.items() if flags & bit]
+    past = [f"{n}-occurred" for bit, n in names.items() if flags & (bit << 16)]
+    return now + past
+
+
+def parse_throttled(text: str) -> int:
+    """``throttled=0x50005`` (vcgencmd) or ``50005`` / ``0x50005`` (sysfs) -> int."""
+    value = text.strip().split("=")[-1]
+    return int(value, 16)
+
+
+@dataclass(frozen=True)
+class ThrottleReader:
+    name: str
+    read: Callable[[], Optional[int]]
+
+
+def open_throttle(spec: str, sysfs_paths: tuple[str, ...] = PI_THROTTLE_SYSFS,
+                  run: Optional[Callable[[list[str]], str]] = None) -> Optional[ThrottleReader]:
+    """The Pi's throttling flags: ``auto`` (sysfs, then vcgencmd), ``vcgencmd``, ``sysfs:PATH``, ``none``."""
+    import shutil
+    import subprocess
+
+    def sysfs(path: Path) -> Optional[ThrottleReader]:
+        def read() -> Optional[int]:
+            try:
+                return parse_throttled(path.read_text())
+            except (OSError, ValueError):
+                return None
+
+        return ThrottleReader(f"sysfs:{path}", read) if read() is not None else None
+
+    def vcgencmd() -> Optional[ThrottleReader]:
+        runner = run or (lambda cmd: subprocess.run(cmd, capture_output=True, text=True, timeout=2,
+                                                    check=True).stdout)
+        if run is None and not shutil.which("vcgencmd"):
+            return None
+
+        def read() -> Optional[int]:
+            try:
+                return parse_throttled(runner(["vcgencmd", "get_throttled"]))
+            except (OSError, ValueError, subprocess.SubprocessError):
+                return None
+
+        return ThrottleReader("vcgencmd", read) if read() is not None else None
+
+    if spec == "none":
+        return None
+    if spec.startswith("sysfs:"):
+        return sysfs(Path(spec[6:]))
+    if spec == "vcgencmd":
+        return vcgencmd()
+    for p in sysfs_paths:
+        reader = sysfs(Path(p))
+        if reader:
+            return reader
+    return vcgencmd()

@@ -1,6 +1,7 @@
 from pathlib import Path
 
 import psutil
+import pytest
 
 from rams_daemon.sensors import open_temp_sensor, thermal_zones
 
@@ -58,3 +59,51 @@ def test_reading_follows_the_file(tmp_path):
     assert reader.read() == 81.0
     (tmp_path / "thermal_zone0" / "temp").unlink()
     assert reader.read() is None
+
+
+from rams_daemon.config import MonitorConfig  # noqa: E402
+from rams_daemon.pressure import PressureSampler  # noqa: E402
+from rams_daemon.sensors import describe_throttle, open_throttle, parse_throttled  # noqa: E402
+
+
+def pi5_firmware(root: Path, value: str) -> Path:
+    # Raspberry Pi OS bookworm, Pi 5: /sys/devices/platform/soc/soc:firmware/get_throttled holds hex
+    path = root / "sys/devices/platform/soc/soc:firmware/get_throttled"
+    path.parent.mkdir(parents=True)
+    path.write_text(value + "\n")
+    return path
+
+
+def test_throttle_flags_from_sysfs_and_vcgencmd(tmp_path):
+    path = pi5_firmware(tmp_path, "50005")
+    reader = open_throttle("auto", sysfs_paths=(str(path),))
+    assert reader.name.startswith("sysfs:") and reader.read() == 0x50005
+    assert describe_throttle(0x50005) == ["under-voltage", "throttled", "under-voltage-occurred",
+                                          "throttled-occurred"]
+    vc = open_throttle("vcgencmd", run=lambda cmd: "throttled=0x80008\n")
+    assert vc.read() == 0x80008 and describe_throttle(vc.read()) == ["soft-temperature-limit",
+                                                                      "soft-temperature-limit-occurred"]
+    assert parse_throttled("throttled=0x0") == 0
+    assert open_throttle("auto", sysfs_paths=(str(tmp_path / "absent"),), run=lambda c: "garbage") is None
+    assert open_throttle("none") is None
+
+
+def test_throttle_as_pressure_signal(tmp_path):
+    path = pi5_firmware(tmp_path, "0")
+    cfg = MonitorConfig(throttle="pressure", throttle_source=f"sysfs:{path}", temp_sensor="none")
+
+    class Cpu:
+        source = "system"
+
+        def read(self):
+            return 0.0
+
+    s = PressureSampler(cfg, cpu=Cpu(), battery=lambda: None)
+    calm = s.sample()
+    assert calm.throttled == 0 and calm.temp_c is None and "temp" not in calm.available
+    path.write_text("0x4\n")  # throttled now
+    hot = s.sample()
+    assert hot.throttled == 4 and hot.temp_c == cfg.T_max and "temp" in hot.available
+    assert hot.r == pytest.approx(calm.r + 0.15, abs=1e-3)  # w_T * That with That = 1
+    path.write_text("0x40000\n")  # only "occurred": not now
+    assert s.sample().temp_c is None

@@ -128,3 +128,17 @@ def test_gst_errors_name_the_problem(tmp_path):
     with pytest.raises(SourceError, match="failed to start|error"):
         src.open()
         src.read()
+
+
+def test_fallback_source_uses_the_first_that_opens(tmp_path):
+    from rams_daemon.config import SourceConfig
+
+    clip = asset("media", "vtest.avi")
+    src = open_source("v4l2:///dev/video-absent", SourceConfig(fallback_uris=[f"file:{tmp_path}/x.avi", f"file:{clip}"],
+                                                               realtime=False))
+    src.open()
+    assert src.uri == f"file:{clip}" and src.read().shape == (576, 768, 3)
+    src.close()
+    bad = open_source("file:/nope1.avi", SourceConfig(fallback_uris=["file:/nope2.avi"]))
+    with pytest.raises(SourceError, match="nope1.avi.*nope2.avi"):
+        bad.open()

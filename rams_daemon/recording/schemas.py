@@ -48,7 +48,8 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
     PRESSURE: ("rams.Pressure", _obj("rams.Pressure", {
         "seq": _int, "t": _num, "R": _num, "c": _num, "m": _num, "T": _nnum, "b": _nnum,
         "available": {"type": "array", "items": _str}, "cpu_source": _str,
-    })),
+        "throttled": {"type": ["integer", "null"]},
+    }, ["seq", "t", "R", "c", "m", "T", "b", "available", "cpu_source"])),
     TIER_SWITCH: ("rams.TierSwitch", _obj("rams.TierSwitch", {
         "t": _num, "from": {"type": ["string", "null"]}, "to": _tier, "R": _nnum,
         "reason": {"type": "string",

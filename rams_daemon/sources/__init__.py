@@ -5,6 +5,7 @@ from __future__ import annotations
 from ..config import SourceConfig
 from ..errors import SourceError
 from .base import Capture, Frame, FrameSource
+from .fallback import FallbackSource
 from .folder import DirSource
 from .gst import GstSource
 from .opencv import FileSource, V4L2Source
@@ -14,8 +15,15 @@ __all__ = ["Capture", "Frame", "FrameSource", "DirSource", "FileSource", "GstSou
 
 
 def open_source(uri: str, cfg: SourceConfig | None = None) -> FrameSource:
-    """Build (not open) the source for ``uri``: v4l2://, gst:, file:, dir:, rtsp://."""
+    """Build (not open) the source for ``uri`` (v4l2://, gst:, file:, dir:, rtsp://),
+    falling back to ``cfg.fallback_uris`` in order when it cannot be opened."""
     cfg = cfg or SourceConfig()
+    if cfg.fallback_uris:
+        return FallbackSource([_single(u, cfg) for u in [uri, *cfg.fallback_uris]])
+    return _single(uri, cfg)
+
+
+def _single(uri: str, cfg: SourceConfig) -> FrameSource:
     if uri.startswith("v4l2://"):
         return V4L2Source(uri[len("v4l2://"):], width=cfg.width, height=cfg.height, fps=cfg.fps,
                           fourcc=cfg.fourcc)

@@ -1,0 +1,47 @@
+"""A source that opens the first of several URIs that works (CSI camera, then USB)."""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+import structlog
+
+from ..errors import SourceError
+from .base import FrameSource
+
+log = structlog.get_logger(__name__)
+
+
+class FallbackSource:
+    def __init__(self, sources: Sequence[FrameSource]):
+        self.sources = list(sources)
+        self.current: FrameSource = self.sources[0]
+
+    @property
+    def uri(self) -> str:
+        return self.current.uri
+
+    @property
+    def finite(self) -> bool:
+        return self.current.finite
+
+    def open(self) -> None:
+        errors = []
+        for src in self.sources:
+            try:
+                src.open()
+            except SourceError as exc:
+                errors.append(str(exc))
+                continue
+            if src is not self.sources[0]:
+                log.warning("using fallback source", uri=src.uri, primary_error=errors[0])
+            self.current = src
+            return
+        raise SourceError("; ".join(errors))
+
+    def read(self) -> Optional[np.ndarray]:
+        return self.current.read()
+
+    def close(self) -> None:
+        self.current.close()

@@ -1,0 +1,92 @@
+#!/usr/bin/env bash
+# Install RAMS as a systemd service.
+#
+#   sudo tools/install.sh [--platform generic|raspi|jetson] [--prefix /opt/rams]
+#                         [--sysconfdir /etc] [--unitdir /etc/systemd/system]
+#                         [--statedir /var/lib/rams] [--models DIR] [--system-packages]
+#   sudo tools/install.sh --uninstall [--purge]        (recordings are kept unless --purge)
+#
+# DESTDIR=/scratch/root installs into a staging root (paths inside files stay
+# the final ones). The service runs as a DynamicUser: no account is created.
+set -euo pipefail
+repo=$(cd "$(dirname "$0")/.." && pwd)
+platform=generic prefix=/opt/rams sysconfdir=/etc unitdir=/etc/systemd/system statedir=/var/lib/rams
+models="" system_packages=0 uninstall=0 purge=0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --platform) platform=$2; shift 2 ;;
+    --prefix) prefix=$2; shift 2 ;;
+    --sysconfdir) sysconfdir=$2; shift 2 ;;
+    --unitdir) unitdir=$2; shift 2 ;;
+    --statedir) statedir=$2; shift 2 ;;
+    --models) models=$2; shift 2 ;;
+    --system-packages) system_packages=1; shift ;;
+    --uninstall) uninstall=1; shift ;;
+    --purge) purge=1; shift ;;
+    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    *) echo "install.sh: unknown option $1" >&2; exit 2 ;;
+  esac
+done
+D=${DESTDIR:-}
+
+if [ $uninstall = 1 ]; then
+  if [ -z "$D" ] && command -v systemctl >/dev/null && [ -d /run/systemd/system ]; then
+    systemctl disable --now rams.service 2>/dev/null || true
+  fi
+  rm -rf "$D$prefix" "$D$unitdir/rams.service"
+  if [ $purge = 1 ]; then
+    rm -rf "$D$statedir" "$D$sysconfdir/rams.toml"
+    echo "removed RAMS, its configuration and every recording under $statedir"
+  else
+    echo "removed RAMS; kept $sysconfdir/rams.toml and recordings in $statedir/recordings (--purge removes them)"
+  fi
+  exit 0
+fi
+
+case "$platform" in
+  generic) overlay=$repo/etc/rams.toml; site="--system-site-packages"
+           pkgs="python3 python3-venv python3-gi gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0 gstreamer1.0-plugins-base gstreamer1.0-plugins-good" ;;
+  raspi)   overlay=$repo/raspi/rams.toml; site="--system-site-packages"
+           pkgs="python3 python3-venv python3-gi gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0 gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-libcamera libcamera-ipa libraspberrypi-bin" ;;
+  jetson)  overlay=$repo/jetson/rams.toml; site="--system-site-packages"  # TensorRT and gi live in the system Python
+           pkgs="python3 python3-venv python3-gi gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0 gstreamer1.0-plugins-base gstreamer1.0-plugins-good python3-libnvinfer" ;;
+  *) echo "install.sh: --platform must be generic, raspi or jetson" >&2; exit 2 ;;
+esac
+
+if [ $system_packages = 1 ]; then
+  echo "installing system packages: $pkgs"
+  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $pkgs
+fi
+
+echo "creating $prefix/venv ($platform)"
+mkdir -p "$D$prefix"
+/usr/bin/python3 -m venv $site "$D$prefix/venv"
+"$D$prefix/venv/bin/python" -m pip install -q --disable-pip-version-check ${RAMS_PIP_ARGS:-} "$repo"
+
+install -d "$D$unitdir" "$D$sysconfdir" "$D$prefix/share/rams" "$D$prefix/share/doc/rams" "$D$statedir/models"
+sed -e "s#/opt/rams/venv/bin/rams#$prefix/venv/bin/rams#g" \
+    -e "s#--config /etc/rams.toml#--config $sysconfdir/rams.toml#; s#RAMS_CONFIG=/etc/rams.toml#RAMS_CONFIG=$sysconfdir/rams.toml#" \
+    -e "s#file:///opt/rams/share/doc#file://$prefix/share/doc#" \
+    "$repo/systemd/rams.service" > "$D$unitdir/rams.service"
+chmod 644 "$D$unitdir/rams.service"
+install -m 644 "$repo/etc/rams.toml" "$D$prefix/share/rams/rams.toml.example"
+install -m 644 "$repo/README.md" "$repo/docs/"*.md "$D$prefix/share/doc/rams/"
+if [ -e "$D$sysconfdir/rams.toml" ]; then
+  echo "keeping existing $sysconfdir/rams.toml (the $platform defaults are in $prefix/share/rams/)"
+  install -m 644 "$overlay" "$D$prefix/share/rams/rams.toml.$platform"
+else
+  install -m 644 "$overlay" "$D$sysconfdir/rams.toml"
+fi
+if [ -n "$models" ]; then
+  install -m 644 "$models"/*.onnx "$D$statedir/models/"
+fi
+"$D$prefix/venv/bin/rams" check-config "$D$sysconfdir/rams.toml" >/dev/null
+
+cat <<TXT
+RAMS installed for $platform.
+  models:      put the tier models in $statedir/models (names in $sysconfdir/rams.toml)
+  config:      $sysconfdir/rams.toml   (check: $prefix/venv/bin/rams check-config)
+  start:       systemctl daemon-reload && systemctl enable --now rams
+  state:       $prefix/venv/bin/rams status      logs: journalctl -u rams
+  recordings:  $statedir/recordings   (rams recover PATH fixes files left by a crash)
+TXT
