@@ -50,6 +50,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runtime-dir", metavar="DIR", help="where status.json is (default from config)")
     p.add_argument("--json", action="store_true")
 
+    p = sub.add_parser("loadgen", help="occupy a fraction of the CPU (one process per core)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--level", default="moderate",
+                   help="0..1 or idle|light|moderate|heavy|burst (default moderate)")
+    g.add_argument("--steps", help="seconds:level,... e.g. 0:0,5:0.8,15:0")
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="total seconds (default 10)")
+
     sub.add_parser("version", help="print the version")
     return parser
 
@@ -129,8 +136,20 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_loadgen(args: argparse.Namespace) -> int:
+    from .loadgen import parse_level, parse_steps, run_schedule
+
+    steps = parse_steps(args.steps) if args.steps else [(0.0, parse_level(args.level))]
+    print("requested  achieved  seconds")
+    reports = run_schedule(steps, args.duration, echo=lambda r: print(
+        f"{r.requested:9.2f}  {r.achieved:8.3f}  {r.seconds:7.1f}", flush=True))
+    worst = max((abs(r.achieved - r.requested) for r in reports), default=0.0)
+    print(f"largest deviation: {worst * 100:.1f} points")
+    return 0
+
+
 COMMANDS = {"run": cmd_run, "calibrate": cmd_calibrate, "check-config": cmd_check_config,
-            "recover": cmd_recover, "status": cmd_status,
+            "recover": cmd_recover, "status": cmd_status, "loadgen": cmd_loadgen,
             "version": lambda _a: print(f"rams {__version__}") or 0}
 
 
