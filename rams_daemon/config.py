@@ -145,6 +145,28 @@ class Safety2Params:
     s_ref: int = _f(640, lo=1, hi=10000)
 
 
+@dataclass(frozen=True)
+class ProbeParams:
+    enabled: bool = _f(False)
+    tier: Literal["NANO", "SMALL", "MEDIUM"] = _f("MEDIUM")
+    interval_s: float = _f(1.0, lo=0.0, lo_open=True, hi=3600.0)
+    adaptive: bool = _f(False)
+    max_interval_s: float = _f(3.0, lo=0.0, lo_open=True, hi=3600.0)
+
+
+@dataclass(frozen=True)
+class TrackParams:
+    enabled: bool = _f(False)
+    iou: float = _f(0.3, lo=0.0, lo_open=True, hi=1.0)
+    max_hold_s: float = _f(5.0, lo=0.0, hi=3600.0)
+
+
+@dataclass(frozen=True)
+class DeadlineParams:
+    deadline_ms: float = _f(0.0, lo=0.0, hi=1e6)
+    alpha: float = _f(0.2, lo=0.0, lo_open=True, hi=1.0)
+
+
 POLICY_NAMES = ("threshold", "predictive", "adaptive", "safety", "safety2",
                 "fixed-nano", "fixed-small", "fixed-medium")
 
@@ -159,6 +181,9 @@ class PolicyConfig:
     adaptive: AdaptiveParams = _sub(AdaptiveParams)
     safety: SafetyParams = _sub(SafetyParams)
     safety2: Safety2Params = _sub(Safety2Params)
+    probe: ProbeParams = _sub(ProbeParams)
+    track: TrackParams = _sub(TrackParams)
+    deadline: DeadlineParams = _sub(DeadlineParams)
 
 
 @dataclass(frozen=True)
@@ -326,6 +351,10 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
     if ad.alpha_min > ad.alpha_max:
         problems.append(f"policy.adaptive.alpha_max: must be at least alpha_min "
                         f"({ad.alpha_min:g}), got {ad.alpha_max:g}")
+    pr = cfg.policy.probe
+    if pr.adaptive and pr.max_interval_s < pr.interval_s:
+        problems.append(f"policy.probe.max_interval_s: must be at least policy.probe.interval_s "
+                        f"({pr.interval_s:g}), got {pr.max_interval_s:g}")
     src = cfg.source
     if src.reconnect_initial_s > src.reconnect_max_s:
         problems.append("source.reconnect_max_s: must be at least source.reconnect_initial_s")

@@ -10,6 +10,7 @@ from typing import Any, Callable, Iterable, Iterator, Optional
 import numpy as np
 import structlog
 
+from .guards import LatencyDeadline, ProbeSchedule
 from .models import InferenceResult
 from .policies import Policy, vru_events
 from .pressure import PressureSample, PressureSource
@@ -28,7 +29,7 @@ class TierSwitch:
     from_tier: Optional[Tier]
     to_tier: Tier
     r: Optional[float]
-    reason: str  # pressure | vru-lock | stall | stall-recovered | start
+    reason: str  # pressure | vru-lock | stall | stall-recovered | start | probe | deadline
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,6 +45,7 @@ class StepResult:
     result: InferenceResult
     switch: Optional[TierSwitch]
     vru: bool
+    probe: bool = False
 
 
 class Controller:
@@ -55,13 +57,16 @@ class Controller:
 
     def __init__(self, infer: InferFn, policy: Policy, pressure: PressureSource, *,
                  stall_after_s: float, clock: Callable[[], float] = time.monotonic,
-                 on_switch: Optional[Callable[[TierSwitch], None]] = None):
+                 on_switch: Optional[Callable[[TierSwitch], None]] = None,
+                 probe: Optional[ProbeSchedule] = None, deadline: Optional[LatencyDeadline] = None):
         self.infer = infer
         self.policy = policy
         self.pressure = pressure
         self.stall_after_s = stall_after_s
         self.clock = clock
         self.on_switch = on_switch
+        self.probe = probe
+        self.deadline = deadline
         self.tier: Optional[Tier] = None
         self.frames = 0
         self.stalls = 0
@@ -73,18 +78,28 @@ class Controller:
         return sample is None or now - sample.t > self.stall_after_s
 
     def select(self, now: float, t: float,
-               frame_size: Optional[tuple[int, int]]) -> tuple[Tier, Optional[PressureSample], bool, str]:
-        """Choose this step's tier; returns (tier, sample, stalled, reason)."""
+               frame_size: Optional[tuple[int, int]]) -> tuple[Tier, Optional[PressureSample], bool, str, bool]:
+        """Choose this step's tier; returns (tier, sample, stalled, reason, probe)."""
         sample = self.pressure.latest()
         if self.is_stalled(sample, now):
             self.stalls += 1
             log.warning("pressure monitor stalled, using fail-safe tier", tier=FAILSAFE_TIER.name,
                         sample_age_s=None if sample is None else round(now - sample.t, 3),
                         stalls=self.stalls)
-            return FAILSAFE_TIER, sample, True, "stall"
+            return FAILSAFE_TIER, sample, True, "stall", False
         tier = self.policy.select_tier(sample, self.tier, now=t, frame_size=frame_size)
-        reason = "stall-recovered" if self._was_stalled else self.policy.reason
-        return tier, sample, False, reason
+        reason = self.policy.reason
+        if self.deadline is not None:  # a VRU lock is a floor the deadline cannot cross
+            lock = self.policy.lock(t)
+            limited = max(self.deadline.limit(tier), lock) if lock is not None else self.deadline.limit(tier)
+            if limited != tier:
+                tier, reason = limited, "deadline"
+        probe = self.probe is not None and self.probe.due(tier, t, sample.r)
+        if probe:
+            tier, reason = self.probe.tier, "probe"
+        if self._was_stalled:
+            reason = "stall-recovered"
+        return tier, sample, False, reason, probe
 
     def step(self, frame: Any, *, t: Optional[float] = None, frame_seq: Optional[int] = None,
              frame_size: Optional[tuple[int, int]] = None) -> StepResult:
@@ -93,7 +108,7 @@ class Controller:
         t = now if t is None else t
         if frame_size is None and isinstance(frame, np.ndarray):
             frame_size = (frame.shape[1], frame.shape[0])
-        tier, sample, stalled, reason = self.select(now, t, frame_size)
+        tier, sample, stalled, reason, probe = self.select(now, t, frame_size)
         switch = None
         if tier != self.tier:
             switch = TierSwitch(t, self.tier, tier, None if stalled or sample is None else sample.r,
@@ -107,13 +122,17 @@ class Controller:
         self.tier = tier
         self._was_stalled = stalled
         result = self.infer(tier, frame)
+        if self.probe is not None:
+            self.probe.ran(tier, t, probe)
+        if self.deadline is not None:
+            self.deadline.observe(tier, result.latency_ms.total)
         # Detections of a stalled cycle are still observed (the VRU window stays live).
         self.policy.observe(result.detections, t=t, frame_size=result.frame_size or frame_size)
         self.frames += 1
         self.tier_counts[tier] += 1
         vru = bool(vru_events(result.detections, self.policy.vru_conf))
         return StepResult(self.frames if frame_seq is None else frame_seq, t, tier, self.policy.name,
-                          sample, stalled, result, switch, vru)
+                          sample, stalled, result, switch, vru, probe)
 
     def run(self, frames: Iterable[tuple[Any, float]]) -> Iterator[StepResult]:
         """Step through ``(frame, t)`` pairs."""

@@ -22,6 +22,7 @@ from . import calibration as calib
 from .config import Config, load_config
 from .controller import Controller, StepResult
 from .errors import ConfigError
+from .guards import guards_from_config
 from .models import ModelLibrary
 from .policies import policy_from_config
 from .pressure import PressureMonitor, PressureSampler
@@ -110,9 +111,10 @@ class Daemon:
             self.recorder.event("start", policy=cfg.policy.name, source=cfg.source.uri)
         policy = policy_from_config(cfg.policy, self.calibration.theta_low, self.calibration.theta_high)
         self.monitor = PressureMonitor(self.sampler, cfg.monitor.hz, on_sample=self._on_sample).start()
+        probe, deadline = guards_from_config(cfg.policy, self.calibration.theta_high)
         self.controller = Controller(self.library.infer, policy, self.monitor,
                                      stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
-                                     on_switch=self._on_switch)
+                                     on_switch=self._on_switch, probe=probe, deadline=deadline)
         self.capture.start()
         self.state = "running"
         self.started = time.monotonic()
@@ -221,6 +223,7 @@ class Daemon:
             "theta_low": cal.theta_low if cal else None, "theta_high": cal.theta_high if cal else None,
             "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
             "switches": ctl.switches, "stalls": ctl.stalls, "dropped": self.capture.dropped,
+            "probes": ctl.probe.probes if ctl.probe else 0,
             "frame_errors": self.frame_errors,
             "recording": {"file": str(rec.active_path) if rec and rec.active_path else None,
                           "bytes": rec.active_bytes if rec else 0,
@@ -270,6 +273,8 @@ class Daemon:
         if new.policy != old.policy and self.calibration:
             self.controller.policy = policy_from_config(new.policy, self.calibration.theta_low,
                                                         self.calibration.theta_high)
+            self.controller.probe, self.controller.deadline = guards_from_config(
+                new.policy, self.calibration.theta_high)
         if self.recorder:
             self.recorder.cfg = new.recording
         live = replace(old, policy=new.policy, recording=new.recording)

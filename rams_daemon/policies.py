@@ -19,6 +19,7 @@ from typing import Any, Iterable, Optional, Sequence, Union
 from .config import POLICY_NAMES, PolicyConfig
 from .pressure import PressureSample
 from .tiers import Tier
+from .tracker import Track, VruTracker
 from .yolo import Detection
 
 VRU_LABELS = frozenset({"person", "pedestrian", "cyclist", "bicycle", "motorbike", "motorcycle"})
@@ -83,6 +84,10 @@ class Policy:
     def observe(self, detections: Sequence[Detection], *, t: Optional[float] = None,
                 frame_size: Optional[tuple[int, int]] = None) -> None:
         """Learn from one inference's detections (only the VRU policies use them)."""
+
+    def lock(self, now: float) -> Optional[Tier]:
+        """The VRU lock tier in force at ``now`` (a floor for the output), or None."""
+        return None
 
     @property
     def committed(self) -> Tier:
@@ -168,30 +173,53 @@ class AdaptivePolicy(PredictivePolicy):
 
 
 class SafetyPolicy(ThresholdPolicy):
-    """Threshold base; within ``window_s`` of the last VRU event, at least SMALL."""
+    """Threshold base; within ``window_s`` of the last VRU event, at least SMALL.
+
+    With ``track`` (TrackParams, enabled), the lock instead holds while an
+    IoU-tracked VRU is alive (matched within ``window_s``), at most
+    ``track.max_hold_s`` after the track's first sighting.
+    """
 
     name = "safety"
 
-    def __init__(self, theta_low: float, theta_high: float, *, window_s: float = 0.5, **kw: Any):
+    def __init__(self, theta_low: float, theta_high: float, *, window_s: float = 0.5,
+                 track: Any = None, **kw: Any):
         super().__init__(theta_low, theta_high, **kw)
         self.window_s = window_s
         self.t_vru = -math.inf
+        self.tracker = VruTracker(track.iou, window_s) if track is not None and track.enabled else None
+        self.max_hold_s = track.max_hold_s if self.tracker else math.inf
+        self.frame_size: Optional[tuple[int, int]] = None
 
     def _record_vru(self, vrus: list[Detection], frame_size: Optional[tuple[int, int]]) -> None:
         pass
 
     def observe(self, detections: Sequence[Detection], *, t: Optional[float] = None,
                 frame_size: Optional[tuple[int, int]] = None) -> None:
+        t = time.monotonic() if t is None else t
         vrus = vru_events(detections, self.vru_conf)
+        if self.tracker is not None:
+            self.tracker.update([d.box for d in vrus], t)
+            self.frame_size = frame_size or self.frame_size
         if vrus:
-            self.t_vru = time.monotonic() if t is None else t
+            self.t_vru = t
             self._record_vru(vrus, frame_size)
 
+    def held_tracks(self, now: float) -> list[Track]:
+        """Tracks that hold the lock now (track mode only)."""
+        assert self.tracker is not None
+        return [tr for tr in self.tracker.alive(now) if now - tr.first_seen <= self.max_hold_s + _EDGE_EPS]
+
     def _in_window(self, now: float) -> bool:
+        if self.tracker is not None:
+            return bool(self.held_tracks(now))
         return now - self.t_vru <= self.window_s + _EDGE_EPS
 
     def _lock(self) -> Tier:
         return Tier.SMALL
+
+    def lock(self, now: float) -> Optional[Tier]:
+        return self._lock() if self._in_window(now) else None
 
     def _override(self, base: Tier, now: float) -> Tier:
         if not self._in_window(now):
@@ -215,6 +243,13 @@ class Safety2Policy(SafetyPolicy):
 
     def _record_vru(self, vrus: list[Detection], frame_size: Optional[tuple[int, int]]) -> None:
         self.a_vru = scaled_area(max(d.area for d in vrus), frame_size, self.s_ref)
+
+    def _override(self, base: Tier, now: float) -> Tier:
+        if self.tracker is not None:  # near/far from the held tracks' largest recent boxes
+            held = self.held_tracks(now)
+            self.a_vru = scaled_area(max((tr.largest_recent_area for tr in held), default=0.0),
+                                     self.frame_size, self.s_ref)
+        return super()._override(base, now)
 
     def _lock(self) -> Tier:
         return Tier.MEDIUM if self.a_vru >= self.area_threshold else Tier.SMALL
@@ -253,4 +288,6 @@ def policy_from_config(cfg: PolicyConfig, theta_low: float, theta_high: float,
     params: dict[str, Any] = {"vru_conf": cfg.vru_conf}
     if name in _CLASSES:
         params.update(asdict(getattr(cfg, name)))
+    if name in ("safety", "safety2") and cfg.track.enabled:
+        params["track"] = cfg.track
     return make_policy(name, theta_low, theta_high, **params)

@@ -18,14 +18,12 @@ from typing import IO, Iterable, Iterator, Optional
 
 from .controller import Controller
 from .errors import TraceError
+from .guards import LatencyDeadline, ProbeSchedule
 from .models import InferenceResult, Latency
 from .policies import Policy
 from .pressure import PressureSample
 from .tiers import Tier
 from .yolo import Detection
-
-_NO_LATENCY = Latency(0.0, 0.0, 0.0)
-
 
 @dataclass(frozen=True)
 class TraceStep:
@@ -33,6 +31,7 @@ class TraceStep:
     t: float
     pressure: Optional[float]
     detections: list[Detection]
+    latency_ms: float = 0.0  # the step's scripted inference latency (for the deadline)
 
 
 def _detection(obj: object, where: str) -> Detection:
@@ -73,9 +72,12 @@ def parse_trace(lines: Iterable[str], name: str = "<trace>") -> Iterator[TraceSt
         dets = obj.get("detections", [])
         if not isinstance(dets, list):
             raise TraceError(f"{where}: 'detections' must be a list")
+        lat = obj.get("latency_ms", 0.0)
+        if isinstance(lat, bool) or not isinstance(lat, (int, float)) or lat < 0:
+            raise TraceError(f"{where}: 'latency_ms' must be a non-negative number, got {lat!r}")
         last_t = float(t)
         yield TraceStep(no, float(t), None if p is None else float(p),
-                        [_detection(d, where) for d in dets])
+                        [_detection(d, where) for d in dets], float(lat))
 
 
 class _TracePressure:
@@ -88,21 +90,24 @@ class _TracePressure:
         return self.sample
 
 
-def run_trace(steps: Iterable[TraceStep], policy: Policy,
-              frame_size: tuple[int, int] = (1242, 375)) -> Iterator[dict]:
-    """One output object per step: t, tier, R, stalled, committed base tier, switch reason."""
+def run_trace(steps: Iterable[TraceStep], policy: Policy, frame_size: tuple[int, int] = (1242, 375),
+              probe: Optional[ProbeSchedule] = None,
+              deadline: Optional[LatencyDeadline] = None) -> Iterator[dict]:
+    """One output object per step: t, tier, R, stalled, probe, committed base tier, switch reason."""
     pressure = _TracePressure()
     now = [0.0]
-    current: list[list[Detection]] = [[]]
+    current: list[TraceStep] = []
 
     def infer(tier: Tier, frame: object) -> InferenceResult:
-        return InferenceResult(tier, current[0], _NO_LATENCY, frame_size)
+        step = current[0]
+        return InferenceResult(tier, step.detections, Latency(0.0, step.latency_ms, 0.0), frame_size)
 
-    ctl = Controller(infer, policy, pressure, stall_after_s=math.inf, clock=lambda: now[0])
+    ctl = Controller(infer, policy, pressure, stall_after_s=math.inf, clock=lambda: now[0],
+                     probe=probe, deadline=deadline)
     seq = 0
     for step in steps:
         now[0] = step.t
-        current[0] = step.detections
+        current[:] = [step]
         if step.pressure is None:
             pressure.sample = None
         else:
@@ -111,10 +116,11 @@ def run_trace(steps: Iterable[TraceStep], policy: Policy,
                                              None, None, ("trace",), "trace")
         res = ctl.step(None, t=step.t, frame_seq=step.line, frame_size=frame_size)
         yield {"t": step.t, "line": step.line, "tier": res.tier.name, "R": step.pressure,
-               "stalled": res.stalled, "base": policy.committed.name,
+               "stalled": res.stalled, "probe": res.probe, "base": policy.committed.name,
                "switch": res.switch.reason if res.switch else None}
 
 
-def run_trace_file(fh: IO[str], policy: Policy, name: str,
-                   frame_size: tuple[int, int] = (1242, 375)) -> Iterator[dict]:
-    return run_trace(parse_trace(fh, name), policy, frame_size)
+def run_trace_file(fh: IO[str], policy: Policy, name: str, frame_size: tuple[int, int] = (1242, 375),
+                   probe: Optional[ProbeSchedule] = None,
+                   deadline: Optional[LatencyDeadline] = None) -> Iterator[dict]:
+    return run_trace(parse_trace(fh, name), policy, frame_size, probe, deadline)

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .boxes import area
+
 PAD_VALUE = 114
 
 COCO80 = (
@@ -35,8 +37,7 @@ class Detection:
 
     @property
     def area(self) -> float:
-        x1, y1, x2, y2 = self.box
-        return max(0.0, x2 - x1) * max(0.0, y2 - y1)
+        return area(self.box)
 
     def to_dict(self) -> dict:
         return {"label": self.label, "class_id": self.class_id, "conf": self.conf,

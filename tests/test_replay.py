@@ -389,3 +389,15 @@ def test_live_pressure_uses_the_real_monitor(kitti, cfg, library, tmp_path):
     assert s.frames == 5 and t[schemas.PRESSURE]
     assert t[schemas.CALIBRATION][0]["mode"] == "measured"
     assert {p["cpu_source"] for p in t[schemas.PRESSURE]} == {"external"}
+
+
+def test_probe_flag_is_recorded(kitti, cfg, library, tmp_path):
+    from dataclasses import replace as dc_replace
+
+    pcfg = dc_replace(cfg, policy=dc_replace(cfg.policy, probe=dc_replace(cfg.policy.probe, enabled=True)))
+    s, t = run(open_input(kitti), pcfg, library, tmp_path, policy="safety2", pressure="profile:burst",
+               max_frames=25)
+    probes = [m for m in t[schemas.INFERENCE] if m["probe"]]
+    assert [m["seq"] for m in probes] == [1, 11, 21]  # 10 fps, interval 1 s
+    assert all(m["tier"] == "MEDIUM" for m in probes)
+    assert any(sw["reason"] == "probe" for sw in t[schemas.TIER_SWITCH])

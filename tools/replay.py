@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from rams_daemon.calibration import thresholds  # noqa: E402
 from rams_daemon.config import EX_CONFIG, POLICY_NAMES, load_config  # noqa: E402
 from rams_daemon.errors import ConfigError, ModelError, RamsError, TraceError  # noqa: E402
+from rams_daemon.guards import guards_from_config  # noqa: E402
 from rams_daemon.logsetup import configure as configure_logging  # noqa: E402
 from rams_daemon.policies import policy_from_config  # noqa: E402
 from rams_daemon.trace import run_trace_file  # noqa: E402
@@ -61,9 +62,10 @@ def trace_main(argv: list[str]) -> int:
         cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
         lo, hi = thresholds(args.r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
         policy = policy_from_config(cfg.policy, lo, hi, name=args.policy)
+        probe, deadline = guards_from_config(cfg.policy, hi)
         fh = sys.stdin if args.trace == "-" else open(args.trace, encoding="utf-8")
         with fh:
-            for out in run_trace_file(fh, policy, args.trace, args.frame_size):
+            for out in run_trace_file(fh, policy, args.trace, args.frame_size, probe, deadline):
                 print(json.dumps(out))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -17,6 +17,7 @@ from .. import calibration as calib
 from ..config import Config
 from ..controller import Controller
 from ..errors import SourceError
+from ..guards import guards_from_config
 from ..models import ModelLibrary
 from ..policies import policy_from_config
 from ..pressure import PressureMonitor, PressureSampler
@@ -128,8 +129,10 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
     lib = library or ModelLibrary.from_config(cfg)
     rec, scratch = _output_recorder(cfg, out, header)
     now = [0.0]
+    probe, deadline = guards_from_config(cfg.policy, cal.theta_high)
     ctl = Controller(lib.infer, pol, source, stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
-                     clock=time.monotonic if live else (lambda: now[0]), on_switch=rec.tier_switch)
+                     clock=time.monotonic if live else (lambda: now[0]), on_switch=rec.tier_switch,
+                     probe=probe, deadline=deadline)
     if monitor is not None:
         monitor.on_sample = rec.pressure
     show = sys.stderr.isatty() if progress is None else progress

@@ -5,22 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
+from ..boxes import Box, iou
+
 VRU_DET_LABELS = frozenset({"person", "pedestrian", "cyclist", "bicycle", "motorbike", "motorcycle"})
 # Per-class AP: which detection labels stand for which ground-truth class.
 CLASS_DETS = {"person": frozenset({"person", "pedestrian"}),
               "cyclist": frozenset({"cyclist", "bicycle", "motorbike", "motorcycle"})}
 
-Box = Sequence[float]
-
-
-def iou(a: Box, b: Box) -> float:
-    ix = min(a[2], b[2]) - max(a[0], b[0])
-    iy = min(a[3], b[3]) - max(a[1], b[1])
-    if ix <= 0 or iy <= 0:
-        return 0.0
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
+__all__ = ["Box", "iou", "match", "match_class", "match_vru"]
 
 
 @dataclass
