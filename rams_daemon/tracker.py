@@ -31,32 +31,28 @@ class VruTracker:
         self._next_id = 1
 
     def update(self, boxes: Sequence[tuple[float, float, float, float]], t: float) -> list[Track]:
-        """Associate this frame's VRU boxes; returns the tracks they matched or started."""
+        """Associate this frame's VRU boxes; returns each box's track (matched or new), in box order."""
         self.prune(t)
         pairs = sorted(((iou(b, tr.box), i, j) for i, b in enumerate(boxes) for j, tr in enumerate(self.tracks)),
                        reverse=True)
-        used_b: set[int] = set()
+        assigned: dict[int, Track] = {}
         used_t: set[int] = set()
-        touched = []
         for v, i, j in pairs:
             if v < self.iou_threshold:
                 break
-            if i in used_b or j in used_t:
+            if i in assigned or j in used_t:
                 continue
-            used_b.add(i)
             used_t.add(j)
-            tr = self.tracks[j]
+            tr = assigned[i] = self.tracks[j]
             tr.box, tr.last_seen = boxes[i], t
             tr.areas.append(area(boxes[i]))
-            touched.append(tr)
         for i, b in enumerate(boxes):
-            if i not in used_b:
-                tr = Track(self._next_id, b, t, t)
+            if i not in assigned:
+                tr = assigned[i] = Track(self._next_id, b, t, t)
                 tr.areas.append(area(b))
                 self._next_id += 1
                 self.tracks.append(tr)
-                touched.append(tr)
-        return touched
+        return [assigned[i] for i in range(len(boxes))]
 
     def prune(self, t: float) -> None:
         self.tracks = [tr for tr in self.tracks if t - tr.last_seen <= self.window_s + 1e-9]

@@ -1,0 +1,32 @@
+"""``python -m rams_daemon.experiments [--quick] [--out docs/results.md] [--only exp1 ...]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ..errors import RamsError
+    from ..logsetup import configure
+    from .suite import run_all
+
+    p = argparse.ArgumentParser(prog="rams-experiments", description="regenerate docs/results.md and its plots")
+    p.add_argument("--out", type=Path, default=Path("docs/results.md"))
+    p.add_argument("--quick", action="store_true", help="tiny sizes (smoke test)")
+    p.add_argument("--only", nargs="+", choices=["loadgen", "exp1", "exp2", "exp3", "exp4", "exp6", "exp7", "beyond"])
+    args = p.parse_args(argv)
+    configure("error", "console", sys.stderr)
+    command = "rams-experiments " + " ".join(argv if argv is not None else sys.argv[1:])
+    try:
+        out = run_all(args.out, quick=args.quick, only=args.only, command=command.strip())
+    except (RamsError, ImportError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,501 @@
+"""The paper's experiments and the beyond-the-paper evaluation, written to docs/results.md."""
+
+from __future__ import annotations
+
+import math
+import platform
+import random
+import statistics
+import time
+from dataclasses import dataclass, field, replace
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+import psutil
+
+from .. import __version__
+from ..boxes import iou
+from ..calibration import calibrate
+from ..config import Config
+from ..loadgen import PROFILES, LoadGenerator, measure_cpu
+from ..models import ModelLibrary
+from ..policies import VRU_LABELS
+from ..pressure import PressureSampler
+from ..report.render import add_weighted_recall
+from ..tiers import Tier
+from ..tracker import VruTracker
+from .harness import Frame, RunResult, clip_frames, dev_config, find_assets, kitti_frames, person_injector, run_policy
+
+PAPER_POLICIES = ("threshold", "predictive", "adaptive", "safety", "safety2")
+FIXED = ("fixed-nano", "fixed-small", "fixed-medium")
+TIER_NAMES = [t.name for t in Tier]
+
+
+@dataclass
+class Sizes:
+    """How much each experiment runs (``quick`` for the smoke test)."""
+
+    live_frames: int = 30
+    sweep_frames: int = 10
+    w_frames: int = 60
+    inject_frames: int = 40
+    step_seconds: tuple[float, float, float] = (4.0, 10.0, 14.0)  # up at, down at, end
+    kitti_frames: Optional[int] = None
+    clip_frames: int = 200
+    slideshow_repeat: int = 5
+    calib_n: int = 30
+    loadgen_s: float = 3.0
+    levels: tuple[str, ...] = ("idle", "light", "moderate", "heavy", "burst")
+    lambdas: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
+    ws: tuple[int, ...] = (1, 2, 3, 4, 5, 7, 10)
+    rates: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.5, 1.0)
+
+    @classmethod
+    def quick(cls) -> "Sizes":
+        return cls(live_frames=3, sweep_frames=2, w_frames=6, inject_frames=4, step_seconds=(0.6, 1.2, 1.8),
+                   kitti_frames=6, clip_frames=12, slideshow_repeat=2, calib_n=3, loadgen_s=0.6,
+                   levels=("idle", "heavy"), lambdas=(0.0, 1.0), ws=(1, 3), rates=(0.0, 1.0))
+
+
+@dataclass
+class Context:
+    cfg: Config
+    lib: ModelLibrary
+    sampler: PressureSampler
+    r_idle: float
+    theta: tuple[float, float]
+    sizes: Sizes
+    img_dir: Path
+    assets: Path
+    sections: list[str] = field(default_factory=list)
+    figures: dict[str, float] = field(default_factory=dict)
+    plt: object = None
+
+    def level(self, lam: float) -> Callable[[float], float]:
+        r = self.r_idle + self.cfg.monitor.w_c * lam
+        return lambda t: r
+
+
+# ---------------------------------------------------------------- helpers
+
+def _f(x, nd=1):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return f"{x:.{nd}f}" if isinstance(x, float) else str(x)
+
+
+def _table(cols: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _mix(s: dict) -> str:
+    return "/".join(f"{100 * s['tier_share'].get(t, 0):.0f}" for t in TIER_NAMES)
+
+
+def _p95(values: Sequence[float]) -> float:
+    v = sorted(values)
+    return v[min(len(v) - 1, math.ceil(0.95 * len(v)) - 1)] if v else float("nan")
+
+
+def _lat(run: RunResult) -> tuple[float, float]:
+    lat = [s.latency_ms for s in run.steps]
+    return (statistics.fmean(lat) if lat else float("nan")), _p95(lat)
+
+
+def _save(ctx: Context, fig, name: str) -> str:
+    path = ctx.img_dir / name
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    ctx.plt.close(fig)
+    return f"![{name}](img/{name})"
+
+
+def _with(cfg: Config, **policy_changes) -> Config:
+    return replace(cfg, policy=replace(cfg.policy, **policy_changes))
+
+
+# ---------------------------------------------------------------- experiments
+
+def exp_loadgen(ctx: Context) -> None:
+    rows = []
+    with LoadGenerator(0.0) as gen:
+        for name, lam in PROFILES.items():
+            gen.set_level(lam)
+            measure_cpu(0.5)
+            got = measure_cpu(ctx.sizes.loadgen_s)
+            rows.append([name, f"{lam:.2f}", f"{got:.3f}", f"{100 * (got - lam):+.1f}"])
+    ctx.sections.append("## Load generator: requested vs achieved system CPU\n\n"
+                        f"`rams loadgen` workers: one process per core ({psutil.cpu_count()}), 10 ms duty cycle; "
+                        "achieved = psutil system CPU while the level was held.\n\n"
+                        + _table(["profile", "requested", "achieved", "points off"], rows))
+
+
+def exp1(ctx: Context) -> dict:
+    frames = clip_frames(ctx.assets, ctx.sizes.live_frames)
+    results: dict[tuple[str, str], RunResult] = {}
+    rows = []
+    with LoadGenerator(0.0) as gen:
+        for level in ctx.sizes.levels:
+            gen.set_level(PROFILES[level])
+            time.sleep(1.0)
+            for pol in PAPER_POLICIES + FIXED:
+                run = run_policy(ctx.lib, ctx.cfg, pol, frames, theta=ctx.theta, sampler=ctx.sampler,
+                                 source="vtest.avi")
+                results[(level, pol)] = run
+                s = run.summary
+                mean, p95 = _lat(run)
+                rows.append([level, pol, _f(mean), _f(p95), _mix(s), _f(s["a_bar"], 3),
+                             _f(s["switches_per_inference"], 3), s["stalls"]])
+    ctx.sections.append(
+        "## Exp. 1 — latency and tier mix per load profile (real load, live monitor)\n\n"
+        f"Demo clip, {ctx.sizes.live_frames} frames per run back to back, `rams loadgen` at each profile, "
+        f"pressure from the real monitor (cpu_source = {ctx.cfg.monitor.cpu_source}); thresholds "
+        f"{ctx.theta[0]:.3f} / {ctx.theta[1]:.3f} from idle calibration.\n\n"
+        + _table(["load", "policy", "mean ms", "P95 ms", "tier mix N/S/M %", "a_bar", "switches/inf",
+                  "stalls"], rows))
+    plt = ctx.plt
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for pol in PAPER_POLICIES + FIXED:
+        ax.plot(ctx.sizes.levels, [_lat(results[(lv, pol)])[0] for lv in ctx.sizes.levels], marker="o", label=pol)
+    ax.set_ylabel("mean latency (ms)")
+    ax.set_xlabel("load profile")
+    ax.legend(fontsize=7, ncol=2)
+    ctx.sections.append(_save(ctx, fig, "exp1_latency_per_load.png"))
+    return results
+
+
+def exp2(ctx: Context) -> None:
+    frames = clip_frames(ctx.assets, ctx.sizes.sweep_frames)
+    rows, rs, tiers = [], [], []
+    with LoadGenerator(0.0) as gen:
+        for lam in ctx.sizes.lambdas:
+            gen.set_level(lam)
+            time.sleep(1.0)
+            run = run_policy(ctx.lib, _with(ctx.cfg, threshold=replace(ctx.cfg.policy.threshold, hysteresis=1)),
+                             "threshold", frames, theta=ctx.theta, sampler=ctx.sampler)
+            r = [s.r for s in run.steps if s.r is not None]
+            mean_r = statistics.fmean(r) if r else float("nan")
+            modal = statistics.mode([s.tier.name for s in run.steps[1:]] or ["-"])
+            rs.append(mean_r)
+            tiers.append(modal)
+            rows.append([f"{lam:.1f}", f"{mean_r:.3f}", modal, _mix(run.summary)])
+    idx = [TIER_NAMES.index(t) if t in TIER_NAMES else -1 for t in tiers]
+    monotone = all(b <= a for a, b in zip(idx, idx[1:]))
+    ctx.figures["exp2_monotone"] = float(monotone)
+    ctx.sections.append(
+        "## Exp. 2 — lambda sweep (real load, threshold policy, W = 1)\n\n"
+        f"Tier assignment is {'monotone (non-increasing)' if monotone else 'NOT monotone'} in lambda.\n\n"
+        + _table(["lambda", "mean R", "modal tier", "tier mix N/S/M %"], rows))
+    fig, ax = ctx.plt.subplots(figsize=(7, 3.5))
+    ax.plot(ctx.sizes.lambdas, rs, marker="o", label="mean R")
+    for th, name in zip(ctx.theta, ("theta_low", "theta_high")):
+        ax.axhline(th, ls="--", lw=0.8, color="gray")
+        ax.text(0, th, name, fontsize=7)
+    ax.set_xlabel("requested load lambda")
+    ax.set_ylabel("R")
+    ctx.sections.append(_save(ctx, fig, "exp2_lambda_sweep.png"))
+
+
+def exp3(ctx: Context) -> None:
+    frames = clip_frames(ctx.assets, ctx.sizes.w_frames)
+    rng = random.Random(3)
+    noise = [rng.gauss(0, 0.04) for _ in range(len(frames))]
+    level = lambda t: ctx.theta[0] + noise[min(len(noise) - 1, int(round(t * 10)))]  # noqa: E731
+    rows, sw = [], []
+    for w in ctx.sizes.ws:
+        cfg = _with(ctx.cfg, threshold=replace(ctx.cfg.policy.threshold, hysteresis=w))
+        run = run_policy(ctx.lib, cfg, "threshold", frames, theta=ctx.theta, level=level)
+        s = run.summary
+        sw.append(s["switches_per_inference"])
+        rows.append([w, _f(_lat(run)[0]), _f(s["switches_per_inference"], 3), _mix(s)])
+    ctx.sections.append(
+        "## Exp. 3 — hysteresis W (synthetic R = theta_low + N(0, 0.04), real inference)\n\n"
+        + _table(["W", "mean ms", "switches/inf", "tier mix N/S/M %"], rows))
+    fig, ax = ctx.plt.subplots(figsize=(6, 3.5))
+    ax.plot(ctx.sizes.ws, sw, marker="o")
+    ax.set_xlabel("W")
+    ax.set_ylabel("switches per inference")
+    ctx.sections.append(_save(ctx, fig, "exp3_hysteresis.png"))
+
+
+def exp4(ctx: Context) -> None:
+    frames = kitti_frames(ctx.assets, ctx.sizes.inject_frames)
+    rows = []
+    for pol in ("threshold", "safety", "safety2"):
+        for rate in ctx.sizes.rates:
+            run = run_policy(ctx.lib, ctx.cfg, pol, frames, theta=ctx.theta, level=ctx.level(PROFILES["heavy"]),
+                             inject=person_injector(rate, seed=4))
+            s = run.summary
+            above = 1 - s["tier_share"].get("NANO", 0)
+            rows.append([pol, f"{rate:.2f}", _f(_lat(run)[0]), _f(100 * above, 0), _mix(s)])
+    ctx.sections.append(
+        "## Exp. 4 — VRU injection rate (heavy synthetic pressure, a near person injected into outputs)\n\n"
+        + _table(["policy", "injection rate", "mean ms", "% frames above NANO", "tier mix N/S/M %"], rows))
+
+
+def exp6(ctx: Context) -> None:
+    up, down, end = ctx.sizes.step_seconds
+    frames = clip_frames(ctx.assets, 20)
+    rows = []
+    fig, ax = ctx.plt.subplots(figsize=(9, 4))
+    for k, pol in enumerate(PAPER_POLICIES):
+        with LoadGenerator(0.0) as gen:
+            import threading
+
+            timer_up = threading.Timer(up, gen.set_level, args=(0.9,))
+            timer_down = threading.Timer(down, gen.set_level, args=(0.0,))
+            timer_up.start()
+            timer_down.start()
+            run = run_policy(ctx.lib, ctx.cfg, pol, frames, theta=ctx.theta, sampler=ctx.sampler, seconds=end)
+            timer_up.cancel()
+            timer_down.cancel()
+        before = [s.base for s in run.steps if s.t < up]
+        t_up = next((s.t - up for s in run.steps if s.t >= up and s.base == Tier.NANO), None)
+        t_dn = next((s.t - down for s in run.steps if s.t >= down and s.base != Tier.NANO), None)
+        rows.append([pol, before[-1].name if before else "-", _f(t_up, 2), _f(t_dn, 2)])
+        ax.step([s.t for s in run.steps], [int(s.base) + 0.05 * k for s in run.steps], where="post", label=pol, lw=0.9)
+    ax.axvline(up, ls="--", color="gray")
+    ax.axvline(down, ls="--", color="gray")
+    ax.set_yticks(range(3), TIER_NAMES)
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=7)
+    ctx.sections.append(
+        f"## Exp. 6 — step load (0 -> 0.9 at {up:g} s -> 0 at {down:g} s, real load, live monitor)\n\n"
+        "Time to commit: from the step to the first frame whose committed (pressure) tier is NANO (up) / above "
+        "NANO (down), so VRU locks on the clip's pedestrians do not hide the switch; '-' = never.\n\n"
+        + _table(["policy", "committed before", "up: s to NANO", "down: s to leave NANO"], rows)
+        + "\n\n" + _save(ctx, fig, "exp6_step_response.png"))
+
+
+def exp7_8_10(ctx: Context, e1: dict) -> None:
+    frames = kitti_frames(ctx.assets, ctx.sizes.kitti_frames)
+    summaries: dict[str, list[dict]] = {}
+    for level in ("moderate", "heavy"):
+        runs = [run_policy(ctx.lib, ctx.cfg, pol, frames, theta=ctx.theta, level=ctx.level(PROFILES[level]),
+                           source="kitti") for pol in PAPER_POLICIES + FIXED]
+        sums = [r.summary for r in runs]
+        add_weighted_recall(sums)
+        for s, r in zip(sums, runs):
+            s["mean_ms"] = _lat(r)[0]
+        summaries[level] = sums
+    rows = []
+    for level, sums in summaries.items():
+        for s in sums:
+            rows.append([level, s["policy"], _mix(s), _f(s["mean_ms"]), _f(s["a_bar"], 3), _f(s["swas"], 3),
+                         _f(s["swas_normalised"], 3), _f(s["swas_oracle"], 3), _f(s["swas_oracle_normalised"], 3),
+                         _f(s["weighted_recall"], 3)])
+    by = {s["policy"]: s for s in summaries["heavy"]}
+    gain = (by["safety2"]["swas_oracle"] - by["threshold"]["swas_oracle"]) / by["threshold"]["swas_oracle"]
+    ctx.figures["swas_star_gain_heavy"] = gain
+    ctx.sections.append(
+        "## Exp. 7 — SWAS and SWAS* per policy (KITTI frames, synthetic moderate/heavy pressure, beta = 2)\n\n"
+        "SWAS as eq. (SWAS); (norm.) divides by sum(1 + beta v_i). Latency here is idle-machine latency "
+        "of the tiers chosen (the pressure is synthetic).\n\n"
+        + _table(["load", "policy", "tier mix N/S/M %", "mean ms", "a_bar", "SWAS", "SWAS (norm.)", "SWAS*",
+                  "SWAS* (norm.)", "weighted VRU recall"], rows)
+        + f"\n\nsafety2's SWAS* over threshold under heavy load: {100 * gain:+.1f} % (paper: +25.4 %).")
+    trows = []
+    for s in summaries["moderate"]:
+        if s["policy"] in FIXED:
+            c = s["per_tier"][s["policy"][6:].upper()]
+            lo, hi = c["recall_ci95"]
+            trows.append([s["policy"][6:].upper(), c["tp"], c["tp"] + c["fn"], _f(c["recall"], 3),
+                          f"[{_f(lo, 3)}, {_f(hi, 3)}]", _f(c["precision"], 3), _f(c["map50"], 3),
+                          _f(c["frame_miss_rate"], 3)])
+    ctx.sections.append("## Exp. 8 — per-tier VRU recall (KITTI, IoU >= 0.5, Wilson 95 % CI)\n\n"
+                        + _table(["tier", "TP", "GT VRUs", "recall", "95 % CI", "precision", "mAP50 (VRU)",
+                                  "frame miss rate"], trows))
+    # Exp. 5 (proxy accuracy) and Exp. 10 (weighted recall) Paretos
+    fig, (a1, a2) = ctx.plt.subplots(1, 2, figsize=(11, 4))
+    for (level, pol), run in e1.items():
+        if level in ("moderate", "heavy"):
+            a1.scatter(_lat(run)[0], run.summary["a_bar"], marker="o" if level == "heavy" else "x")
+            a1.annotate(f"{pol} ({level[0]})", (_lat(run)[0], run.summary["a_bar"]), fontsize=6)
+    a1.set_xlabel("mean latency under real load (ms)")
+    a1.set_ylabel("mean accuracy proxy a_bar")
+    a1.set_title("Exp. 5")
+    for s in summaries["heavy"]:
+        if s["weighted_recall"] is not None:
+            a2.scatter(s["mean_ms"], s["weighted_recall"])
+            a2.annotate(s["policy"], (s["mean_ms"], s["weighted_recall"]), fontsize=6)
+    a2.set_xlabel("mean latency (ms)")
+    a2.set_ylabel("tier-weighted VRU recall")
+    a2.set_title("Exp. 10 (heavy)")
+    ctx.sections.append("## Exp. 5 and Exp. 10 — Pareto fronts\n\n" + _save(ctx, fig, "exp5_exp10_pareto.png"))
+    heavy = {pol: run for (lv, pol), run in e1.items() if lv == "heavy"}
+    if "safety2" in heavy and "fixed-medium" in heavy:
+        speed = _lat(heavy["fixed-medium"])[0] / _lat(heavy["safety2"])[0]
+        retention = heavy["safety2"].summary["a_bar"] / heavy["fixed-medium"].summary["a_bar"]
+        ctx.figures["safety2_speedup_heavy"] = speed
+        ctx.figures["safety2_retention_heavy"] = retention
+        ctx.sections.append(
+            "## Against the paper\n\n"
+            + _table(["figure", "here", "paper"], [
+                ["fixed-MEDIUM latency / safety2 latency, heavy load (Exp. 1)", f"{speed:.2f}x", "5.6x"],
+                ["safety2 proxy accuracy retention vs fixed-MEDIUM, heavy", f"{100 * retention:.0f} %", "74 %"],
+                ["safety2 SWAS* gain over threshold, heavy (Exp. 7)", f"{100 * gain:+.1f} %", "+25.4 %"]])
+            + "\n\nThe dev tiers are one YOLOv8n at three input sizes (about 3.5x latency range here), not "
+              "yolov8n/s/m (the paper's ~37x range), so speed-ups are bounded by the smaller range.")
+
+
+# ---------------------------------------------------------------- beyond the paper
+
+VARIANTS = {  # label -> (policy, config changes)
+    "safety2+probe": ("safety2", {"probe": {"enabled": True}}),
+    "safety2+track": ("safety2", {"track": {"enabled": True}}),
+    "safety2+deadline": ("safety2", {"deadline": {"deadline_ms": 50.0}}),
+    "safety2+probe+track": ("safety2", {"probe": {"enabled": True}, "track": {"enabled": True}}),
+}
+
+
+def _variant_cfg(cfg: Config, changes: dict) -> Config:
+    pol = cfg.policy
+    for key, vals in changes.items():
+        pol = replace(pol, **{key: replace(getattr(pol, key), **vals)})
+    return replace(cfg, policy=pol)
+
+
+def reference_tracks(steps, window_s: float = 0.5, conf: float = 0.25) -> list[list[tuple[int, tuple]]]:
+    """VRU tracks from a run's detections: lists of (frame index, box)."""
+    tr = VruTracker(0.3, window_s)
+    tracks: dict[int, list] = {}
+    for i, s in enumerate(steps):
+        boxes = [d.box for d in s.detections if d.label in VRU_LABELS and d.conf >= conf]
+        for track, box in zip(tr.update(boxes, s.t), boxes):
+            tracks.setdefault(track.id, []).append((i, box))
+    return list(tracks.values())
+
+
+def blind_delays(tracks, steps, fps: float, conf: float = 0.25) -> tuple[list[float], int]:
+    """Delay from each reference track's first detection to the policy's first matching one."""
+    delays, missed = [], 0
+    for track in tracks:
+        first = track[0][0]
+        hit = next((i for i, box in track if any(
+            d.label in VRU_LABELS and d.conf >= conf and iou(d.box, box) >= 0.5 for d in steps[i].detections)), None)
+        if hit is None:
+            missed += 1
+        else:
+            delays.append((hit - first) / fps)
+    return delays, missed
+
+
+def beyond(ctx: Context) -> None:
+    sizes = ctx.sizes
+    labels = list(FIXED + PAPER_POLICIES) + list(VARIANTS)
+    kitti = kitti_frames(ctx.assets, sizes.kitti_frames)
+    clip = clip_frames(ctx.assets, sizes.clip_frames)
+    rows = []
+    pareto = {}
+    blind_rows = []
+    # pseudo ground truth on the clip: fixed-MEDIUM's VRU detections
+    ref = run_policy(ctx.lib, ctx.cfg, "fixed-medium", clip, theta=ctx.theta, level=lambda t: 0.0)
+    clip_gt = [Frame(f.image, [{"label": "person", "box": list(d.box), "ignore": False}
+                               for d in s.detections if d.label in VRU_LABELS and d.conf >= 0.25])
+               for f, s in zip(clip, ref.steps)]
+    tracks = reference_tracks(ref.steps)
+    long_tracks = [t for t in tracks if (t[-1][0] - t[0][0]) / 10.0 >= ctx.cfg.policy.probe.interval_s]
+    for data_name, frames, repeat in (("KITTI slideshow", kitti, sizes.slideshow_repeat), ("demo clip", clip_gt, 1)):
+        for level in ("moderate", "heavy"):
+            sums = []
+            runs = {}
+            for label in labels:
+                pol, changes = VARIANTS.get(label, (label, {}))
+                run = run_policy(ctx.lib, _variant_cfg(ctx.cfg, changes), pol, frames, theta=ctx.theta,
+                                 level=ctx.level(PROFILES[level]), repeat=repeat, label=label, source=data_name)
+                runs[label] = run
+                s = run.summary
+                s["mean_ms"], s["p95_ms"] = _lat(run)
+                s["probes"] = sum(st.probe for st in run.steps)
+                sums.append(s)
+            add_weighted_recall(sums)
+            for s in sums:
+                v = s["vru"] or {}
+                rows.append([data_name, level, s["policy"], _f(s["mean_ms"]), _f(s["p95_ms"]), _mix(s),
+                             _f(s["weighted_recall"], 3), _f(v.get("recall"), 3), _f(v.get("frame_miss_rate"), 3),
+                             s["probes"]])
+                pareto[(data_name, level, s["policy"])] = (s["mean_ms"], s["weighted_recall"])
+            if data_name == "demo clip" and level == "heavy":
+                for label, run in runs.items():
+                    d, missed = blind_delays(tracks, run.steps, 10.0)
+                    dl, ml = blind_delays(long_tracks, run.steps, 10.0)
+                    blind_rows.append([label, len(tracks), missed, _f(statistics.median(d), 2) if d else "-",
+                                       _f(_p95(d), 2) if d else "-", _f(max(d), 2) if d else "-",
+                                       f"{len(long_tracks) - ml}/{len(long_tracks)}", _f(max(dl), 2) if dl else "-"])
+                    ctx.figures[f"blind_max_long_{label}"] = max(dl) if dl else float("nan")
+    ctx.sections.append(
+        "## Beyond the paper — probes, track-held locks, latency deadline\n\n"
+        f"Synthetic moderate/heavy pressure (R = R_idle + w_c * lambda). KITTI: the 50 labelled frames as a "
+        f"slideshow, each shown {sizes.slideshow_repeat} frames at 10 fps, real ground truth. Demo clip: first "
+        f"{sizes.clip_frames} frames at 10 fps; its 'ground truth' is fixed-MEDIUM's own VRU detections, so there "
+        "fixed-MEDIUM scores 1.0 by construction. Probe: MEDIUM every 1.0 s; deadline: 50 ms (latency on this "
+        "machine is idle latency, so it caps MEDIUM except under a lock); track: IoU 0.3, max hold 5 s.\n\n"
+        + _table(["input", "load", "policy", "mean ms", "P95 ms", "tier mix N/S/M %", "weighted VRU recall",
+                  "VRU recall", "frame miss rate", "probes"], rows))
+    ctx.sections.append(
+        "### Blind time on the demo clip (heavy)\n\n"
+        "Reference tracks: fixed-MEDIUM's VRU detections, IoU-tracked. Delay: first reference detection to the "
+        "first frame where the policy detects the object (IoU >= 0.5 with the reference box). 'long' = tracks "
+        "lasting at least probe_interval_s (1.0 s), for which the probe bound (1.0 s + one frame) applies.\n\n"
+        + _table(["policy", "tracks", "never found", "median s", "P95 s", "max s", "long tracks found",
+                  "max s (long)"], blind_rows))
+    fig, axes = ctx.plt.subplots(1, 2, figsize=(11, 4))
+    for ax, data_name in zip(axes, ("KITTI slideshow", "demo clip")):
+        for (dn, level, pol), (x, y) in pareto.items():
+            if dn == data_name and level == "heavy" and y is not None:
+                ax.scatter(x, y, marker="s" if "+" in pol else "o")
+                ax.annotate(pol, (x, y), fontsize=6)
+        ax.set_title(f"{data_name}, heavy")
+        ax.set_xlabel("mean latency (ms)")
+        ax.set_ylabel("weighted VRU recall")
+    ctx.sections.append(_save(ctx, fig, "beyond_pareto.png"))
+
+
+# ---------------------------------------------------------------- driver
+
+def run_all(out: Path, quick: bool = False, only: Optional[Sequence[str]] = None, command: str = "") -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    assets = find_assets()
+    sizes = Sizes.quick() if quick else Sizes()
+    cfg = dev_config(assets)
+    img = out.parent / "img"
+    img.mkdir(parents=True, exist_ok=True)
+    sampler = PressureSampler(cfg.monitor)
+    t0 = time.monotonic()
+    cal = calibrate(sampler.sample, replace(cfg.calibration, n_idle=sizes.calib_n, retries=0), cfg.monitor.hz)
+    lib = ModelLibrary.from_config(cfg)
+    ctx = Context(cfg, lib, sampler, cal.r_idle, (cal.theta_low, cal.theta_high), sizes, img, assets, plt=plt)
+    steps = {"loadgen": exp_loadgen, "exp1": exp1, "exp2": exp2, "exp3": exp3, "exp4": exp4, "exp6": exp6,
+             "exp7": None, "beyond": beyond}
+    e1 = {}
+    for name, fn in steps.items():
+        if only and name not in only:
+            continue
+        if name == "exp1":
+            e1 = exp1(ctx)
+        elif name == "exp7":
+            exp7_8_10(ctx, e1)
+        else:
+            fn(ctx)
+    head = [
+        "# Results (generated)",
+        "",
+        f"Generated by `{command or 'rams-experiments'}` on {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, "
+        f"rams {__version__}, {platform.machine()} {psutil.cpu_count()} cores, "
+        f"{psutil.virtual_memory().total / 2**30:.0f} GiB, {platform.python_implementation()} "
+        f"{platform.python_version()}, {time.monotonic() - t0:.0f} s. Dev tiers: yolov8n at 320/416/640 on the "
+        f"CPU. Idle calibration: R_idle {cal.r_idle:.3f}, thresholds {cal.theta_low:.3f} / {cal.theta_high:.3f} "
+        f"(cpu_source = {cfg.monitor.cpu_source}). The paper's Exp. 9 (on-device power) cannot be measured here. "
+        "Benchmarks (overhead, switching, recording, report throughput) are in docs/benchmarks.md."
+        + (" QUICK MODE: tiny sizes, not for citing." if quick else ""),
+        "",
+    ]
+    out.write_text("\n".join(head) + "\n\n".join(ctx.sections) + "\n")
+    return out
