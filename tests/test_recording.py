@@ -273,3 +273,18 @@ def test_write_errors_degrade_and_keep_closed_files(tmp_path):
         assert n[schemas.CALIBRATION] == 1
     for a in tmp_path.glob("*.active"):  # the broken one is recoverable
         recover_file(a)
+
+
+@pytest.mark.parametrize("compression", ["lz4", "none"])
+def test_other_compressions_round_trip(tmp_path, compression):
+    rec = Recorder(RecordingConfig(dir=str(tmp_path), compression=compression), header=header).open()
+    for i in range(1, 4):
+        rec.inference(step(i), source="s", capture_ns=i)
+    final = rec.close()
+    n, summary = counts(final)
+    assert n[schemas.INFERENCE] == 3
+    with open(final, "rb") as fh:
+        from mcap.reader import make_reader as mr
+
+        chunks = list(mr(fh).get_summary().chunk_indexes)
+    assert {c.compression for c in chunks} == {"" if compression == "none" else compression}

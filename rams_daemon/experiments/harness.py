@@ -136,6 +136,8 @@ def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Fra
         sampler.sample()  # restart the CPU meters' interval: the first reading would span the gap
         monitor = PressureMonitor(sampler, cfg.monitor.hz).start()
         pressure = monitor
+        while monitor.latest() is None:  # as in the daemon, frames start once R exists
+            time.sleep(0.01)
     else:
         pressure = SyntheticPressure(level or (lambda t: 0.0))
     ctl = Controller(infer, pol, pressure, stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,

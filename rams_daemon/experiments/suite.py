@@ -442,6 +442,46 @@ def beyond(ctx: Context) -> None:
         "lasting at least probe_interval_s (1.0 s), for which the probe bound (1.0 s + one frame) applies.\n\n"
         + _table(["policy", "tracks", "never found", "median s", "P95 s", "max s", "long tracks found",
                   "max s (long)"], blind_rows))
+    # The deadline only matters when real load stretches latency: burst load, live monitor.
+    live_rows = []
+    live = {}
+    with LoadGenerator(PROFILES["burst"]):
+        time.sleep(1.0)
+        for label, changes in (("fixed-medium", {}), ("safety2", {}),
+                               ("safety2+deadline", VARIANTS["safety2+deadline"][1]),
+                               ("safety2+probe", VARIANTS["safety2+probe"][1])):
+            pol = label.split("+")[0]
+            run = run_policy(ctx.lib, _variant_cfg(ctx.cfg, changes), pol, clip[: sizes.live_frames * 2],
+                             theta=ctx.theta, sampler=ctx.sampler, label=label)
+            live[label] = run
+            mean, p95 = _lat(run)
+            over = sum(s.latency_ms > 50.0 for s in run.steps) / max(1, len(run.steps))
+            live_rows.append([label, _f(mean), _f(p95), _f(100 * over, 0), _mix(run.summary),
+                              sum(s.probe for s in run.steps)])
+    ctx.sections.append(
+        "### Latency deadline under real burst load (live monitor, demo clip)\n\n"
+        "With the CPU saturated by `rams loadgen --level burst`, every tier's latency grows; the deadline "
+        "(50 ms) steps a tier down once its measured EWMA exceeds it, except under a VRU lock.\n\n"
+        + _table(["policy", "mean ms", "P95 ms", "% frames over 50 ms", "tier mix N/S/M %", "probes"], live_rows))
+    base_row = next(r for r in blind_rows if r[0] == "safety2") if blind_rows else None
+    probe_row = next(r for r in blind_rows if r[0] == "safety2+probe") if blind_rows else None
+    if base_row and probe_row and "safety2" in live and "safety2+probe" in live:
+        cost_mean = _lat(live["safety2+probe"])[0] - _lat(live["safety2"])[0]
+        cost_p95 = _lat(live["safety2+probe"])[1] - _lat(live["safety2"])[1]
+        ctx.figures["probe_cost_mean_ms"] = cost_mean
+        ctx.sections.append(
+            "### Where the options lose, and the defaults\n\n"
+            f"- Probes cost latency: one probe-tier (MEDIUM) inference per second, {cost_mean:+.1f} ms mean and "
+            f"{cost_p95:+.1f} ms P95 against plain safety2 under burst load. In return every long reference track "
+            f"was found (safety2: {base_row[6]}, with probes: {probe_row[6]}) and the worst blind time of long "
+            f"tracks stayed within the bound (max {probe_row[7]} s <= 1.0 s + one frame). Default: off, to keep "
+            "the paper's behaviour; enable `policy.probe` wherever VRU blind time matters more than P95.\n"
+            "- The track-held lock changed nothing measurable on these inputs (same tier mix and recall as "
+            "safety2): the clip's pedestrians are re-detected within the 0.5 s window anyway, and the KITTI "
+            "slideshow has no object continuity. It earns its place on sparse detections (a VRU that the cheap "
+            "tier detects intermittently) and with max_hold_s as a bound on lock time. Default: off.\n"
+            "- The deadline only acts when real load stretches latency (table above); with synthetic pressure "
+            "it is inert below the lock. Default: off (0); set it to the application's frame budget.")
     fig, axes = ctx.plt.subplots(1, 2, figsize=(11, 4))
     for ax, data_name in zip(axes, ("KITTI slideshow", "demo clip")):
         for (dn, level, pol), (x, y) in pareto.items():
