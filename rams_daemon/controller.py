@@ -89,11 +89,14 @@ class Controller:
             return FAILSAFE_TIER, sample, True, "stall", False
         tier = self.policy.select_tier(sample, self.tier, now=t, frame_size=frame_size)
         reason = self.policy.reason
-        if self.deadline is not None:  # a VRU lock is a floor the deadline cannot cross
+        if self.deadline is not None:
+            limited = self.deadline.limit(tier)
             lock = self.policy.lock(t)
-            limited = max(self.deadline.limit(tier), lock) if lock is not None else self.deadline.limit(tier)
+            if lock is not None:  # a VRU lock is a floor the deadline cannot cross
+                limited = max(limited, lock)
             if limited != tier:
                 tier, reason = limited, "deadline"
+                self.deadline.step_downs += 1
         probe = self.probe is not None and self.probe.due(tier, t, sample.r)
         if probe:
             tier, reason = self.probe.tier, "probe"

@@ -49,7 +49,7 @@ class LatencyDeadline:
         self.deadline_ms = params.deadline_ms
         self.alpha = params.alpha
         self.predicted: dict[Tier, float] = {}
-        self.step_downs = 0
+        self.step_downs = 0  # counted by the controller when the deadline changed the tier
 
     def observe(self, tier: Tier, latency_ms: float) -> None:
         old = self.predicted.get(tier)
@@ -60,8 +60,6 @@ class LatencyDeadline:
         out = tier
         while out > Tier.NANO and self.predicted.get(out, 0.0) > self.deadline_ms:
             out = Tier(out - 1)
-        if out != tier:
-            self.step_downs += 1
         return out
 
 

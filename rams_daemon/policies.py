@@ -10,7 +10,6 @@ a frame that sees the sample of the previous frame does not advance it.
 from __future__ import annotations
 
 import math
-import statistics
 import time
 from collections import deque
 from dataclasses import asdict
@@ -36,6 +35,18 @@ def raw_tier(r: float, theta_low: float, theta_high: float) -> Tier:
     if r < theta_high:
         return Tier.SMALL
     return Tier.NANO
+
+
+def sample_std(values: Sequence[float]) -> float:
+    """Sample standard deviation (n - 1 denominator); 0 for fewer than 2 values.
+
+    Plain floats: statistics.stdev is exact but ~40x slower on the per-sample path.
+    """
+    n = len(values)
+    if n < 2:
+        return 0.0
+    mean = math.fsum(values) / n
+    return math.sqrt(math.fsum((x - mean) ** 2 for x in values) / (n - 1))
 
 
 def vru_events(detections: Iterable[Detection], conf_floor: float = 0.25) -> list[Detection]:
@@ -166,7 +177,7 @@ class AdaptivePolicy(PredictivePolicy):
 
     def _alpha(self, r: float) -> float:
         self.window.append(r)
-        sigma = statistics.stdev(self.window) if len(self.window) >= 2 else 0.0
+        sigma = sample_std(self.window)
         frac = min(1.0, max(0.0, sigma / self.sigma_0))
         self.last_alpha = self.alpha_min + (self.alpha_max - self.alpha_min) * frac
         return self.last_alpha

@@ -18,7 +18,8 @@ from rams_daemon.config import ImagesConfig, RecordingConfig
 from rams_daemon.errors import SourceError
 from rams_daemon.recording import Recorder, schemas
 from rams_daemon.replay import detect_format, open_input, replay
-from rams_daemon.replay.pressure import PressureSpecError, make_pressure, parse_steps
+from rams_daemon.replay.pressure import PressureSpecError, make_pressure
+from rams_daemon.loadgen import parse_steps
 from rams_daemon.report import build_report
 
 REPO = Path(__file__).resolve().parent.parent

@@ -18,8 +18,9 @@ from ..errors import RamsError
 from ..guards import guards_from_config
 from ..models import InferenceResult, ModelLibrary
 from ..policies import policy_from_config
-from ..pressure import PressureMonitor, PressureSample, PressureSampler
+from ..pressure import PressureMonitor, PressureSampler
 from ..replay.kitti import kitti_object
+from ..replay.pressure import ScheduledPressure
 from ..report.runs import RunStats
 from ..tiers import Tier
 from ..yolo import Detection
@@ -88,20 +89,6 @@ class RunResult:
         return self.stats.summary()
 
 
-class SyntheticPressure:
-    """A fresh sample per step from ``level(t)``."""
-
-    def __init__(self, level: Callable[[float], float]):
-        self.level, self.t, self.seq = level, 0.0, 0
-
-    def at(self, t: float) -> None:
-        self.t, self.seq = t, self.seq + 1
-
-    def latest(self) -> PressureSample:
-        r = min(1.0, max(0.0, self.level(self.t)))
-        return PressureSample(self.seq, self.t, r, r, 0.0, None, None, ("synthetic",), "synthetic")
-
-
 def person_injector(rate: float, seed: int = 1, box=(500.0, 60.0, 760.0, 370.0)):
     """Adds a near synthetic person to an inference result with probability ``rate``."""
     rng = random.Random(seed)
@@ -139,7 +126,7 @@ def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Fra
         while monitor.latest() is None:  # as in the daemon, frames start once R exists
             time.sleep(0.01)
     else:
-        pressure = SyntheticPressure(level or (lambda t: 0.0))
+        pressure = ScheduledPressure(level or (lambda t: 0.0), "synthetic")
     ctl = Controller(infer, pol, pressure, stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
                      clock=time.monotonic if live else (lambda: now[0]), probe=probe, deadline=deadline)
     try:

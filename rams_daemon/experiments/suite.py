@@ -149,8 +149,15 @@ def exp1(ctx: Context) -> dict:
                 mean, p95 = _lat(run)
                 rows.append([level, pol, _f(mean), _f(p95), _mix(s), _f(s["a_bar"], 3),
                              _f(s["switches_per_inference"], 3), s["stalls"]])
+    stalls = sum(r.summary["stalls"] for r in results.values())
+    frames_total = sum(r.summary["N"] for r in results.values())
+    ctx.figures["exp1_stall_rate"] = stalls / max(1, frames_total)
     ctx.sections.append(
         "## Exp. 1 — latency and tier mix per load profile (real load, live monitor)\n\n"
+        f"Fail-safe stalls: {stalls} in {frames_total} frames. With the default tolerance of one polling "
+        "interval, a sample is 'stale' as soon as the monitor thread runs a few ms late, which happens under "
+        "load; each such frame runs MEDIUM. A tolerance of 1.5-2 intervals would keep the fail-safe for real "
+        "stalls only (kept at 1.0 as specified).\n\n"
         f"Demo clip, {ctx.sizes.live_frames} frames per run back to back, `rams loadgen` at each profile, "
         f"pressure from the real monitor (cpu_source = {ctx.cfg.monitor.cpu_source}); thresholds "
         f"{ctx.theta[0]:.3f} / {ctx.theta[1]:.3f} from idle calibration.\n\n"
@@ -383,6 +390,16 @@ def blind_delays(tracks, steps, fps: float, conf: float = 0.25) -> tuple[list[fl
     return delays, missed
 
 
+def track_sentence(same: bool) -> str:
+    if same:
+        return ("- The track-held lock changed nothing measurable on these inputs (same tier mix and recall as "
+                "safety2): the clip's pedestrians are re-detected within the 0.5 s window anyway, and the KITTI "
+                "slideshow has no object continuity. It earns its place on sparse detections (a VRU that the "
+                "cheap tier detects intermittently) and bounds lock time with max_hold_s. Default: off.\n")
+    return ("- The track-held lock changed the tier mix or recall against safety2 (table above): see the rows "
+            "marked safety2+track for which way. Default: off until measured on the deployment's own data.\n")
+
+
 def beyond(ctx: Context) -> None:
     sizes = ctx.sizes
     labels = list(FIXED + PAPER_POLICIES) + list(VARIANTS)
@@ -463,23 +480,24 @@ def beyond(ctx: Context) -> None:
         "With the CPU saturated by `rams loadgen --level burst`, every tier's latency grows; the deadline "
         "(50 ms) steps a tier down once its measured EWMA exceeds it, except under a VRU lock.\n\n"
         + _table(["policy", "mean ms", "P95 ms", "% frames over 50 ms", "tier mix N/S/M %", "probes"], live_rows))
+    track_same = all(r[5:9] == s[5:9] for r in rows for s in rows
+                     if r[2] == "safety2+track" and s[2] == "safety2" and r[:2] == s[:2])
     base_row = next(r for r in blind_rows if r[0] == "safety2") if blind_rows else None
     probe_row = next(r for r in blind_rows if r[0] == "safety2+probe") if blind_rows else None
     if base_row and probe_row and "safety2" in live and "safety2+probe" in live:
         cost_mean = _lat(live["safety2+probe"])[0] - _lat(live["safety2"])[0]
         cost_p95 = _lat(live["safety2+probe"])[1] - _lat(live["safety2"])[1]
         ctx.figures["probe_cost_mean_ms"] = cost_mean
+        worst = ctx.figures.get("blind_max_long_safety2+probe", float("nan"))
+        bound_word = "within" if worst <= ctx.cfg.policy.probe.interval_s + 0.1 + 1e-9 else "OUTSIDE"
         ctx.sections.append(
             "### Where the options lose, and the defaults\n\n"
             f"- Probes cost latency: one probe-tier (MEDIUM) inference per second, {cost_mean:+.1f} ms mean and "
-            f"{cost_p95:+.1f} ms P95 against plain safety2 under burst load. In return every long reference track "
-            f"was found (safety2: {base_row[6]}, with probes: {probe_row[6]}) and the worst blind time of long "
-            f"tracks stayed within the bound (max {probe_row[7]} s <= 1.0 s + one frame). Default: off, to keep "
+            f"{cost_p95:+.1f} ms P95 against plain safety2 under burst load. In return, long reference tracks "
+            f"found: safety2 {base_row[6]}, with probes {probe_row[6]}; the worst blind time of long "
+            f"tracks was {probe_row[7]} s, {bound_word} the bound of 1.0 s + one frame. Default: off, to keep "
             "the paper's behaviour; enable `policy.probe` wherever VRU blind time matters more than P95.\n"
-            "- The track-held lock changed nothing measurable on these inputs (same tier mix and recall as "
-            "safety2): the clip's pedestrians are re-detected within the 0.5 s window anyway, and the KITTI "
-            "slideshow has no object continuity. It earns its place on sparse detections (a VRU that the cheap "
-            "tier detects intermittently) and with max_hold_s as a bound on lock time. Default: off.\n"
+            + track_sentence(track_same) +
             "- The deadline only acts when real load stretches latency (table above); with synthetic pressure "
             "it is inert below the lock. Default: off (0); set it to the application's frame budget.")
     fig, axes = ctx.plt.subplots(1, 2, figsize=(11, 4))

@@ -13,9 +13,9 @@ from typing import Optional
 from mcap.reader import NonSeekingReader
 
 from ..errors import RamsError
+from ..loadgen import PROFILES, LoadSpecError, parse_steps
 from ..pressure import PressureSample
 
-PROFILES = {"idle": 0.0, "light": 0.15, "moderate": 0.45, "heavy": 0.75, "burst": 1.0}
 
 
 class PressureSpecError(RamsError):
@@ -86,20 +86,6 @@ class TracePressure:
                               s.available, s.cpu_source)
 
 
-def parse_steps(text: str) -> list[tuple[float, float]]:
-    """``0:0,5:0.8,15:0`` -> [(0, 0.0), (5, 0.8), (15, 0.0)] (seconds, lambda)."""
-    steps = []
-    for part in text.split(","):
-        try:
-            t, level = part.split(":")
-            steps.append((float(t), float(level)))
-        except ValueError:
-            raise PressureSpecError(f"bad step {part!r} in {text!r} (expected seconds:level)") from None
-    if not steps or any(b[0] <= a[0] for a, b in zip(steps, steps[1:])):
-        raise PressureSpecError(f"steps must be in increasing time order: {text!r}")
-    return steps
-
-
 def make_pressure(spec: str, r_idle: float, w_c: float):
     """Build the replay pressure source for ``--pressure`` (``live`` is handled by the caller)."""
     if spec.startswith("const:"):
@@ -114,7 +100,10 @@ def make_pressure(spec: str, r_idle: float, w_c: float):
             lam = PROFILES[name]
             return ScheduledPressure(lambda t: r_idle + w_c * lam, spec)
         if name.startswith("steps:"):
-            steps = parse_steps(name[6:])
+            try:
+                steps = parse_steps(name[6:])
+            except LoadSpecError as exc:
+                raise PressureSpecError(f"--pressure {spec}: {exc}") from None
             times = [s[0] for s in steps]
 
             def level(t: float) -> float:
