@@ -124,7 +124,7 @@ def run_schedule(steps: Sequence[tuple[float, float]], duration: float, *, settl
     with LoadGenerator(steps[0][1]) as gen:
         start = time.monotonic()
         bounds = [s[0] for s in steps[1:]] + [duration]
-        for (t0, level), t1 in zip(steps, bounds):
+        for (_start, level), t1 in zip(steps, bounds):  # each step holds until the next starts
             gen.set_level(level)
             now = time.monotonic() - start
             time.sleep(max(0.0, min(settle_s, t1 - now)))

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import cv2
-import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -194,17 +193,9 @@ def test_bags(kind, kitti, cfg, library, tmp_path):
         assert [d["label"] for d in inf[0]["detections"]] == [d.label for d in direct]
     with pytest.raises(SourceError, match="unknown topic '/nope'"):
         list(open_input(path, topic="/nope"))
-    with pytest.raises(SourceError, match="is std_msgs/msg/String, not an image") if kind != "ros1" else _noop():
-        if kind != "ros1":
+    if kind != "ros1":  # the ROS 2 bags also carry a non-image topic
+        with pytest.raises(SourceError, match="is std_msgs/msg/String, not an image"):
             list(open_input(path, topic="/other"))
-
-
-class _noop:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        return False
 
 
 def test_truncated_bag_is_a_clear_error(kitti, tmp_path):

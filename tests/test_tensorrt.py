@@ -1,4 +1,3 @@
-import pytest
 
 from assets import dev_models
 

@@ -530,17 +530,15 @@ def run_all(out: Path, quick: bool = False, only: Optional[Sequence[str]] = None
     cal = calibrate(sampler.sample, replace(cfg.calibration, n_idle=sizes.calib_n, retries=0), cfg.monitor.hz)
     lib = ModelLibrary.from_config(cfg)
     ctx = Context(cfg, lib, sampler, cal.r_idle, (cal.theta_low, cal.theta_high), sizes, img, assets, plt=plt)
-    steps = {"loadgen": exp_loadgen, "exp1": exp1, "exp2": exp2, "exp3": exp3, "exp4": exp4, "exp6": exp6,
-             "exp7": None, "beyond": beyond}
-    e1 = {}
+    e1: dict = {}  # Exp. 1's runs feed the Exp. 5 Pareto and the paper comparison in exp7
+
+    def run_exp1(c: Context) -> None:
+        e1.update(exp1(c))
+
+    steps = {"loadgen": exp_loadgen, "exp1": run_exp1, "exp2": exp2, "exp3": exp3, "exp4": exp4,
+             "exp6": exp6, "exp7": lambda c: exp7_8_10(c, e1), "beyond": beyond}
     for name, fn in steps.items():
-        if only and name not in only:
-            continue
-        if name == "exp1":
-            e1 = exp1(ctx)
-        elif name == "exp7":
-            exp7_8_10(ctx, e1)
-        else:
+        if not only or name in only:
             fn(ctx)
     head = [
         "# Results (generated)",

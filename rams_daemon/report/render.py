@@ -135,7 +135,7 @@ def to_latex(summaries: list[dict]) -> str:
     cols = ["run", "N", "N/S/M \\%", "lat", "P95", "SWAS", "SWAS*", "recall", "w.\\ recall"]
     lines = ["\\begin{tabular}{l" + "r" * (len(cols) - 1) + "}", "\\toprule",
              " & ".join(cols) + " \\\\", "\\midrule"]
-    for s, r in zip(summaries, main_rows(summaries)):
+    for r in main_rows(summaries):
         picked = [r[0].replace("_", "\\_"), r[1], r[2], r[3], r[6], r[12], r[14], r[16], r[18]]
         lines.append(" & ".join(picked) + " \\\\")
     lines += ["\\bottomrule", "\\end{tabular}"]
