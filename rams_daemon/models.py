@@ -116,6 +116,7 @@ class TierModel:
         self.providers = self.session.get_providers()
         self.input_size = cfg.input_size
         self.input_buffer = np.empty((1, 3, cfg.input_size, cfg.input_size), np.float32)
+        self.buffer_geometry: Optional[tuple[int, int]] = None  # frame size whose padding the buffer holds
 
     def run(self, blob: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: blob})[0]
@@ -162,7 +163,10 @@ class ModelLibrary:
         model = self.models[tier]
         cfg = self.inference
         t0 = time.perf_counter()
-        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer)
+        geometry = (frame_bgr.shape[1], frame_bgr.shape[0])
+        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer,
+                              padded=geometry == model.buffer_geometry)
+        model.buffer_geometry = geometry
         t1 = time.perf_counter()
         out = model.run(blob)
         t2 = time.perf_counter()

@@ -69,29 +69,37 @@ def parse_names(raw: str | None) -> tuple[str, ...]:
     return COCO80
 
 
-def preprocess(frame_bgr: np.ndarray, size: int,
-               out: np.ndarray | None = None) -> tuple[np.ndarray, Letterbox]:
+def letterbox(width: int, height: int, size: int) -> tuple[Letterbox, int, int]:
+    """The centred letterbox of a ``width`` x ``height`` frame: (geometry, resized w, resized h)."""
+    scale = min(size / width, size / height)
+    nw, nh = max(1, round(width * scale)), max(1, round(height * scale))
+    top, left = round((size - nh) / 2 - 0.1), round((size - nw) / 2 - 0.1)
+    return Letterbox(scale, float(left), float(top), width, height), nw, nh
+
+
+def preprocess(frame_bgr: np.ndarray, size: int, out: np.ndarray | None = None,
+               padded: bool = False) -> tuple[np.ndarray, Letterbox]:
     """Centred letterbox to ``size`` x ``size`` (pad 114), BGR->RGB, [0,1], NCHW float32.
 
     ``out`` (shape ``[1, 3, size, size]`` float32) is filled and returned when
-    given, so a caller can reuse one buffer per model.
+    given, so a caller can reuse one buffer per model; ``padded=True`` says it
+    already holds the padding of this frame geometry, so only the image area is
+    written (the padding of a fixed camera never changes).
     """
     h, w = frame_bgr.shape[:2]
-    scale = min(size / w, size / h)
-    nw, nh = max(1, round(w * scale)), max(1, round(h * scale))
+    lb, nw, nh = letterbox(w, h, size)
     resized = frame_bgr if (nw, nh) == (w, h) else cv2.resize(
         frame_bgr, (nw, nh), interpolation=cv2.INTER_LINEAR)
-    dx, dy = (size - nw) / 2, (size - nh) / 2
-    top, left = round(dy - 0.1), round(dx - 0.1)
-    padded = cv2.copyMakeBorder(resized, top, size - nh - top, left, size - nw - left,
-                                cv2.BORDER_CONSTANT, value=(PAD_VALUE,) * 3)
     blob = np.empty((1, 3, size, size), np.float32) if out is None else out
-    # Per-channel copies into the NCHW buffer, reversed for RGB: ~5x faster than
-    # cv2.dnn.blobFromImage at 640 px (measured 0.7 vs 3.6 ms).
-    for i, channel in enumerate(cv2.split(padded)):
-        blob[0, 2 - i] = channel
-    np.multiply(blob, np.float32(1 / 255.0), out=blob)
-    return blob, Letterbox(scale, float(left), float(top), w, h)
+    if out is None or not padded:
+        blob.fill(PAD_VALUE / 255.0)
+    top, left = int(lb.pad_y), int(lb.pad_x)
+    # Per-channel scaled copies into the image area, reversed for RGB: several
+    # times faster than cv2.dnn.blobFromImage (measured 0.7 vs 3.6 ms at 640 px).
+    scale = np.float32(1 / 255.0)
+    for i, channel in enumerate(cv2.split(resized)):
+        np.multiply(channel, scale, out=blob[0, 2 - i, top:top + nh, left:left + nw], casting="unsafe")
+    return blob, lb
 
 
 def postprocess(output: np.ndarray, lb: Letterbox, names: tuple[str, ...], *,
@@ -100,13 +108,13 @@ def postprocess(output: np.ndarray, lb: Letterbox, names: tuple[str, ...], *,
     """Decode ``[1, 4+C, N]``, filter by confidence, class-aware NMS, undo the letterbox."""
     pred = output[0]
     scores_all = pred[4:]
-    class_ids = scores_all.argmax(axis=0)
-    scores = scores_all[class_ids, np.arange(pred.shape[1])]
-    keep = scores >= conf_threshold
+    keep = scores_all.max(axis=0) >= conf_threshold  # max is ~5x cheaper than argmax: filter first
     if not keep.any():
         return []
+    kept = scores_all[:, keep]
+    class_ids = kept.argmax(axis=0)
+    scores = kept[class_ids, np.arange(kept.shape[1])]
     cx, cy, bw, bh = pred[:4, keep]
-    scores, class_ids = scores[keep], class_ids[keep]
     x1 = (cx - bw / 2 - lb.pad_x) / lb.scale
     y1 = (cy - bh / 2 - lb.pad_y) / lb.scale
     x2 = (cx + bw / 2 - lb.pad_x) / lb.scale

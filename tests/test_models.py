@@ -117,3 +117,26 @@ def test_session_options_from_config():
                        InferenceConfig(intra_op_threads=1, conf_threshold=0.9))
     frame = cv2.imread(str(asset("media", "bus.jpg")))
     assert all(d.conf >= 0.9 for d in lib.infer(Tier.NANO, frame).detections)
+
+
+def test_reused_buffer_matches_a_fresh_one_and_refills_padding():
+    rng = np.random.default_rng(0)
+    a = rng.integers(0, 255, (375, 1242, 3), dtype=np.uint8)
+    b = rng.integers(0, 255, (576, 768, 3), dtype=np.uint8)
+    buf = np.empty((1, 3, 320, 320), np.float32)
+    fresh_a, _ = preprocess(a, 320)
+    assert np.array_equal(preprocess(a, 320, buf)[0], fresh_a)
+    assert np.array_equal(preprocess(a, 320, buf, padded=True)[0], fresh_a)
+    fresh_b, _ = preprocess(b, 320)
+    assert np.array_equal(preprocess(b, 320, buf)[0], fresh_b)  # new geometry: padding rewritten
+    ref = cv2.dnn.blobFromImage(cv2.copyMakeBorder(cv2.resize(b, (320, 240)), 40, 40, 0, 0,
+                                                   cv2.BORDER_CONSTANT, value=(114, 114, 114)), 1 / 255.0, swapRB=True)
+    assert np.allclose(fresh_b, ref, atol=1e-6)
+
+
+def test_library_tracks_buffer_geometry(library):
+    small = cv2.imread(str(asset("media", "bus.jpg")))
+    kitti = cv2.imread(str(asset("data", "kitti_object", "training", "image_2", "000000.png")))
+    first = [d.label for d in library.infer(Tier.NANO, small).detections]
+    library.infer(Tier.NANO, kitti)
+    assert [d.label for d in library.infer(Tier.NANO, small).detections] == first
