@@ -84,3 +84,17 @@ def test_corrupt_cache_is_ignored(tmp_path):
     assert cal.r_idle == pytest.approx(0.1)
     with pytest.raises(calib.CalibrationError, match="cal.json"):
         calib.load(tmp_path / "missing" / "cal.json")
+
+
+def test_rams_calibrate_prints_and_persists(tmp_path):
+    import subprocess
+    import sys
+
+    state = tmp_path / "cal.json"
+    res = subprocess.run([sys.executable, "-m", "rams_daemon", "calibrate", "--config", "/dev/null",
+                          "--set", "calibration.n_idle=3", "--set", "calibration.retries=0",
+                          "--set", f'calibration.state_file="{state}"'], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["n"] == 3 and out["theta_high"] - out["theta_low"] == pytest.approx(0.15)
+    assert json.loads(state.read_text())["r_idle"] == out["r_idle"]
