@@ -173,11 +173,12 @@ class Daemon:
             frame = self.capture.get(timeout=0.25)
             if frame is None:
                 if self.capture.ended.is_set():
-                    if self.capture.state == "failed":
-                        log.error("source failed for good", uri=self.cfg.source.uri)
-                        code = 1
-                    else:
+                    if self.capture.state == "ended":
                         log.info("source ended", uri=self.cfg.source.uri)
+                    else:  # failed for good: non-zero, so Restart=on-failure restarts us
+                        log.error("source failed for good", uri=self.cfg.source.uri,
+                                  state=self.capture.state)
+                        code = 1
                     break
                 if self.capture.state != "connected":
                     self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera
@@ -231,6 +232,7 @@ class Daemon:
                           "messages": rec.stats.messages if rec else 0,
                           "dropped": rec.stats.dropped if rec else 0},
             "source": self.cfg.source.uri, "source_state": self.capture.state,
+            "source_errors": self.capture.read_errors,
             "status_interval_s": self.cfg.daemon.status_interval_s,
         }
 

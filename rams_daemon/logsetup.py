@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -47,3 +48,27 @@ def configure(level: str = "info", fmt: str = "auto", stream: Any = None) -> Non
         logger_factory=structlog.PrintLoggerFactory(stream),
         cache_logger_on_first_use=False,
     )
+
+
+class LogThrottle:
+    """Lets one line through every ``every_s`` and counts the ones held back.
+
+    A fault that repeats per frame (an unreadable image in a looping folder)
+    must not flood the journal: the first occurrence is logged at once, the
+    rest at most every ``every_s`` with the number that was not logged.
+    """
+
+    def __init__(self, every_s: float = 10.0, clock: Any = time.monotonic):
+        self.every_s = every_s
+        self.clock = clock
+        self._last = -float("inf")
+        self._held = 0
+
+    def allow(self) -> int | None:
+        """The number held back since the last line if this one may be logged, else None."""
+        now = self.clock()
+        if now - self._last < self.every_s:
+            self._held += 1
+            return None
+        held, self._last, self._held = self._held, now, 0
+        return held

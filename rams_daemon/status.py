@@ -42,7 +42,8 @@ def format_status(status: dict[str, Any], now: float | None = None) -> str:
         f"   frame errors {status.get('frame_errors', 0)}",
         f"recording:  {rec.get('file')} ({rec.get('bytes', 0)} bytes)"
         f"{'  DEGRADED: ' + rec['degraded'] if rec.get('degraded') else ''}",
-        f"source:     {status.get('source_state')}  {status.get('source')}",
+        f"source:     {status.get('source_state')}  {status.get('source')}"
+        f"   errors {status.get('source_errors', 0)}",
     ]
     return "\n".join(lines)
 

@@ -142,3 +142,153 @@ def test_fallback_source_uses_the_first_that_opens(tmp_path):
     bad = open_source("file:/nope1.avi", SourceConfig(fallback_uris=["file:/nope2.avi"]))
     with pytest.raises(SourceError, match="nope1.avi.*nope2.avi"):
         bad.open()
+
+
+# ---------------------------------------------------------------- faults: exceptions, busy loops, back-off
+
+def huge_png(width=40000, height=40000) -> bytes:
+    """A valid PNG whose header claims more pixels than OpenCV's CV_IO_MAX_IMAGE_PIXELS."""
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 16))
+            + chunk(b"IEND", b""))
+
+
+def test_dir_source_skips_an_image_the_decoder_raises_on(tmp_path):
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((5, 5, 3), np.uint8))
+    (tmp_path / "b.png").write_bytes(huge_png())  # cv2.imread raises cv2.error on this one
+    cv2.imwrite(str(tmp_path / "c.png"), np.ones((5, 5, 3), np.uint8))
+    cap = Capture(DirSource(str(tmp_path), realtime=False), lossless=True).start()
+    frames = [cap.get(5.0), cap.get(5.0)]
+    assert cap.ended.wait(5.0)
+    assert [f.image[0, 0, 0] for f in frames] == [0, 1]
+    assert cap.state == "ended" and cap.source.skipped == 1
+
+
+class RaisingSource:
+    """A source whose reads raise an arbitrary (non-SourceError) exception on chosen calls."""
+
+    uri = "test:raising"
+    finite = True
+
+    def __init__(self, n_frames, raise_on, open_raises=0):
+        self.n_frames, self.raise_on, self.open_raises = n_frames, set(raise_on), open_raises
+        self.reads = self.opens = 0
+
+    def open(self):
+        self.opens += 1
+        if self.opens <= self.open_raises:
+            raise OSError("device busy")
+        self.reads = 0
+
+    def read(self):
+        self.reads += 1
+        if self.reads in self.raise_on:
+            raise RuntimeError(f"decoder bug on read {self.reads}")
+        return None if self.reads > self.n_frames else np.full((2, 2, 3), self.reads, np.uint8)
+
+    def close(self):
+        pass
+
+
+def test_capture_counts_any_exception_from_a_source_and_keeps_going():
+    src = RaisingSource(5, raise_on={2, 4}, open_raises=1)
+    cap = Capture(src, lossless=True, initial_backoff_s=0.01).start()
+    got = []
+    while (f := cap.get(5.0)) is not None:
+        got.append(int(f.image[0, 0, 0]))
+    assert got == [1, 3, 5]  # reads 2 and 4 raised: skipped, not the end of the source
+    assert cap.state == "ended" and cap.read_errors == 2 and src.opens == 2
+
+
+def test_capture_reports_failed_when_a_source_keeps_raising():
+    src = RaisingSource(10 ** 9, raise_on=range(1, 10 ** 6))
+    cap = Capture(src, initial_backoff_s=0.01, max_backoff_s=0.02, max_attempts=2).start()
+    assert cap.ended.wait(10.0)
+    assert cap.state == "failed"  # never "ended": the daemon must not exit 0
+
+
+def test_dir_of_only_unreadable_images_is_a_failure_with_backoff_not_a_busy_loop(tmp_path):
+    from structlog.testing import capture_logs
+
+    for i in range(3):
+        (tmp_path / f"{i}.png").write_bytes(b"not a png")
+    (tmp_path / "3.png").write_bytes(huge_png())
+    src = DirSource(str(tmp_path), loop=True, realtime=False)
+    with capture_logs() as logs:
+        cap = Capture(src, initial_backoff_s=0.01, max_backoff_s=0.04, max_attempts=4).start()
+        assert cap.ended.wait(10.0), "a loop over unreadable images never returns"
+    assert cap.state == "failed" and cap.get(0.1) is None
+    assert src.skipped == 4 * 4  # one pass per attempt, then back-off
+    skipped_lines = [e for e in logs if e["event"] == "unreadable image skipped"]
+    assert 1 <= len(skipped_lines) < src.skipped  # rate-limited
+    retries = [e["retry_in_s"] for e in logs if e["event"] == "source failed, retrying"]
+    assert retries == [0.01, 0.02, 0.04]
+
+
+def test_dir_without_loop_and_no_readable_image_fails_instead_of_ending(tmp_path):
+    (tmp_path / "a.png").write_bytes(huge_png())
+    cap = Capture(DirSource(str(tmp_path), realtime=False), initial_backoff_s=0.01,
+                  max_attempts=2).start()
+    assert cap.ended.wait(10.0) and cap.state == "failed"
+
+
+def test_log_throttle_counts_what_it_holds_back():
+    from rams_daemon.logsetup import LogThrottle
+
+    now = [0.0]
+    t = LogThrottle(every_s=10.0, clock=lambda: now[0])
+    assert t.allow() == 0
+    assert [t.allow() for _ in range(5)] == [None] * 5
+    now[0] = 10.0
+    assert t.allow() == 5 and t.allow() is None
+
+
+def gst_reconnect_delays(src, seconds, **kw):
+    """Run a Capture over ``src`` for ``seconds``; the back-off delays it announced and the opens."""
+    from structlog.testing import capture_logs
+
+    states = []
+    with capture_logs() as logs:
+        cap = Capture(src, on_state=lambda s, d: states.append(s), **kw).start()
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            cap.get(0.1)
+        cap.stop()
+    return [e["retry_in_s"] for e in logs if e["event"] == "source failed, retrying"], states
+
+
+def test_gst_pipeline_that_ends_reconnects_with_exponential_backoff():
+    pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
+    src = GstSource("videotestsrc num-buffers=5 ! video/x-raw,width=32,height=24")
+    delays, states = gst_reconnect_delays(src, 2.0, initial_backoff_s=0.1, max_backoff_s=0.4)
+    assert delays[:4] == [0.1, 0.2, 0.4, 0.4]
+    assert states.count("connected") <= 1 + 2.0 / 0.1  # before: thousands of reopens
+
+
+def test_gst_backoff_resets_after_frames_flowed_for_a_while():
+    pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
+    # 12 buffers at 30 fps live: each connection delivers frames for 0.4 s > healthy_after_s
+    src = GstSource("videotestsrc is-live=true num-buffers=12 ! video/x-raw,width=32,height=24,framerate=30/1")
+    delays, _ = gst_reconnect_delays(src, 2.5, initial_backoff_s=0.1, max_backoff_s=0.4,
+                                     healthy_after_s=0.2)
+    assert len(delays) >= 2 and set(delays) == {0.1}
+
+
+def test_rtsp_closed_port_reconnects_with_exponential_backoff():
+    pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
+    import socket
+
+    with socket.socket() as s:  # a port on 127.0.0.1 nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    src = open_source(f"rtsp://127.0.0.1:{port}/stream")
+    delays, _ = gst_reconnect_delays(src, 4.0, initial_backoff_s=0.2, max_backoff_s=0.8)
+    assert delays[:3] == [0.2, 0.4, 0.8]

@@ -11,6 +11,7 @@ import numpy as np
 import structlog
 
 from ..errors import SourceError
+from ..logsetup import LogThrottle
 
 log = structlog.get_logger(__name__)
 
@@ -43,19 +44,29 @@ class Capture:
 
     ``lossless`` waits for each frame to be taken (offline files without
     real-time pacing); otherwise an untaken frame is overwritten and counted
-    in ``dropped``. Read errors and failed opens move the state to
-    ``reconnecting`` and retry with exponential backoff (bounded by
-    ``max_backoff_s``; ``max_attempts`` 0 = forever, else ``failed``).
+    in ``dropped``. Any exception a source raises is a source error, never the
+    end of capture: a read that raises something other than SourceError (a
+    decoder bug, cv2.error) skips that frame; a SourceError, an end of stream
+    of a live source, a failed open or ``SKIPS_BEFORE_RECONNECT`` skipped reads
+    in a row move the state to ``reconnecting`` and retry after an exponential
+    backoff (``initial_backoff_s`` doubling up to ``max_backoff_s``). The
+    backoff and the attempt count reset only once frames have flowed for
+    ``healthy_after_s``, so a pipeline that opens and dies at once cannot spin.
+    ``max_attempts`` 0 = retry forever, else ``failed`` after that many failed
+    attempts in a row. Only a finite source that ends cleanly is ``ended``.
     """
+
+    SKIPS_BEFORE_RECONNECT = 10
 
     def __init__(self, source: FrameSource, *, lossless: bool = False,
                  initial_backoff_s: float = 0.5, max_backoff_s: float = 30.0,
-                 max_attempts: int = 0,
+                 max_attempts: int = 0, healthy_after_s: float = 10.0,
                  on_state: Optional[Callable[[str, dict], None]] = None):
         self.source = source
         self.lossless = lossless
         self.initial_backoff_s, self.max_backoff_s = initial_backoff_s, max_backoff_s
         self.max_attempts = max_attempts
+        self.healthy_after_s = healthy_after_s
         self.on_state = on_state
         self.state = "connecting"
         self.produced = 0
@@ -67,6 +78,9 @@ class Capture:
         self._slot: Optional[Frame] = None
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
+        self._delay = initial_backoff_s
+        self._failures = 0
+        self._skip_log = LogThrottle()
 
     def start(self) -> "Capture":
         self._thread = threading.Thread(target=self._run, name="rams-capture", daemon=True)
@@ -114,51 +128,89 @@ class Capture:
             self._slot = frame
             self._cond.notify_all()
 
-    def _connect(self) -> bool:
-        """Open the source, retrying with backoff; False when stopped or failed for good."""
-        attempt = 0
-        delay = self.initial_backoff_s
-        while not self._stop.is_set():
-            try:
-                self.source.open()
-                self._set_state("connected")
-                return True
-            except SourceError as exc:
-                attempt += 1
-                self.reconnects += 1
-                if self.max_attempts and attempt >= self.max_attempts:
-                    self._set_state("failed", error=str(exc), attempts=attempt)
-                    return False
-                self._set_state("reconnecting", error=str(exc))
-                log.warning("source open failed, retrying", uri=self.source.uri, error=str(exc),
-                            attempt=attempt, retry_in_s=round(delay, 2))
-                self._stop.wait(delay)
-                delay = min(delay * 2, self.max_backoff_s)
-        return False
-
     def _run(self) -> None:
         try:
-            while not self._stop.is_set():
-                if not self._connect():
-                    break
-                while not self._stop.is_set():
-                    try:
-                        image = self.source.read()
-                    except SourceError as exc:
-                        self.read_errors += 1
-                        log.warning("source read failed", uri=self.source.uri, error=str(exc))
-                        self._set_state("reconnecting", error=str(exc))
-                        break
-                    if image is None:
-                        if self.source.finite:
-                            self._set_state("ended")
-                            return
-                        self._set_state("reconnecting", error="end of stream")
-                        break
-                    self._put(image)
-                self.source.close()
+            self._loop()
+        except Exception as exc:  # a fault in this class itself: say so, never "ended"
+            log.exception("capture thread failed", uri=self.source.uri)
+            self._set_state("failed", error=describe(exc))
         finally:
-            self.source.close()
+            self._close()
             self.ended.set()
             with self._cond:
                 self._cond.notify_all()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            error = self._open()
+            if error is None:
+                error = self._pump()
+                self._close()
+                if error is None:
+                    self._set_state("ended")
+                    return
+            if self._stop.is_set():
+                return
+            self._failures += 1
+            self.reconnects += 1
+            if self.max_attempts and self._failures >= self.max_attempts:
+                log.error("source failed for good", uri=self.source.uri, error=error,
+                          attempts=self._failures)
+                self._set_state("failed", error=error, attempts=self._failures)
+                return
+            self._set_state("reconnecting", error=error)
+            log.warning("source failed, retrying", uri=self.source.uri, error=error,
+                        attempt=self._failures, retry_in_s=round(self._delay, 3))
+            self._stop.wait(self._delay)
+            self._delay = min(self._delay * 2, self.max_backoff_s)
+
+    def _open(self) -> Optional[str]:
+        """Open the source; the error text when it cannot be opened."""
+        try:
+            self.source.open()
+        except Exception as exc:  # any exception while opening is a failed attempt
+            return describe(exc)
+        self._set_state("connected")
+        return None
+
+    def _pump(self) -> Optional[str]:
+        """Read frames until the source fails (the reason) or a finite one ends (None)."""
+        flowing_since: Optional[float] = None
+        skips = 0
+        while not self._stop.is_set():
+            try:
+                image = self.source.read()
+            except SourceError as exc:
+                self.read_errors += 1
+                return str(exc)
+            except Exception as exc:  # one bad frame (decoder, bindings): skip it
+                self.read_errors += 1
+                skips += 1
+                held = self._skip_log.allow()
+                if held is not None:
+                    log.warning("source read raised, frame skipped", uri=self.source.uri,
+                                error=describe(exc), read_errors=self.read_errors, not_logged=held)
+                if skips >= self.SKIPS_BEFORE_RECONNECT:
+                    return f"{skips} reads in a row raised, last: {describe(exc)}"
+                continue
+            if image is None:
+                return None if self.source.finite else "end of stream"
+            skips = 0
+            now = time.monotonic()
+            if flowing_since is None:
+                flowing_since = now
+            if now - flowing_since >= self.healthy_after_s:
+                self._delay, self._failures = self.initial_backoff_s, 0
+            self._put(image)
+        return "stopped"
+
+    def _close(self) -> None:
+        try:
+            self.source.close()
+        except Exception as exc:  # a failing close must not hide the real state
+            log.warning("source close failed", uri=self.source.uri, error=describe(exc))
+
+
+def describe(exc: BaseException) -> str:
+    """The message of a SourceError, else ``Type: message`` (cv2.error, RuntimeError...)."""
+    return str(exc) if isinstance(exc, SourceError) else f"{type(exc).__name__}: {exc}"

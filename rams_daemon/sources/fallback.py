@@ -8,7 +8,7 @@ import numpy as np
 import structlog
 
 from ..errors import SourceError
-from .base import FrameSource
+from .base import FrameSource, describe
 
 log = structlog.get_logger(__name__)
 
@@ -31,8 +31,8 @@ class FallbackSource:
         for src in self.sources:
             try:
                 src.open()
-            except SourceError as exc:
-                errors.append(str(exc))
+            except Exception as exc:  # any failure to open means: try the next one
+                errors.append(describe(exc))
                 continue
             if src is not self.sources[0]:
                 log.warning("using fallback source", uri=src.uri, primary_error=errors[0])

@@ -11,6 +11,7 @@ import numpy as np
 import structlog
 
 from ..errors import SourceError
+from ..logsetup import LogThrottle
 
 log = structlog.get_logger(__name__)
 
@@ -22,7 +23,13 @@ def list_images(folder: Path) -> list[Path]:
 
 
 class DirSource:
-    """Images in name order at ``fps`` (when ``realtime``); unreadable images are skipped and counted."""
+    """Images in name order at ``fps`` (when ``realtime``); unreadable images are skipped and counted.
+
+    An image the decoder raises on (a header claiming more than
+    CV_IO_MAX_IMAGE_PIXELS) is unreadable like any other. A whole pass over
+    the folder that yields no frame raises SourceError, so the capture backs
+    off instead of spinning over the same broken files.
+    """
 
     def __init__(self, folder: str, *, fps: float = 10.0, loop: bool = False, realtime: bool = True):
         self.uri = f"dir:{folder}"
@@ -32,7 +39,9 @@ class DirSource:
         self.skipped = 0
         self._files: list[Path] = []
         self._i = 0
+        self._pass_frames = 0
         self._next = 0.0
+        self._skip_log = LogThrottle()
 
     def open(self) -> None:
         if not self.folder.is_dir():
@@ -41,26 +50,43 @@ class DirSource:
         if not self._files:
             raise SourceError(f"{self.folder}: no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
         self._i = 0
+        self._pass_frames = 0
         self._next = time.monotonic()
 
     def read(self) -> Optional[np.ndarray]:
         while True:
             if self._i >= len(self._files):
+                if not self._pass_frames:
+                    raise SourceError(f"{self.folder}: none of {len(self._files)} image(s) is readable "
+                                      f"({self.skipped} skipped in all)")
                 if not self.loop:
                     return None
-                self._i = 0
+                self._i, self._pass_frames = 0, 0
             path = self._files[self._i]
             self._i += 1
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            image = self._decode(path)
             if image is not None:
                 break
-            self.skipped += 1
-            log.warning("unreadable image skipped", path=str(path), skipped=self.skipped)
+        self._pass_frames += 1
         if self.realtime:
             delay = self._next - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             self._next = max(self._next + 1.0 / self.fps, time.monotonic() - 1.0 / self.fps)
+        return image
+
+    def _decode(self, path: Path) -> Optional[np.ndarray]:
+        try:
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            error = "not a readable image"
+        except Exception as exc:  # cv2.error: oversized header, decoder assertion
+            image, error = None, f"{type(exc).__name__}: {exc}"
+        if image is None:
+            self.skipped += 1
+            held = self._skip_log.allow()
+            if held is not None:
+                log.warning("unreadable image skipped", path=str(path), error=error,
+                            skipped=self.skipped, not_logged=held)
         return image
 
     def close(self) -> None:

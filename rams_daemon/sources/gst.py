@@ -17,6 +17,7 @@ from ..errors import SourceError
 log = structlog.get_logger(__name__)
 
 _SINK_CAPS = "video/x-raw,format=BGR"
+_PULL_SLICE_NS = 100_000_000
 
 
 def load_gst() -> Any:
@@ -103,14 +104,9 @@ class GstSource:
     def read(self) -> Optional[np.ndarray]:
         if self._sink is None:
             raise SourceError("gst source is not open")
-        sample = self._sink.try_pull_sample(self.pull_timeout_ns)
+        sample = self._pull()
         if sample is None:
-            err = self._bus_error(self._pipeline)
-            if err:
-                raise SourceError(f"gst pipeline error: {err}")
-            if self._sink.is_eos():
-                return None
-            raise SourceError(f"gst: no frame within {self.pull_timeout_ns / 1e9:g} s")
+            return None
         caps = sample.get_caps().get_structure(0)
         w, h = caps.get_value("width"), caps.get_value("height")
         buf = sample.get_buffer()
@@ -123,6 +119,24 @@ class GstSource:
             return arr.reshape(h, w, 3).copy()
         finally:
             buf.unmap(info)
+
+    def _pull(self) -> Any:
+        """The next sample, None at EOS; waits in slices so a bus error (refused RTSP
+        connection) is raised at once instead of after the whole pull timeout."""
+        waited = 0
+        while True:
+            step = min(_PULL_SLICE_NS, self.pull_timeout_ns - waited)
+            sample = self._sink.try_pull_sample(step)
+            if sample is not None:
+                return sample
+            waited += step
+            err = self._bus_error(self._pipeline)
+            if err:
+                raise SourceError(f"gst pipeline error: {err}")
+            if self._sink.is_eos():
+                return None
+            if waited >= self.pull_timeout_ns:
+                raise SourceError(f"gst: no frame within {self.pull_timeout_ns / 1e9:g} s")
 
     def close(self) -> None:
         if self._pipeline is not None:
