@@ -257,14 +257,25 @@ class Daemon:
 
     # ------------------------------------------------------------ reload / stop
     def reload(self) -> None:
-        """SIGHUP: re-read the config; apply policy and recording options live."""
+        """SIGHUP: re-read the config; apply policy and recording options live.
+
+        Any failure (an invalid file, or one that breaks the TOML parser or the
+        loader: huge numbers, deep nesting, NUL bytes) keeps the running
+        configuration: nothing is applied until every new object is built.
+        """
         self.notifier.reloading()
         try:
-            new = effective_config(self.opts)
-        except ConfigError as exc:
-            log.error("reload rejected, keeping the running configuration", error=str(exc))
+            self._reload()
+        except Exception as exc:  # never let a reload kill a recording daemon
+            error = str(exc) if isinstance(exc, ConfigError) else f"{type(exc).__name__}: {exc}"
+            log.error("reload rejected, keeping the running configuration", error=error[:2000])
+            if self.recorder:
+                self.recorder.event("reload-rejected", error=error[:2000])
+        finally:
             self.notifier.ready()
-            return
+
+    def _reload(self) -> None:
+        new = effective_config(self.opts)
         old = self.cfg
         restart = [s for s in ("monitor", "calibration", "models", "inference", "source", "logging", "daemon")
                    if getattr(old, s) != getattr(new, s)]
@@ -272,19 +283,19 @@ class Daemon:
             restart.append("recording.dir")
             new = replace(new, recording=replace(new.recording, dir=old.recording.dir))
         applied = [s for s in LIVE_SECTIONS if getattr(old, s) != getattr(new, s)]
+        ctl = self.controller
+        policy, (probe, deadline) = ctl.policy, (ctl.probe, ctl.deadline)
         if new.policy != old.policy and self.calibration:
-            self.controller.policy = policy_from_config(new.policy, self.calibration.theta_low,
-                                                        self.calibration.theta_high)
-            self.controller.probe, self.controller.deadline = guards_from_config(
-                new.policy, self.calibration.theta_high)
+            policy = policy_from_config(new.policy, self.calibration.theta_low,
+                                        self.calibration.theta_high)
+            probe, deadline = guards_from_config(new.policy, self.calibration.theta_high)
+        ctl.policy, ctl.probe, ctl.deadline = policy, probe, deadline
         if self.recorder:
             self.recorder.cfg = new.recording
-        live = replace(old, policy=new.policy, recording=new.recording)
-        self.cfg = live
+        self.cfg = replace(old, policy=new.policy, recording=new.recording)
         log.info("configuration reloaded", applied=applied, needs_restart=restart)
         if self.recorder:
             self.recorder.event("reload", applied=applied, needs_restart=restart)
-        self.notifier.ready()
 
     def shutdown(self) -> None:
         self.state = "stopping"

@@ -72,3 +72,45 @@ def test_looping_folder_of_unreadable_images_backs_off_and_stops_on_time(tmp_pat
     assert [e["retry_in_s"] for e in retries[:3]] == [0.2, 0.4, 0.8][:len(retries[:3])]
     st = json.loads((tmp_path / "run" / "status.json").read_text())
     assert st["source_state"] in ("reconnecting", "stopped") or st["state"] == "stopped"
+
+
+# ------------------------------------------------------------ item 11: SIGHUP never kills the daemon
+
+BAD_RELOADS = {
+    "5000-digit integer": "[recording]\nmax_file_bytes = " + "9" * 5000 + "\n",
+    "3000 nested [": "[policy]\nname = " + "[" * 3000 + "]" * 3000 + "\n",
+    "NUL in a path": '[monitor]\nthermal_root = "thermal\\u0000b"\n',
+    "400-digit float": '[policy]\nname = "safety2"\n[policy.safety2]\narea_threshold = ' + "9" * 400 + ".0\n",
+}
+
+
+def test_sighup_with_files_that_break_the_parser_or_loader_keeps_the_old_config(tmp_path):
+    cfg = tmp_path / "rams.toml"
+    cfg.write_text('[policy]\nname = "safety2"\n')
+    args = RAMS + ["run", "--config", str(cfg), "--source", "gst:videotestsrc is-live=true "
+                   "! video/x-raw,width=160,height=120,framerate=20/1"]
+    for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.3", 'logging.format="json"']:
+        args += ["--set", o]
+    pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(lambda: frames_processed(tmp_path) >= 3 or proc.poll() is not None, 120)
+        for name, text in BAD_RELOADS.items():
+            cfg.write_text(text)
+            proc.send_signal(signal.SIGHUP)
+            before = frames_processed(tmp_path)
+            assert wait_for(lambda: frames_processed(tmp_path) >= before + 5 or proc.poll() is not None, 60)
+            assert proc.poll() is None, f"SIGHUP with a {name} killed the daemon"
+        cfg.write_text('[policy]\nname = "fixed-nano"\n')  # a good file is still applied after all that
+        proc.send_signal(signal.SIGHUP)
+        assert wait_for(lambda: '"fixed-nano"' in (tmp_path / "run" / "status.json").read_text(), 60)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err[-3000:]
+    events = log_events(err)
+    rejected = [e for e in events if e.get("event") == "reload rejected, keeping the running configuration"]
+    assert len(rejected) >= 3 and all(e.get("error") for e in rejected)
+    assert "Traceback" not in err
+    reloads = [e for e in events if e.get("event") == "configuration reloaded"]
+    assert reloads and reloads[-1]["applied"] == ["policy"]
