@@ -10,9 +10,10 @@ from typing import Optional, Sequence
 
 from . import __version__
 from .config import EX_CONFIG, POLICY_NAMES, load_config
-from .errors import ConfigError, ModelError, RamsError
+from .errors import ConfigError, ModelError, RamsError, RecordDirError
 
 EX_SOFTWARE = 1
+EX_CANTCREAT = 73  # sysexits.h: the recording directory cannot hold files
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -163,6 +164,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except ModelError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EX_CONFIG
+    except RecordDirError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_CANTCREAT
     except RamsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EX_SOFTWARE

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import signal
+import tempfile
 import threading
 import time
 from collections import deque
@@ -21,7 +22,7 @@ import structlog
 from . import calibration as calib
 from .config import Config, load_config
 from .controller import Controller, StepResult
-from .errors import ConfigError
+from .errors import ConfigError, RecordDirError
 from .guards import guards_from_config
 from .models import ModelLibrary
 from .policies import policy_from_config
@@ -322,9 +323,31 @@ class Daemon:
         self.final_recording = final
 
 
+def check_record_dir(path: str) -> None:
+    """Create the recording directory and prove a file can be created in it.
+
+    Done before anything else at start-up: a directory that can never hold a
+    recording (a regular file, a parent that is a file, a read-only
+    filesystem, no permission) is RecordDirError, exit 73, not a restart loop.
+    One that goes bad later only degrades recording (see Recorder).
+    """
+    where = Path(path)
+    if where.exists() and not where.is_dir():
+        raise RecordDirError(f"recording.dir {path}: not a directory")
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".rams-probe-", dir=where)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise RecordDirError(f"recording.dir {path}: cannot create files there: "
+                             f"{exc.strerror or exc}") from None
+
+
 def run(opts: RunOptions, notifier: Optional[Notifier] = None) -> int:
     """Run the daemon; returns the process exit code."""
     cfg = effective_config(opts)
+    check_record_dir(cfg.recording.dir)
     daemon = Daemon(opts, cfg, notifier)
     daemon.install_signals()
     try:

@@ -33,5 +33,9 @@ class RecordingError(RamsError):
     """An MCAP recording could not be written or recovered."""
 
 
+class RecordDirError(RecordingError):
+    """The recording directory cannot hold new files (exit 73, EX_CANTCREAT)."""
+
+
 class SourceError(RamsError):
     """A frame source could not be opened or read."""

@@ -114,3 +114,103 @@ def test_sighup_with_files_that_break_the_parser_or_loader_keeps_the_old_config(
     assert "Traceback" not in err
     reloads = [e for e in events if e.get("event") == "configuration reloaded"]
     assert reloads and reloads[-1]["applied"] == ["policy"]
+
+
+# ------------------------------------------------------------ item 12: a bad recording directory
+
+def run_with_record_dir(tmp_path, record_dir, as_user=None):
+    args = RAMS + ["run", "--config", "/dev/null", "--source", "dir:/nonexistent", "--record-dir", str(record_dir)]
+    for o in dev_overrides(tmp_path):
+        if not o.startswith("recording.dir"):
+            args += ["--set", o]
+    preexec = None
+    if as_user is not None:
+        def preexec():
+            os.setgid(as_user)
+            os.setuid(as_user)
+    return subprocess.run(args, capture_output=True, text=True, timeout=120, preexec_fn=preexec)
+
+
+def assert_cantcreat(res, record_dir, reason):
+    assert res.returncode == 73, res.stderr[-3000:]  # EX_CANTCREAT, before: traceback and 1
+    assert "Traceback" not in res.stderr
+    # (as nobody, onnxruntime's import may warn that it cannot persist its telemetry id)
+    lines = [l for l in res.stderr.strip().splitlines() if "W:onnxruntime" not in l]
+    assert len(lines) == 1 and lines[0].startswith("error: recording.dir"), res.stderr
+    assert str(record_dir) in lines[0] and reason in lines[0], res.stderr
+
+
+def test_record_dir_that_is_a_regular_file(tmp_path):
+    target = tmp_path / "recordings"
+    target.write_text("not a directory")
+    assert_cantcreat(run_with_record_dir(tmp_path, target), target, "not a directory")
+    assert target.read_text() == "not a directory"
+
+
+def test_record_dir_whose_parent_is_a_regular_file(tmp_path):
+    (tmp_path / "parent").write_text("x")
+    target = tmp_path / "parent" / "recordings"
+    assert_cantcreat(run_with_record_dir(tmp_path, target), target, "Not a directory")
+
+
+def test_record_dir_on_a_read_only_filesystem(tmp_path):
+    mnt = tmp_path / "ro"
+    mnt.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mnt)],
+                                           capture_output=True).returncode != 0:
+        pytest.skip("mounting a read-only tmpfs needs root")
+    try:
+        assert_cantcreat(run_with_record_dir(tmp_path, mnt), mnt, "Read-only file system")
+        assert_cantcreat(run_with_record_dir(tmp_path, mnt / "sub"), mnt / "sub", "Read-only file system")
+    finally:
+        subprocess.run(["umount", str(mnt)], check=True)
+
+
+def test_record_dir_without_permission(tmp_path):
+    import tempfile
+
+    base = tempfile.mkdtemp(prefix="rams-perm-")
+    try:
+        target = os.path.join(base, "recordings")
+        os.mkdir(target, 0o755)
+        os.chmod(base, 0o755)
+        if os.geteuid() == 0:  # root may write anywhere: run the daemon as nobody instead
+            import pwd
+
+            res = run_with_record_dir(tmp_path, target, as_user=pwd.getpwnam("nobody").pw_uid)
+        else:
+            os.chmod(target, 0o555)
+            res = run_with_record_dir(tmp_path, target)
+        assert_cantcreat(res, target, "Permission denied")
+        assert os.listdir(target) == []
+    finally:
+        os.chmod(target, 0o755)
+        import shutil
+
+        shutil.rmtree(base)
+
+
+def test_record_dir_that_goes_bad_later_degrades_recording_and_recovers(tmp_path):
+    pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
+    proc = start(tmp_path, "gst:videotestsrc is-live=true ! video/x-raw,width=160,height=120,framerate=20/1",
+                 "--set", "recording.max_file_s=1", "--set", "recording.retry_s=0.5")
+    rec, moved = tmp_path / "rec", tmp_path / "rec.moved"
+    status = lambda: json.loads((tmp_path / "run" / "status.json").read_text())  # noqa: E731
+    try:
+        assert wait_for(lambda: frames_processed(tmp_path) >= 3 or proc.poll() is not None, 120)
+        rec.rename(moved)
+        rec.write_text("a regular file where the directory was")
+        assert wait_for(lambda: status()["recording"]["degraded"] or proc.poll() is not None, 60)
+        before = frames_processed(tmp_path)
+        assert wait_for(lambda: frames_processed(tmp_path) >= before + 5 or proc.poll() is not None, 60)
+        assert proc.poll() is None  # perception goes on while recording is degraded
+        rec.unlink()
+        rec.mkdir()
+        assert wait_for(lambda: status()["recording"]["degraded"] is None and status()["recording"]["file"], 60)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err[-3000:]
+    kinds = [e.get("kind") for e in log_events(err) if e.get("event") == "recording event"]
+    assert "recording-degraded" in kinds and "recording-resumed" in kinds
+    assert list(rec.glob("rams-*.mcap"))
