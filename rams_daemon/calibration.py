@@ -14,7 +14,7 @@ from typing import Callable, Optional
 import structlog
 
 from .config import CalibrationConfig
-from .errors import CalibrationError
+from .errors import CalibrationError, StopRequested
 from .pressure import PressureSample
 
 log = structlog.get_logger(__name__)
@@ -55,12 +55,16 @@ def thresholds(r_idle: float, delta_low: float, delta_high: float) -> tuple[floa
 
 
 def sample_idle(sample: Callable[[], PressureSample], n: int, hz: float,
-                sleep: Callable[[float], None] = time.sleep) -> list[PressureSample]:
-    """One discarded warm-up sample, then ``n`` samples at ``hz``."""
+                sleep: Callable[[float], None] = time.sleep,
+                should_stop: Callable[[], bool] = lambda: False) -> list[PressureSample]:
+    """One discarded warm-up sample, then ``n`` samples at ``hz``; StopRequested as soon as
+    ``should_stop()`` (checked between samples: a SIGTERM must not wait for calibration)."""
     period = 1.0 / hz
     sample()
     out = []
     for _ in range(n):
+        if should_stop():
+            raise StopRequested("calibration interrupted by a stop request")
         sleep(period)
         out.append(sample())
     return out
@@ -68,13 +72,14 @@ def sample_idle(sample: Callable[[], PressureSample], n: int, hz: float,
 
 def calibrate(sample: Callable[[], PressureSample], cfg: CalibrationConfig, hz: float, *,
               sleep: Callable[[float], None] = time.sleep, host: Optional[str] = None,
-              progress: Optional[Callable[[int], None]] = None) -> Calibration:
+              progress: Optional[Callable[[int], None]] = None,
+              should_stop: Callable[[], bool] = lambda: False) -> Calibration:
     """Sample idle pressure and derive thresholds, retrying while the device is not idle."""
     attempts = cfg.retries + 1
     for attempt in range(1, attempts + 1):
         if progress:
             progress(attempt)
-        samples = sample_idle(sample, cfg.n_idle, hz, sleep)
+        samples = sample_idle(sample, cfg.n_idle, hz, sleep, should_stop)
         values = [s.r for s in samples]
         std = statistics.stdev(values) if len(values) > 1 else 0.0
         if std <= cfg.max_std or attempt == attempts:
@@ -120,7 +125,8 @@ def load(path: str | os.PathLike[str]) -> Calibration:
 
 def resolve(cfg: CalibrationConfig, sample: Callable[[], PressureSample], hz: float, *,
             host: Optional[str] = None, now: Optional[float] = None,
-            sleep: Callable[[float], None] = time.sleep) -> Calibration:
+            sleep: Callable[[float], None] = time.sleep,
+            should_stop: Callable[[], bool] = lambda: False) -> Calibration:
     """The calibration in force for ``calibration.mode`` (boot, cached or fixed)."""
     host = host or socket.gethostname()
     if cfg.mode == "fixed":
@@ -136,7 +142,7 @@ def resolve(cfg: CalibrationConfig, sample: Callable[[], PressureSample], hz: fl
                      path=cfg.state_file, age_s=age, host=cached.host)
         except CalibrationError as exc:
             log.warning("calibration: ignoring unreadable cache", error=str(exc))
-    cal = calibrate(sample, cfg, hz, sleep=sleep, host=host)
+    cal = calibrate(sample, cfg, hz, sleep=sleep, host=host, should_stop=should_stop)
     try:
         save(cal, cfg.state_file)
     except OSError as exc:

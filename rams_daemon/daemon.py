@@ -22,7 +22,7 @@ import structlog
 from . import calibration as calib
 from .config import Config, load_config
 from .controller import Controller, StepResult
-from .errors import ConfigError, RecordDirError
+from .errors import ConfigError, RecordDirError, StopRequested
 from .guards import guards_from_config
 from .models import ModelLibrary
 from .policies import policy_from_config
@@ -94,11 +94,15 @@ class Daemon:
         nt.status("calibrating")
         self.sampler = PressureSampler(cfg.monitor)
         nt.extend_timeout(cfg.calibration.n_idle / cfg.monitor.hz * (cfg.calibration.retries + 1) + 30)
-        self.calibration = calib.resolve(cfg.calibration, self.sampler.sample, cfg.monitor.hz)
+        self.calibration = calib.resolve(cfg.calibration, self.sampler.sample, cfg.monitor.hz,
+                                         sleep=self.stop_event.wait,
+                                         should_stop=self.stop_event.is_set)
         log.info("calibration in force", **self.calibration.to_dict())
+        self._check_stop()
         nt.status("loading models")
         nt.extend_timeout(120)
         self.library = ModelLibrary.from_config(cfg)
+        self._check_stop()
         nt.status("opening source")
         self.capture = Capture(open_source(cfg.source.uri, cfg.source),
                                lossless=not cfg.source.realtime and cfg.source.uri.startswith(("file:", "dir:")),
@@ -107,6 +111,7 @@ class Daemon:
                                max_attempts=cfg.source.reconnect_attempts,
                                on_state=self._on_source_state)
         self.recorder: Optional[Recorder] = None
+        self._check_stop()
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
             self.recorder.event("start", policy=cfg.policy.name, source=cfg.source.uri)
@@ -123,6 +128,11 @@ class Daemon:
         nt.ready()
         log.info("ready", policy=policy.name, source=cfg.source.uri,
                  theta_low=self.calibration.theta_low, theta_high=self.calibration.theta_high)
+
+    def _check_stop(self) -> None:
+        """Between start-up phases: after SIGTERM nothing more is loaded or opened."""
+        if self.stop_event.is_set():
+            raise StopRequested("stop requested during start-up")
 
     def _header(self) -> dict[str, dict]:
         assert self.calibration is not None
@@ -355,6 +365,9 @@ def run(opts: RunOptions, notifier: Optional[Notifier] = None) -> int:
         if daemon.stop_event.is_set():
             return 0
         return daemon.run()
+    except StopRequested as exc:
+        log.info("stopped during start-up", reason=str(exc))
+        return 0
     finally:
         daemon.shutdown()
         print(summary(daemon), flush=True)

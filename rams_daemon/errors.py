@@ -39,3 +39,7 @@ class RecordDirError(RecordingError):
 
 class SourceError(RamsError):
     """A frame source could not be opened or read."""
+
+
+class StopRequested(RamsError):
+    """SIGTERM/SIGINT arrived during start-up: stop at once, nothing more is opened (exit 0)."""

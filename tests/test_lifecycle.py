@@ -214,3 +214,60 @@ def test_record_dir_that_goes_bad_later_degrades_recording_and_recovers(tmp_path
     kinds = [e.get("kind") for e in log_events(err) if e.get("event") == "recording event"]
     assert "recording-degraded" in kinds and "recording-resumed" in kinds
     assert list(rec.glob("rams-*.mcap"))
+
+
+# ------------------------------------------------------------ item 13: SIGTERM during calibration
+
+def test_calibration_stops_between_samples_when_asked():
+    from rams_daemon import calibration as calib
+    from rams_daemon.config import CalibrationConfig, MonitorConfig
+    from rams_daemon.errors import StopRequested
+    from rams_daemon.pressure import PressureSampler
+
+    sampler = PressureSampler(MonitorConfig())
+    taken = []
+
+    def sample():
+        taken.append(1)
+        return sampler.sample()
+
+    with pytest.raises(StopRequested):
+        calib.calibrate(sample, CalibrationConfig(n_idle=1000), 1000.0, should_stop=lambda: len(taken) >= 3)
+    assert len(taken) == 3  # not 1001
+
+
+class NotifySocket:
+    """A NOTIFY_SOCKET that collects what the daemon sends (READY=1, STATUS=...)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(self.path)
+        self.sock.setblocking(False)
+        self.messages = []
+
+    def poll(self):
+        while True:
+            try:
+                self.messages += self.sock.recv(4096).decode().splitlines()
+            except BlockingIOError:
+                return self.messages
+
+
+def test_sigterm_during_calibration_stops_promptly_without_a_recording(tmp_path):
+    notify = NotifySocket(tmp_path / "notify.sock")
+    # 250 samples at 10 Hz: calibration alone would take 25 s, over TimeoutStopSec = 20 s
+    proc = start(tmp_path, f"dir:{tmp_path}", "--set", "calibration.n_idle=250", "--set", "monitor.hz=10",
+                 env={"NOTIFY_SOCKET": notify.path})
+    assert wait_for(lambda: "STATUS=calibrating" in notify.poll() or proc.poll() is not None, 120)
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    stopped_after_s = time.monotonic() - t0
+    assert proc.returncode == 0, err[-3000:]
+    assert stopped_after_s < 10, stopped_after_s  # before: ~25 s, then it opened a recording
+    assert "READY=1" not in notify.poll() and "STOPPING=1" in notify.messages
+    assert "STATUS=loading models" not in notify.messages
+    assert not list((tmp_path / "rec").glob("*.mcap*"))
+    assert "stopped before start-up finished" in out
