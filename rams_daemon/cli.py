@@ -10,9 +10,10 @@ from typing import Optional, Sequence
 
 from . import __version__
 from .config import EX_CONFIG, POLICY_NAMES, load_config
-from .errors import ConfigError, ModelError, RamsError, RecordDirError
+from .errors import ConfigError, ModelError, RamsError, RecordDirError, StatusError
 
 EX_SOFTWARE = 1
+EX_DATAERR = 65  # sysexits.h: input data (a status file) is malformed
 EX_CANTCREAT = 73  # sysexits.h: the recording directory cannot hold files
 
 
@@ -167,6 +168,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except RecordDirError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EX_CANTCREAT
+    except StatusError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_DATAERR
     except RamsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EX_SOFTWARE

@@ -37,6 +37,10 @@ class RecordDirError(RecordingError):
     """The recording directory cannot hold new files (exit 73, EX_CANTCREAT)."""
 
 
+class StatusError(RamsError):
+    """The status file is unreadable or not what the daemon writes (exit 65, EX_DATAERR)."""
+
+
 class SourceError(RamsError):
     """A frame source could not be opened or read."""
 

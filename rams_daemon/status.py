@@ -8,7 +8,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .errors import StatusError
+
 STATUS_NAME = "status.json"
+# Fields format_status does arithmetic on: each must be a number (or absent / null).
+_NUMBERS = ("pid", "fps", "frames", "R", "theta_low", "theta_high", "dropped", "stalls",
+            "frame_errors", "source_errors", "updated_unix", "status_interval_s")
 
 
 def write_status(runtime_dir: str | os.PathLike[str], status: dict[str, Any]) -> Path:
@@ -21,7 +26,29 @@ def write_status(runtime_dir: str | os.PathLike[str], status: dict[str, Any]) ->
 
 
 def read_status(runtime_dir: str | os.PathLike[str]) -> dict[str, Any]:
-    return json.loads((Path(runtime_dir) / STATUS_NAME).read_text())
+    """The status the daemon wrote; FileNotFoundError when there is none, StatusError
+    (naming the file and the field) when it is not what the daemon writes."""
+    path = Path(runtime_dir) / STATUS_NAME
+    try:
+        status = json.loads(path.read_bytes())
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise StatusError(f"{path}: cannot read the status file: {exc.strerror or exc}") from None
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
+        raise StatusError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(status, dict):
+        raise StatusError(f"{path}: expected a JSON object, found {type(status).__name__}")
+    rec = status.get("recording", {})
+    if not isinstance(rec, dict):
+        raise StatusError(f"{path}: recording is {rec!r:.60}, expected an object")
+    for key, value in [*((k, status.get(k)) for k in _NUMBERS), ("recording.bytes", rec.get("bytes"))]:
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise StatusError(f"{path}: {key} is {value!r:.60}, expected a number")
+    for key, value in (("recording.degraded", rec.get("degraded")), ("recording.file", rec.get("file"))):
+        if value is not None and not isinstance(value, str):
+            raise StatusError(f"{path}: {key} is {value!r:.60}, expected a string")
+    return status
 
 
 def format_status(status: dict[str, Any], now: float | None = None) -> str:
