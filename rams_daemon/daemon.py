@@ -24,6 +24,7 @@ from .config import Config, load_config
 from .controller import Controller, StepResult
 from .errors import ConfigError, RecordDirError, StopRequested
 from .guards import guards_from_config
+from .logsetup import LogThrottle
 from .models import ModelLibrary
 from .policies import policy_from_config
 from .pressure import PressureMonitor, PressureSampler
@@ -70,6 +71,7 @@ class Daemon:
         self.stop_event = threading.Event()
         self.reload_event = threading.Event()
         self.frame_errors = 0
+        self._frame_error_log = LogThrottle()
         self._times: deque[float] = deque(maxlen=64)
         self._last_r: Optional[float] = None
         self._dropped_reported = 0
@@ -205,7 +207,9 @@ class Daemon:
             step = self.controller.step(frame.image, t=frame.t, frame_seq=frame.seq)
         except Exception as exc:  # one bad frame never kills the daemon
             self.frame_errors += 1
-            log.exception("frame failed", seq=frame.seq, errors=self.frame_errors)
+            held = self._frame_error_log.allow()
+            if held is not None:  # a fault that hits every frame logs one traceback per 10 s
+                log.exception("frame failed", seq=frame.seq, errors=self.frame_errors, not_logged=held)
             if self.recorder:
                 self.recorder.event("frame-error", seq=frame.seq, error=f"{type(exc).__name__}: {exc}")
             return None
