@@ -271,3 +271,57 @@ def test_sigterm_during_calibration_stops_promptly_without_a_recording(tmp_path)
     assert "STATUS=loading models" not in notify.messages
     assert not list((tmp_path / "rec").glob("*.mcap*"))
     assert "stopped before start-up finished" in out
+
+
+# ------------------------------------------------------------ what systemd sees (real manager, sandboxed)
+
+SYSTEMD_WATCH = """
+    set -u
+    u=rams.service
+    show() { systemctl --user show $u -p "$1" --value; }
+    systemctl --user start --no-block $u
+    for i in $(seq 900); do
+        [ "$(show NRestarts)" -ge 1 ] && break
+        case "$(show ActiveState)" in failed|inactive) [ "$i" -gt 30 ] && break;; esac
+        sleep 0.1
+    done
+    sleep 3  # RestartSec=1s: a restart loop would show here
+    echo "NRESTARTS:$(show NRestarts) RESULT:$(show Result) STATUS:$(show ExecMainStatus)"
+    systemctl --user stop $u
+"""
+
+
+def unit_with(tmp_path, *args):
+    from test_systemd_unit import dev_unit
+
+    unit = dev_unit(tmp_path)
+    lines = [l + " " + " ".join(args) if l.startswith("ExecStart=") else l
+             for l in unit.read_text().splitlines()]
+    unit.write_text("\n".join(lines) + "\n")
+    return unit
+
+
+def systemd_outcome(tmp_path, unit):
+    from test_systemd_unit import sandbox
+
+    res, log = sandbox(unit, SYSTEMD_WATCH, tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr
+    line = res.stdout.split("NRESTARTS:")[1].splitlines()[0]
+    restarts, result, status = line.replace("RESULT:", "").replace("STATUS:", "").split()
+    return int(restarts), result, int(status)
+
+
+def test_systemd_restarts_a_daemon_whose_source_failed_for_good(tmp_path):
+    folder = image_dir(tmp_path / "img", ["huge"])
+    unit = unit_with(tmp_path, f"--source dir:{folder}", "--set source.realtime=false",
+                     "--set source.reconnect_attempts=1")
+    restarts, _, _ = systemd_outcome(tmp_path, unit)
+    assert restarts >= 1  # before: exit 0 "source ended", Restart=on-failure never fired
+
+
+def test_systemd_does_not_restart_loop_on_a_bad_record_dir(tmp_path):
+    bad = tmp_path / "recordings"
+    bad.write_text("a regular file")
+    unit = unit_with(tmp_path, f"--record-dir {bad}")
+    restarts, result, status = systemd_outcome(tmp_path, unit)
+    assert (restarts, result, status) == (0, "exit-code", 73)  # before: exit 1 and a restart loop
