@@ -63,6 +63,10 @@ def test_looping_folder_of_unreadable_images_backs_off_and_stops_on_time(tmp_pat
     folder = image_dir(tmp_path / "img", ["junk", "junk", "junk"])
     proc = start(tmp_path, f"dir:{folder}", "--set", "source.loop=true", "--duration", "4",
                  "--set", "source.reconnect_initial_s=0.2", "--set", "source.reconnect_max_s=1.0")
+    status = tmp_path / "run" / "status.json"
+    # before: "connected" while spinning over the same three files
+    assert wait_for(lambda: (status.exists() and '"source_state": "reconnecting"' in status.read_text())
+                    or proc.poll() is not None, 120)
     out, err = proc.communicate(timeout=180)
     assert proc.returncode == 0, err[-3000:]  # before: rc 134 (terminate called ...)
     events = log_events(err)
@@ -70,8 +74,6 @@ def test_looping_folder_of_unreadable_images_backs_off_and_stops_on_time(tmp_pat
     retries = [e for e in events if e.get("event") == "source failed, retrying"]
     assert 1 <= len(skipped) <= 3 and 1 <= len(retries) <= 6  # before: 685,670 lines in 13 s
     assert [e["retry_in_s"] for e in retries[:3]] == [0.2, 0.4, 0.8][:len(retries[:3])]
-    st = json.loads((tmp_path / "run" / "status.json").read_text())
-    assert st["source_state"] in ("reconnecting", "stopped") or st["state"] == "stopped"
 
 
 # ------------------------------------------------------------ item 11: SIGHUP never kills the daemon

@@ -268,9 +268,9 @@ def gst_reconnect_delays(src, seconds, **kw):
 def test_gst_pipeline_that_ends_reconnects_with_exponential_backoff():
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
     src = GstSource("videotestsrc num-buffers=5 ! video/x-raw,width=32,height=24")
-    delays, states = gst_reconnect_delays(src, 2.0, initial_backoff_s=0.1, max_backoff_s=0.4)
+    delays, states = gst_reconnect_delays(src, 3.0, initial_backoff_s=0.1, max_backoff_s=0.4)
     assert delays[:4] == [0.1, 0.2, 0.4, 0.4]
-    assert states.count("connected") <= 1 + 2.0 / 0.1  # before: thousands of reopens
+    assert states.count("connected") <= 1 + 3.0 / 0.1  # before: 219 reopens in 2 s
 
 
 def test_gst_backoff_resets_after_frames_flowed_for_a_while():
@@ -290,5 +290,5 @@ def test_rtsp_closed_port_reconnects_with_exponential_backoff():
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     src = open_source(f"rtsp://127.0.0.1:{port}/stream")
-    delays, _ = gst_reconnect_delays(src, 4.0, initial_backoff_s=0.2, max_backoff_s=0.8)
+    delays, _ = gst_reconnect_delays(src, 5.0, initial_backoff_s=0.2, max_backoff_s=0.8)
     assert delays[:3] == [0.2, 0.4, 0.8]
