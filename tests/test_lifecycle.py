@@ -127,6 +127,7 @@ def run_with_record_dir(tmp_path, record_dir, as_user=None):
     preexec = None
     if as_user is not None:
         def preexec():
+            os.setgroups([])
             os.setgid(as_user)
             os.setuid(as_user)
     return subprocess.run(args, capture_output=True, text=True, timeout=120, preexec_fn=preexec)
