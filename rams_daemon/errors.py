@@ -35,3 +35,15 @@ class RecordingError(RamsError):
 
 class SourceError(RamsError):
     """A frame source could not be opened or read."""
+
+
+class DataError(RamsError):
+    """An input file is malformed (bad labels, not a RAMS recording): exit EX_DATAERR (65)."""
+
+
+class NoInputError(RamsError):
+    """An input file does not exist or cannot be read: exit EX_NOINPUT (66)."""
+
+
+class OutputError(RamsError):
+    """An output file or directory cannot be created: exit EX_CANTCREAT (73)."""

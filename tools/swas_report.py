@@ -4,18 +4,23 @@
     python tools/swas_report.py RECORDING.mcap|DIR ... [--beta 2] [--json|--csv|--latex] [--plots DIR]
 
 Streams every file once in constant memory; truncated files are reported and
-what was read before the damage is counted.
+what was read before the damage is counted; records that do not match the RAMS
+layout are skipped and counted. Exit status: 0 report written, 65 an input is
+not a RAMS recording, 66 an input is missing or unreadable, 73 --plots cannot
+write, 69 --plots without matplotlib.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from rams_daemon.errors import RamsError  # noqa: E402
+from rams_daemon.errors import DataError, NoInputError, OutputError, RamsError  # noqa: E402
+from rams_daemon.exitcodes import EX_CANTCREAT, EX_DATAERR, EX_NOINPUT, EX_UNAVAILABLE  # noqa: E402
 from rams_daemon.report import build_report  # noqa: E402
 from rams_daemon.report.render import markdown, to_csv, to_json, to_latex  # noqa: E402
 
@@ -24,21 +29,36 @@ def expand(paths: list[Path]) -> list[Path]:
     out = []
     for p in paths:
         if p.is_dir():
-            out += sorted(p.glob("*.mcap"))
-        elif p.exists():
+            try:
+                out += sorted(q for q in p.iterdir() if q.suffix == ".mcap" and q.is_file())
+            except OSError as exc:
+                raise NoInputError(f"{p}: cannot read: {exc.strerror or exc}") from None
+        elif p.is_file():
             out.append(p)
+        elif p.exists():
+            raise NoInputError(f"{p}: not a regular file")
         else:
-            raise RamsError(f"{p}: no such file or directory")
+            raise NoInputError(f"{p}: no such file or directory")
     if not out:
-        raise RamsError("no .mcap recordings given")
+        raise NoInputError("no .mcap recordings given")
     return out
+
+
+def _beta(text: str) -> float:
+    try:
+        beta = float(text)
+    except ValueError:
+        beta = math.nan
+    if not (math.isfinite(beta) and beta >= 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return beta
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="swas_report.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("paths", nargs="+", type=Path)
-    p.add_argument("--beta", type=float, default=2.0, help="VRU weight in SWAS (default 2)")
+    p.add_argument("--beta", type=_beta, default=2.0, help="VRU weight in SWAS (default 2)")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--json", action="store_true")
     fmt.add_argument("--csv", action="store_true")
@@ -60,12 +80,24 @@ def main(argv: list[str] | None = None) -> int:
 
             for path in write_plots(summaries, runs, args.plots):
                 print(f"plot: {path}", file=sys.stderr)
-    except RamsError as exc:
+    except DataError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 66
+        return EX_DATAERR
+    except NoInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_NOINPUT
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_CANTCREAT
+    except RamsError as exc:  # --plots without matplotlib
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_UNAVAILABLE
     for f in files:
         if f["truncated"]:
             print(f"warning: {f['path']} is truncated ({f['truncated']})", file=sys.stderr)
+        if f["skipped"]:
+            print(f"warning: skipped {f['skipped']} bad record(s) in {f['path']}; first: {f['skipped_first']}",
+                  file=sys.stderr)
     return 0
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import RamsError
+from ..errors import OutputError, RamsError
 
 TIERS = ("NANO", "SMALL", "MEDIUM")
 
@@ -23,7 +23,10 @@ def _pyplot():
 def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
     """latency per tier, tier mix and R(t), per-tier recall with CI, latency/recall Pareto."""
     plt = _pyplot()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create the plot directory: {exc.strerror or exc}") from None
     names = [f"{s['policy']}@{s['source'].rstrip('/').split('/')[-1]}" for s in summaries]
     written = []
 
@@ -86,9 +89,13 @@ def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
     import matplotlib.pyplot as plt
 
-    plt.close(fig)
+    try:
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write the plot: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
     return path

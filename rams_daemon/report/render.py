@@ -106,6 +106,10 @@ def markdown(summaries: list[dict], files: list[dict]) -> str:
     if bad:
         parts += ["", "## Truncated files (messages before the damage were counted)", ""]
         parts += [f"- {f['path']}: {f['messages']} messages read; {f['truncated']}" for f in bad]
+    skipped = [f for f in files if f.get("skipped")]
+    if skipped:
+        parts += ["", "## Skipped records (not the RAMS layout; not counted)", ""]
+        parts += [f"- {f['path']}: {f['skipped']} skipped; first: {f['skipped_first']}" for f in skipped]
     return "\n".join(parts) + "\n"
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Iterable, Optional
 from mcap.reader import NonSeekingReader
 
 from ..recording import schemas
+from . import records
 from .matching import CLASS_DETS, match_class, match_vru
 from .metrics import DetectionCounts, Histogram, Moments
 
@@ -24,6 +24,13 @@ class FileReport:
     path: Path
     messages: int = 0
     truncated: Optional[str] = None
+    skipped: int = 0  # records that do not match the layout (records.py), first reason below
+    skipped_first: Optional[str] = None
+
+    def skip(self, exc: records.BadRecord) -> None:
+        self.skipped += 1
+        if self.skipped_first is None:
+            self.skipped_first = str(exc)
 
 
 @dataclass
@@ -135,6 +142,7 @@ def read_runs(paths: Iterable[Path], beta: float = 2.0,
     runs: dict[tuple[str, str], RunStats] = {}
     files: list[FileReport] = []
     for path in paths:
+        records.require_rams_recording(path)
         rep = FileReport(path)
         files.append(rep)
         acc = dict(accuracy) if accuracy else dict(DEFAULT_ACCURACY)
@@ -146,23 +154,27 @@ def read_runs(paths: Iterable[Path], beta: float = 2.0,
                 for _schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
                     rep.messages += 1
                     topic = channel.topic
+                    if topic not in records.CHECKS:
+                        continue
+                    try:
+                        d = records.decode(topic, msg.data)
+                    except records.BadRecord as exc:
+                        rep.skip(exc)
+                        continue
                     if topic == schemas.INFERENCE:
-                        d = json.loads(msg.data)
-                        key = (d.get("policy", "?"), d.get("source", "?"))
+                        key = (d["policy"], d["source"])
                         run = runs.get(key)
                         if run is None:
                             run = runs[key] = RunStats(key[0], key[1], acc, beta, vru_conf)
                         run.add(d, pending_gt.pop(d["seq"], None))
                         current = run
                     elif topic == schemas.GROUND_TRUTH:
-                        d = json.loads(msg.data)
                         pending_gt[d["seq"]] = d["objects"]
                     elif topic == schemas.CONFIG and not accuracy:
-                        cfg = json.loads(msg.data).get("config", {})
+                        cfg = d["config"]
                         acc = _accuracies(cfg)
                         vru_conf = float(cfg.get("policy", {}).get("vru_conf", 0.25))
                     elif topic == schemas.EVENTS:
-                        d = json.loads(msg.data)
                         if d.get("kind") == "dropped-frames" and current is not None:
                             current.dropped += int(d.get("detail", {}).get("count", 0))
         except Exception as exc:  # truncated or corrupt: keep every message read before it
