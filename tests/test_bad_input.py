@@ -191,3 +191,124 @@ def test_report_missing_or_unreadable_input_is_noinput(tmp_path):
         res = report(good)
         no_traceback(res)
         assert res.returncode == EX_NOINPUT and f"{good}: cannot read" in res.stderr
+
+
+# ----------------------------------------------------------------- replay
+LABEL = b"Pedestrian 0.00 0 -0.20 10.0 5.0 30.0 40.0 1.89 0.48 1.20 1.84 1.47 8.41 0.01\n"
+TRACK_LABEL = b"0 1 Pedestrian 0 0 -0.20 10.0 5.0 30.0 40.0 1.89 0.48 1.20 1.84 1.47 8.41 0.01\n"
+
+
+def replay_tool(*args, overrides=()) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, str(REPO / "tools" / "replay.py"), *map(str, args)]
+    for o in overrides:
+        cmd += ["--set", o]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+
+
+def image(path: Path) -> Path:
+    import cv2
+    import numpy as np
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    assert cv2.imwrite(str(path), np.full((48, 64, 3), 100, np.uint8))
+    return path
+
+
+def huge_png(path: Path) -> Path:
+    """A valid PNG whose header claims 40000 x 40000 pixels (OpenCV raises instead of returning None)."""
+    import struct
+    import zlib
+
+    data = bytearray(image(path).read_bytes())
+    data[16:24] = struct.pack(">II", 40000, 40000)
+    data[29:33] = struct.pack(">I", zlib.crc32(bytes(data[12:29])))
+    path.write_bytes(bytes(data))
+    return path
+
+
+def kitti_object_dir(root: Path, label: bytes | None = LABEL) -> Path:
+    image(root / "image_2" / "000000.png")
+    if label is not None:
+        (root / "label_2").mkdir(parents=True)
+        (root / "label_2" / "000000.txt").write_bytes(label)
+    return root
+
+
+def kitti_tracking_dir(root: Path, names=("000000.png",), label: bytes = TRACK_LABEL) -> Path:
+    for name in names:
+        image(root / "image_02" / "0000" / name)
+    (root / "label_02").mkdir(parents=True)
+    (root / "label_02" / "0000.txt").write_bytes(label)
+    return root
+
+
+def kitti_raw_dir(root: Path, stamps: bytes) -> Path:
+    image(root / "image_02" / "data" / "0000000000.png")
+    image(root / "image_02" / "data" / "0000000001.png")
+    (root / "image_02" / "timestamps.txt").write_bytes(stamps)
+    return root
+
+
+GOOD_STAMPS = b"2011-09-26 13:02:25.964389445\n2011-09-26 13:02:26.068543000\n"
+BAD_INPUTS = {
+    "object-label-latin1": (lambda r: kitti_object_dir(r, LABEL + b"Cyclist 0 0 0 1 2 3 4 # caf\xe9\n"),
+                            "label_2/000000.txt:2: not UTF-8 text (byte 0xe9"),
+    "object-label-nan-box": (lambda r: kitti_object_dir(r, b"Pedestrian 0 0 0 nan 5 30 40\n"),
+                             "label_2/000000.txt:1: bad KITTI label line"),
+    "tracking-label-latin1": (lambda r: kitti_tracking_dir(r, label=b"0 1 Pedestrian 0 0 0 1 2 3 4 \xe9\n"),
+                              "label_02/0000.txt:1: not UTF-8 text (byte 0xe9"),
+    "tracking-image-abc": (lambda r: kitti_tracking_dir(r, names=("000000.png", "abc.png")),
+                           "image_02/0000/abc.png: not a KITTI frame name"),
+    "raw-timestamps-garbage": (lambda r: kitti_raw_dir(r, b"yesterday\nlater\n"),
+                               "image_02/timestamps.txt:1: bad timestamp 'yesterday'"),
+    "raw-timestamps-latin1": (lambda r: kitti_raw_dir(r, GOOD_STAMPS + b"\xe9t\xe9\n"),
+                              "image_02/timestamps.txt:3: not UTF-8 text"),
+    "raw-timestamps-backwards": (lambda r: kitti_raw_dir(r, b"2011-09-26 13:02:26.0\n2011-09-26 13:02:25.0\n"),
+                                 "image_02/timestamps.txt:2: timestamp '2011-09-26 13:02:25.0' is earlier"),
+    "raw-timestamps-trailing": (lambda r: kitti_raw_dir(r, b"2011-09-26 13:02:25.964389445 UTC\n" * 2),
+                                "image_02/timestamps.txt:1: bad timestamp"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_replay_bad_input_is_a_data_error(tmp_path, case):
+    make, message = BAD_INPUTS[case]
+    root = make(tmp_path / "in")
+    res = replay_tool(root, "--out", tmp_path / "out.mcap")
+    no_traceback(res)
+    assert res.returncode == EX_DATAERR, res.stderr
+    assert f"error: {root}/{message}" in res.stderr
+    assert not (tmp_path / "out.mcap").exists()
+
+
+def test_replay_missing_input_is_noinput(tmp_path):
+    res = replay_tool(tmp_path / "none", "--out", tmp_path / "out.mcap")
+    no_traceback(res)
+    assert res.returncode == EX_NOINPUT and f"{tmp_path / 'none'}: no such file or directory" in res.stderr
+
+
+@pytest.mark.parametrize("out", ["plain/out.mcap", "plain/dir", "plain"])
+def test_replay_out_that_cannot_be_created_is_cantcreat(tmp_path, out):
+    from rams_daemon.exitcodes import EX_CANTCREAT
+
+    (tmp_path / "plain").write_bytes(b"a regular file, kept")
+    res = replay_tool(kitti_object_dir(tmp_path / "in", label=None), "--out", tmp_path / out)
+    no_traceback(res)
+    assert res.returncode == EX_CANTCREAT, res.stderr
+    assert f"{tmp_path / 'plain'}: exists and is not a directory (--out {tmp_path / out})" in res.stderr
+    assert (tmp_path / "plain").read_bytes() == b"a regular file, kept"
+
+
+def test_replay_skips_an_image_opencv_refuses_and_counts_it(tmp_path):
+    from assets import dev_overrides
+
+    root = tmp_path / "in"
+    image(root / "image_2" / "000000.png")
+    huge_png(root / "image_2" / "000001.png")
+    image(root / "image_2" / "000002.png")
+    res = replay_tool(root, "--out", tmp_path / "out.mcap", "--pressure", "const:0.1",
+                      overrides=dev_overrides(tmp_path))
+    no_traceback(res)
+    assert res.returncode == 0, res.stderr
+    assert "replayed:  2 frames" in res.stdout and "1 unreadable skipped" in res.stdout
+    assert (tmp_path / "out.mcap").is_file()

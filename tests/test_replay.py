@@ -311,7 +311,7 @@ def test_replay_cli(kitti, tmp_path):
     assert "replayed:  4 frames" in res.stdout and len(list((tmp_path / "o").glob("rams-*.mcap"))) == 1
     bad = subprocess.run([sys.executable, str(REPO / "tools" / "replay.py"), str(tmp_path / "none"),
                           "--out", str(tmp_path / "x.mcap")], capture_output=True, text=True)
-    assert bad.returncode == 65 and "no such file or directory" in bad.stderr
+    assert bad.returncode == 66 and "no such file or directory" in bad.stderr  # EX_NOINPUT
 
 
 TRACKLETS = """<?xml version="1.0" encoding="UTF-8" standalone="yes" ?>

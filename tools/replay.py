@@ -24,8 +24,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from rams_daemon.calibration import thresholds  # noqa: E402
-from rams_daemon.config import EX_CONFIG, POLICY_NAMES, load_config  # noqa: E402
-from rams_daemon.errors import ConfigError, ModelError, RamsError, TraceError  # noqa: E402
+from rams_daemon.config import POLICY_NAMES, load_config  # noqa: E402
+from rams_daemon.errors import (ConfigError, ModelError, NoInputError, OutputError, RamsError,  # noqa: E402
+                                TraceError)
+from rams_daemon.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_NOINPUT  # noqa: E402
 from rams_daemon.guards import guards_from_config  # noqa: E402
 from rams_daemon.logsetup import configure as configure_logging  # noqa: E402
 from rams_daemon.policies import policy_from_config  # noqa: E402
@@ -72,10 +74,13 @@ def trace_main(argv: list[str]) -> int:
         return EX_CONFIG
     except TraceError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 65  # EX_DATAERR
+        return EX_DATAERR
+    except UnicodeDecodeError as exc:
+        print(f"error: {args.trace}: not UTF-8 text (byte offset {exc.start})", file=sys.stderr)
+        return EX_DATAERR
     except OSError as exc:
         print(f"error: {args.trace}: {exc.strerror}", file=sys.stderr)
-        return 66  # EX_NOINPUT
+        return EX_NOINPUT
     return 0
 
 
@@ -108,9 +113,18 @@ def replay_main(argv: list[str]) -> int:
     except (ConfigError, ModelError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EX_CONFIG
-    except RamsError as exc:
+    except NoInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 65
+        return EX_NOINPUT
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_CANTCREAT
+    except RamsError as exc:  # the input is malformed (labels, timestamps, bag, recording)
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_DATAERR
+    except OSError as exc:  # an input file that exists but cannot be read
+        print(f"error: {exc.filename or args.input}: cannot read: {exc.strerror or exc}", file=sys.stderr)
+        return EX_NOINPUT
     print(format_summary(summary))
     return 0
 

@@ -117,7 +117,7 @@ class RamsFrames:
                             image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
                             if image is None:
                                 raise ValueError("undecodable JPEG")
-                        except (ValueError, KeyError) as exc:
+                        except (ValueError, KeyError, TypeError, cv2.error) as exc:
                             self.skipped += 1
                             log.warning("unreadable recorded frame skipped", path=str(path), error=str(exc))
                             continue

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import math
+import re
 from collections import defaultdict
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Iterator, Optional
 
 import cv2
 
-from ..errors import SourceError
+from ..errors import DataError, SourceError
 from .frames import GTObject, ReplayFrame
 
 # KITTI types -> RAMS ground-truth labels. DontCare marks ignore regions.
@@ -20,15 +23,41 @@ def gt_object(kitti_type: str, box: tuple[float, float, float, float]) -> GTObje
     return GTObject(KITTI_LABELS.get(kitti_type, "other"), kitti_type, box, kitti_type == "DontCare")
 
 
+def read_text(path: Path) -> str:
+    """A KITTI text file (plain ASCII); other bytes are a DataError naming the file and line."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise DataError(f"{path}:{line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+                        "KITTI files are plain ASCII") from None
+
+
+def _box(parts: list[str], at: int) -> tuple[float, float, float, float]:
+    box = tuple(float(v) for v in parts[at:at + 4])
+    if len(box) != 4 or not all(math.isfinite(v) for v in box):
+        raise ValueError
+    return box  # type: ignore[return-value]
+
+
+def frame_number(path: Path) -> int:
+    """KITTI names frames by number (``000042.png``); labels are keyed by it."""
+    if not re.fullmatch(r"[0-9]+", path.stem):
+        raise DataError(f"{path}: not a KITTI frame name (frames are numbered, e.g. 000000.png); "
+                        "move other files out of the sequence folder")
+    return int(path.stem)
+
+
 def read_object_labels(path: Path) -> list[GTObject]:
     """One ``label_2/NNNNNN.txt`` (type, truncated, occluded, alpha, left top right bottom, ...)."""
     objs = []
-    for no, line in enumerate(path.read_text().splitlines(), 1):
+    for no, line in enumerate(read_text(path).splitlines(), 1):
         if line.strip():
             parts = line.split()
             try:
-                box = (float(parts[4]), float(parts[5]), float(parts[6]), float(parts[7]))
-            except (IndexError, ValueError):
+                box = _box(parts, 4)
+            except ValueError:
                 raise SourceError(f"{path}:{no}: bad KITTI label line {line.strip()!r}") from None
             objs.append(gt_object(parts[0], box))
     return objs
@@ -37,16 +66,17 @@ def read_object_labels(path: Path) -> list[GTObject]:
 def read_tracking_labels(path: Path) -> dict[int, list[GTObject]]:
     """``label_02/<seq>.txt``: frame, track id, type, truncated, occluded, alpha, box, ..."""
     by_frame: dict[int, list[GTObject]] = defaultdict(list)
-    for no, line in enumerate(path.read_text().splitlines(), 1):
+    for no, line in enumerate(read_text(path).splitlines(), 1):
         if not line.strip():
             continue
         parts = line.split()
         try:
             frame = int(parts[0])
-            box = (float(parts[6]), float(parts[7]), float(parts[8]), float(parts[9]))
+            box = _box(parts, 6)
+            kind = parts[2]
         except (IndexError, ValueError):
             raise SourceError(f"{path}:{no}: bad KITTI tracking label line {line.strip()!r}") from None
-        by_frame[frame].append(gt_object(parts[2], box))
+        by_frame[frame].append(gt_object(kind, box))
     return by_frame
 
 
@@ -63,13 +93,42 @@ class ImageSequence:
 
     def __iter__(self) -> Iterator[ReplayFrame]:
         for i, path in enumerate(self.images):
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            image = read_image(path)
             if image is None:
                 self.skipped += 1
                 continue
             t = self.timestamps[i] if self.timestamps else i / self.fps
             gt = self.labels[i] if self.labels is not None else None
             yield ReplayFrame(image, t, self.source, path.name, gt)
+
+
+def read_image(path: Path):
+    """BGR image, or None when unreadable; OpenCV raises (not returns None) for a header
+    that claims more than CV_IO_MAX_IMAGE_PIXELS, and that is one bad frame too."""
+    try:
+        return cv2.imread(str(path), cv2.IMREAD_COLOR)
+    except cv2.error:
+        return None
+
+
+def read_timestamps(path: Path) -> list[float]:
+    """``timestamps.txt`` of a raw drive: one ``YYYY-MM-DD HH:MM:SS.fffffffff`` per line, in order."""
+    out: list[float] = []
+    for no, line in enumerate(read_text(path).splitlines(), 1):
+        text = line.strip()
+        if not text:
+            continue
+        try:
+            if text[26:] and not text[26:].isdigit():
+                raise ValueError
+            t = datetime.strptime(text[:26], "%Y-%m-%d %H:%M:%S.%f").replace(tzinfo=timezone.utc).timestamp()
+        except ValueError:
+            raise DataError(f"{path}:{no}: bad timestamp {text[:60]!r} "
+                            "(expected YYYY-MM-DD HH:MM:SS.fffffffff)") from None
+        if out and t < out[-1]:
+            raise DataError(f"{path}:{no}: timestamp {text!r} is earlier than the line before")
+        out.append(t)
+    return out
 
 
 def _images(folder: Path) -> list[Path]:
@@ -110,7 +169,7 @@ def kitti_tracking(root: Path, seq: Optional[str], fps: float) -> ImageSequence:
     labels = None
     if label_file.is_file():
         by_frame = read_tracking_labels(label_file)
-        labels = [by_frame.get(int(p.stem), []) for p in images]
+        labels = [by_frame.get(frame_number(p), []) for p in images]
     return ImageSequence(images, labels, fps, f"{root}/image_02/{seq}")
 
 
@@ -124,11 +183,8 @@ def kitti_raw(root: Path, fps: float) -> ImageSequence:
     stamps = None
     ts_file = root / "image_02" / "timestamps.txt"
     if ts_file.is_file():
-        from datetime import datetime
-
-        raw = [ln.strip() for ln in ts_file.read_text().splitlines() if ln.strip()]
-        if len(raw) >= len(images):
-            parsed = [datetime.strptime(s[:26], "%Y-%m-%d %H:%M:%S.%f").timestamp() for s in raw]
+        parsed = read_timestamps(ts_file)
+        if len(parsed) >= len(images):
             stamps = [p - parsed[0] for p in parsed[: len(images)]]
     labels = None
     xml = root / "tracklet_labels.xml"
@@ -139,11 +195,11 @@ def kitti_raw(root: Path, fps: float) -> ImageSequence:
         if calib is None:
             raise SourceError(f"{xml}: needs calib_velo_to_cam.txt and calib_cam_to_cam.txt "
                               f"in {root} or {root.parent}")
-        first = cv2.imread(str(images[0]))
+        first = read_image(images[0])
         if first is None:
             raise SourceError(f"{images[0]}: unreadable image")
         by_frame = read_tracklets(xml, velo_to_image(*calib), (first.shape[1], first.shape[0]))
-        labels = [by_frame.get(int(p.stem), []) for p in images]
+        labels = [by_frame.get(frame_number(p), []) for p in images]
     return ImageSequence(images, labels, fps, str(data), timestamps=stamps)
 
 

@@ -16,7 +16,7 @@ import structlog
 from .. import calibration as calib
 from ..config import Config
 from ..controller import Controller
-from ..errors import SourceError
+from ..errors import NoInputError, OutputError, SourceError
 from ..guards import guards_from_config
 from ..models import ModelLibrary
 from ..policies import policy_from_config
@@ -62,7 +62,7 @@ def open_input(path: Path, fmt: Optional[str] = None, *, topic: Optional[str] = 
                fps: float = 10.0, sequence: Optional[str] = None):
     """An iterable of :class:`ReplayFrame` with a ``skipped`` counter."""
     if not path.exists():
-        raise SourceError(f"{path}: no such file or directory")
+        raise NoInputError(f"{path}: no such file or directory")
     fmt = fmt or detect_format(path)
     if fmt == "kitti-object":
         return kitti_object(path, fps)
@@ -91,10 +91,27 @@ class ReplaySummary:
     gt_frames: int
 
 
+def _writes_one_file(out: Path) -> bool:
+    return out.suffix == ".mcap" and not out.is_dir()
+
+
+def prepare_output(out: Path) -> None:
+    """Create the folder ``out`` needs before any work, so a bad ``--out`` fails in a second,
+    not after the whole replay."""
+    folder = out.parent if _writes_one_file(out) else out
+    existing = next(p for p in (folder, *folder.parents) if p.exists() or p == p.parent)
+    if not existing.is_dir():
+        raise OutputError(f"{existing}: exists and is not a directory (--out {out})")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create: {exc.strerror or exc}") from None
+
+
 def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Optional[Path]]:
     """A Recorder writing into ``out`` (a directory) or a scratch dir renamed to ``out`` (a file)."""
-    if out.suffix == ".mcap":
-        out.parent.mkdir(parents=True, exist_ok=True)
+    if _writes_one_file(out):
         scratch = Path(tempfile.mkdtemp(prefix=".rams-replay-", dir=out.parent))
         rcfg = replace(cfg.recording, dir=str(scratch), max_file_bytes=2**62, max_file_s=1e12,
                        budget_bytes=0, min_free_bytes=0)
@@ -108,6 +125,7 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
            max_frames: Optional[int] = None, library: Optional[ModelLibrary] = None,
            progress: Optional[bool] = None) -> ReplaySummary:
     """Run every frame through the controller; write the daemon's MCAP layout to ``out``."""
+    prepare_output(out)
     live = pressure == "live"
     monitor = None
     if live:
@@ -141,6 +159,9 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
     n = gt_frames = 0
     last_seq = None
     rec.open()
+    if rec.degraded:
+        rec.close()
+        raise OutputError(f"{out}: cannot write the recording: {rec.degraded}")
     if monitor is not None:
         monitor.start()
     try:
@@ -178,9 +199,15 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
     outputs = sorted(Path(rec.dir).glob("rams-*.mcap"))
     if scratch is not None:
         if final is not None:
-            os.replace(final, out)
+            try:
+                os.replace(final, out)
+            except OSError as exc:  # keep the scratch folder: it holds the only copy
+                raise OutputError(f"{out}: cannot write: {exc.strerror or exc}; the replay is in {final}") from None
         shutil.rmtree(scratch, ignore_errors=True)
         outputs = [out]
+    if rec.stats.dropped:
+        raise OutputError(f"{out}: {rec.stats.dropped} messages of {n} frames could not be written "
+                          f"({rec.degraded or 'write error'}); what was written is in {', '.join(map(str, outputs))}")
     return ReplaySummary(n, getattr(frames, "skipped", 0), time.monotonic() - start,
                          {t.name: c for t, c in sorted(ctl.tier_counts.items())}, ctl.switches,
                          ctl.stalls, outputs, pol.name, pressure, gt_frames)

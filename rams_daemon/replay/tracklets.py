@@ -15,14 +15,14 @@ import numpy as np
 
 from ..errors import SourceError
 from .frames import GTObject
-from .kitti import gt_object
+from .kitti import gt_object, read_text
 
 OUT_OF_IMAGE = 99  # KITTI tracklet truncation state
 
 
 def read_calib(path: Path) -> dict[str, np.ndarray]:
     out = {}
-    for line in path.read_text().splitlines():
+    for line in read_text(path).splitlines():
         key, sep, rest = line.partition(":")
         if not sep:
             continue
@@ -53,6 +53,8 @@ def velo_to_image(velo_calib: Path, cam_calib: Path) -> np.ndarray:
         p = c["P_rect_02"].reshape(3, 4)
     except KeyError as exc:
         raise SourceError(f"{velo_calib.parent}: calibration lacks {exc.args[0]}") from None
+    except ValueError as exc:  # a matrix with the wrong number of values
+        raise SourceError(f"{velo_calib.parent}: bad calibration matrix ({exc})") from None
     return p @ rect @ rt
 
 
@@ -111,6 +113,6 @@ def read_tracklets(xml_path: Path, proj: np.ndarray, size: tuple[int, int]) -> d
                 box = project_box(box_corners(h, w, l, t, _f(pose, "rz")), proj, size)
                 if box is not None:
                     by_frame[first + i].append(gt_object(kind, box))
-        except ValueError as exc:
+        except (ValueError, OverflowError) as exc:  # OverflowError: int(inf)
             raise SourceError(f"{xml_path}: tracklet {k}: {exc}") from None
     return by_frame
