@@ -8,6 +8,9 @@
 #
 # DESTDIR=/scratch/root installs into a staging root (paths inside files stay
 # the final ones). The service runs as a DynamicUser: no account is created.
+# --prefix and --statedir must be absolute, dedicated directories whose last
+# component is "rams"; --uninstall refuses any path that is not (or that leaves
+# DESTDIR, or that holds the recordings it promises to keep).
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 platform=generic prefix=/opt/rams sysconfdir=/etc unitdir=/etc/systemd/system statedir=/var/lib/rams
@@ -29,19 +32,62 @@ while [ $# -gt 0 ]; do
 done
 D=${DESTDIR:-}
 
+die() { echo "install.sh: $*" >&2; exit 2; }
+
+# Paths are resolved (.., symlinks) before anything is removed: rm -rf gets only
+# what these checks passed, never a path built from unchecked text.
+root=$(realpath -m -- "${D:-/}")
+
+staged() {  # OPTION PATH: the resolved DESTDIR+PATH; refused unless absolute and strictly inside DESTDIR
+  local full
+  case $2 in /*) ;; *) die "$1 '$2' must be an absolute path" ;; esac
+  full=$(realpath -m -- "$D$2")
+  if [ "$root" != / ]; then
+    case $full in "$root"/?*) ;; *) die "$1 $2 resolves to $full, which is not inside DESTDIR $root" ;; esac
+  fi
+  printf '%s\n' "$full"
+}
+
+dedicated() {  # OPTION PATH: as staged, and a RAMS directory (last component "rams": never /, /usr, /var/lib ...)
+  local full
+  full=$(staged "$1" "$2") || exit
+  [ "$(basename -- "$full")" = rams ] || die "$1 $2 is not a dedicated RAMS directory (its last component must be 'rams')"
+  printf '%s\n' "$full"
+}
+
+under() { case $2 in "$1"|"$1"/*) return 0 ;; esac; return 1; }  # DIR PATH: PATH is DIR or below it
+
 if [ $uninstall = 1 ]; then
+  p=$(dedicated --prefix "$prefix") || exit
+  unit=$(staged --unitdir "$unitdir") || exit
+  unit=$unit/rams.service
+  conf=$(staged --sysconfdir "$sysconfdir") || exit
+  conf=$conf/rams.toml
+  state=$(realpath -m -- "$D$statedir")
+  [ $purge = 0 ] || state=$(dedicated --statedir "$statedir") || exit
+  if [ -e "$p" ] && [ ! -e "$p/venv/bin/rams" ] && [ ! -d "$p/share/rams" ]; then
+    die "--prefix $prefix ($p) does not look like a RAMS installation (no venv/bin/rams, no share/rams); remove it by hand"
+  fi
+  if [ $purge = 0 ] && { under "$p" "$state" || under "$p" "$conf"; }; then
+    die "--prefix $prefix holds $statedir or $sysconfdir/rams.toml, which --uninstall keeps; use --purge to remove them too"
+  fi
   if [ -z "$D" ] && command -v systemctl >/dev/null && [ -d /run/systemd/system ]; then
     systemctl disable --now rams.service 2>/dev/null || true
   fi
-  rm -rf "$D$prefix" "$D$unitdir/rams.service"
+  rm -rf -- "$p" "$unit"
   if [ $purge = 1 ]; then
-    rm -rf "$D$statedir" "$D$sysconfdir/rams.toml"
+    rm -rf -- "$state" "$conf"
     echo "removed RAMS, its configuration and every recording under $statedir"
   else
     echo "removed RAMS; kept $sysconfdir/rams.toml and recordings in $statedir/recordings (--purge removes them)"
   fi
   exit 0
 fi
+
+dedicated --prefix "$prefix" >/dev/null || exit  # what --uninstall would refuse, install refuses too
+dedicated --statedir "$statedir" >/dev/null || exit
+staged --sysconfdir "$sysconfdir" >/dev/null || exit
+staged --unitdir "$unitdir" >/dev/null || exit
 
 case "$platform" in
   generic) overlay=$repo/etc/rams.toml; site="--system-site-packages"
