@@ -41,11 +41,14 @@ def _detection(obj: object, where: str) -> Detection:
         box = [float(v) for v in obj["box"]]
         if len(box) != 4:
             raise ValueError("box needs 4 numbers")
-        return Detection(str(obj["label"]), int(obj.get("class_id", -1)), float(obj["conf"]),
+        conf = float(obj["conf"])
+        if not all(math.isfinite(v) for v in (*box, conf)):
+            raise ValueError("conf and box must be finite")
+        return Detection(str(obj["label"]), int(obj.get("class_id", -1)), conf,
                          (box[0], box[1], box[2], box[3]))
     except KeyError as exc:
         raise TraceError(f"{where}: detection lacks {exc.args[0]!r}") from None
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: int(1e400)
         raise TraceError(f"{where}: bad detection {obj!r}: {exc}") from None
 
 
@@ -60,20 +63,22 @@ def parse_trace(lines: Iterable[str], name: str = "<trace>") -> Iterator[TraceSt
             obj = json.loads(text)
         except json.JSONDecodeError as exc:
             raise TraceError(f"{where}: not valid JSON: {exc.msg}") from None
+        except (ValueError, RecursionError) as exc:  # a 5000-digit integer, 3000 nested [
+            raise TraceError(f"{where}: not valid JSON: {type(exc).__name__}") from None
         if not isinstance(obj, dict):
             raise TraceError(f"{where}: expected a JSON object")
         t, p = obj.get("t"), obj.get("pressure", "missing")
-        if isinstance(t, bool) or not isinstance(t, (int, float)):
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
             raise TraceError(f"{where}: 't' must be a number, got {t!r}")
         if t < last_t:
             raise TraceError(f"{where}: 't' goes backwards ({t} after {last_t})")
-        if p is not None and (isinstance(p, bool) or not isinstance(p, (int, float))):
+        if p is not None and (isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p)):
             raise TraceError(f"{where}: 'pressure' must be a number or null, got {p!r}")
         dets = obj.get("detections", [])
         if not isinstance(dets, list):
             raise TraceError(f"{where}: 'detections' must be a list")
         lat = obj.get("latency_ms", 0.0)
-        if isinstance(lat, bool) or not isinstance(lat, (int, float)) or lat < 0:
+        if isinstance(lat, bool) or not isinstance(lat, (int, float)) or not 0 <= lat < math.inf:
             raise TraceError(f"{where}: 'latency_ms' must be a non-negative number, got {lat!r}")
         last_t = float(t)
         yield TraceStep(no, float(t), None if p is None else float(p),

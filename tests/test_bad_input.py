@@ -312,3 +312,41 @@ def test_replay_skips_an_image_opencv_refuses_and_counts_it(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "replayed:  2 frames" in res.stdout and "1 unreadable skipped" in res.stdout
     assert (tmp_path / "out.mcap").is_file()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--fps", "0"], "argument --fps: expected a finite number in (0, 1e+06], got '0'"),  # was ZeroDivisionError
+    (["--fps", "nan"], "argument --fps: expected a finite number in (0, 1e+06], got 'nan'"),  # was ValueError
+    (["--r-idle", "nan"], "argument --r-idle: expected a finite number in [0, 1], got 'nan'"),  # was accepted
+    (["--max-frames", "-3"], "argument --max-frames: expected a whole number >= 1, got '-3'"),  # was 0 frames, rc 0
+], ids=["fps-zero", "fps-nan", "r-idle-nan", "max-frames-negative"])
+def test_replay_refuses_bad_numbers_on_the_command_line(tmp_path, args, message):
+    res = replay_tool(kitti_object_dir(tmp_path / "in", label=None), "--out", tmp_path / "o.mcap", *args)
+    no_traceback(res)
+    assert res.returncode == 2 and message in res.stderr
+
+
+GOOD_STEP = b'{"t": 0, "pressure": 0.1}\n'
+BAD_TRACES = {
+    "nested": (b"[" * 3000 + b"\n", ":2: not valid JSON: RecursionError"),  # was RecursionError, rc 1
+    "giant-int": (b'{"t": ' + b"9" * 5000 + b', "pressure": 0.1}\n', ":2: not valid JSON: ValueError"),
+    "t-nan": (b'{"t": NaN, "pressure": 0.1}\n', ":2: 't' must be a number, got nan"),  # was accepted
+    "pressure-inf": (b'{"t": 1, "pressure": Infinity}\n', ":2: 'pressure' must be a number or null, got inf"),
+    "latency-inf": (b'{"t": 1, "pressure": 0.1, "latency_ms": 1e400}\n', ":2: 'latency_ms' must be a non-negative"),
+    "class-id-inf": (b'{"t": 1, "pressure": 0.1, "detections": [{"label": "person", "conf": 0.5, '
+                     b'"box": [0, 0, 1, 1], "class_id": 1e400}]}\n', ":2: bad detection"),  # was OverflowError
+    "conf-nan": (b'{"t": 1, "pressure": 0.1, "detections": [{"label": "person", "conf": NaN, '
+                 b'"box": [0, 0, 1, 1]}]}\n', ":2: bad detection"),
+    "latin1": (b'{"t": 1, "pressure": 0.1, "note": "caf\xe9"}\n', ": not UTF-8 text"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_TRACES))
+def test_replay_trace_bad_line_is_a_data_error(tmp_path, case):
+    line, message = BAD_TRACES[case]
+    trace = tmp_path / "t.jsonl"
+    trace.write_bytes(GOOD_STEP + line)
+    res = replay_tool("trace", trace, "--policy", "safety2", "--r-idle", "0.05")
+    no_traceback(res)
+    assert res.returncode == EX_DATAERR, res.stderr
+    assert f"error: {trace}{message}" in res.stderr
