@@ -350,3 +350,38 @@ def test_replay_trace_bad_line_is_a_data_error(tmp_path, case):
     no_traceback(res)
     assert res.returncode == EX_DATAERR, res.stderr
     assert f"error: {trace}{message}" in res.stderr
+
+
+def test_bad_recorded_frames_are_skipped_not_the_rest_of_the_file(tmp_path):
+    """A RAMS recording as replay input: one bad JPEG payload used to end the whole file."""
+    import base64
+
+    import numpy as np
+
+    from rams_daemon.config import ImagesConfig
+    from rams_daemon.replay import open_input
+
+    cfg = RecordingConfig(dir=str(tmp_path / "rec"), budget_bytes=0, min_free_bytes=0,
+                          images=ImagesConfig(enabled=True, rate_hz=1000))
+    rec = Recorder(cfg, header=dict).open()
+    frame = np.full((48, 64, 3), 90, np.uint8)
+    huge = base64.b64encode(huge_png(tmp_path / "huge.png").read_bytes()).decode()
+    rec.image(frame, capture_ns=1_000, t=0.0)
+    for data in (5, huge, "!!not base64!!"):
+        assert rec.write(schemas.IMAGE, {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "camera",
+                                         "data": data, "format": "jpeg"})
+    rec.image(frame, capture_ns=2_000, t=1.0)
+    frames = open_input(rec.close())
+    assert [f.image.shape for f in frames] == [(48, 64, 3)] * 2
+    assert frames.skipped == 3
+
+
+def test_report_plots_under_a_regular_file_is_cantcreat(tmp_path):
+    from rams_daemon.exitcodes import EX_CANTCREAT
+
+    path = record(tmp_path / "rec", [(schemas.INFERENCE, inference(1))])
+    (tmp_path / "plain").write_text("kept\n")
+    res = report(path, "--plots", tmp_path / "plain" / "plots")
+    no_traceback(res)
+    assert res.returncode == EX_CANTCREAT
+    assert f"{tmp_path / 'plain' / 'plots'}: cannot create the plot directory" in res.stderr
