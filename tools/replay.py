@@ -123,8 +123,10 @@ def replay_main(argv: list[str]) -> int:
     p.add_argument("--pressure", default="profile:moderate",
                    help="live, const:R, profile:idle|light|moderate|heavy|burst|steps:0:0,5:0.8, "
                         "or trace:RECORDING.mcap (default profile:moderate)")
-    p.add_argument("--r-idle", type=_number(0.0, 1.0), default=0.05, help="idle R for synthetic pressure (default 0.05)")
-    p.add_argument("--fps", type=_number(0.0, 1e6, lo_open=True), default=10.0, help="frame rate when the input has no timestamps")
+    p.add_argument("--r-idle", type=_number(0.0, 1.0), default=0.05,
+                   help="idle R for synthetic pressure (default 0.05)")
+    p.add_argument("--fps", type=_number(0.0, 1e6, lo_open=True), default=10.0,
+                   help="frame rate when the input has no timestamps")
     p.add_argument("--max-frames", type=_count)
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
     _common(p)
