@@ -47,3 +47,15 @@ class SourceError(RamsError):
 
 class StopRequested(RamsError):
     """SIGTERM/SIGINT arrived during start-up: stop at once, nothing more is opened (exit 0)."""
+
+
+class DataError(RamsError):
+    """An input file is malformed (bad labels, not a RAMS recording): exit EX_DATAERR (65)."""
+
+
+class NoInputError(RamsError):
+    """An input file does not exist or cannot be read: exit EX_NOINPUT (66)."""
+
+
+class OutputError(RamsError):
+    """An output file or directory cannot be created: exit EX_CANTCREAT (73)."""

@@ -18,14 +18,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from rams_daemon.calibration import thresholds  # noqa: E402
-from rams_daemon.config import EX_CONFIG, POLICY_NAMES, load_config  # noqa: E402
-from rams_daemon.errors import ConfigError, ModelError, RamsError, TraceError  # noqa: E402
+from rams_daemon.config import POLICY_NAMES, load_config  # noqa: E402
+from rams_daemon.errors import (ConfigError, ModelError, NoInputError, OutputError, RamsError,  # noqa: E402
+                                TraceError)
+from rams_daemon.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_NOINPUT  # noqa: E402
 from rams_daemon.guards import guards_from_config  # noqa: E402
 from rams_daemon.logsetup import configure as configure_logging  # noqa: E402
 from rams_daemon.policies import policy_from_config  # noqa: E402
@@ -44,6 +47,30 @@ def _frame_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WxH, e.g. 1242x375, got {text!r}") from None
 
 
+def _number(lo: float, hi: float = math.inf, *, lo_open: bool = False):
+    """An argparse type: a finite number in [lo, hi] (or (lo, hi]); NaN and inf are refused."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+            interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+            raise argparse.ArgumentTypeError(f"expected a finite number in {interval}, got {text!r}")
+        return v
+    return parse
+
+
+def _count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return n
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="PATH", help="configuration (default: built-in defaults)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
@@ -53,7 +80,7 @@ def trace_main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="replay.py trace")
     p.add_argument("trace", help="JSONL trace file ('-' for stdin)")
     p.add_argument("--policy", required=True, choices=POLICY_NAMES)
-    p.add_argument("--r-idle", type=float, required=True, help="idle pressure; thresholds = X + deltas")
+    p.add_argument("--r-idle", type=_number(0.0, 1.0), required=True, help="idle pressure; thresholds = X + deltas")
     p.add_argument("--frame-size", type=_frame_size, default=(1242, 375), metavar="WxH")
     _common(p)
     args = p.parse_args(argv)
@@ -72,10 +99,13 @@ def trace_main(argv: list[str]) -> int:
         return EX_CONFIG
     except TraceError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 65  # EX_DATAERR
+        return EX_DATAERR
+    except UnicodeDecodeError as exc:
+        print(f"error: {args.trace}: not UTF-8 text (byte offset {exc.start})", file=sys.stderr)
+        return EX_DATAERR
     except OSError as exc:
         print(f"error: {args.trace}: {exc.strerror}", file=sys.stderr)
-        return 66  # EX_NOINPUT
+        return EX_NOINPUT
     return 0
 
 
@@ -93,9 +123,11 @@ def replay_main(argv: list[str]) -> int:
     p.add_argument("--pressure", default="profile:moderate",
                    help="live, const:R, profile:idle|light|moderate|heavy|burst|steps:0:0,5:0.8, "
                         "or trace:RECORDING.mcap (default profile:moderate)")
-    p.add_argument("--r-idle", type=float, default=0.05, help="idle R for synthetic pressure (default 0.05)")
-    p.add_argument("--fps", type=float, default=10.0, help="frame rate when the input has no timestamps")
-    p.add_argument("--max-frames", type=int)
+    p.add_argument("--r-idle", type=_number(0.0, 1.0), default=0.05,
+                   help="idle R for synthetic pressure (default 0.05)")
+    p.add_argument("--fps", type=_number(0.0, 1e6, lo_open=True), default=10.0,
+                   help="frame rate when the input has no timestamps")
+    p.add_argument("--max-frames", type=_count)
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
     _common(p)
     args = p.parse_args(argv)
@@ -108,9 +140,18 @@ def replay_main(argv: list[str]) -> int:
     except (ConfigError, ModelError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EX_CONFIG
-    except RamsError as exc:
+    except NoInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 65
+        return EX_NOINPUT
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_CANTCREAT
+    except RamsError as exc:  # the input is malformed (labels, timestamps, bag, recording)
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_DATAERR
+    except OSError as exc:  # an input file that exists but cannot be read
+        print(f"error: {exc.filename or args.input}: cannot read: {exc.strerror or exc}", file=sys.stderr)
+        return EX_NOINPUT
     print(format_summary(summary))
     return 0
 
