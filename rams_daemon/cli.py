@@ -107,20 +107,29 @@ def cmd_check_config(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from .recording import recover_dir, recover_file
+    """Exit 0, or 65 (bad data), 74 (read/write error), 75 (locked by a live writer) for the first failure."""
+    from .errors import RecordingError, RecordingIOError, RecordingLocked
+    from .recording import leftovers, recover_file
 
     _setup_logging("warning")
-    total = 0
+    total, code = 0, 0
     for raw in args.paths:
         path = Path(raw)
-        reports = recover_dir(path) if path.is_dir() else [recover_file(path)]
-        for rep in reports:
+        for file in leftovers(path) if path.is_dir() else [path]:
+            try:
+                rep = recover_file(file)
+            except RecordingError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                code = code or (75 if isinstance(exc, RecordingLocked) else
+                                74 if isinstance(exc, RecordingIOError) else 65)
+                continue
             total += 1
-            note = f" (truncated: {rep.error})" if rep.truncated else ""
-            print(f"{rep.source} -> {rep.output}: {rep.messages} messages on {rep.channels} channels{note}")
-    if total == 0:
+            print(rep.describe())
+            if rep.output is None and rep.kept is not None:
+                code = code or 65
+    if total == 0 and code == 0:
         print("nothing to recover")
-    return 0
+    return code
 
 
 def cmd_status(args: argparse.Namespace) -> int:

@@ -217,6 +217,7 @@ class RecordingConfig:
     max_file_bytes: int = _f(64 * 1024 * 1024, lo=4096)
     max_file_s: float = _f(600.0, lo=1.0)
     flush_interval_s: float = _f(1.0, lo=0.0, lo_open=True, hi=3600.0)
+    fsync_interval_s: float = _f(5.0, lo=0.0, hi=3600.0)
     compression: Literal["zstd", "lz4", "none"] = _f("zstd")
     budget_bytes: int = _f(8 * 1024**3, lo=0)
     min_free_bytes: int = _f(512 * 1024**2, lo=0)

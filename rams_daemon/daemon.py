@@ -26,7 +26,7 @@ from .guards import guards_from_config
 from .models import ModelLibrary
 from .policies import policy_from_config
 from .pressure import PressureMonitor, PressureSampler
-from .recording import Recorder, recover_dir, schemas
+from .recording import Recorder, prepare_dir, schemas
 from .sensors import describe_throttle
 from .sources import Capture, open_source
 from .status import write_status
@@ -87,9 +87,7 @@ class Daemon:
         cfg, nt = self.cfg, self.notifier
         nt.status("recovering recordings")
         Path(cfg.recording.dir).mkdir(parents=True, exist_ok=True)
-        for rep in recover_dir(cfg.recording.dir):
-            log.info("recovered leftover recording", output=str(rep.output), messages=rep.messages,
-                     truncated=rep.truncated)
+        prepare_dir(cfg.recording)  # retention, then recovery; logs and skips what fails
         nt.status("calibrating")
         self.sampler = PressureSampler(cfg.monitor)
         nt.extend_timeout(cfg.calibration.n_idle / cfg.monitor.hz * (cfg.calibration.retries + 1) + 30)

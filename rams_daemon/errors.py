@@ -33,5 +33,13 @@ class RecordingError(RamsError):
     """An MCAP recording could not be written or recovered."""
 
 
+class RecordingLocked(RecordingError):
+    """A recording directory is locked by a live writer (its advisory flock is held)."""
+
+
+class RecordingIOError(RecordingError):
+    """A recording could not be read or its replacement written: an error, never damage."""
+
+
 class SourceError(RamsError):
     """A frame source could not be opened or read."""

@@ -1,6 +1,7 @@
 """Recording: MCAP channels and schemas, the rotating writer, retention, recovery."""
 
-from .recover import RecoveryReport, recover_dir, recover_file
+from .recover import RecoveryReport, leftovers, recover_dir, recover_file
+from .startup import prepare_dir
 from .writer import Recorder
 
-__all__ = ["Recorder", "RecoveryReport", "recover_dir", "recover_file"]
+__all__ = ["Recorder", "RecoveryReport", "leftovers", "prepare_dir", "recover_dir", "recover_file"]

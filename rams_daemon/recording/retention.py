@@ -1,42 +1,106 @@
-"""Retention: keep the recording directory within a byte budget and a free-space floor."""
+"""Retention: keep the recording directory within a byte budget and a free-space floor.
+
+Only what retention can prove it may delete is ever deleted: closed regular
+files named ``rams-*.mcap`` whose MCAP header says RAMS wrote them, never the
+newest one and never one closed in the last ``protect_s``. A filesystem too
+small for the floor therefore keeps its recent recordings; the caller logs that
+the floor cannot be reached. Symlinks are counted at their own size and never
+followed or deleted.
+"""
 
 from __future__ import annotations
 
 import os
 import shutil
+import stat
+import struct
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
+
+from . import schemas
+
+MAGIC = b"\x89MCAP0\r\n"
+_HEADER = 0x01
 
 
-def closed_recordings(directory: Path) -> list[Path]:
-    """Closed ``rams-*.mcap`` files, oldest first (names sort by host, then UTC start)."""
-    files = [p for p in directory.glob("rams-*.mcap") if p.is_file()]
-    return sorted(files, key=lambda p: (p.stat().st_mtime, p.name))
+def written_by_rams(path: Path) -> bool:
+    """True when ``path`` is a regular file (not a symlink) whose MCAP header names RAMS."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError:
+        return False
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return False
+        head = os.pread(fd, 4096, 0)
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+    try:
+        if head[:8] != MAGIC or head[8] != _HEADER:
+            return False
+        (n,) = struct.unpack_from("<I", head, 17)
+        profile = head[21:21 + n].decode()
+        (m,) = struct.unpack_from("<I", head, 21 + n)
+        library = head[25 + n:25 + n + m].decode()
+    except (IndexError, struct.error, UnicodeDecodeError):
+        return False
+    return profile == schemas.PROFILE and library.startswith(schemas.LIBRARY)
 
 
-def enforce_retention(directory: Path, budget_bytes: int, min_free_bytes: int,
-                      protect: Optional[Path] = None) -> list[tuple[Path, int]]:
-    """Delete oldest closed recordings until both limits hold; never ``protect``.
+@dataclass
+class RetentionResult:
+    deleted: list[tuple[Path, int]] = field(default_factory=list)
+    total_bytes: int = 0
+    free_bytes: int = 0
+    budget_unreachable: bool = False
+    floor_unreachable: bool = False
 
-    ``budget_bytes`` 0 means no budget. Returns (path, size) of each deletion.
+
+def _free_bytes(directory: Path) -> int:
+    return shutil.disk_usage(directory).free
+
+
+def enforce_retention(directory: Path, budget_bytes: int, min_free_bytes: int, *, protect_s: float,
+                      protect: Optional[Path] = None, now: Optional[float] = None,
+                      free_bytes: Callable[[Path], int] = _free_bytes) -> RetentionResult:
+    """Delete the oldest deletable recordings while either limit is exceeded.
+
+    ``budget_bytes`` / ``min_free_bytes`` 0 disable that limit. ``protect`` (the
+    active file) is never deleted, nor the newest closed recording, nor any
+    closed within ``protect_s`` of ``now``.
     """
     directory = Path(directory)
+    result = RetentionResult()
     if not directory.is_dir():
-        return []
-    files = closed_recordings(directory)
-    total = sum(p.stat().st_size for p in directory.glob("rams-*.mcap*") if p.is_file())
-    free = shutil.disk_usage(directory).free
-    deleted: list[tuple[Path, int]] = []
-    for path in files:
-        over_budget = budget_bytes and total > budget_bytes
-        low_space = min_free_bytes and free < min_free_bytes
+        return result
+    now = time.time() if now is None else now
+    entries = []
+    for p in directory.glob("rams-*.mcap*"):
+        try:
+            st = os.lstat(p)
+        except OSError:
+            continue
+        if stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode):
+            result.total_bytes += st.st_size
+            entries.append((p, st))
+    closed = sorted(((st.st_mtime, p.name, p, st.st_size) for p, st in entries
+                     if p.suffix == ".mcap" and stat.S_ISREG(st.st_mode) and p != protect
+                     and written_by_rams(p)))
+    deletable = [(p, size) for mtime, _, p, size in closed[:-1] if now - mtime >= protect_s]
+    result.free_bytes = free_bytes(directory)
+    for path, size in deletable:
+        over_budget = bool(budget_bytes) and result.total_bytes > budget_bytes
+        low_space = bool(min_free_bytes) and result.free_bytes < min_free_bytes
         if not (over_budget or low_space):
             break
-        if protect is not None and path == protect:
-            continue
-        size = path.stat().st_size
         os.unlink(path)
-        total -= size
-        free += size
-        deleted.append((path, size))
-    return deleted
+        result.total_bytes -= size
+        result.free_bytes += size
+        result.deleted.append((path, size))
+    result.budget_unreachable = bool(budget_bytes) and result.total_bytes > budget_bytes
+    result.floor_unreachable = bool(min_free_bytes) and result.free_bytes < min_free_bytes
+    return result

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
+
 SCHEMA_VERSION = 1
 PROFILE = "rams"
+LIBRARY = "rams-daemon"  # the MCAP header's library field starts with this in every RAMS file
 
 INFERENCE = "/rams/inference"
 PRESSURE = "/rams/pressure"
@@ -81,3 +84,9 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
                        "texts": {"type": "array"}},
     }),
 }
+
+
+def schema_data(topic: str) -> tuple[str, bytes]:
+    """(schema name, jsonschema bytes) of a RAMS topic, exactly as the writer records them."""
+    name, schema = SCHEMAS[topic]
+    return name, json.dumps(schema).encode()

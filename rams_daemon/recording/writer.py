@@ -2,8 +2,11 @@
 
 The file being written is ``*.mcap.active``; on rotation or close it gets its
 footer, is fsynced and renamed to ``*.mcap``. Chunks are flushed to the OS at
-least every ``flush_interval_s``, which bounds what a crash or power cut can
-lose. Write errors (ENOSPC, EFBIG, EIO) put the recorder in a degraded state:
+least every ``flush_interval_s`` (the crash-loss bound) and fsynced every
+``fsync_interval_s`` (the power-cut bound). Every chunk carries the Channel
+record of each channel it holds messages for, so recovery can decode any chunk
+whose CRC verifies even when an earlier one is damaged. The recorder holds the
+directory's advisory lock (dirlock.py) for its whole life. Write errors (ENOSPC, EFBIG, EIO) put the recorder in a degraded state:
 messages are dropped and counted, retention is run, and a new file is tried
 every ``retry_s``; files already closed are never touched by this path.
 """
@@ -25,11 +28,14 @@ from typing import Any, Callable, Optional
 import cv2
 import numpy as np
 import structlog
+from mcap._chunk_builder import ChunkBuilder
+from mcap.records import Channel, Message
 from mcap.writer import CompressionType, Writer
 
 from ..config import RecordingConfig
 from ..logsetup import json_default
 from . import schemas
+from .dirlock import DirectoryLock
 from .retention import enforce_retention
 
 log = structlog.get_logger(__name__)
@@ -59,7 +65,47 @@ class RecorderStats:
     write_errors: int = 0
     deleted_files: int = 0
     deleted_bytes: int = 0
+    fsyncs: int = 0
+    fsync_seconds: float = 0.0
     per_topic: dict[str, int] = field(default_factory=dict)
+
+
+class _SelfDescribingChunk(ChunkBuilder):
+    """A chunk that writes a channel's record before its first message in the chunk.
+
+    Channel records are small (about 70 bytes); repeating the schemas too would
+    add about half again to a 1 s chunk, so a schema lost with the first chunk is
+    restored at recovery from schemas.py instead (see recover.py).
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._known: dict[int, Channel] = {}
+        self._described: set[int] = set()
+
+    def add_channel(self, channel: Channel) -> None:
+        super().add_channel(channel)
+        self._known[channel.id] = channel
+        self._described.add(channel.id)
+
+    def add_message(self, message: Message) -> None:
+        if message.channel_id not in self._described:
+            self._known[message.channel_id].write(self.record_writer)
+            self._described.add(message.channel_id)
+        super().add_message(message)
+
+    def reset(self) -> None:
+        super().reset()
+        self._described.clear()
+
+
+class _ChunkWriter(Writer):
+    """mcap's Writer with self-describing chunks (mcap has no hook for it; pinned < 2)."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        assert isinstance(self._Writer__chunk_builder, ChunkBuilder)  # type: ignore[attr-defined]
+        self._Writer__chunk_builder = _SelfDescribingChunk()
 
 
 class _OpenFile:
@@ -67,15 +113,17 @@ class _OpenFile:
 
     def __init__(self, path: Path, compression: str, chunk_size: int):
         self.path = path
-        self.fh = open(path, "wb")
-        self.writer = Writer(self.fh, chunk_size=chunk_size, compression=_COMPRESSION[compression])
-        self.writer.start(profile=schemas.PROFILE, library="rams-daemon")
+        self.fh = open(path, "xb")
+        self.writer = _ChunkWriter(self.fh, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self.writer.start(profile=schemas.PROFILE, library=schemas.LIBRARY)
         self.channels: dict[str, int] = {}
-        for topic, (name, schema) in schemas.SCHEMAS.items():
-            sid = self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
+        for topic in schemas.SCHEMAS:
+            name, data = schemas.schema_data(topic)
+            sid = self.writer.register_schema(name, "jsonschema", data)
             self.channels[topic] = self.writer.register_channel(
                 topic, "json", sid, metadata={"schema_version": str(schemas.SCHEMA_VERSION)})
         self.opened = time.monotonic()
+        self.synced = False  # the directory entry is fsynced with the file's first fsync
 
     @property
     def size(self) -> int:
@@ -99,6 +147,14 @@ class _OpenFile:
         """Give up on a broken file; it stays ``.active`` for recovery."""
         try:
             self.fh.close()
+        except OSError:
+            pass
+
+    def discard(self) -> None:
+        """Remove a file whose opening failed: it holds nothing the next file will not repeat."""
+        self.abandon()
+        try:
+            os.unlink(self.path)
         except OSError:
             pass
 
@@ -138,7 +194,10 @@ class Recorder:
         self._file: Optional[_OpenFile] = None
         self._seq = 0
         self._last_flush = time.monotonic()
+        self._last_fsync = time.monotonic()
         self._retry_at = 0.0
+        self._lock_file = DirectoryLock(self.dir)
+        self._floor_unreachable = False
         self._last_image = -1e18
         self._flusher: Optional[threading.Thread] = None
         self._closing = threading.Event()
@@ -146,8 +205,10 @@ class Recorder:
         self._chunk_size = chunk_size
 
     # ------------------------------------------------------------ lifecycle
-    def open(self) -> "Recorder":
+    def open(self, lock_wait_s: float = 30.0) -> "Recorder":
+        """Lock the directory (waiting out a recovery in progress) and open the first file."""
         self.dir.mkdir(parents=True, exist_ok=True)
+        self._lock_file.acquire(wait_s=lock_wait_s)
         with self._lock:
             self._open_next()
         self._flusher = threading.Thread(target=self._flush_loop, name="rams-recorder-flush",
@@ -161,7 +222,9 @@ class Recorder:
         if self._flusher:
             self._flusher.join(timeout=5)
         with self._lock:
-            return self._close_current()
+            final = self._close_current()
+        self._lock_file.release()
+        return final
 
     @property
     def active_path(self) -> Optional[Path]:
@@ -178,19 +241,23 @@ class Recorder:
     def _open_next(self) -> None:
         self._seq += 1
         name = file_name(self.host, time.time(), self._seq) + ACTIVE_SUFFIX
+        opened: Optional[_OpenFile] = None
         try:
-            self._file = _OpenFile(self.dir / name, self.cfg.compression, self._chunk_size)
+            opened = self._file = _OpenFile(self.dir / name, self.cfg.compression, self._chunk_size)
             for topic, payload in self.header().items():
                 self._write(topic, payload)
             self._file.flush()
         except OSError as exc:
+            if opened is not None:  # a failed open removes its own file (disk-full retries)
+                opened.discard()
+                self._file = None
             self._fail(exc)
             return
         if self.degraded:
             log.info("recording resumed", path=str(self._file.path))
             self.degraded = None
             self._emit("recording-resumed", {"path": str(self._file.path)})
-        self._last_flush = time.monotonic()
+        self._last_flush = self._last_fsync = time.monotonic()
         log.info("recording file opened", path=str(self._file.path))
 
     def _close_current(self) -> Optional[Path]:
@@ -234,16 +301,23 @@ class Recorder:
 
     def _retention(self) -> None:
         try:
-            deleted = enforce_retention(self.dir, self.cfg.budget_bytes, self.cfg.min_free_bytes,
-                                        protect=self.active_path)
+            result = enforce_retention(self.dir, self.cfg.budget_bytes, self.cfg.min_free_bytes,
+                                       protect_s=self.cfg.max_file_s, protect=self.active_path)
         except OSError as exc:
             log.warning("retention failed", error=str(exc))
             return
-        for path, size in deleted:
+        for path, size in result.deleted:
             self.stats.deleted_files += 1
             self.stats.deleted_bytes += size
             log.info("retention deleted recording", path=str(path), bytes=size,
                      total_deleted=self.stats.deleted_files)
+        unreachable = result.floor_unreachable or result.budget_unreachable
+        if unreachable and not self._floor_unreachable:
+            log.warning("retention cannot reach its limits without deleting protected recordings",
+                        free_bytes=result.free_bytes, min_free_bytes=self.cfg.min_free_bytes,
+                        total_bytes=result.total_bytes, budget_bytes=self.cfg.budget_bytes,
+                        protect_s=self.cfg.max_file_s)
+        self._floor_unreachable = unreachable
 
     # ------------------------------------------------------------ writing
     def _write(self, topic: str, payload: dict, log_time_ns: Optional[int] = None) -> None:
@@ -289,8 +363,7 @@ class Recorder:
             self._last_flush = now
 
     def _flush_loop(self) -> None:
-        period = self.cfg.flush_interval_s / 2
-        while not self._closing.wait(period):
+        while not self._closing.wait(max(0.01, min(self.cfg.flush_interval_s, self.cfg.fsync_interval_s) / 2)):
             with self._lock:
                 if self._file is None:
                     continue
@@ -298,6 +371,31 @@ class Recorder:
                     self._maybe_flush_or_rotate()
                 except OSError as exc:
                     self._fail(exc)
+                    continue
+                f = self._file
+                if f is None or time.monotonic() - self._last_fsync < self.cfg.fsync_interval_s:
+                    continue
+                self._last_fsync = time.monotonic()
+                fd = os.dup(f.fh.fileno())  # survives a rotation that closes f meanwhile
+            self._fsync(f, fd)
+
+    def _fsync(self, f: _OpenFile, fd: int) -> None:
+        """fsync outside the lock: on an SD card it can take 100 ms, which write() must not wait for."""
+        t0 = time.perf_counter()
+        try:
+            os.fsync(fd)
+            if not f.synced:
+                _fsync_dir(f.path.parent)  # a new file's name must survive the power cut too
+                f.synced = True
+        except OSError as exc:
+            with self._lock:
+                if self._file is f:
+                    self._fail(exc)
+            return
+        finally:
+            os.close(fd)
+        self.stats.fsyncs += 1
+        self.stats.fsync_seconds += time.perf_counter() - t0
 
     # ------------------------------------------------------------ channels
     def event(self, kind: str, t: Optional[float] = None, **detail: Any) -> bool:

@@ -99,7 +99,8 @@ def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Optional
         rcfg = replace(cfg.recording, dir=str(scratch), max_file_bytes=2**62, max_file_s=1e12,
                        budget_bytes=0, min_free_bytes=0)
         return Recorder(rcfg, header=header), scratch
-    rcfg = replace(cfg.recording, dir=str(out))
+    # --out is not the appliance's directory: retention never deletes anything there
+    rcfg = replace(cfg.recording, dir=str(out), budget_bytes=0, min_free_bytes=0)
     return Recorder(rcfg, header=header), None
 
 
