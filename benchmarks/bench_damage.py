@@ -18,7 +18,6 @@ import io
 import random
 import statistics
 import struct
-import sys
 import tempfile
 from pathlib import Path
 

@@ -120,20 +120,19 @@ def test_rotation_by_duration(tmp_path):
 
 
 def test_retention_deletes_oldest_closed_never_protected(tmp_path):
-    paths = []
-    for i in range(5):
-        p = tmp_path / f"rams-h-2026010{i}T000000000Z-0001.mcap"
-        p.write_bytes(b"x" * 1000)
-        os.utime(p, (1000 + i, 1000 + i))
-        paths.append(p)
+    from test_recording_safety import rams_file
+
+    paths = [rams_file(tmp_path / f"rams-h-2026010{i}T000000000Z-0001.mcap", size=1000, age_s=10_000 - i)
+             for i in range(5)]
     active = tmp_path / "rams-h-20260109T000000000Z-0002.mcap.active"
     active.write_bytes(b"y" * 1000)
-    deleted = enforce_retention(tmp_path, budget_bytes=3500, min_free_bytes=0, protect=active)
-    assert [p for p, _ in deleted] == paths[:3]
+    size = paths[0].stat().st_size
+    res = enforce_retention(tmp_path, budget_bytes=2 * size + 1500, min_free_bytes=0, protect=active, protect_s=600)
+    assert [p for p, _ in res.deleted] == paths[:3]
     assert active.exists() and paths[3].exists() and paths[4].exists()
-    # a free-space floor no filesystem can meet deletes every closed file but nothing else
-    deleted = enforce_retention(tmp_path, 0, 1 << 62, protect=paths[4])
-    assert [p for p, _ in deleted] == [paths[3]] and paths[4].exists() and active.exists()
+    # a free-space floor no filesystem can meet deletes every old closed file but the newest
+    res = enforce_retention(tmp_path, 0, 1 << 62, protect=active, protect_s=600)
+    assert [p for p, _ in res.deleted] == [paths[3]] and paths[4].exists() and active.exists()
 
 
 def test_recorder_runs_retention_on_rotation(tmp_path):
@@ -141,6 +140,9 @@ def test_recorder_runs_retention_on_rotation(tmp_path):
                                    min_free_bytes=0), header=header, chunk_size=2048).open()
     for i in range(1, 1500):
         rec.inference(step(i), source="s", capture_ns=i)
+        if i % 100 == 0:  # age every closed file past protect_s (max_file_s)
+            for p in tmp_path.glob("rams-*.mcap"):
+                os.utime(p, (p.stat().st_mtime - 3600, p.stat().st_mtime - 3600))
     rec.close()
     total = sum(p.stat().st_size for p in tmp_path.glob("rams-*.mcap"))
     assert rec.stats.deleted_files > 0 and total <= 30_000 + 12_000
@@ -203,6 +205,10 @@ def test_truncation_at_random_offsets_never_raises(tmp_path):
             p = tmp_path / f"cut{k}{int(zero_tail)}.mcap.active"
             p.write_bytes(good[:off] + (b"\x00" * 4096 if zero_tail else b""))
             rep = recover_file(p)
+            if rep.output is None:  # nothing readable: no empty .mcap; an empty leftover is deleted
+                assert rep.messages == 0 and not p.exists()
+                assert rep.kept is None or rep.kept.read_bytes() == good[:off] + bytes(4096 if zero_tail else 0)
+                continue
             with open(rep.output, "rb") as fh:
                 got = sum(1 for _ in make_reader(fh).iter_messages())
             assert got == rep.messages
@@ -220,7 +226,8 @@ def test_corrupted_bytes_inside_a_chunk(tmp_path):
     p = tmp_path / "bad.mcap.active"
     p.write_bytes(bytes(data))
     rep = recover_file(p)
-    assert 0 < rep.messages < 301
+    assert 0 < rep.messages < 301 and rep.truncated  # only the chunk the zeros hit is lost
+    assert rep.messages >= 301 - 10 and rep.kept is None
 
 
 def test_recover_dir_and_cli(tmp_path):

@@ -19,7 +19,6 @@ from __future__ import annotations
 import os
 import stat
 import struct
-import zlib
 from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
@@ -102,7 +101,9 @@ class _Walk:
         if self._read(0, 8) == MAGIC:
             pos = trusted = 8
         elif self.size:
-            self._note(0, _Damage("no MCAP magic", truncated=MAGIC.startswith(self._read(0, 8))))
+            start = self._read(0, 8).rstrip(b"\x00")
+            cut = MAGIC.startswith(start) and self._zeros_to_end(len(start))  # a cut (or zeroed) magic
+            self._note(0, _Damage("no MCAP magic", truncated=cut))
             pos = self._resync(0)
         while pos is not None and pos < self.size:
             if self.size - pos == 8 and self._read(pos, 8) == MAGIC:
