@@ -6,9 +6,11 @@ least every ``flush_interval_s`` (the crash-loss bound) and fsynced every
 ``fsync_interval_s`` (the power-cut bound). Every chunk carries the Channel
 record of each channel it holds messages for, so recovery can decode any chunk
 whose CRC verifies even when an earlier one is damaged. The recorder holds the
-directory's advisory lock (dirlock.py) for its whole life. Write errors (ENOSPC, EFBIG, EIO) put the recorder in a degraded state:
-messages are dropped and counted, retention is run, and a new file is tried
-every ``retry_s``; files already closed are never touched by this path.
+directory's advisory lock (dirlock.py) for its whole life. Write errors
+(ENOSPC, EFBIG, EIO) put the recorder in a degraded state: messages are
+dropped and counted, retention is run, and a new file is tried every
+``retry_s`` (a file whose opening failed is removed again); files already
+closed are never touched by this path.
 """
 
 from __future__ import annotations
@@ -124,6 +126,7 @@ class _OpenFile:
                 topic, "json", sid, metadata={"schema_version": str(schemas.SCHEMA_VERSION)})
         self.opened = time.monotonic()
         self.synced = False  # the directory entry is fsynced with the file's first fsync
+        self.synced_bytes = 0
 
     @property
     def size(self) -> int:
@@ -363,7 +366,7 @@ class Recorder:
             self._last_flush = now
 
     def _flush_loop(self) -> None:
-        while not self._closing.wait(max(0.01, min(self.cfg.flush_interval_s, self.cfg.fsync_interval_s) / 2)):
+        while not self._closing.wait(self.cfg.flush_interval_s / 2):
             with self._lock:
                 if self._file is None:
                     continue
@@ -373,9 +376,11 @@ class Recorder:
                     self._fail(exc)
                     continue
                 f = self._file
-                if f is None or time.monotonic() - self._last_fsync < self.cfg.fsync_interval_s:
+                if f is None or f.size == f.synced_bytes or \
+                        time.monotonic() - self._last_fsync < self.cfg.fsync_interval_s:
                     continue
                 self._last_fsync = time.monotonic()
+                f.synced_bytes = f.size
                 fd = os.dup(f.fh.fileno())  # survives a rotation that closes f meanwhile
             self._fsync(f, fd)
 
