@@ -125,9 +125,10 @@ def test_small_filesystem_keeps_every_recent_recording(small_fs):
 
 
 # ---------------------------------------------------------------- 2. recover keeps what it cannot replace
-def make_active(directory, n=300, chunk_size=2048, name="rams-h-20260101T000000000Z-0001.mcap.active"):
-    """A crash leftover: a real recording cut before its DataEnd record."""
-    src = directory / "src"
+def make_active(directory, n=300, chunk_size=2048, name="rams-h-20260101T000000000Z-0001.mcap.active",
+                scratch=None):
+    """A crash leftover: a real recording (made in ``scratch``) cut before its DataEnd record."""
+    src = (scratch or directory) / "src"
     rec = Recorder(RecordingConfig(dir=str(src)), header=header, chunk_size=chunk_size).open()
     for i in range(1, n):
         rec.inference(step(i), source="s", capture_ns=i)
@@ -289,8 +290,7 @@ def test_fifo_and_directory_leftovers_are_refused_not_hung(tmp_path):
 def test_prepare_dir_on_a_full_disk_skips_recovery_then_records_degraded(small_fs):
     from rams_daemon.recording import prepare_dir
 
-    active = make_active(small_fs, n=600, chunk_size=256 * 1024)
-    (small_fs / "src").rename(small_fs / "kept-src")
+    active = make_active(small_fs, n=600, chunk_size=256 * 1024, scratch=small_fs.parent)
     before = active.read_bytes()
     fill(small_fs)
     reports = prepare_dir(RecordingConfig(dir=str(small_fs)))  # before: ENOSPC traceback, .recovering left
@@ -305,7 +305,7 @@ def test_prepare_dir_runs_retention_before_recovery(small_fs):
     from rams_daemon.recording import prepare_dir
 
     old = [rams_file(small_fs / f"rams-h-0{i}.mcap", size=300_000, age_s=DAY * (3 - i)) for i in range(3)]
-    active = make_active(small_fs, n=600, chunk_size=256 * 1024)
+    active = make_active(small_fs, n=600, chunk_size=256 * 1024, scratch=small_fs.parent)
     fill(small_fs)
     reports = prepare_dir(RecordingConfig(dir=str(small_fs), min_free_bytes=700_000))
     (rep,) = reports
@@ -441,3 +441,21 @@ def test_replay_never_runs_retention_on_its_out_directory(tmp_path, library):
     assert all(p.exists() for p in mine)
     (own,) = [p for p in summary.outputs if p not in mine]
     assert own.exists() and read_keys(own)
+
+
+def test_daemon_starts_and_records_degraded_after_the_disk_filled(tmp_path, small_fs):
+    from assets import asset, dev_overrides
+
+    active = make_active(small_fs, n=600, chunk_size=256 * 1024, scratch=tmp_path)
+    before = active.read_bytes()
+    fill(small_fs)
+    args = [sys.executable, "-m", "rams_daemon", "run", "--config", "/dev/null", "--record-dir", str(small_fs),
+            "--source", f"file:{asset('media', 'vtest.avi')}", "--max-frames", "3"]
+    for o in dev_overrides(tmp_path) + ['logging.format="json"']:
+        args += ["--set", o]
+    res = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]  # before: rc 1, ENOSPC traceback, .recovering left
+    events = [json.loads(line).get("event") for line in res.stderr.splitlines() if line.startswith("{")]
+    assert "leftover recording not recovered, it stays for later" in events
+    assert "recording degraded" in events and "ready" in events
+    assert active.read_bytes() == before and not list(small_fs.glob("*.recovering"))
