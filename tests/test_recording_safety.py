@@ -107,15 +107,20 @@ def test_retention_budget_spares_files_closed_within_protect_s(tmp_path):
 
 def test_small_filesystem_keeps_every_recent_recording(small_fs):
     # before: 5 of 5 files deleted right after closing, the final one included
-    rec = Recorder(RecordingConfig(dir=str(small_fs), max_file_bytes=64 * 1024), header=header,
-                   chunk_size=4096).open()
-    i = 0
-    while rec.stats.files_closed < 4:
-        i += 1
-        rec.inference(step(i), source="s", capture_ns=i)
-    last = rec.close()
+    from structlog.testing import capture_logs
+
+    with capture_logs() as logs:
+        rec = Recorder(RecordingConfig(dir=str(small_fs), max_file_bytes=64 * 1024), header=header,
+                       chunk_size=4096).open()
+        i = 0
+        while rec.stats.files_closed < 4:
+            i += 1
+            rec.inference(step(i), source="s", capture_ns=i)
+        last = rec.close()
     assert rec.stats.deleted_files == 0 and last.exists()
     assert len(list(small_fs.glob("rams-*.mcap"))) == 5
+    warned = [e for e in logs if e["event"].startswith("retention cannot reach its limits")]
+    assert len(warned) == 1 and warned[0]["min_free_bytes"] == 512 * 2**20  # said once, not per file
     # once they are old, the floor frees space from them, never the newest
     t = time.time() - DAY
     for p in small_fs.glob("rams-*.mcap"):

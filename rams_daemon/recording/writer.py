@@ -200,7 +200,7 @@ class Recorder:
         self._last_fsync = time.monotonic()
         self._retry_at = 0.0
         self._lock_file = DirectoryLock(self.dir)
-        self._floor_unreachable = False
+        self._limits_unreachable = False
         self._last_image = -1e18
         self._flusher: Optional[threading.Thread] = None
         self._closing = threading.Event()
@@ -315,12 +315,12 @@ class Recorder:
             log.info("retention deleted recording", path=str(path), bytes=size,
                      total_deleted=self.stats.deleted_files)
         unreachable = result.floor_unreachable or result.budget_unreachable
-        if unreachable and not self._floor_unreachable:
+        if unreachable and not self._limits_unreachable:
             log.warning("retention cannot reach its limits without deleting protected recordings",
                         free_bytes=result.free_bytes, min_free_bytes=self.cfg.min_free_bytes,
                         total_bytes=result.total_bytes, budget_bytes=self.cfg.budget_bytes,
                         protect_s=self.cfg.max_file_s)
-        self._floor_unreachable = unreachable
+        self._limits_unreachable = unreachable
 
     # ------------------------------------------------------------ writing
     def _write(self, topic: str, payload: dict, log_time_ns: Optional[int] = None) -> None:
