@@ -78,9 +78,7 @@ class RecoveryReport:
 
 
 class _Damage(Exception):
-    def __init__(self, reason: str, truncated: bool = False):
-        super().__init__(reason)
-        self.truncated = truncated
+    """A record that does not parse or verify."""
 
 
 class _Walk:
@@ -89,6 +87,14 @@ class _Walk:
     def __init__(self, fd: int, size: int):
         self.fd, self.size = fd, size
         self.damage: list[_Damage] = []
+        self.header_end: Optional[int] = None
+
+    def empty(self) -> bool:
+        """Nothing but the MCAP magic and header (either possibly cut) and zeros: a failed open.
+
+        Anything else, even unreadable, may hold data and is kept.
+        """
+        return self._zeros_to_end(self.header_end if self.header_end is not None else 8 + 9 + 1024)
 
     def _read(self, pos: int, n: int) -> bytes:
         try:
@@ -101,9 +107,7 @@ class _Walk:
         if self._read(0, 8) == MAGIC:
             pos = trusted = 8
         elif self.size:
-            start = self._read(0, 8).rstrip(b"\x00")
-            cut = MAGIC.startswith(start) and self._zeros_to_end(len(start))  # a cut (or zeroed) magic
-            self._note(0, _Damage("no MCAP magic", truncated=cut))
+            self._note(0, _Damage("no MCAP magic"))
             pos = self._resync(0)
         while pos is not None and pos < self.size:
             if self.size - pos == 8 and self._read(pos, 8) == MAGIC:
@@ -115,13 +119,13 @@ class _Walk:
                 pos = self._resync(trusted)
                 continue
             yield from found
+            if op == _HEADER and pos == 8:
+                self.header_end = end
             pos = end
             if op == _CHUNK:
                 trusted = end
 
     def _note(self, pos: int, exc: _Damage) -> None:
-        if not exc.truncated and self._zeros_to_end(pos):
-            exc.truncated = True  # a zero-filled tail, as a power cut leaves it, is a truncation
         exc.args = (f"{exc.args[0]} at byte {pos}",)
         self.damage.append(exc)
 
@@ -136,13 +140,13 @@ class _Walk:
     def _record(self, pos: int) -> tuple[int, int, list]:
         head = self._read(pos, 9)
         if len(head) < 9:
-            raise _Damage("truncated record", truncated=True)
+            raise _Damage("truncated record")
         op, length = struct.unpack("<BQ", head)
         end = pos + 9 + length
         if op not in _SKIPPED | {_HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX}:
             raise _Damage(f"unknown opcode 0x{op:02x}")
         if end > self.size:
-            raise _Damage(f"record of {length} bytes runs past the end", truncated=True)
+            raise _Damage(f"record of {length} bytes runs past the end")
         if op in _SKIPPED or op in (_HEADER, _FOOTER):
             return op, end, []
         body = self._read(pos + 9, length)
@@ -316,6 +320,7 @@ def _recover(src: Path) -> RecoveryReport:
         try:
             written, readable, channels, restored = _write_output(walk, tmp)
             on_disk = _count_messages(tmp) if written else 0
+            empty = readable == 0 and walk.empty()
         except RecordingIOError as exc:
             raise RecordingIOError(f"{src}: {exc}; left untouched") from exc
         except OSError as exc:
@@ -330,7 +335,7 @@ def _recover(src: Path) -> RecoveryReport:
     output = kept = None
     if readable == 0:
         tmp.unlink()
-        if all(d.truncated for d in walk.damage):
+        if empty:
             src.unlink()  # an empty leftover: a failed open or a kill before the first chunk
         else:
             kept = _link_new(src, src.with_name(src.name + DAMAGED_SUFFIX))
