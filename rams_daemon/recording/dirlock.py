@@ -14,7 +14,11 @@ import time
 from pathlib import Path
 from typing import Optional
 
+import structlog
+
 from ..errors import RecordingIOError, RecordingLocked
+
+log = structlog.get_logger(__name__)
 
 
 class DirectoryLock:
@@ -34,7 +38,11 @@ class DirectoryLock:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
-            except BlockingIOError:
+            except OSError as exc:
+                if not isinstance(exc, BlockingIOError):  # a filesystem without flock: record unlocked
+                    log.warning("recording directory cannot be locked", dir=str(self.directory),
+                                error=exc.strerror or str(exc))
+                    break
                 if time.monotonic() >= deadline:
                     os.close(fd)
                     raise RecordingLocked(
