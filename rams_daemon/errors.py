@@ -41,6 +41,14 @@ class StatusError(RamsError):
     """The status file is unreadable or not what the daemon writes (exit 65, EX_DATAERR)."""
 
 
+class RecordingLocked(RecordingError):
+    """A recording directory is locked by a live writer (its advisory flock is held)."""
+
+
+class RecordingIOError(RecordingError):
+    """A recording could not be read or its replacement written: an error, never damage."""
+
+
 class SourceError(RamsError):
     """A frame source could not be opened or read."""
 
