@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import os
+import stat
 import sys
 import typing
 from dataclasses import dataclass, field
@@ -26,6 +28,10 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 
 DEFAULT_CONFIG_PATH = Path("/etc/rams.toml")
 EX_CONFIG = 78
+MAX_FILE_BYTES = 1024 * 1024  # a configuration is a few KiB; more is a mistake (or /dev/urandom)
+MAX_DEPTH = 16  # tables and arrays; the deepest key is 3 tables down
+INT64 = (-(2**63), 2**63 - 1)  # TOML integers are 64-bit; larger ones must be refused
+SOURCE_SCHEMES = ("v4l2://", "gst:", "rtsp://", "rtsps://", "file:", "dir:")
 
 
 def _f(default: Any, *, lo: float | None = None, hi: float | None = None,
@@ -62,14 +68,16 @@ class MonitorConfig:
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    mode: Literal["boot", "cached", "fixed"] = _f("boot")
+    mode: Literal["boot", "cached", "fixed"] = _f("cached")
     n_idle: int = _f(60, lo=2, hi=100000)
     delta_low: float = _f(0.10, lo=0.0, hi=1.0)
     delta_high: float = _f(0.25, lo=0.0, hi=1.0)
     state_file: str = _f("/var/lib/rams/calibration.json", path=True)
-    max_age_s: float = _f(86400.0, lo=0.0)
+    max_age_s: float = _f(0.0, lo=0.0)
     max_std: float = _f(0.05, lo=0.0, hi=1.0)
     retries: int = _f(2, lo=0, hi=100)
+    max_theta_high: float = _f(0.95, lo=0.0, lo_open=True, hi=2.0)
+    max_r_idle: float = _f(0.75, lo=0.0, lo_open=True, hi=1.0)
     theta_low: float = _f(0.35, lo=0.0, hi=1.0)
     theta_high: float = _f(0.60, lo=0.0, hi=1.0)
 
@@ -259,27 +267,50 @@ _TYPE_NAMES = {int: "an integer", float: "a number", bool: "true or false", str:
 _PLURALS = {int: "integers", float: "numbers", bool: "booleans", str: "strings"}
 
 
+def show(value: Any, limit: int = 60) -> str:
+    """``repr`` cut to ``limit`` characters, so a 1 MiB value makes a one-line message."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"<an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def _check_scalar(value: Any, tp: Any, key: str, problems: list[str]) -> Any:
     origin = typing.get_origin(tp)
     if origin is Literal:
         choices = typing.get_args(tp)
-        if value not in choices:
-            problems.append(f"{key}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
+        if not isinstance(value, str) or value not in choices:
+            problems.append(f"{key}: expected one of {', '.join(map(repr, choices))}, got {show(value)}")
             return None
         return value
     if origin is list:
         (item,) = typing.get_args(tp)
         if not isinstance(value, list) or not all(isinstance(v, item) for v in value):
-            problems.append(f"{key}: expected a list of {_PLURALS[item]}, got {value!r}")
+            problems.append(f"{key}: expected a list of {_PLURALS[item]}, got {show(value)}")
+            return None
+        if any("\0" in v for v in value):
+            problems.append(f"{key}: an item contains a NUL character")
             return None
         return list(value)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            problems.append(f"{key}: expected a number, got {type(value).__name__} {value!r}")
+            problems.append(f"{key}: expected a number, got {type(value).__name__} {show(value)}")
+            return None
+        if isinstance(value, int) and not INT64[0] <= value <= INT64[1]:
+            problems.append(f"{key}: {show(value)} is too large (beyond the 64-bit integer range)")
+            return None
+        if not math.isfinite(value):
+            problems.append(f"{key}: expected a finite number, got {value!r}")
             return None
         return float(value)
     if tp is int and isinstance(value, bool) or not isinstance(value, tp):
-        problems.append(f"{key}: expected {_TYPE_NAMES[tp]}, got {type(value).__name__} {value!r}")
+        problems.append(f"{key}: expected {_TYPE_NAMES[tp]}, got {type(value).__name__} {show(value)}")
+        return None
+    if tp is int and not INT64[0] <= value <= INT64[1]:
+        problems.append(f"{key}: {show(value)} is too large (beyond the 64-bit integer range)")
+        return None
+    if tp is str and "\0" in value:
+        problems.append(f"{key}: contains a NUL character: {show(value)}")
         return None
     return value
 
@@ -294,7 +325,7 @@ def _check_range(value: Any, meta: Mapping[str, Any], key: str, problems: list[s
         left = "(" if meta.get("lo_open") else "["
         lo_s = "-inf" if lo is None else f"{lo:g}"
         hi_s = "inf" if hi is None else f"{hi:g}"
-        problems.append(f"{key}: {value!r} is out of range, expected a value in {left}{lo_s}, {hi_s}]")
+        problems.append(f"{key}: {show(value)} is out of range, expected a value in {left}{lo_s}, {hi_s}]")
         return False
     return True
 
@@ -314,7 +345,7 @@ def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: l
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
         if key not in fields:
-            problems.append(f"{prefix}{key}: unknown key (valid keys: {', '.join(fields)})")
+            problems.append(f"{prefix}{repr(key)[1:-1][:60]}: unknown key (valid keys: {', '.join(fields)})")
     kwargs: dict[str, Any] = {}
     for name, fld in fields.items():
         if name not in data:
@@ -358,6 +389,11 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
     src = cfg.source
     if src.reconnect_initial_s > src.reconnect_max_s:
         problems.append("source.reconnect_max_s: must be at least source.reconnect_initial_s")
+    for key, uri in [("source.uri", src.uri)] + [(f"source.fallback_uris[{i}]", u)
+                                                 for i, u in enumerate(src.fallback_uris)]:
+        problem = source_uri_problem(uri)
+        if problem:
+            problems.append(f"{key}: {problem}")
     spec = mon.temp_sensor
     if spec not in ("auto", "none") and not spec.startswith(("psutil:", "sysfs:")):
         problems.append(f"monitor.temp_sensor: expected auto, none, psutil:NAME or sysfs:TYPE, got {spec!r}")
@@ -370,6 +406,31 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
             problems.append(f"models.{tier}.providers: at least one execution provider is required")
 
 
+def source_uri_problem(uri: str) -> str | None:
+    """Why ``uri`` cannot name a frame source (None when it can): an empty or unknown scheme
+    is a configuration error, found by check-config rather than at start-up."""
+    scheme = next((s for s in SOURCE_SCHEMES if uri.startswith(s)), None)
+    if scheme is None:
+        return (f"unsupported source {show(uri)} "
+                f"(expected {', '.join(s + '...' for s in SOURCE_SCHEMES)})")
+    if not uri[len(scheme):].strip():
+        return f"{show(uri)} names no device, pipeline, file or directory after {scheme!r}"
+    return None
+
+
+def _depth(data: Any) -> int:
+    """Nesting depth of tables and arrays, without recursion (a crafted file nests thousands)."""
+    deepest, stack = 0, [(data, 0)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, (dict, list)):
+            deepest = max(deepest, depth + 1)
+            if deepest > MAX_DEPTH:
+                break
+            stack.extend((v, depth + 1) for v in (node.values() if isinstance(node, dict) else node))
+    return deepest
+
+
 # ---------------------------------------------------------------- overrides
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -380,7 +441,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         raise ConfigError("--set", [f"{text!r}: expected key.path=value"])
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (ValueError, RecursionError):  # not TOML (or absurd TOML): take it as a string
         value = raw.strip()
     return key.split("."), value
 
@@ -416,6 +477,8 @@ def config_from_dict(data: dict[str, Any], source: str = "<dict>",
                      base_dir: Path | None = None) -> Config:
     """Validate plain data into a :class:`Config`; raise ConfigError listing every problem."""
     problems: list[str] = []
+    if _depth(data) > MAX_DEPTH:
+        raise ConfigError(source, [f"tables or arrays nested more than {MAX_DEPTH} levels deep"])
     cfg = _build(Config, data, "", base_dir, problems)
     if not problems:
         _cross_checks(cfg, problems)
@@ -438,17 +501,62 @@ def load_config(path: str | os.PathLike[str] | None = None,
     source = "<defaults>"
     if resolved is not None:
         source = str(resolved)
-        try:
-            with open(resolved, "rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ConfigError(source, ["file not found"]) from None
-        except OSError as exc:
-            raise ConfigError(source, [f"cannot read: {exc.strerror}"]) from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ConfigError(source, [f"not valid TOML: {exc}"]) from None
+        data = parse_toml(read_config_file(resolved), source)
         base_dir = resolved.resolve().parent
     if overrides:
         data = apply_overrides(data, overrides)
         source += " (with --set overrides)"
     return config_from_dict(data, source, base_dir or Path.cwd())
+
+
+def read_config_file(path: Path) -> bytes:
+    """The file's bytes, refusing what is not a small regular file.
+
+    Opened non-blocking so a FIFO cannot hang the reader; a device, a directory or
+    a file over MAX_FILE_BYTES is refused instead of read forever (/dev/urandom).
+    /dev/null is accepted as the empty configuration.
+    """
+    source = str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | getattr(os, "O_NOCTTY", 0))
+    except FileNotFoundError:
+        raise ConfigError(source, ["file not found"]) from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
+        raise ConfigError(source, [f"cannot read: {getattr(exc, 'strerror', None) or exc}"]) from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISCHR(st.st_mode) and os.path.exists(os.devnull) \
+                and st.st_rdev == os.stat(os.devnull).st_rdev:
+            return b""
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a directory" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
+                    else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                    else "a special file")
+            raise ConfigError(source, [f"is {kind}, not a regular file"])
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(source, [f"cannot read: {exc.strerror}"]) from None
+    finally:
+        os.close(fd)
+    if len(raw) > MAX_FILE_BYTES:
+        raise ConfigError(source, [f"larger than {MAX_FILE_BYTES // 1024} KiB; "
+                                   "a configuration file is a few KiB"])
+    return raw
+
+
+def parse_toml(raw: bytes, source: str) -> dict[str, Any]:
+    """TOML to plain data; every parser failure (bad UTF-8, syntax, a 5,000-digit
+    integer, thousands of nested brackets) becomes a ConfigError naming the file."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(source, [f"not valid UTF-8 (byte {exc.start})"]) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(source, [f"not valid TOML: {exc}"]) from None
+    except ValueError as exc:  # e.g. int() refusing more than 4300 digits
+        raise ConfigError(source, [f"not valid TOML: {str(exc)[:120]}"]) from None
+    except RecursionError:
+        raise ConfigError(source, ["not valid TOML: nested too deeply"]) from None

@@ -171,3 +171,130 @@ def test_partial_tier_table_keeps_that_tiers_defaults(tmp_path):
     assert (cfg.models.nano.path, cfg.models.nano.input_size, cfg.models.nano.accuracy) == ("/m/n.onnx", 320, 0.372)
     assert (cfg.models.medium.input_size, cfg.models.medium.accuracy) == (640, 0.6)
     assert cfg.models.small.input_size == 416
+
+
+# ---------------------------------------------------------------- issue 12 item 14: bad input
+
+def _keys_of(tp_wanted):
+    import dataclasses
+    import typing
+
+    def walk(cls, prefix=""):
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if dataclasses.is_dataclass(hints[f.name]):
+                yield from walk(hints[f.name], prefix + f.name + ".")
+            elif hints[f.name] is tp_wanted:
+                yield prefix + f.name
+    return list(walk(Config))
+
+
+def _nested(key, value):
+    *tables, name = key.split(".")
+    data = node = {}
+    for t in tables:
+        node = node.setdefault(t, {})
+    node[name] = value
+    return data
+
+
+FLOAT_KEYS = _keys_of(float)
+
+
+def test_every_float_key_is_found():
+    assert len(FLOAT_KEYS) >= 42 and "recording.flush_interval_s" in FLOAT_KEYS
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), float("-inf")])
+def test_no_float_key_accepts_nan_or_inf(value):
+    accepted = []
+    for key in FLOAT_KEYS:
+        try:
+            config_from_dict(_nested(key, value))
+            accepted.append(key)
+        except ConfigError as exc:
+            assert exc.problems == [f"{key}: expected a finite number, got {value!r}"]
+    assert accepted == []
+
+
+def test_nan_in_the_file_is_exit_78(tmp_path):
+    p = write(tmp_path, "[recording]\nflush_interval_s = nan\n[monitor]\nhz = inf\nw_c = -nan\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(p)
+    assert sorted(exc.value.problems) == [
+        "monitor.hz: expected a finite number, got inf",
+        "monitor.w_c: expected a finite number, got nan",
+        "recording.flush_interval_s: expected a finite number, got nan"]
+
+
+def test_integers_beyond_64_bits_are_refused():
+    for key, value in [("source.reconnect_attempts", 2**63), ("recording.budget_bytes", 10**4000),
+                       ("recording.max_file_s", 10**400), ("calibration.max_age_s", -(2**63) - 1)]:
+        with pytest.raises(ConfigError, match=f"{key}: .* too large") as exc:
+            config_from_dict(_nested(key, value))
+        assert len(str(exc.value)) < 300  # a one-line message, not the 4000 digits
+    assert config_from_dict(_nested("source.reconnect_attempts", 2**63 - 1))
+
+
+@pytest.mark.parametrize("text, problem", [
+    ("[monitor]\nhz = " + "1" * 400 + ".0\n", "monitor.hz: expected a finite number, got inf"),
+    ("[calibration]\nn_idle = " + "1" * 5000 + "\n", "not valid TOML: Exceeds the limit"),
+    ("[monitor]\nhz = " + "[" * 3000 + "]" * 3000 + "\n", "not valid TOML: nested too deeply"),
+    ("x = " + "{a = " * 3000 + "1" + "}" * 3000 + "\n", "not valid TOML: nested too deeply"),
+    ("[" + ".".join(["monitor"] * 3000) + "]\n", "tables or arrays nested more than 16 levels"),
+    ("[monitor]\nhz = " + "[" * 40 + "]" * 40 + "\n", "tables or arrays nested more than 16 levels"),
+    ('[recording]\ndir = "/tmp/\\u0000rams"\n', "recording.dir: contains a NUL character"),
+    ('[models.nano]\nproviders = ["CPU\\u0000"]\n', "models.nano.providers: an item contains a NUL"),
+    ('[monitor]\n"hz\\u0000" = 1.0\n', "monitor.hz\\x00: unknown key"),
+    (b"[monitor]\nhz = 1.0\n\xff\xfe", "not valid UTF-8 (byte 19)"),
+])
+def test_pathological_files_are_config_errors(tmp_path, text, problem):
+    p = tmp_path / "rams.toml"
+    p.write_bytes(text if isinstance(text, bytes) else text.encode())
+    with pytest.raises(ConfigError) as exc:
+        load_config(p)
+    assert any(s.startswith(problem) for s in exc.value.problems), exc.value.problems
+    assert str(p) in str(exc.value) and len(str(exc.value)) < 1000
+
+
+def test_fifo_device_directory_and_huge_files_are_refused_not_read(tmp_path):
+    import os
+
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)  # no writer: a blocking open would hang forever
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# padding\n" * 110_000)  # 1.05 MiB of valid TOML
+    for path, what in [(fifo, "is a FIFO"), ("/dev/urandom", "is a device"), ("/dev/zero", "is a device"),
+                       (tmp_path, "is a directory"), (big, "larger than 1024 KiB")]:
+        with pytest.raises(ConfigError) as exc:
+            load_config(path)
+        assert exc.value.problems[0].startswith(what), exc.value.problems
+    assert load_config("/dev/null") == Config()  # the usual "empty configuration"
+
+
+@pytest.mark.parametrize("uri, problem", [
+    ("", "unsupported source ''"),
+    ("http://example.com/cam.mjpg", "unsupported source 'http://example.com/cam.mjpg'"),
+    ("/dev/video0", "unsupported source"),
+    ("file:", "'file:' names no device"),
+    ("dir:  ", "'dir:  ' names no device"),
+])
+def test_empty_and_unknown_source_uris_are_config_errors(uri, problem):
+    with pytest.raises(ConfigError) as exc:
+        config_from_dict({"source": {"uri": uri}})
+    assert exc.value.problems[0].startswith(f"source.uri: {problem}"), exc.value.problems
+    with pytest.raises(ConfigError, match=r"source.fallback_uris\[1\]: "):
+        config_from_dict({"source": {"fallback_uris": ["file:/x.avi", uri]}})
+
+
+def test_every_supported_scheme_passes():
+    for uri in ("v4l2:///dev/video0", "gst:videotestsrc ! appsink", "rtsp://cam/s", "rtsps://cam/s",
+                "file:/x.avi", "dir:frames"):
+        assert config_from_dict({"source": {"uri": uri}}).source.uri == uri
+
+
+def test_absurd_override_values_are_strings_then_validated():
+    assert parse_override("a.b=" + "[" * 3000)[1] == "[" * 3000
+    assert parse_override("a.b=" + "1" * 5000)[1] == "1" * 5000
+    with pytest.raises(ConfigError, match="calibration.n_idle: expected an integer"):
+        load_config("/dev/null", ["calibration.n_idle=" + "1" * 5000])
