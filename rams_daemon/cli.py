@@ -13,6 +13,7 @@ from .config import EX_CONFIG, POLICY_NAMES, load_config
 from .errors import ConfigError, ModelError, RamsError
 
 EX_SOFTWARE = 1
+EX_TEMPFAIL = 75  # sysexits: try again later (here: when the device is idle)
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -34,9 +35,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
     p.add_argument("--max-frames", type=int, metavar="N", help="stop after N processed frames")
 
-    p = sub.add_parser("calibrate", help="measure idle pressure and print the thresholds")
+    p = sub.add_parser("calibrate", help="re-measure idle pressure, print and save the thresholds")
     _config_args(p)
     p.add_argument("--no-save", action="store_true", help="do not persist the result")
+    p.add_argument("--force", action="store_true",
+                   help="save the result even if it shows a busy device (theta_high >= "
+                        "calibration.max_theta_high or R_idle >= calibration.max_r_idle)")
 
     p = sub.add_parser("check-config", help="validate a configuration file (exit 78 if invalid)")
     p.add_argument("path", nargs="?", help="file to check (default: $RAMS_CONFIG, else /etc/rams.toml)")
@@ -90,6 +94,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if ccfg.mode == "fixed":
         ccfg = replace(ccfg, mode="boot")
     cal = calibration.calibrate(sampler.sample, ccfg, cfg.monitor.hz)
+    busy = calibration.busy_reason(cal, ccfg)
+    if busy and not args.force:
+        print(json.dumps(cal.to_dict(), indent=2))
+        print(f"error: result refused, the device is busy ({busy}); {ccfg.state_file} is unchanged. "
+              "Stop the load and retry, or use --force if this device's idle really is that high.",
+              file=sys.stderr)
+        return EX_TEMPFAIL
+    if busy:
+        cal = replace(cal, mode="forced")
     if not args.no_save:
         try:
             calibration.save(cal, ccfg.state_file)

@@ -330,6 +330,18 @@ def _check_range(value: Any, meta: Mapping[str, Any], key: str, problems: list[s
     return True
 
 
+def check_value(value: Any, tp: Any, key: str, problems: list[str], *, lo: float | None = None,
+                hi: float | None = None) -> Any:
+    """Validate one value read back from a file (state file, recording) by the config's rules.
+
+    Returns the checked value, or None after appending the problem to ``problems``.
+    """
+    checked = _check_scalar(value, tp, key, problems)
+    if checked is None or not _check_range(checked, {"lo": lo, "hi": hi}, key, problems):
+        return None
+    return checked
+
+
 def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: list[str],
            base: Any = None) -> Any:
     """Validate ``data`` into ``cls``; keys it lacks keep their values from ``base``.
@@ -501,7 +513,7 @@ def load_config(path: str | os.PathLike[str] | None = None,
     source = "<defaults>"
     if resolved is not None:
         source = str(resolved)
-        data = parse_toml(read_config_file(resolved), source)
+        data = parse_toml(read_small_file(resolved), source)
         base_dir = resolved.resolve().parent
     if overrides:
         data = apply_overrides(data, overrides)
@@ -509,12 +521,12 @@ def load_config(path: str | os.PathLike[str] | None = None,
     return config_from_dict(data, source, base_dir or Path.cwd())
 
 
-def read_config_file(path: Path) -> bytes:
-    """The file's bytes, refusing what is not a small regular file.
+def read_small_file(path: str | os.PathLike[str]) -> bytes:
+    """The bytes of a configuration or state file, refusing what is not a small regular file.
 
     Opened non-blocking so a FIFO cannot hang the reader; a device, a directory or
     a file over MAX_FILE_BYTES is refused instead of read forever (/dev/urandom).
-    /dev/null is accepted as the empty configuration.
+    /dev/null reads as empty (the usual "no configuration").
     """
     source = str(path)
     try:

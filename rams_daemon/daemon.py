@@ -109,6 +109,8 @@ class Daemon:
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
             self.recorder.event("start", policy=cfg.policy.name, source=cfg.source.uri)
+            if self.calibration.rejected:
+                self.recorder.event("calibration-rejected", **self.calibration.rejected)
         policy = policy_from_config(cfg.policy, self.calibration.theta_low, self.calibration.theta_high)
         self.monitor = PressureMonitor(self.sampler, cfg.monitor.hz, on_sample=self._on_sample).start()
         probe, deadline = guards_from_config(cfg.policy, self.calibration.theta_high)
@@ -221,6 +223,7 @@ class Daemon:
             "tier": ctl.tier.name if ctl.tier is not None else None, "policy": ctl.policy.name,
             "fps": self.fps(), "frames": ctl.frames, "R": self._last_r,
             "theta_low": cal.theta_low if cal else None, "theta_high": cal.theta_high if cal else None,
+            "calibration_rejected": cal.rejected if cal else None,
             "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
             "switches": ctl.switches, "stalls": ctl.stalls, "dropped": self.capture.dropped,
             "probes": ctl.probe.probes if ctl.probe else 0,

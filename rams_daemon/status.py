@@ -8,16 +8,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .atomicfile import write_atomic
+
 STATUS_NAME = "status.json"
 
 
 def write_status(runtime_dir: str | os.PathLike[str], status: dict[str, Any]) -> Path:
     path = Path(runtime_dir) / STATUS_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{STATUS_NAME}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({**status, "updated_unix": time.time()}, indent=1, default=str))
-    os.replace(tmp, path)
-    return path
+    data = json.dumps({**status, "updated_unix": time.time()}, indent=1, default=str)
+    return write_atomic(path, data.encode(), fsync=False)  # /run is tmpfs; rewritten every few s
 
 
 def read_status(runtime_dir: str | os.PathLike[str]) -> dict[str, Any]:
@@ -44,6 +44,10 @@ def format_status(status: dict[str, Any], now: float | None = None) -> str:
         f"{'  DEGRADED: ' + rec['degraded'] if rec.get('degraded') else ''}",
         f"source:     {status.get('source_state')}  {status.get('source')}",
     ]
+    rejected = status.get("calibration_rejected")
+    if isinstance(rejected, dict):
+        lines.insert(4, f"CALIBRATION REJECTED: {rejected.get('reason')} (device busy); "
+                        f"using the {rejected.get('kept')} thresholds")
     return "\n".join(lines)
 
 

@@ -93,7 +93,10 @@ def test_rams_calibrate_prints_and_persists(tmp_path):
     state = tmp_path / "cal.json"
     res = subprocess.run([sys.executable, "-m", "rams_daemon", "calibrate", "--config", "/dev/null",
                           "--set", "calibration.n_idle=3", "--set", "calibration.retries=0",
-                          "--set", f'calibration.state_file="{state}"'], capture_output=True, text=True)
+                          "--set", f'calibration.state_file="{state}"',
+                          # this shared machine may be busy: judge the numbers, not the load
+                          "--set", "calibration.max_theta_high=2.0", "--set", "calibration.max_r_idle=1.0"],
+                         capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["n"] == 3 and out["theta_high"] - out["theta_low"] == pytest.approx(0.15)

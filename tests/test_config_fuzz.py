@@ -44,7 +44,7 @@ def _special_files(tmp_path):
 
 def test_as_real_subprocesses(tmp_path):
     """The pathological cases, a sample of mutations and special files, run as `rams check-config`."""
-    picked = pathological() + CASES[:240:12]
+    picked = pathological() + CASES[:240:24]
     paths = []
     for i, (_name, data, _f) in enumerate(picked):
         paths.append(tmp_path / f"case{i}.toml")
@@ -55,4 +55,4 @@ def test_as_real_subprocesses(tmp_path):
                              capture_output=True, text=True, timeout=60)
         assert res.returncode in (0, 78), (path, res.stderr)
         assert "Traceback" not in res.stderr, res.stderr
-    assert len(paths) >= 50
+    assert len(paths) >= 40

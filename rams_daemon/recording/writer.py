@@ -48,7 +48,7 @@ def file_name(host: str, start_unix: float, seq: int) -> str:
 
 
 def encode(obj: dict) -> bytes:
-    return json.dumps(obj, separators=(",", ":"), default=json_default).encode()
+    return json.dumps(obj, separators=(",", ":"), default=json_default, allow_nan=False).encode()
 
 
 @dataclass

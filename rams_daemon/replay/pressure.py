@@ -10,13 +10,15 @@ import json
 from pathlib import Path
 from typing import Optional
 
+import structlog
 from mcap.reader import NonSeekingReader
 
-from ..errors import RamsError
+from ..calibration import Calibration
+from ..errors import CalibrationError, RamsError
 from ..loadgen import PROFILES, LoadSpecError, parse_steps
 from ..pressure import PressureSample
 
-
+log = structlog.get_logger(__name__)
 
 class PressureSpecError(RamsError):
     """A ``--pressure`` value that cannot be used."""
@@ -44,13 +46,16 @@ class TracePressure:
     """Pressure recorded in a RAMS MCAP (``/rams/pressure``), aligned by time from its start.
 
     The newest recorded sample at or before the replay time is served with its
-    recorded age, so stalls on the device stay stalls in the replay.
+    recorded age, so stalls on the device stay stalls in the replay. The recorded
+    calibration is validated like a state file: ``calibration`` holds its clean
+    fields, or None (with ``calibration_problem`` and a warning) when it is invalid.
     """
 
     def __init__(self, path: Path):
         self.name = f"trace:{path}"
         self.samples: list[PressureSample] = []
         self.calibration: Optional[dict] = None
+        self.calibration_problem: Optional[str] = None
         try:
             with open(path, "rb") as fh:
                 for _s, ch, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
@@ -59,8 +64,9 @@ class TracePressure:
                         self.samples.append(PressureSample(
                             d["seq"], d["t"], d["R"], d["c"], d["m"], d.get("T"), d.get("b"),
                             tuple(d.get("available", ())), d.get("cpu_source", "trace")))
-                    elif ch.topic == "/rams/calibration" and self.calibration is None:
-                        self.calibration = json.loads(msg.data)
+                    elif ch.topic == "/rams/calibration" and self.calibration is None \
+                            and self.calibration_problem is None:
+                        self._read_calibration(path, msg.data)
         except OSError as exc:
             raise PressureSpecError(f"{path}: cannot read pressure trace: {exc.strerror}") from None
         except Exception as exc:  # truncated: keep what was read
@@ -72,6 +78,14 @@ class TracePressure:
         self.t0 = self.samples[0].t
         self._times = [s.t - self.t0 for s in self.samples]
         self.t = 0.0
+
+    def _read_calibration(self, path: Path, data: bytes) -> None:
+        try:
+            self.calibration = Calibration.from_dict(json.loads(data), f"{path}: /rams/calibration").to_dict()
+        except (ValueError, RecursionError, CalibrationError) as exc:
+            self.calibration_problem = str(exc)[:300]
+            log.warning("trace: ignoring its recorded calibration, using thresholds from "
+                        "--r-idle and the config", error=self.calibration_problem)
 
     def at(self, t: float) -> None:
         self.t = t
