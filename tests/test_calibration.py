@@ -430,3 +430,23 @@ def test_daemon_records_and_shows_a_rejected_calibration(tmp_path):
     shown = subprocess.run([sys.executable, "-m", "rams_daemon", "status", "--runtime-dir", str(tmp_path / "run")],
                            capture_output=True, text=True)
     assert "CALIBRATION REJECTED: theta_high" in shown.stdout
+
+
+def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
+    from rams_daemon.config import RecordingConfig
+    from rams_daemon.recording import Recorder, schemas
+    from rams_daemon.replay.pressure import PressureSpecError, TracePressure, make_pressure
+
+    rec = Recorder(RecordingConfig(dir=str(tmp_path / "d")), header=lambda: {}).open()
+    good = PressureSample(1, 100.0, 0.5, 0.5, 0.2, None, None, ("cpu",), "system").to_dict()
+    for i, bad in enumerate([{"t": "x"}, {"R": "0.5"}, {"R": 7.0}, {"c": True}, {"seq": None}, {"T": "hot"},
+                             {"available": "cpu"}]):
+        rec.write(schemas.PRESSURE, {**good, "seq": i + 1, "t": 100.0 + i, **bad})  # 7 bad samples
+    rec.write(schemas.PRESSURE, {k: v for k, v in good.items() if k != "R"})  # a missing key
+    for i in range(5):
+        rec.write(schemas.PRESSURE, {**good, "seq": 20 + i, "t": 110.0 + i})
+    trace = TracePressure(rec.close())
+    assert trace.skipped == 8 and [s.seq for s in trace.samples] == [20, 21, 22, 23, 24]
+    for spec in ("const:nan", "const:inf", "const:-0.1", "const:1.5"):
+        with pytest.raises(PressureSpecError, match="expected const:<R in"):
+            make_pressure(spec, 0.0, 0.5)

@@ -14,6 +14,7 @@ import structlog
 from mcap.reader import NonSeekingReader
 
 from ..calibration import Calibration
+from ..config import check_value
 from ..errors import CalibrationError, RamsError
 from ..loadgen import PROFILES, LoadSpecError, parse_steps
 from ..pressure import PressureSample
@@ -46,9 +47,11 @@ class TracePressure:
     """Pressure recorded in a RAMS MCAP (``/rams/pressure``), aligned by time from its start.
 
     The newest recorded sample at or before the replay time is served with its
-    recorded age, so stalls on the device stay stalls in the replay. The recorded
-    calibration is validated like a state file: ``calibration`` holds its clean
-    fields, or None (with ``calibration_problem`` and a warning) when it is invalid.
+    recorded age, so stalls on the device stay stalls in the replay. What is read
+    back is validated by the config's rules: a sample with a missing, mistyped or
+    out-of-range value is skipped (counted in ``skipped``); ``calibration`` holds
+    the recorded calibration's clean fields, or None (with ``calibration_problem``
+    and a warning) when it is invalid.
     """
 
     def __init__(self, path: Path):
@@ -56,14 +59,17 @@ class TracePressure:
         self.samples: list[PressureSample] = []
         self.calibration: Optional[dict] = None
         self.calibration_problem: Optional[str] = None
+        self.skipped = 0
+        problems: list[str] = []
         try:
             with open(path, "rb") as fh:
                 for _s, ch, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
                     if ch.topic == "/rams/pressure":
-                        d = json.loads(msg.data)
-                        self.samples.append(PressureSample(
-                            d["seq"], d["t"], d["R"], d["c"], d["m"], d.get("T"), d.get("b"),
-                            tuple(d.get("available", ())), d.get("cpu_source", "trace")))
+                        sample = _sample(msg.data, problems)
+                        if sample is None:
+                            self.skipped += 1
+                        else:
+                            self.samples.append(sample)
                     elif ch.topic == "/rams/calibration" and self.calibration is None \
                             and self.calibration_problem is None:
                         self._read_calibration(path, msg.data)
@@ -72,8 +78,12 @@ class TracePressure:
         except Exception as exc:  # truncated: keep what was read
             if not self.samples:
                 raise PressureSpecError(f"{path}: no readable /rams/pressure samples ({exc})") from None
+        if self.skipped:
+            log.warning("trace: skipped invalid /rams/pressure samples", path=str(path),
+                        skipped=self.skipped, first_problem=problems[0] if problems else None)
         if not self.samples:
-            raise PressureSpecError(f"{path}: no /rams/pressure samples")
+            raise PressureSpecError(f"{path}: no valid /rams/pressure samples"
+                                    + (f" ({problems[0]})" if problems else ""))
         self.samples.sort(key=lambda s: s.t)
         self.t0 = self.samples[0].t
         self._times = [s.t - self.t0 for s in self.samples]
@@ -100,13 +110,40 @@ class TracePressure:
                               s.available, s.cpu_source)
 
 
+def _sample(data: bytes, problems: list[str]) -> Optional[PressureSample]:
+    """One recorded sample, or None (its problem appended) when a value is unusable."""
+    try:
+        d = json.loads(data)
+    except (ValueError, RecursionError) as exc:
+        problems.append(f"not JSON: {str(exc)[:80]}")
+        return None
+    if not isinstance(d, dict):
+        problems.append("not a JSON object")
+        return None
+    mine: list[str] = []
+    v = {key: check_value(d.get(key), tp, key, mine, lo=lo, hi=hi) for key, tp, lo, hi in (
+        ("seq", int, None, None), ("t", float, None, None),
+        ("R", float, 0.0, 1.0), ("c", float, 0.0, 1.0), ("m", float, 0.0, 1.0))}
+    temp = None if d.get("T") is None else check_value(d["T"], float, "T", mine, lo=-273.0, hi=1000.0)
+    batt = None if d.get("b") is None else check_value(d["b"], float, "b", mine, lo=0.0, hi=1.0)
+    available = check_value(d.get("available", []), list[str], "available", mine)
+    cpu_source = check_value(d.get("cpu_source", "trace"), str, "cpu_source", mine)
+    if mine:
+        problems.extend(mine)
+        return None
+    return PressureSample(v["seq"], v["t"], v["R"], v["c"], v["m"], temp, batt, tuple(available),
+                          cpu_source)
+
+
 def make_pressure(spec: str, r_idle: float, w_c: float):
     """Build the replay pressure source for ``--pressure`` (``live`` is handled by the caller)."""
     if spec.startswith("const:"):
         try:
             value = float(spec[6:])
         except ValueError:
-            raise PressureSpecError(f"--pressure {spec}: expected const:<R in [0,1]>") from None
+            value = float("nan")
+        if not 0.0 <= value <= 1.0:  # also refuses nan
+            raise PressureSpecError(f"--pressure {spec}: expected const:<R in [0,1]>")
         return ScheduledPressure(lambda t: value, spec)
     if spec.startswith("profile:"):
         name = spec[8:]
