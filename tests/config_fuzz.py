@@ -46,8 +46,8 @@ def _deep_list(depth: int) -> Raw:
     return Raw("[" * depth + "1" + "]" * depth)
 
 
-def default_data() -> dict[str, Any]:
-    return tomllib.loads(DEFAULT_FILE.read_text())
+def default_data(default_file: Path = DEFAULT_FILE) -> dict[str, Any]:
+    return tomllib.loads(default_file.read_text())
 
 
 # ---------------------------------------------------------------- TOML writer
@@ -167,9 +167,9 @@ def mutate(data: dict[str, Any], rng: random.Random) -> tuple[dict[str, Any], bo
         f"source.uri = {source['uri']!r}"
 
 
-def pathological() -> list[tuple[str, bytes, bool]]:
+def pathological(default_file: Path = DEFAULT_FILE) -> list[tuple[str, bytes, bool]]:
     """The inputs that killed the parser or loader in the adversarial run, and kin."""
-    text = DEFAULT_FILE.read_text()
+    text = default_file.read_text()
     rng = random.Random(12)
     cases = [
         ("400-digit float", "[monitor]\nhz = " + "1" * 400 + ".0\n"),
@@ -208,10 +208,11 @@ def pathological() -> list[tuple[str, bytes, bool]]:
     return out
 
 
-def cases(n: int = 240, seed: int = 14) -> list[tuple[str, bytes, bool]]:
+def cases(n: int = 240, seed: int = 14,
+          default_file: Path = DEFAULT_FILE) -> list[tuple[str, bytes, bool]]:
     """``n`` seeded mutations of the default file (1-3 mutations each), then the pathological cases."""
     rng = random.Random(seed)
-    base = default_data()
+    base = default_data(default_file)
     out = []
     for i in range(n):
         data, must_fail, what = copy.deepcopy(base), False, []
@@ -223,4 +224,4 @@ def cases(n: int = 240, seed: int = 14) -> list[tuple[str, bytes, bool]]:
             must_fail |= bad
             what.append(desc)
         out.append((f"mutation {i}: " + "; ".join(what), to_toml(data).encode(), must_fail))
-    return out + pathological()
+    return out + pathological(default_file)
