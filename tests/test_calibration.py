@@ -368,9 +368,12 @@ class _FakeSampler:
 
 
 def _calibrate(monkeypatch, capsys, tmp_path, values, *extra):
+    import rams_daemon.cli
     import rams_daemon.pressure
     from rams_daemon.cli import main
 
+    # logging stays on the session's stream (capsys's stream is closed after this test)
+    monkeypatch.setattr(rams_daemon.cli, "_setup_logging", lambda *a: None)
     monkeypatch.setattr(_FakeSampler, "values", values)
     monkeypatch.setattr(rams_daemon.pressure, "PressureSampler", _FakeSampler)
     monkeypatch.setattr(calib.time, "sleep", no_sleep)
