@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .atomicfile import write_atomic
 from .errors import StatusError
 
 STATUS_NAME = "status.json"
@@ -19,10 +20,8 @@ _NUMBERS = ("pid", "fps", "frames", "R", "theta_low", "theta_high", "dropped", "
 def write_status(runtime_dir: str | os.PathLike[str], status: dict[str, Any]) -> Path:
     path = Path(runtime_dir) / STATUS_NAME
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{STATUS_NAME}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({**status, "updated_unix": time.time()}, indent=1, default=str))
-    os.replace(tmp, path)
-    return path
+    data = json.dumps({**status, "updated_unix": time.time()}, indent=1, default=str)
+    return write_atomic(path, data.encode(), fsync=False)  # /run is tmpfs; rewritten every few s
 
 
 def read_status(runtime_dir: str | os.PathLike[str]) -> dict[str, Any]:
@@ -72,6 +71,10 @@ def format_status(status: dict[str, Any], now: float | None = None) -> str:
         f"source:     {status.get('source_state')}  {status.get('source')}"
         f"   errors {status.get('source_errors', 0)}",
     ]
+    rejected = status.get("calibration_rejected")
+    if isinstance(rejected, dict):
+        lines.insert(4, f"CALIBRATION REJECTED: {rejected.get('reason')} (device busy); "
+                        f"using the {rejected.get('kept')} thresholds")
     return "\n".join(lines)
 
 
