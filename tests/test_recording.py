@@ -295,3 +295,16 @@ def test_other_compressions_round_trip(tmp_path, compression):
 
         chunks = list(mr(fh).get_summary().chunk_indexes)
     assert {c.compression for c in chunks} == {"" if compression == "none" else compression}
+
+
+def test_a_non_finite_reading_is_recorded_as_null_not_dropped(tmp_path):
+    rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=header).open()
+    rec.pressure(PressureSample(1, 0.1, float("nan"), 0.3, 0.1, float("inf"), None, ("cpu", "mem"), "system"))
+    rec.event("probe", value=float("-inf"))
+    final = rec.close()
+    assert rec.stats.dropped == 0
+    with open(final, "rb") as fh:
+        raw = [m.data for _, _, m in make_reader(fh).iter_messages(topics=[schemas.PRESSURE, schemas.EVENTS])]
+    assert all(b"NaN" not in d and b"Infinity" not in d for d in raw)
+    pressure = json.loads(raw[0])
+    assert pressure["R"] is None and pressure["T"] is None and pressure["c"] == 0.3

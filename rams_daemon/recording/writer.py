@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import os
 import re
 import socket
@@ -56,7 +57,25 @@ def file_name(host: str, start_unix: float, seq: int) -> str:
 
 
 def encode(obj: dict) -> bytes:
-    return json.dumps(obj, separators=(",", ":"), default=json_default, allow_nan=False).encode()
+    """Strict JSON: a NaN or infinity (a sensor's "no reading") is written as null, never as ``NaN``."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), default=json_default, allow_nan=False).encode()
+    except ValueError:
+        return json.dumps(_finite(obj), separators=(",", ":"), default=json_default,
+                          allow_nan=False).encode()
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (only on the rare slow path)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if hasattr(value, "dtype"):  # numpy scalars and arrays: through their Python values
+        return _finite(value.tolist())
+    return value
 
 
 @dataclass
