@@ -9,13 +9,9 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from . import __version__
-from .config import EX_CONFIG, POLICY_NAMES, load_config
-from .errors import ConfigError, ModelError, RamsError, RecordDirError, StatusError
-
-EX_SOFTWARE = 1
-EX_DATAERR = 65  # sysexits.h: input data (a status file) is malformed
-EX_CANTCREAT = 73  # sysexits.h: the recording directory cannot hold files
-EX_TEMPFAIL = 75  # sysexits: try again later (here: when the device is idle)
+from .config import POLICY_NAMES, load_config
+from .errors import RamsError
+from .exitcodes import EX_DATAERR, EX_TEMPFAIL
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -123,7 +119,7 @@ def cmd_check_config(args: argparse.Namespace) -> int:
 
 def cmd_recover(args: argparse.Namespace) -> int:
     """Exit 0, or 65 (bad data), 74 (read/write error), 75 (locked by a live writer) for the first failure."""
-    from .errors import RecordingError, RecordingIOError, RecordingLocked
+    from .errors import RecordingError
     from .recording import leftovers, recover_file
 
     _setup_logging("warning")
@@ -135,13 +131,12 @@ def cmd_recover(args: argparse.Namespace) -> int:
                 rep = recover_file(file)
             except RecordingError as exc:
                 print(f"error: {exc}", file=sys.stderr)
-                code = code or (75 if isinstance(exc, RecordingLocked) else
-                                74 if isinstance(exc, RecordingIOError) else 65)
+                code = code or exc.exit_code
                 continue
             total += 1
             print(rep.describe())
             if rep.output is None and rep.kept is not None:
-                code = code or 65
+                code = code or EX_DATAERR
     if total == 0 and code == 0:
         print("nothing to recover")
     return code
@@ -181,21 +176,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
-    except ConfigError as exc:
+    except RamsError as exc:  # each error type carries its sysexits code (errors.py)
         print(f"error: {exc}", file=sys.stderr)
-        return EX_CONFIG
-    except ModelError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_CONFIG
-    except RecordDirError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_CANTCREAT
-    except StatusError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_DATAERR
-    except RamsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_SOFTWARE
+        return exc.exit_code
     except KeyboardInterrupt:
         return 130
 

@@ -27,7 +27,6 @@ else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
 DEFAULT_CONFIG_PATH = Path("/etc/rams.toml")
-EX_CONFIG = 78
 MAX_FILE_BYTES = 1024 * 1024  # a configuration is a few KiB; more is a mistake (or /dev/urandom)
 MAX_DEPTH = 16  # tables and arrays; the deepest key is 3 tables down
 INT64 = (-(2**63), 2**63 - 1)  # TOML integers are 64-bit; larger ones must be refused

@@ -15,12 +15,15 @@ from typing import Callable, Optional, Sequence
 import psutil
 
 from .errors import RamsError
+from .exitcodes import EX_USAGE
 
 PROFILES = {"idle": 0.0, "light": 0.15, "moderate": 0.45, "heavy": 0.75, "burst": 1.0}
 
 
 class LoadSpecError(RamsError):
     """A load level, profile or step list that cannot be used."""
+
+    exit_code = EX_USAGE
 
 
 def parse_level(text: str) -> float:

@@ -12,13 +12,15 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from unittest import mock
 
 import pytest
 from mcap.writer import Writer
 
 from rams_daemon.config import RecordingConfig
 from rams_daemon.exitcodes import EX_DATAERR, EX_NOINPUT
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.logsetup import json_default
+from rams_daemon.recording import Recorder, schemas, writer
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -38,13 +40,22 @@ def inference(seq: int = 1, **changes) -> dict:
     return msg
 
 
+def legacy_encode(obj: dict) -> bytes:
+    """How RAMS 0.1 encoded messages: NaN and Infinity written as bare (invalid JSON) tokens."""
+    return json.dumps(obj, separators=(",", ":"), default=json_default).encode()
+
+
 def record(path: Path, messages: list[tuple[str, dict]]) -> Path:
-    """A closed RAMS recording holding ``messages``, written by the Recorder; returns its path."""
+    """A closed RAMS recording holding ``messages``, written by the Recorder; returns its path.
+
+    Encoded as RAMS 0.1 did, so a NaN stays a NaN token (today's Recorder writes null).
+    """
     cfg = RecordingConfig(dir=str(path), budget_bytes=0, min_free_bytes=0)
-    rec = Recorder(cfg, host="crafted", header=lambda: {schemas.CONFIG: {"config": {}}}).open()
-    for topic, payload in messages:
-        assert rec.write(topic, payload)
-    return rec.close()
+    with mock.patch.object(writer, "encode", legacy_encode):
+        rec = Recorder(cfg, host="crafted", header=lambda: {schemas.CONFIG: {"config": {}}}).open()
+        for topic, payload in messages:
+            assert rec.write(topic, payload)
+        return rec.close()
 
 
 def raw_record(path: Path, messages: list[tuple[str, bytes]], profile: str = schemas.PROFILE) -> Path:

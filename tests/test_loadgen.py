@@ -38,4 +38,4 @@ def test_schedule_and_cli():
                          capture_output=True, text=True)
     assert res.returncode == 0 and "largest deviation" in res.stdout
     bad = subprocess.run([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "2"], capture_output=True, text=True)
-    assert bad.returncode == 1 and "within [0, 1]" in bad.stderr
+    assert bad.returncode == 64 and "within [0, 1]" in bad.stderr  # EX_USAGE
