@@ -96,6 +96,19 @@ def report(capsys, title: str, rows: dict) -> None:
                   f"  max |dconf| {worst_conf:.2e}")
 
 
+def test_unreachable_registry_fails_loudly(tmp_path):
+    """A cold cache with no Debian mirror is an error, in the script and in the CI step."""
+    env = {**os.environ, "CI": "true", "RAMS_AARCH64_CACHE": str(tmp_path / "cache"),
+           "RAMS_DEBIAN_MIRROR": "http://127.0.0.1:9/debian", "PIP_INDEX_URL": "http://127.0.0.1:9/simple"}
+    res = subprocess.run([str(EMULATE), "env"], capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode not in (0, EX_TOOLS_MISSING) and "mmdebstrap failed" in res.stderr, res.stderr
+    assert list((tmp_path / "cache").iterdir()) == []  # the failed build left nothing to reuse
+    ci = subprocess.run([sys.executable, "-m", "pytest", "-m", "aarch64", "-p", "no:cacheprovider",
+                         f"{__file__}::test_cli_runs_and_pi_overlay_loads"],
+                        capture_output=True, text=True, env=env, timeout=300, cwd=REPO)
+    assert ci.returncode == 1 and "1 error" in ci.stdout and "skipped" not in ci.stdout, ci.stdout
+
+
 def test_cli_runs_and_pi_overlay_loads(arm_env, tmp_path):
     out = check(emulate("rams", "version"), "rams version")
     assert out.startswith("rams ")
@@ -128,7 +141,8 @@ def test_replay_mcap_equals_x86(probes, capsys):
     assert [m["seq"] for m in ars] == [m["seq"] for m in xs] == [1, 2, 3, 4, 5]
     rows = {}
     for xm, am in zip(xs, ars):
-        assert (am["tier"], am["policy"], am["source"]) == (xm["tier"], xm["policy"], xm["source"])
+        assert (am["tier"], am["policy"]) == (xm["tier"], xm["policy"])
+        assert Path(am["source"]).relative_to(ad) == Path(xm["source"]).relative_to(xd)
         rows[f"frame {xm['seq']}"] = (len(xm["detections"]), *compare(xm["detections"], am["detections"]))
     assert sum(n for n, _, _ in rows.values()) > 0
     report(capsys, "replay /rams/inference, x86 vs aarch64:", rows)
