@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from packaging.requirements import Requirement
 
 from assets import asset, dev_overrides
 
@@ -88,6 +89,20 @@ def inference_messages(path: Path) -> list[dict]:
         return [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[schemas.INFERENCE])]
 
 
+def declared(name: str, text: str) -> Requirement:
+    """The requirement on ``name`` in a pyproject dependency list or a requirements file."""
+    reqs = [Requirement(line) for line in text.splitlines() if line and not line.startswith("#")]
+    return next(r for r in reqs if r.name == name)
+
+
+def pyproject_dependencies() -> str:
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    return "\n".join(tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"])
+
+
 def report(capsys, title: str, rows: dict) -> None:
     with capsys.disabled():
         print(f"\n{title}")
@@ -123,6 +138,9 @@ def test_nano_detections_equal_x86(probes, capsys):
     (_, x86), (_, arm) = probes["x86"], probes["arm"]
     assert (x86["machine"], arm["machine"]) == ("x86_64", "aarch64")
     assert arm["providers"] == ["CPUExecutionProvider"]
+    pinned = declared("onnxruntime", (REPO / "tools" / "aarch64-requirements.txt").read_text())
+    assert arm["onnxruntime"] in pinned.specifier  # the emulation pin is what ran ...
+    assert arm["onnxruntime"] in declared("onnxruntime", pyproject_dependencies()).specifier  # ... and allowed
     assert set(arm["detections"]) == {"bus.jpg", "000015.png", "000049.png"}
     rows = {}
     for name, dets in x86["detections"].items():
