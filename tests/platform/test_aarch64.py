@@ -181,6 +181,9 @@ def test_recover_truncated_recording(probes, tmp_path):
     recovered, original = inference_messages(tmp_path / "rams-cut.mcap"), inference_messages(src)
     assert 0 < len(recovered) <= len(original)
     assert recovered == original[: len(recovered)]
+    with open(tmp_path / "rams-cut.mcap", "rb") as a, open(src, "rb") as b:  # the cut chunk is gone
+        kept, whole = (sum(1 for _ in make_reader(f).iter_messages()) for f in (a, b))
+    assert 0 < kept < whole
 
 
 def test_pi_sensor_readers(arm_env):
