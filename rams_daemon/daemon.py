@@ -7,6 +7,7 @@ the source, start recording, then READY=1. Loop: newest frame -> controller
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import tempfile
@@ -54,9 +55,10 @@ class RunOptions:
 
 
 def effective_config(opts: RunOptions) -> Config:
-    cfg = load_config(opts.config_path, opts.overrides)
-    if opts.source:
-        cfg = replace(cfg, source=replace(cfg.source, uri=opts.source))
+    overrides = list(opts.overrides)
+    if opts.source is not None:  # validated as the config's own key (a JSON string is a TOML basic string)
+        overrides.append(f"source.uri={json.dumps(opts.source)}")
+    cfg = load_config(opts.config_path, overrides)
     if opts.record_dir:
         cfg = replace(cfg, recording=replace(cfg.recording, dir=str(Path(opts.record_dir).resolve())))
     if opts.policy:

@@ -327,3 +327,14 @@ def test_systemd_does_not_restart_loop_on_a_bad_record_dir(tmp_path):
     unit = unit_with(tmp_path, f"--record-dir {bad}")
     restarts, result, status = systemd_outcome(tmp_path, unit)
     assert (restarts, result, status) == (0, "exit-code", 73)  # before: exit 1 and a restart loop
+
+
+@pytest.mark.parametrize("uri", ["http://camera.local/stream", ""])
+def test_a_bad_source_on_the_command_line_is_a_config_error(tmp_path, uri):
+    sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
+    res = subprocess.run([*RAMS, "run", "--config", "/dev/null", "--source", uri,
+                          "--record-dir", str(tmp_path / "rec"), *sets], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 78, res.stderr[-2000:]  # before: validated too late, then a source failure
+    assert "source.uri" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "rec").exists() or not list((tmp_path / "rec").glob("*.mcap*"))
