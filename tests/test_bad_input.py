@@ -396,3 +396,15 @@ def test_report_plots_under_a_regular_file_is_cantcreat(tmp_path):
     no_traceback(res)
     assert res.returncode == EX_CANTCREAT
     assert f"{tmp_path / 'plain' / 'plots'}: cannot create the plot directory" in res.stderr
+
+
+def test_replay_never_replaces_an_existing_out_file_unless_asked(tmp_path):
+    from rams_daemon.exitcodes import EX_CANTCREAT
+
+    out = tmp_path / "out.mcap"
+    out.write_bytes(b"an earlier replay, kept")
+    res = replay_tool(kitti_object_dir(tmp_path / "in", label=None), "--out", out)
+    no_traceback(res)
+    assert res.returncode == EX_CANTCREAT and f"{out}: exists" in res.stderr and "--overwrite" in res.stderr
+    assert out.read_bytes() == b"an earlier replay, kept"  # before: silently replaced
+    assert not list(tmp_path.glob(".rams-replay-*"))

@@ -128,6 +128,7 @@ def replay_main(argv: list[str]) -> int:
     p.add_argument("--fps", type=_number(0.0, 1e6, lo_open=True), default=10.0,
                    help="frame rate when the input has no timestamps")
     p.add_argument("--max-frames", type=_count)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
     _common(p)
     args = p.parse_args(argv)
@@ -136,7 +137,8 @@ def replay_main(argv: list[str]) -> int:
         cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
         frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence)
         summary = replay(frames, cfg, out=args.out, policy=args.policy, pressure=args.pressure,
-                         r_idle=args.r_idle, max_frames=args.max_frames, progress=args.progress)
+                         r_idle=args.r_idle, max_frames=args.max_frames, progress=args.progress,
+                         overwrite=args.overwrite)
     except (ConfigError, ModelError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EX_CONFIG

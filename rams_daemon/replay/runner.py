@@ -95,9 +95,11 @@ def _writes_one_file(out: Path) -> bool:
     return out.suffix == ".mcap" and not out.is_dir()
 
 
-def prepare_output(out: Path) -> None:
+def prepare_output(out: Path, overwrite: bool = False) -> None:
     """Create the folder ``out`` needs before any work, so a bad ``--out`` fails in a second,
-    not after the whole replay."""
+    not after the whole replay; an existing file is replaced only when asked (``overwrite``)."""
+    if _writes_one_file(out) and (out.exists() or out.is_symlink()) and not overwrite:
+        raise OutputError(f"{out}: exists; choose another --out or pass --overwrite to replace it")
     folder = out.parent if _writes_one_file(out) else out
     existing = next(p for p in (folder, *folder.parents) if p.exists() or p == p.parent)
     if not existing.is_dir():
@@ -124,9 +126,9 @@ def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Optional
 def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Optional[str] = None,
            pressure: str = "profile:moderate", r_idle: float = 0.05,
            max_frames: Optional[int] = None, library: Optional[ModelLibrary] = None,
-           progress: Optional[bool] = None) -> ReplaySummary:
+           progress: Optional[bool] = None, overwrite: bool = False) -> ReplaySummary:
     """Run every frame through the controller; write the daemon's MCAP layout to ``out``."""
-    prepare_output(out)
+    prepare_output(out, overwrite)
     live = pressure == "live"
     monitor = None
     if live:
