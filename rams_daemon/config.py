@@ -142,7 +142,7 @@ class Safety2Params:
     hysteresis: int = _f(3, lo=1, hi=1000)
     window_s: float = _f(0.5, lo=0.0, hi=3600.0)
     area_threshold: float = _f(8000.0, lo=0.0)
-    s_ref: int = _f(640, lo=1, hi=10000)
+    area_ref_width: int = _f(0, lo=0, hi=100000)
 
 
 @dataclass(frozen=True)
@@ -255,6 +255,13 @@ class Config:
 
 # ---------------------------------------------------------------- validation
 
+# Keys that existed once: check-config says what replaced them instead of "unknown key".
+_REMOVED_KEYS = {
+    "policy.safety2.s_ref": "removed: the area is now in the frame's own pixels, as in the paper; "
+                            "to carry a threshold tuned on another camera set policy.safety2.area_ref_width "
+                            "to that camera's frame width (1242 for KITTI), see docs/policies.md",
+}
+
 _TYPE_NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
 _PLURALS = {int: "integers", float: "numbers", bool: "booleans", str: "strings"}
 
@@ -313,7 +320,9 @@ def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: l
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
-        if key not in fields:
+        if prefix + key in _REMOVED_KEYS:
+            problems.append(f"{prefix}{key}: {_REMOVED_KEYS[prefix + key]}")
+        elif key not in fields:
             problems.append(f"{prefix}{key}: unknown key (valid keys: {', '.join(fields)})")
     kwargs: dict[str, Any] = {}
     for name, fld in fields.items():

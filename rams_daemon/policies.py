@@ -242,35 +242,41 @@ class SafetyPolicy(ThresholdPolicy):
 
 
 class Safety2Policy(SafetyPolicy):
-    """Two-level lock: MEDIUM for a near VRU (area >= A_theta at S_ref scale), else SMALL."""
+    """Two-level lock: MEDIUM for a near VRU (box area >= A_theta), else SMALL.
+
+    The area is the paper's A_d, (x2-x1)(y2-y1) in the frame's own pixels, so
+    A_theta = 8000 px^2 means what the paper tuned it for on KITTI. With
+    ``area_ref_width`` (0 = off) the area is first rescaled to a frame of that
+    width, so a threshold tuned on one camera carries to another.
+    """
 
     name = "safety2"
 
     def __init__(self, theta_low: float, theta_high: float, *, area_threshold: float = 8000.0,
-                 s_ref: int = 640, **kw: Any):
+                 area_ref_width: int = 0, **kw: Any):
         super().__init__(theta_low, theta_high, **kw)
-        self.area_threshold, self.s_ref = area_threshold, s_ref
+        self.area_threshold, self.area_ref_width = area_threshold, area_ref_width
         self.a_vru = 0.0
 
     def _record_vru(self, vrus: list[Detection], frame_size: Optional[tuple[int, int]]) -> None:
-        self.a_vru = scaled_area(max(d.area for d in vrus), frame_size, self.s_ref)
+        self.a_vru = reference_area(max(d.area for d in vrus), frame_size, self.area_ref_width)
 
     def _override(self, base: Tier, now: float) -> Tier:
         if self.tracker is not None:  # near/far from the held tracks' largest recent boxes
             held = self.held_tracks(now)
-            self.a_vru = scaled_area(max((tr.largest_recent_area for tr in held), default=0.0),
-                                     self.frame_size, self.s_ref)
+            self.a_vru = reference_area(max((tr.largest_recent_area for tr in held), default=0.0),
+                                        self.frame_size, self.area_ref_width)
         return super()._override(base, now)
 
     def _lock(self) -> Tier:
         return Tier.MEDIUM if self.a_vru >= self.area_threshold else Tier.SMALL
 
 
-def scaled_area(area_px: float, frame_size: Optional[tuple[int, int]], s_ref: int) -> float:
-    """Box area in frame pixels expressed in the reference tier's input pixels."""
-    if not frame_size:
+def reference_area(area_px: float, frame_size: Optional[tuple[int, int]], area_ref_width: int) -> float:
+    """Box area in frame pixels, rescaled to a frame ``area_ref_width`` wide when that is set (> 0)."""
+    if not area_ref_width or not frame_size:
         return area_px
-    return area_px * (s_ref / max(frame_size)) ** 2
+    return area_px * (area_ref_width / frame_size[0]) ** 2
 
 
 _CLASSES = {"threshold": ThresholdPolicy, "predictive": PredictivePolicy,

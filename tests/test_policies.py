@@ -3,7 +3,7 @@ import statistics
 import pytest
 
 from rams_daemon import Tier, make_policy
-from rams_daemon.policies import raw_tier, scaled_area, vru_events
+from rams_daemon.policies import raw_tier, reference_area, vru_events
 from rams_daemon.pressure import PressureSample
 from rams_daemon.yolo import Detection
 
@@ -155,19 +155,20 @@ def test_safety_ignores_low_confidence():
     assert p.select_tier(sample(1, 0.9, t=0.1)) == Tier.NANO
 
 
-def test_safety2_area_scaling():
-    # 1242x375 KITTI frame: scale (640/1242)^2
-    assert scaled_area(100 * 200, (1242, 375), 640) == pytest.approx(20000 * (640 / 1242) ** 2)
-    assert scaled_area(8000, (640, 480), 640) == 8000
+def test_safety2_area_is_in_frame_pixels_unless_a_reference_width_is_set():
+    assert reference_area(100 * 200, (1242, 375), 0) == 20000  # the paper's A_d, frame pixels
+    assert reference_area(100 * 200, None, 1242) == 20000
+    # a 621 px wide copy of a KITTI frame: the same box is a quarter of the area, scaled back up
+    assert reference_area(50 * 100, (621, 188), 1242) == pytest.approx(20000)
 
 
 def test_safety2_near_vru_locks_medium_far_locks_small():
-    p = make_policy("safety2", LO, HI, hysteresis=1, window_s=0.5, area_threshold=8000, s_ref=640)
-    side = 8000 ** 0.5 * 1242 / 640  # a square box of exactly A_theta after scaling
+    p = make_policy("safety2", LO, HI, hysteresis=1, window_s=0.5, area_threshold=8000)
+    side = 8000 ** 0.5  # a square box of exactly A_theta frame pixels
     p.observe([person(box=(0, 0, side, side))], t=0.0, frame_size=(1242, 375))
     assert p.a_vru == pytest.approx(8000)
     assert p.select_tier(sample(1, 0.9, t=0.1)) == Tier.MEDIUM
-    p.observe([person(box=(0, 0, 50, 50))], t=0.2, frame_size=(1242, 375))
+    p.observe([person(box=(0, 0, 50, 150))], t=0.2, frame_size=(1242, 375))
     assert p.select_tier(sample(2, 0.9, t=0.3)) == Tier.SMALL
 
 
@@ -183,7 +184,7 @@ def test_safety2_uses_largest_box_of_the_frame():
     p = make_policy("safety2", LO, HI, hysteresis=1)
     p.observe([person(box=(0, 0, 10, 10)), Detection("bicycle", 1, 0.5, (0, 0, 300, 300)),
                Detection("car", 2, 0.9, (0, 0, 1000, 370))], t=0.0, frame_size=(1242, 375))
-    assert p.a_vru == pytest.approx(90000 * (640 / 1242) ** 2)
+    assert p.a_vru == pytest.approx(90000)
 
 
 @pytest.mark.parametrize("name, tier", [("fixed-nano", Tier.NANO), ("fixed-small", Tier.SMALL),
