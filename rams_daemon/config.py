@@ -55,7 +55,7 @@ class MonitorConfig:
     thermal_root: str = _f("/sys/class/thermal", path=True)
     battery: Literal["auto", "off"] = _f("auto")
     battery_on_ac: Literal["count", "ignore"] = _f("ignore")
-    stall_tolerance: float = _f(1.0, lo=0.0, lo_open=True, hi=100.0)
+    stall_tolerance: float = _f(2.0, lo=0.0, lo_open=True, hi=100.0)
     throttle: Literal["off", "event", "pressure"] = _f("off")
     throttle_source: str = _f("auto")
 

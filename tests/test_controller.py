@@ -61,7 +61,7 @@ def test_no_sample_yet_is_a_stall(library, kitti_frames):
 
 
 def test_vru_lock_from_real_detections(library):
-    # KITTI 000000: a pedestrian of ~3800 px^2 at the 640 scale; with A_theta=3000 it is "near".
+    # KITTI 000000: a pedestrian of ~14,400 frame px^2; with A_theta=3000 it is "near".
     frame = cv2.imread(str(asset("data", "kitti_object", "training", "image_2", "000000.png")))
     pressure = ScriptedPressure()
     clock = [0.0]
@@ -75,3 +75,49 @@ def test_vru_lock_from_real_detections(library):
     second = ctl.step(frame, t=0.1)
     assert second.tier == Tier.MEDIUM and second.switch.reason == "vru-lock"
     assert policy.committed == Tier.NANO
+
+
+def stall_after_s(cfg):
+    return cfg.monitor.stall_tolerance / cfg.monitor.hz
+
+
+def test_default_stall_is_a_missed_sample_not_a_late_frame(library, kitti_frames):
+    """A healthy 10 Hz sample ages to ~one interval just before the next; only a missed one is a stall."""
+    from rams_daemon.config import load_config
+
+    cfg = load_config("/dev/null")
+    pressure, clock = ScriptedPressure(), [0.0]
+    ctl = Controller(library.infer, make_policy("fixed-nano", 0.3, 0.5), pressure,
+                     stall_after_s=stall_after_s(cfg), clock=lambda: clock[0])
+    pressure.set(1, 0.0, 0.9)
+    period = 1.0 / cfg.monitor.hz
+    got = []
+    for age in (0.0, period + 0.005, 1.9 * period, 2.0 * period + 0.005):
+        clock[0] = age
+        step = ctl.step(kitti_frames[0], t=age)
+        got.append((step.stalled, step.tier))
+    assert got == [(False, Tier.NANO)] * 3 + [(True, Tier.MEDIUM)]
+
+
+def test_really_stopped_monitor_gives_medium_on_the_next_frame(library, kitti_frames):
+    import time
+
+    from rams_daemon.config import load_config
+    from rams_daemon.pressure import PressureMonitor, PressureSampler
+
+    cfg = load_config("/dev/null", ["monitor.cpu_source=\"system\""])
+    monitor = PressureMonitor(PressureSampler(cfg.monitor), cfg.monitor.hz).start()
+    ctl = Controller(library.infer, make_policy("fixed-nano", 0.3, 0.5), monitor,
+                     stall_after_s=stall_after_s(cfg))
+    try:
+        while monitor.latest() is None:
+            time.sleep(0.01)
+    finally:
+        monitor.stop()
+    assert not monitor._thread.is_alive()  # really stopped: no sample will ever come again
+    last = monitor.latest()
+    while time.monotonic() - last.t <= stall_after_s(cfg):
+        time.sleep(0.01)
+    step = ctl.step(kitti_frames[0])
+    assert step.stalled and step.tier == Tier.MEDIUM and step.switch.reason == "start"
+    assert ctl.step(kitti_frames[0]).tier == Tier.MEDIUM  # and stays there while it is stopped
