@@ -165,6 +165,7 @@ class TrackParams:
 class DeadlineParams:
     deadline_ms: float = _f(0.0, lo=0.0, hi=1e6)
     alpha: float = _f(0.2, lo=0.0, lo_open=True, hi=1.0)
+    retry_s: float = _f(5.0, lo=0.0, lo_open=True, hi=3600.0)
 
 
 POLICY_NAMES = ("threshold", "predictive", "adaptive", "safety", "safety2",

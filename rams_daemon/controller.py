@@ -29,7 +29,7 @@ class TierSwitch:
     from_tier: Optional[Tier]
     to_tier: Tier
     r: Optional[float]
-    reason: str  # pressure | vru-lock | stall | stall-recovered | start | probe | deadline
+    reason: str  # pressure | vru-lock | stall | stall-recovered | start | probe | deadline | deadline-retry
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,13 +90,15 @@ class Controller:
         tier = self.policy.select_tier(sample, self.tier, now=t, frame_size=frame_size)
         reason = self.policy.reason
         if self.deadline is not None:
-            limited = self.deadline.limit(tier)
+            limited = self.deadline.limit(tier, t)
             lock = self.policy.lock(t)
             if lock is not None:  # a VRU lock is a floor the deadline cannot cross
                 limited = max(limited, lock)
             if limited != tier:
                 tier, reason = limited, "deadline"
                 self.deadline.step_downs += 1
+            elif self.deadline.retrying == tier:
+                reason = "deadline-retry"
         probe = self.probe is not None and self.probe.due(tier, t, sample.r)
         if probe:
             tier, reason = self.probe.tier, "probe"
@@ -128,7 +130,7 @@ class Controller:
         if self.probe is not None:
             self.probe.ran(tier, t, probe)
         if self.deadline is not None:
-            self.deadline.observe(tier, result.latency_ms.total)
+            self.deadline.observe(tier, result.latency_ms.total, t)
         # Detections of a stalled cycle are still observed (the VRU window stays live).
         self.policy.observe(result.detections, t=t, frame_size=result.frame_size or frame_size)
         self.frames += 1

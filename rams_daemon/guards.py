@@ -43,22 +43,57 @@ class ProbeSchedule:
 
 
 class LatencyDeadline:
-    """Per-tier EWMA of measured latency; a tier predicted over the deadline is stepped down."""
+    """Per-tier EWMA of measured latency; a tier predicted over the deadline is stepped down.
+
+    A stepped-down tier is never measured while it is avoided, so its
+    prediction would stay stale for good: it is retried ``retry_s`` after it
+    went over (the interval doubling after each retry that still misses,
+    reset once it meets the deadline). A retry's measurement replaces the
+    prediction instead of being averaged into it.
+    """
 
     def __init__(self, params: DeadlineParams):
         self.deadline_ms = params.deadline_ms
         self.alpha = params.alpha
+        self.retry_s = params.retry_s
         self.predicted: dict[Tier, float] = {}
+        self.backoff: dict[Tier, float] = {}  # retry interval in force, per tier over the deadline
+        self.retry_at: dict[Tier, float] = {}  # when each tier over the deadline is retried
         self.step_downs = 0  # counted by the controller when the deadline changed the tier
+        self.retries = 0
+        self.retrying: Optional[Tier] = None  # the tier the last limit() let through as a retry
 
-    def observe(self, tier: Tier, latency_ms: float) -> None:
-        old = self.predicted.get(tier)
-        self.predicted[tier] = latency_ms if old is None else self.alpha * latency_ms + (1 - self.alpha) * old
+    def over(self, tier: Tier) -> bool:
+        return self.predicted.get(tier, 0.0) > self.deadline_ms
 
-    def limit(self, tier: Tier) -> Tier:
-        """The highest tier at or below ``tier`` predicted within the deadline (unmeasured = fits)."""
+    def observe(self, tier: Tier, latency_ms: float, now: float = 0.0) -> None:
+        if not self.over(tier):
+            old = self.predicted.get(tier)
+            self.predicted[tier] = latency_ms if old is None else self.alpha * latency_ms + (1 - self.alpha) * old
+            if self.over(tier):  # went over now: first retry after retry_s
+                self.backoff[tier] = self.retry_s
+                self.retry_at[tier] = now + self.retry_s
+            return
+        # Measured while over (a retry, or a VRU lock / probe that forced it): a fresh figure.
+        self.predicted[tier] = latency_ms
+        if not self.over(tier):
+            del self.backoff[tier], self.retry_at[tier]
+        elif now >= self.retry_at[tier] - 1e-9:  # the scheduled retry missed again: wait twice as long
+            self.backoff[tier] *= 2
+            self.retry_at[tier] = now + self.backoff[tier]
+
+    def limit(self, tier: Tier, now: float = 0.0) -> Tier:
+        """The highest tier at or below ``tier`` that fits the deadline or is due for a retry.
+
+        A tier never measured is assumed to fit.
+        """
         out = tier
-        while out > Tier.NANO and self.predicted.get(out, 0.0) > self.deadline_ms:
+        self.retrying = None
+        while out > Tier.NANO and self.over(out):
+            if now >= self.retry_at[out] - 1e-9:
+                self.retrying = out
+                self.retries += 1
+                break
             out = Tier(out - 1)
         return out
 

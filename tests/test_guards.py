@@ -90,12 +90,12 @@ def test_track_near_far_uses_largest_recent_box():
     pol = make_policy("safety2", 0.3, 0.5, hysteresis=1, track=params)
     fs = (1242, 375)
     pol.observe([person((100, 50, 400, 370))], t=0.0, frame_size=fs)  # MEDIUM sees it big
-    pol.observe([person((110, 60, 200, 200))], t=0.1, frame_size=fs)  # NANO's small box of it
+    pol.observe([person((110, 60, 160, 160))], t=0.1, frame_size=fs)  # NANO's small box of it
     s = PressureSample(1, 0.2, 0.9, 0.9, 0, None, None, (), "s")
     assert pol.select_tier(s, now=0.2) == Tier.MEDIUM  # the fixed window would say SMALL
     plain = make_policy("safety2", 0.3, 0.5, hysteresis=1)
     plain.observe([person((100, 50, 400, 370))], t=0.0, frame_size=fs)
-    plain.observe([person((110, 60, 200, 200))], t=0.1, frame_size=fs)
+    plain.observe([person((110, 60, 160, 160))], t=0.1, frame_size=fs)
     assert plain.select_tier(s, now=0.2) == Tier.SMALL
 
 
@@ -108,13 +108,15 @@ def test_deadline_steps_down_with_scripted_latencies():
     assert out[1]["switch"] == "deadline" and dl.step_downs == 4
 
 
-def test_deadline_ewma_recovers():
+def test_deadline_ewma_while_within_fresh_figure_while_over():
     dl = LatencyDeadline(DeadlineParams(deadline_ms=100.0, alpha=0.5))
+    dl.observe(Tier.MEDIUM, 60.0)
+    dl.observe(Tier.MEDIUM, 80.0)
+    assert dl.predicted[Tier.MEDIUM] == pytest.approx(70.0)  # averaged while it fits
     dl.observe(Tier.MEDIUM, 300.0)
     assert dl.limit(Tier.MEDIUM) == Tier.SMALL
-    for _ in range(3):
-        dl.observe(Tier.MEDIUM, 20.0)
-    assert dl.predicted[Tier.MEDIUM] == pytest.approx(55.0) and dl.limit(Tier.MEDIUM) == Tier.MEDIUM
+    dl.observe(Tier.MEDIUM, 20.0)  # measured while over (a lock forced it): replaces the stale figure
+    assert dl.predicted[Tier.MEDIUM] == 20.0 and dl.limit(Tier.MEDIUM) == Tier.MEDIUM
 
 
 def test_vru_lock_and_probe_win_over_the_deadline():
@@ -129,3 +131,40 @@ def test_vru_lock_and_probe_win_over_the_deadline():
     out = list(run_trace(steps(15, r=0.9, lat=lat), pol2, deadline=dl2,
                          probe=ProbeSchedule(ProbeParams(enabled=True, interval_s=1.0))))
     assert [o["tier"] for o in out if o["probe"]] == ["MEDIUM", "MEDIUM"]
+
+
+def deadline_trace(n, lat, dt=0.1):
+    """MEDIUM-pressure trace (R = 0) with scripted latencies; deadline 100 ms, retry after 5 s."""
+    dl = LatencyDeadline(DeadlineParams(deadline_ms=100.0, alpha=0.2, retry_s=5.0))
+    pol = make_policy("threshold", 0.3, 0.5, hysteresis=1)
+    return list(run_trace(steps(n, r=0.0, dt=dt, lat={i: lat(i) for i in range(n)}), pol, deadline=dl)), dl
+
+
+def test_deadline_demoted_tier_is_retried_and_recovers():
+    # MEDIUM at 200 ms for 5 frames, then 20 ms: the base tier is MEDIUM throughout
+    out, dl = deadline_trace(100, lambda i: 200.0 if i < 5 else 20.0)
+    tiers = [o["tier"] for o in out]
+    assert tiers[0] == "MEDIUM" and tiers[1] != "MEDIUM"  # stepped down after the slow frame
+    back = next(o["t"] for o in out[1:] if o["tier"] == "MEDIUM")
+    assert back <= 5.0 + 1e-9  # MEDIUM went over at t=0; it is retried within retry_s
+    assert {o["tier"] for o in out if o["t"] >= back} == {"MEDIUM"}  # met the deadline: stays
+    assert out[int(round(back * 10))]["switch"] == "deadline-retry"
+    assert dl.predicted[Tier.MEDIUM] == 20.0 and Tier.MEDIUM not in dl.retry_at
+
+
+def test_deadline_tier_that_keeps_missing_is_retried_after_5_10_20_s():
+    out, dl = deadline_trace(400, lambda i: 200.0)  # always over: 40 s at 10 Hz
+    medium = [o["t"] for o in out if o["tier"] == "MEDIUM"]
+    assert medium == pytest.approx([0.0, 5.0, 15.0, 35.0])  # waits of 5, 10, 20 s
+    assert dl.backoff[Tier.MEDIUM] == 40.0
+
+
+def test_deadline_retry_clock_restarts_when_a_tier_misses_again_after_recovering():
+    dl = LatencyDeadline(DeadlineParams(deadline_ms=100.0, alpha=1.0, retry_s=5.0))
+    dl.observe(Tier.MEDIUM, 300.0, now=0.0)
+    assert dl.limit(Tier.MEDIUM, 4.9) == Tier.SMALL and dl.limit(Tier.MEDIUM, 5.0) == Tier.MEDIUM
+    dl.observe(Tier.MEDIUM, 300.0, now=5.0)  # the retry missed: next in 10 s
+    assert dl.limit(Tier.MEDIUM, 14.9) == Tier.SMALL and dl.limit(Tier.MEDIUM, 15.0) == Tier.MEDIUM
+    dl.observe(Tier.MEDIUM, 50.0, now=15.0)  # met: reset
+    dl.observe(Tier.MEDIUM, 300.0, now=20.0)
+    assert dl.limit(Tier.MEDIUM, 24.9) == Tier.SMALL and dl.limit(Tier.MEDIUM, 25.0) == Tier.MEDIUM

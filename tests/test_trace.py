@@ -61,7 +61,7 @@ def test_cli_prints_one_json_object_per_step(tmp_path):
     trace = tmp_path / "trace.jsonl"
     trace.write_text("\n".join(lines(
         {"t": 0.00, "pressure": 0.31, "detections": []},
-        {"t": 0.10, "pressure": 0.52, "detections": [{"label": "person", "conf": 0.61, "box": [100, 80, 180, 300]}]},
+        {"t": 0.10, "pressure": 0.52, "detections": [{"label": "person", "conf": 0.61, "box": [100, 80, 140, 180]}]},
         {"t": 0.20, "pressure": None, "detections": []},
         {"t": 0.30, "pressure": 0.52, "detections": []})) + "\n")
     res = subprocess.run(REPLAY + [str(trace), "--policy", "safety2", "--r-idle", "0.05"],
@@ -70,7 +70,7 @@ def test_cli_prints_one_json_object_per_step(tmp_path):
     steps = [json.loads(x) for x in res.stdout.splitlines()]
     assert [s["tier"] for s in steps] == ["SMALL", "SMALL", "MEDIUM", "SMALL"]
     assert [s["t"] for s in steps] == [0.0, 0.1, 0.2, 0.3]
-    # --set reaches the policy; a big frame makes the person "near" only with a low A_theta
+    # --set reaches the policy: the 4000 px^2 person is "near" only with a low A_theta
     res = subprocess.run(REPLAY + [str(trace), "--policy", "safety2", "--r-idle", "0.05",
                                    "--set", "policy.safety2.area_threshold=1000",
                                    "--frame-size", "640x480"], capture_output=True, text=True)

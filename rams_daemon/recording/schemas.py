@@ -53,7 +53,8 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
     TIER_SWITCH: ("rams.TierSwitch", _obj("rams.TierSwitch", {
         "t": _num, "from": {"type": ["string", "null"]}, "to": _tier, "R": _nnum,
         "reason": {"type": "string",
-                   "enum": ["start", "pressure", "vru-lock", "stall", "stall-recovered", "probe", "deadline"]},
+                   "enum": ["start", "pressure", "vru-lock", "stall", "stall-recovered", "probe", "deadline",
+                            "deadline-retry"]},
     })),
     CALIBRATION: ("rams.Calibration", _obj("rams.Calibration", {
         "r_idle": _nnum, "theta_low": _num, "theta_high": _num, "n": _int, "std": _num,
