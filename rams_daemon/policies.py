@@ -186,9 +186,11 @@ class AdaptivePolicy(PredictivePolicy):
 class SafetyPolicy(ThresholdPolicy):
     """Threshold base; within ``window_s`` of the last VRU event, at least SMALL.
 
-    With ``track`` (TrackParams, enabled), the lock instead holds while an
-    IoU-tracked VRU is alive (matched within ``window_s``), at most
-    ``track.max_hold_s`` after the track's first sighting.
+    With ``track`` (TrackParams, enabled), an IoU-tracked VRU that is alive
+    (matched within ``window_s``) also holds a lock, for at most
+    ``track.max_hold_s`` after the track's first sighting. The lock in force
+    is the higher of the two: the track extends the paper's window, never
+    shortens it, and ``max_hold_s`` bounds only the extension.
     """
 
     name = "safety"
@@ -221,21 +223,28 @@ class SafetyPolicy(ThresholdPolicy):
         assert self.tracker is not None
         return [tr for tr in self.tracker.alive(now) if now - tr.first_seen <= self.max_hold_s + _EDGE_EPS]
 
-    def _in_window(self, now: float) -> bool:
-        if self.tracker is not None:
-            return bool(self.held_tracks(now))
-        return now - self.t_vru <= self.window_s + _EDGE_EPS
+    def _window_lock(self) -> Tier:
+        return Tier.SMALL
 
-    def _lock(self) -> Tier:
+    def _track_lock(self, held: list[Track]) -> Tier:
         return Tier.SMALL
 
     def lock(self, now: float) -> Optional[Tier]:
-        return self._lock() if self._in_window(now) else None
+        """max(window lock, track lock), each only while in force."""
+        locks = []
+        if now - self.t_vru <= self.window_s + _EDGE_EPS:
+            locks.append(self._window_lock())
+        if self.tracker is not None:
+            held = self.held_tracks(now)
+            if held:
+                locks.append(self._track_lock(held))
+        return max(locks, default=None)
 
     def _override(self, base: Tier, now: float) -> Tier:
-        if not self._in_window(now):
+        lock = self.lock(now)
+        if lock is None:
             return base
-        out = max(base, self._lock())
+        out = max(base, lock)
         if out != base:
             self.reason = "vru-lock"
         return out
@@ -247,7 +256,9 @@ class Safety2Policy(SafetyPolicy):
     The area is the paper's A_d, (x2-x1)(y2-y1) in the frame's own pixels, so
     A_theta = 8000 px^2 means what the paper tuned it for on KITTI. With
     ``area_ref_width`` (0 = off) the area is first rescaled to a frame of that
-    width, so a threshold tuned on one camera carries to another.
+    width, so a threshold tuned on one camera carries to another. The window
+    lock uses the last VRU frame's largest box; the track lock the held
+    tracks' largest recent boxes (a small NANO box of a person MEDIUM saw large).
     """
 
     name = "safety2"
@@ -261,15 +272,15 @@ class Safety2Policy(SafetyPolicy):
     def _record_vru(self, vrus: list[Detection], frame_size: Optional[tuple[int, int]]) -> None:
         self.a_vru = reference_area(max(d.area for d in vrus), frame_size, self.area_ref_width)
 
-    def _override(self, base: Tier, now: float) -> Tier:
-        if self.tracker is not None:  # near/far from the held tracks' largest recent boxes
-            held = self.held_tracks(now)
-            self.a_vru = reference_area(max((tr.largest_recent_area for tr in held), default=0.0),
-                                        self.frame_size, self.area_ref_width)
-        return super()._override(base, now)
+    def _near_far(self, area: float) -> Tier:
+        return Tier.MEDIUM if area >= self.area_threshold else Tier.SMALL
 
-    def _lock(self) -> Tier:
-        return Tier.MEDIUM if self.a_vru >= self.area_threshold else Tier.SMALL
+    def _window_lock(self) -> Tier:
+        return self._near_far(self.a_vru)
+
+    def _track_lock(self, held: list[Track]) -> Tier:
+        area = max(tr.largest_recent_area for tr in held)
+        return self._near_far(reference_area(area, self.frame_size, self.area_ref_width))
 
 
 def reference_area(area_px: float, frame_size: Optional[tuple[int, int]], area_ref_width: int) -> float:

@@ -73,7 +73,7 @@ def test_tracker_one_to_one_greedy_by_iou():
     assert [m.id for m in matched] == [2] and len(tr.tracks) == 2
 
 
-def test_track_held_lock_holds_while_alive_and_releases_at_max_hold():
+def test_track_lock_never_shortens_the_window():
     params = TrackParams(enabled=True, iou=0.3, max_hold_s=2.0)
     pol = make_policy("safety", 0.3, 0.5, hysteresis=1, window_s=0.5, track=params)
     tiers = []
@@ -81,8 +81,32 @@ def test_track_held_lock_holds_while_alive_and_releases_at_max_hold():
         t = i * 0.1
         tiers.append(pol.select_tier(PressureSample(i + 1, t, 0.9, 0.9, 0, None, None, (), "s"), now=t))
         pol.observe([person((100 + i, 100, 150 + i, 200))] if t < 3.0 else [], t=t)
-    # locked from 0.1 s; the same track is held at most 2.0 s after its first sighting
-    assert tiers[1] == Tier.SMALL and tiers[20] == Tier.SMALL and tiers[21] == Tier.NANO
+    # seen until t=2.9: the paper's window holds to 3.4 although the track is past max_hold_s at 2.1
+    assert tiers[1:35] == [Tier.SMALL] * 34 and tiers[35:] == [Tier.NANO] * 5
+
+
+def test_near_person_on_every_frame_holds_medium_past_max_hold():
+    """The issue's trace: with the track lock on, the lock used to end at max_hold_s (5.1 s) and drop to NANO."""
+    pol = make_policy("safety2", 0.3, 0.5, hysteresis=1, window_s=0.5,
+                      track=TrackParams(enabled=True, iou=0.3, max_hold_s=5.0))
+    near = [person((500, 100, 600, 300))]  # 20,000 frame px^2
+    out = list(run_trace(steps(100, r=0.9, dets={i: near for i in range(100)}), pol))
+    assert [o["tier"] for o in out[1:]] == ["MEDIUM"] * 99  # t = 0.1 .. 9.9, far past max_hold_s
+    assert out[0]["tier"] == "NANO" and out[-1]["base"] == "NANO"
+
+
+def test_max_hold_bounds_only_the_track_extension():
+    # MEDIUM saw the person large once, the cheap tier keeps seeing a smaller box of the same track
+    pol = make_policy("safety2", 0.3, 0.5, hysteresis=1, window_s=0.5,
+                      track=TrackParams(enabled=True, iou=0.3, max_hold_s=0.3))
+    big, small = person((100, 100, 190, 200)), person((110, 120, 160, 180))  # 9000 and 3000 px^2, IoU 1/3
+    dets = {0: [big], **{i: [small] for i in range(1, 20)}}
+    out = list(run_trace(steps(20, r=0.9, dets=dets), pol))
+    tiers = [o["tier"] for o in out]
+    # the track extends the window's SMALL to MEDIUM until max_hold_s after the first sighting ...
+    assert tiers[1:4] == ["MEDIUM"] * 3
+    # ... then the paper's window lock remains: SMALL while the person is seen, never NANO
+    assert tiers[4:] == ["SMALL"] * 16
 
 
 def test_track_near_far_uses_largest_recent_box():
