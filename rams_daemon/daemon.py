@@ -27,6 +27,7 @@ from .models import ModelLibrary
 from .policies import policy_from_config
 from .pressure import PressureMonitor, PressureSampler
 from .recording import Recorder, recover_dir, schemas
+from .recording.run import new_run
 from .sensors import describe_throttle
 from .sources import Capture, open_source
 from .status import write_status
@@ -106,6 +107,7 @@ class Daemon:
                                max_attempts=cfg.source.reconnect_attempts,
                                on_state=self._on_source_state)
         self.recorder: Optional[Recorder] = None
+        self.run_info = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri)
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
             self.recorder.event("start", policy=cfg.policy.name, source=cfg.source.uri)
@@ -126,7 +128,7 @@ class Daemon:
     def _header(self) -> dict[str, dict]:
         assert self.calibration is not None
         return {schemas.CALIBRATION: self.calibration.to_dict(),
-                schemas.CONFIG: {"config": self.cfg.to_dict()}}
+                schemas.CONFIG: {"config": self.cfg.to_dict(), "run": self.run_info}}
 
     # ------------------------------------------------------------ callbacks
     def _on_sample(self, sample: Any) -> None:
@@ -279,6 +281,10 @@ class Daemon:
             self.recorder.cfg = new.recording
         live = replace(old, policy=new.policy, recording=new.recording)
         self.cfg = live
+        if new.policy != old.policy:  # what follows is another run (the report keeps it apart)
+            self.run_info = new_run("daemon", pressure="live", policy=new.policy, source=old.source.uri)
+            if self.recorder:
+                self.recorder.write(schemas.CONFIG, self._header()[schemas.CONFIG])
         log.info("configuration reloaded", applied=applied, needs_restart=restart)
         if self.recorder:
             self.recorder.event("reload", applied=applied, needs_restart=restart)

@@ -387,7 +387,9 @@ def test_probe_flag_is_recorded(kitti, cfg, library, tmp_path):
     from dataclasses import replace as dc_replace
 
     pcfg = dc_replace(cfg, policy=dc_replace(cfg.policy, probe=dc_replace(cfg.policy.probe, enabled=True)))
-    s, t = run(open_input(kitti), pcfg, library, tmp_path, policy="safety2", pressure="profile:burst",
+    # threshold: no VRU lock, whose MEDIUM frames would reset the probe clock (frame 000000's
+    # pedestrian is "near" for safety2 and locks MEDIUM until 0.5 s)
+    s, t = run(open_input(kitti), pcfg, library, tmp_path, policy="threshold", pressure="profile:burst",
                max_frames=25)
     probes = [m for m in t[schemas.INFERENCE] if m["probe"]]
     assert [m["seq"] for m in probes] == [1, 11, 21]  # 10 fps, interval 1 s

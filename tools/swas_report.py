@@ -4,7 +4,9 @@
     python tools/swas_report.py RECORDING.mcap|DIR ... [--beta 2] [--json|--csv|--latex] [--plots DIR]
 
 Streams every file once in constant memory; truncated files are reported and
-what was read before the damage is counted.
+what was read before the damage is counted. One row per run (its run id):
+rotated files of a run merge, different runs never do; each row is labelled
+by what differs (``safety2 +probe @ profile:heavy``).
 """
 
 from __future__ import annotations

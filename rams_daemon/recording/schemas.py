@@ -61,7 +61,14 @@ SCHEMAS: dict[str, tuple[str, dict]] = {
         "min": _nnum, "max": _nnum, "host": _str, "time_unix": _num,
         "signals": {"type": "array", "items": _str}, "mode": _str, "attempts": _int,
     })),
-    CONFIG: ("rams.Config", _obj("rams.Config", {"config": {"type": "object"}})),
+    CONFIG: ("rams.Config", _obj("rams.Config", {
+        "config": {"type": "object"},
+        "run": {"type": "object", "description": "the run: id (uuid), kind (daemon | replay), started_unix, "
+                "pressure (live or the replay's --pressure), source, policy (effective options)",
+                "properties": {"id": _str, "kind": _str, "started_unix": _num, "pressure": _str,
+                               "source": _str, "policy": {"type": "object"}},
+                "required": ["id", "pressure", "policy"]},
+    }, ["config"])),
     EVENTS: ("rams.Event", _obj("rams.Event", {"kind": _str, "t": _num, "detail": {"type": "object"}},
                                 ["kind", "t"])),
     GROUND_TRUTH: ("rams.GroundTruth", _obj("rams.GroundTruth", {

@@ -22,6 +22,7 @@ from ..models import ModelLibrary
 from ..policies import policy_from_config
 from ..pressure import PressureMonitor, PressureSampler
 from ..recording import Recorder, schemas
+from ..recording.run import new_run
 from .bags import BagFrames, RamsFrames
 from .frames import ReplayFrame
 from .kitti import detect_kitti, kitti_object, kitti_raw, kitti_tracking
@@ -91,6 +92,15 @@ class ReplaySummary:
     gt_frames: int
 
 
+def _source_name(frames: Iterable[ReplayFrame]) -> str:
+    """The input's path when the frame source knows it (for the run description)."""
+    for attr in ("source", "path", "paths"):
+        value = getattr(frames, attr, None)
+        if value:
+            return str(value[0] if isinstance(value, (list, tuple)) else value)
+    return type(frames).__name__
+
+
 def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Optional[Path]]:
     """A Recorder writing into ``out`` (a directory) or a scratch dir renamed to ``out`` (a file)."""
     if out.suffix == ".mcap":
@@ -125,7 +135,9 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
                                     (), "replay")
     pol = policy_from_config(cfg.policy, cal.theta_low, cal.theta_high, name=policy)
     eff_cfg = replace(cfg, policy=replace(cfg.policy, name=pol.name))
-    header = lambda: {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": eff_cfg.to_dict()}}  # noqa: E731
+    run = new_run("replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames))
+    header = lambda: {schemas.CALIBRATION: cal.to_dict(),  # noqa: E731
+                      schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run}}
     lib = library or ModelLibrary.from_config(cfg)
     rec, scratch = _output_recorder(cfg, out, header)
     now = [0.0]

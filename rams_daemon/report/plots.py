@@ -24,7 +24,7 @@ def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
     """latency per tier, tier mix and R(t), per-tier recall with CI, latency/recall Pareto."""
     plt = _pyplot()
     out.mkdir(parents=True, exist_ok=True)
-    names = [f"{s['policy']}@{s['source'].rstrip('/').split('/')[-1]}" for s in summaries]
+    names = [s.get("label") or f"{s['policy']}@{s['source'].rstrip('/').split('/')[-1]}" for s in summaries]
     written = []
 
     fig, ax = plt.subplots(figsize=(8, 4))

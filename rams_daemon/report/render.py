@@ -50,6 +50,8 @@ def _mix(s: dict) -> str:
 
 
 def _name(s: dict) -> str:
+    if s.get("label"):
+        return s["label"]
     src = s["source"].rstrip("/").split("/")[-1] or s["source"]
     return f"{s['policy']} @ {src}"
 

@@ -1,4 +1,10 @@
-"""Stream RAMS recordings into per-run statistics (one run = one policy on one input)."""
+"""Stream RAMS recordings into per-run statistics.
+
+A run is what one daemon or replay invocation recorded: files whose
+``/rams/config`` carries the same run id (rotation) are merged, files with
+different ids never are. Older files without a run id are keyed by
+(policy, source), as before run ids existed.
+"""
 
 from __future__ import annotations
 
@@ -33,6 +39,8 @@ class RunStats:
     accuracy: dict[str, float]
     beta: float
     vru_conf: float = 0.25
+    run: dict = field(default_factory=dict)  # the header's run description ({} for older files)
+    label: str = ""  # what tells this run from the others in the report (see label_runs)
     n: int = 0
     tiers: Counter = field(default_factory=Counter)
     latency: Moments = field(default_factory=Moments)
@@ -102,6 +110,8 @@ class RunStats:
         shares = {t: self.tiers.get(t, 0) / n for t in TIERS} if n else {}
         return {
             "policy": self.policy, "source": self.source, "N": n,
+            "run_id": self.run.get("id"), "pressure": self.run.get("pressure"),
+            "label": self.label or _fallback_label(self.policy, self.source),
             "tier_share": shares,
             "latency_ms": {"mean": self.latency.mean if n else nan, "sd": self.latency.sd,
                            "p50": self.latency_hist.percentile(0.50),
@@ -127,18 +137,21 @@ def _accuracies(config: dict) -> dict[str, float]:
 
 
 def read_runs(paths: Iterable[Path], beta: float = 2.0,
-              accuracy: Optional[dict[str, float]] = None) -> tuple[dict[tuple[str, str], RunStats], list[FileReport]]:
+              accuracy: Optional[dict[str, float]] = None) -> tuple[dict, list[FileReport]]:
     """Stream every file once, in order; tolerate truncation (reported per file).
 
-    Accuracy proxies come from each file's ``/rams/config`` unless ``accuracy`` is given.
+    Runs are keyed by run id (or (policy, source) for files without one) and
+    labelled by :func:`label_runs`. Accuracy proxies come from each file's
+    ``/rams/config`` unless ``accuracy`` is given.
     """
-    runs: dict[tuple[str, str], RunStats] = {}
+    runs: dict = {}
     files: list[FileReport] = []
     for path in paths:
         rep = FileReport(path)
         files.append(rep)
         acc = dict(accuracy) if accuracy else dict(DEFAULT_ACCURACY)
         vru_conf = 0.25
+        run_info: dict = {}
         pending_gt: dict[int, list[dict]] = {}
         current: Optional[RunStats] = None
         try:
@@ -148,24 +161,99 @@ def read_runs(paths: Iterable[Path], beta: float = 2.0,
                     topic = channel.topic
                     if topic == schemas.INFERENCE:
                         d = json.loads(msg.data)
-                        key = (d.get("policy", "?"), d.get("source", "?"))
+                        policy, source = d.get("policy", "?"), d.get("source", "?")
+                        key = run_info["id"] if run_info.get("id") else (policy, source)
                         run = runs.get(key)
                         if run is None:
-                            run = runs[key] = RunStats(key[0], key[1], acc, beta, vru_conf)
+                            run = runs[key] = RunStats(policy, source, acc, beta, vru_conf, run=run_info)
                         run.add(d, pending_gt.pop(d["seq"], None))
                         current = run
                     elif topic == schemas.GROUND_TRUTH:
                         d = json.loads(msg.data)
                         pending_gt[d["seq"]] = d["objects"]
-                    elif topic == schemas.CONFIG and not accuracy:
-                        cfg = json.loads(msg.data).get("config", {})
-                        acc = _accuracies(cfg)
-                        vru_conf = float(cfg.get("policy", {}).get("vru_conf", 0.25))
+                    elif topic == schemas.CONFIG:
+                        d = json.loads(msg.data)
+                        run_info = d.get("run") or {}
+                        if not accuracy:
+                            cfg = d.get("config", {})
+                            acc = _accuracies(cfg)
+                            vru_conf = float(cfg.get("policy", {}).get("vru_conf", 0.25))
                     elif topic == schemas.EVENTS:
                         d = json.loads(msg.data)
                         if d.get("kind") == "dropped-frames" and current is not None:
                             current.dropped += int(d.get("detail", {}).get("count", 0))
         except Exception as exc:  # truncated or corrupt: keep every message read before it
             rep.truncated = f"{type(exc).__name__}: {exc}"
+    label_runs(list(runs.values()))
     return runs, files
 
+
+# ---------------------------------------------------------------- labels
+
+def _fallback_label(policy: str, source: str) -> str:
+    return f"{policy} @ {source.rstrip('/').split('/')[-1] or source}"
+
+
+def _flat(obj: dict, prefix: str = "") -> dict[str, object]:
+    out: dict[str, object] = {}
+    for k, v in obj.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+_FLAG_KEYS = {"probe.enabled", "track.enabled", "deadline.deadline_ms"}  # shown as +probe etc.
+
+
+def _extras(policy: dict) -> list[str]:
+    """The options beyond the paper that are on: +probe, +track, +deadline."""
+    out = []
+    if policy.get("probe", {}).get("enabled"):
+        out.append("+probe")
+    if policy.get("track", {}).get("enabled"):
+        out.append("+track")
+    if policy.get("deadline", {}).get("deadline_ms", 0) > 0:
+        out.append("+deadline")
+    return out
+
+
+def _relevant(policy: dict) -> dict[str, object]:
+    """The options that act on this policy: its own table, vru_conf and the extras that are on."""
+    name = policy.get("name", "")
+    keep = {"vru_conf": policy.get("vru_conf")}
+    for table in [name] + [x[1:] for x in _extras(policy)]:
+        for k, v in _flat(policy.get(table, {})).items():
+            keep[f"{table}.{k}"] = v
+    return keep
+
+
+def label_runs(runs: list[RunStats]) -> None:
+    """Name each run by what differs: ``safety2 +probe @ profile:heavy``.
+
+    Policy and extras always; an option only where runs of the same policy
+    differ in it; pressure and source only where runs differ in them (source
+    when nothing else tells runs apart); a short run id as a last resort.
+    """
+    pressures = {r.run.get("pressure") for r in runs}
+    sources = {r.source for r in runs}
+    for r in runs:
+        pol = r.run.get("policy") or {}
+        head = " ".join([r.policy] + _extras(pol))
+        same = [_flat(o.run.get("policy") or {}) for o in runs if o.policy == r.policy]
+        diff = [f"{k.split('.')[-1]}={v}" for k, v in _relevant(pol).items()
+                if k not in _FLAG_KEYS and len({repr(o.get(k)) for o in same}) > 1]
+        where = []
+        if len(pressures) > 1 and r.run.get("pressure"):
+            where.append(r.run["pressure"])
+        if len(sources) > 1 or not where:
+            where.append(r.source.rstrip("/").split("/")[-1] or r.source)
+        r.label = " ".join([head] + diff) + " @ " + ", ".join(where)
+    seen: dict[str, list[RunStats]] = {}
+    for r in runs:
+        seen.setdefault(r.label, []).append(r)
+    for group in seen.values():
+        if len(group) > 1:
+            for r in group:
+                r.label += f" #{(r.run.get('id') or '?')[:8]}"

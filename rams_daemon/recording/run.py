@@ -1,0 +1,19 @@
+"""The run a recording belongs to: an id plus what makes it differ from other runs.
+
+Every file of one daemon or replay run carries the same ``run`` object in
+its ``/rams/config`` message, so the report merges rotated files of one run
+and keeps two runs of the same input (other pressure, other options) apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import uuid
+from typing import Any
+
+
+def new_run(kind: str, *, pressure: str, policy: Any, source: str) -> dict[str, Any]:
+    """A fresh run description; ``policy`` is the effective PolicyConfig (name and options)."""
+    return {"id": uuid.uuid4().hex, "kind": kind, "started_unix": time.time(), "pressure": pressure,
+            "source": source, "policy": dataclasses.asdict(policy)}
