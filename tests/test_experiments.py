@@ -3,7 +3,7 @@ import pytest
 from assets import asset
 
 from rams_daemon.experiments.harness import StepRec
-from rams_daemon.experiments.suite import blind_delays, reference_tracks
+from rams_daemon.experiments.suite import blind_delays, cumulative_monotone, reference_tracks
 from rams_daemon.tiers import Tier
 from rams_daemon.yolo import Detection
 
@@ -25,14 +25,26 @@ def test_reference_tracks_and_blind_delays():
     assert delays == [pytest.approx(0.4)] and missed == 1
 
 
+def test_tier_monotonicity_checks_the_whole_mix_not_the_modal_tier():
+    mix = lambda n, s, m: {"NANO": n, "SMALL": s, "MEDIUM": m}  # noqa: E731
+    # modal tier MEDIUM -> SMALL -> SMALL looks monotone, but MEDIUM's share rises again at the last step
+    mixes = [mix(0, 0.4, 0.6), mix(0.3, 0.6, 0.1), mix(0.0, 0.6, 0.4)]
+    assert cumulative_monotone(mixes) == (False, [1])
+    assert cumulative_monotone([mix(0, 0, 1), mix(0, 0.5, 0.5), mix(0.2, 0.8, 0), mix(1, 0, 0)]) == (True, [])
+
+
 @pytest.mark.slow
 def test_quick_suite_writes_tables_and_plots(tmp_path):
     asset("models")
     from rams_daemon.experiments.suite import run_all
 
-    out = run_all(tmp_path / "docs" / "results.md", quick=True, only=["exp3", "exp7", "beyond"], command="test")
+    out = run_all(tmp_path / "docs" / "results.md", quick=True, only=["exp2", "exp3", "exp4", "exp7", "beyond"],
+                  command="test")
     text = out.read_text()
-    for heading in ("Exp. 3", "Exp. 7", "Exp. 8", "Exp. 5 and Exp. 10", "Beyond the paper", "Blind time"):
+    assert "Generated from commit " in text and "not a power measurement" in text
+    assert "| paper | here | why different |" in text
+    for heading in ("Exp. 2", "Exp. 3", "Exp. 4", "Exp. 7", "Exp. 8", "Exp. 5 and Exp. 10", "Exp. 9",
+                    "Beyond the paper", "Blind time"):
         assert f"## {heading}" in text or f"### {heading}" in text
     pngs = sorted((tmp_path / "docs" / "img").glob("*.png"))
     assert {p.name for p in pngs} >= {"exp3_hysteresis.png", "exp5_exp10_pareto.png", "beyond_pareto.png"}

@@ -37,9 +37,9 @@ class Sizes:
     """How much each experiment runs (``quick`` for the smoke test)."""
 
     live_frames: int = 30
-    sweep_frames: int = 10
-    w_frames: int = 60
-    inject_frames: int = 40
+    sweep_frames: int = 100  # Exp. 2: N per lambda, as the paper
+    w_frames: int = 60  # Exp. 3: N per cell, as the paper
+    inject_frames: int = 50  # Exp. 4: N per cell, as the paper
     step_seconds: tuple[float, float, float] = (4.0, 10.0, 14.0)  # up at, down at, end
     kitti_frames: Optional[int] = None
     clip_frames: int = 200
@@ -48,8 +48,8 @@ class Sizes:
     loadgen_s: float = 3.0
     levels: tuple[str, ...] = ("idle", "light", "moderate", "heavy", "burst")
     lambdas: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
-    ws: tuple[int, ...] = (1, 2, 3, 4, 5, 7, 10)
-    rates: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.5, 1.0)
+    ws: tuple[int, ...] = (1, 3, 5, 10)
+    rates: tuple[float, ...] = (0.0, 0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
 
     @classmethod
     def quick(cls) -> "Sizes":
@@ -105,6 +105,38 @@ def _lat(run: RunResult) -> tuple[float, float]:
     return (statistics.fmean(lat) if lat else float("nan")), _p95(lat)
 
 
+def _pct(values: Sequence[float], q: float) -> float:
+    v = sorted(values)
+    return v[min(len(v) - 1, max(0, math.ceil(q * len(v)) - 1))] if v else float("nan")
+
+
+def _spread(run: RunResult) -> str:
+    """Mean latency with its P5-P95 spread."""
+    lat = [s.latency_ms for s in run.steps]
+    if not lat:
+        return "-"
+    return f"{statistics.fmean(lat):.1f} [{_pct(lat, 0.05):.1f}-{_pct(lat, 0.95):.1f}]"
+
+
+def _conditions(rows: Sequence[Sequence[str]]) -> str:
+    return _table(["", "paper", "here", "why different"], rows) + "\n\n"
+
+
+def cumulative_monotone(mixes: Sequence[dict]) -> tuple[bool, list[int]]:
+    """Tier assignment monotone in load: the share at or below each tier never falls.
+
+    Returns (monotone, indices i where step i -> i+1 breaks it). A modal-tier
+    trend can look monotone while the mix is not; this checks the whole mix.
+    """
+    breaks = []
+    for i, (a, b) in enumerate(zip(mixes, mixes[1:])):
+        ca = (a.get("NANO", 0), a.get("NANO", 0) + a.get("SMALL", 0))
+        cb = (b.get("NANO", 0), b.get("NANO", 0) + b.get("SMALL", 0))
+        if cb[0] < ca[0] - 1e-9 or cb[1] < ca[1] - 1e-9:
+            breaks.append(i)
+    return not breaks, breaks
+
+
 def _save(ctx: Context, fig, name: str) -> str:
     path = ctx.img_dir / name
     fig.tight_layout()
@@ -154,10 +186,9 @@ def exp1(ctx: Context) -> dict:
     ctx.figures["exp1_stall_rate"] = stalls / max(1, frames_total)
     ctx.sections.append(
         "## Exp. 1 — latency and tier mix per load profile (real load, live monitor)\n\n"
-        f"Fail-safe stalls: {stalls} in {frames_total} frames. With the default tolerance of one polling "
-        "interval, a sample is 'stale' as soon as the monitor thread runs a few ms late, which happens under "
-        "load; each such frame runs MEDIUM. A tolerance of 1.5-2 intervals would keep the fail-safe for real "
-        "stalls only (kept at 1.0 as specified).\n\n"
+        f"Fail-safe stalls: {stalls} in {frames_total} frames (stall = no new sample for more than one "
+        f"interval past the one expected, stall_tolerance = {ctx.cfg.monitor.stall_tolerance:g}; "
+        "benchmarks/bench_failsafe.py measures it under rams loadgen).\n\n"
         f"Demo clip, {ctx.sizes.live_frames} frames per run back to back, `rams loadgen` at each profile, "
         f"pressure from the real monitor (cpu_source = {ctx.cfg.monitor.cpu_source}); thresholds "
         f"{ctx.theta[0]:.3f} / {ctx.theta[1]:.3f} from idle calibration.\n\n"
@@ -176,71 +207,119 @@ def exp1(ctx: Context) -> dict:
 
 def exp2(ctx: Context) -> None:
     frames = clip_frames(ctx.assets, ctx.sizes.sweep_frames)
-    rows, rs, tiers = [], [], []
+    rows, rs, mixes = [], [], []
+    w = ctx.cfg.policy.safety.hysteresis
     with LoadGenerator(0.0) as gen:
         for lam in ctx.sizes.lambdas:
             gen.set_level(lam)
             time.sleep(1.0)
-            run = run_policy(ctx.lib, _with(ctx.cfg, threshold=replace(ctx.cfg.policy.threshold, hysteresis=1)),
-                             "threshold", frames, theta=ctx.theta, sampler=ctx.sampler)
+            run = run_policy(ctx.lib, ctx.cfg, "safety", frames, theta=ctx.theta, sampler=ctx.sampler,
+                             source="vtest.avi")
             r = [s.r for s in run.steps if s.r is not None]
             mean_r = statistics.fmean(r) if r else float("nan")
-            modal = statistics.mode([s.tier.name for s in run.steps[1:]] or ["-"])
             rs.append(mean_r)
-            tiers.append(modal)
-            rows.append([f"{lam:.1f}", f"{mean_r:.3f}", modal, _mix(run.summary)])
-    idx = [TIER_NAMES.index(t) if t in TIER_NAMES else -1 for t in tiers]
-    monotone = all(b <= a for a, b in zip(idx, idx[1:]))
-    ctx.figures["exp2_monotone"] = float(monotone)
+            mixes.append(run.summary["tier_share"])
+            rows.append([f"{lam:.1f}", run.summary["N"], f"{mean_r:.3f}", _mix(run.summary), _spread(run)])
+    r_breaks = [i for i, (a, b) in enumerate(zip(rs, rs[1:])) if b < a]
+    tier_mono, t_breaks = cumulative_monotone(mixes)
+    lam = ctx.sizes.lambdas
+    where = lambda idx: ", ".join(f"{lam[i]:.1f} -> {lam[i + 1]:.1f}" for i in idx)  # noqa: E731
+    r_text = ("Mean R is monotone (non-decreasing) in lambda." if not r_breaks
+              else f"Mean R is NOT monotone: it falls at lambda {where(r_breaks)}.")
+    tier_text = ("The tier assignment is monotone: the share at or below each tier never falls as lambda grows"
+                 if tier_mono else
+                 f"The tier assignment is NOT monotone: the share at or below a tier falls at lambda {where(t_breaks)}")
+    ctx.figures["exp2_r_monotone"] = float(not r_breaks)
+    ctx.figures["exp2_tier_monotone"] = float(tier_mono)
     ctx.sections.append(
-        "## Exp. 2 — lambda sweep (real load, threshold policy, W = 1)\n\n"
-        f"Tier assignment is {'monotone (non-increasing)' if monotone else 'NOT monotone'} in lambda.\n\n"
-        + _table(["lambda", "mean R", "modal tier", "tier mix N/S/M %"], rows))
+        f"## Exp. 2 — lambda sweep (real load, safety policy, W = {w})\n\n"
+        + _conditions([
+            ["policy, W", "safety, W = 3", f"safety, W = {w}", "-"],
+            ["N per lambda", "100", str(ctx.sizes.sweep_frames), "-"],
+            ["device", "i7-1165G7", f"{platform.machine()}, {psutil.cpu_count()} cores, shared",
+             "the machine at hand; other jobs add load the monitor sees"],
+            ["input", "KITTI replay", "demo clip (vtest.avi), back to back", "live load needs frames in real time"]])
+        + r_text + " " + tier_text + " (checked on the whole mix, not the modal tier).\n\n"
+        + _table(["lambda", "N", "mean R", "tier mix N/S/M %", "latency ms mean [P5-P95]"], rows))
     fig, ax = ctx.plt.subplots(figsize=(7, 3.5))
-    ax.plot(ctx.sizes.lambdas, rs, marker="o", label="mean R")
+    ax.plot(lam, rs, marker="o", label="mean R")
     for th, name in zip(ctx.theta, ("theta_low", "theta_high")):
         ax.axhline(th, ls="--", lw=0.8, color="gray")
-        ax.text(0, th, name, fontsize=7)
+        ax.annotate(name, (lam[-1], th), xytext=(2, 2), textcoords="offset points", fontsize=7, ha="right")
     ax.set_xlabel("requested load lambda")
     ax.set_ylabel("R")
+    ax.legend(fontsize=7, loc="upper left")
     ctx.sections.append(_save(ctx, fig, "exp2_lambda_sweep.png"))
 
 
 def exp3(ctx: Context) -> None:
     frames = clip_frames(ctx.assets, ctx.sizes.w_frames)
-    rng = random.Random(3)
-    noise = [rng.gauss(0, 0.04) for _ in range(len(frames))]
-    level = lambda t: ctx.theta[0] + noise[min(len(noise) - 1, int(round(t * 10)))]  # noqa: E731
-    rows, sw = [], []
-    for w in ctx.sizes.ws:
-        cfg = _with(ctx.cfg, threshold=replace(ctx.cfg.policy.threshold, hysteresis=w))
-        run = run_policy(ctx.lib, cfg, "threshold", frames, theta=ctx.theta, level=level)
-        s = run.summary
-        sw.append(s["switches_per_inference"])
-        rows.append([w, _f(_lat(run)[0]), _f(s["switches_per_inference"], 3), _mix(s)])
+    rows, stuck = [], []
+    sw: dict[str, list[float]] = {}
+    with LoadGenerator(0.0) as gen:
+        for level in ("moderate", "heavy"):
+            gen.set_level(PROFILES[level])
+            time.sleep(1.0)
+            for w in ctx.sizes.ws:
+                cfg = _with(ctx.cfg, threshold=replace(ctx.cfg.policy.threshold, hysteresis=w))
+                run = run_policy(ctx.lib, cfg, "threshold", frames, theta=ctx.theta, sampler=ctx.sampler,
+                                 source="vtest.avi")
+                s = run.summary
+                left = any(st.tier != Tier.SMALL for st in run.steps)  # the committed start tier is SMALL
+                if not left:
+                    stuck.append(f"W = {w} at {level}")
+                sw.setdefault(level, []).append(s["switches_per_inference"])
+                rows.append([level, w, s["N"], _spread(run), _f(s["switches_per_inference"], 3), _mix(s),
+                             "yes" if left else "no (never left SMALL)"])
     ctx.sections.append(
-        "## Exp. 3 — hysteresis W (synthetic R = theta_low + N(0, 0.04), real inference)\n\n"
-        + _table(["W", "mean ms", "switches/inf", "tier mix N/S/M %"], rows))
+        "## Exp. 3 — hysteresis W (real load, live monitor, threshold policy)\n\n"
+        + _conditions([
+            ["load", "moderate and heavy", "rams loadgen moderate and heavy", "-"],
+            ["W", "1, 2, 3, 4, 5, 7, 10", ", ".join(map(str, ctx.sizes.ws)), "the issue's subset"],
+            ["N per cell", "60", str(ctx.sizes.w_frames), "-"],
+            ["device", "Jetson Orin TRT", f"{platform.machine()} CPU, shared", "no Jetson here"]])
+        + ("Runs that never left the start tier (SMALL): " + "; ".join(stuck) + ". Each run starts from "
+           "SMALL and needs W consecutive samples beyond a threshold to commit, so a long W on a short run "
+           "can end before it commits.\n\n" if stuck else "Every run left the start tier (SMALL).\n\n")
+        + _table(["load", "W", "N", "latency ms mean [P5-P95]", "switches/inf", "tier mix N/S/M %",
+                  "left start tier"], rows))
     fig, ax = ctx.plt.subplots(figsize=(6, 3.5))
-    ax.plot(ctx.sizes.ws, sw, marker="o")
+    for level, values in sw.items():
+        ax.plot(ctx.sizes.ws, values, marker="o", label=level)
     ax.set_xlabel("W")
     ax.set_ylabel("switches per inference")
+    ax.legend(fontsize=7)
     ctx.sections.append(_save(ctx, fig, "exp3_hysteresis.png"))
 
 
 def exp4(ctx: Context) -> None:
     frames = kitti_frames(ctx.assets, ctx.sizes.inject_frames)
-    rows = []
-    for pol in ("threshold", "safety", "safety2"):
-        for rate in ctx.sizes.rates:
-            run = run_policy(ctx.lib, ctx.cfg, pol, frames, theta=ctx.theta, level=ctx.level(PROFILES["heavy"]),
-                             inject=person_injector(rate, seed=4))
-            s = run.summary
-            above = 1 - s["tier_share"].get("NANO", 0)
-            rows.append([pol, f"{rate:.2f}", _f(_lat(run)[0]), _f(100 * above, 0), _mix(s)])
+    sections = []
+    for load, pols in (("idle", ("threshold", "safety")), ("heavy", ("threshold", "safety", "safety2"))):
+        rows = []
+        for pol in pols:
+            for rate in ctx.sizes.rates:
+                run = run_policy(ctx.lib, ctx.cfg, pol, frames, theta=ctx.theta, level=ctx.level(PROFILES[load]),
+                                 inject=person_injector(rate, seed=4))
+                s = run.summary
+                rows.append([pol, f"{rate:.1f}", s["N"], _spread(run), _mix(s)])
+        sections.append((load, rows))
+    (_, idle_rows), (_, heavy_rows) = sections
+    same = all(r[4] == idle_rows[0][4] for r in idle_rows)
     ctx.sections.append(
-        "## Exp. 4 — VRU injection rate (heavy synthetic pressure, a near person injected into outputs)\n\n"
-        + _table(["policy", "injection rate", "mean ms", "% frames above NANO", "tier mix N/S/M %"], rows))
+        "## Exp. 4 — VRU injection rate (a near person injected into the detections)\n\n"
+        + _conditions([
+            ["load", "idle", f"idle: synthetic R = R_idle ({ctx.r_idle:.3f}) < theta_low",
+             "a shared machine is never idle; R_idle is what calibration measured"],
+            ["policies", "safety vs threshold", "safety vs threshold (+ heavy variant with safety2)", "-"],
+            ["rates", "0, .1, .2, .4, .6, .8, 1", ", ".join(f"{r:g}" for r in ctx.sizes.rates), "-"],
+            ["N per cell", "50", str(ctx.sizes.inject_frames), "-"]])
+        + "At idle the base tier is MEDIUM, so the lock (at least SMALL) "
+        + ("has no effect: every cell has the same tier mix, as the paper reports.\n\n" if same else
+           "changes the tier mix in some cells (see the table), unlike the paper's report.\n\n")
+        + _table(["policy", "rate", "N", "latency ms mean [P5-P95]", "tier mix N/S/M %"], idle_rows)
+        + "\n\nExtra, heavy synthetic pressure (the lock's effect):\n\n"
+        + _table(["policy", "rate", "N", "latency ms mean [P5-P95]", "tier mix N/S/M %"], heavy_rows))
 
 
 def exp6(ctx: Context) -> None:
@@ -514,6 +593,31 @@ def beyond(ctx: Context) -> None:
 
 # ---------------------------------------------------------------- driver
 
+EXP9 = ("## Exp. 9 — cross-device deployment (not run here)\n\n"
+        + _table(["", "paper", "here", "why different"], [
+            ["what", "latency and tier mix per device under each load profile, KITTI replay, safety2",
+             "not measured", "one x86 CPU here; no Pi 5 / Jetson"],
+            ["how to run it", "-", "record `/rams/pressure` on the device with the daemon, then "
+             "`tools/replay.py KITTI --pressure trace:DEVICE.mcap` replays that load through the same controller",
+             "the tier mix carries over; the device's latency does not (it is this CPU's)"]])
+        + "\n\nExp. 9 is not a power measurement; no power figure is reported.")
+
+
+def source_commit() -> str:
+    """The commit results.md is generated from (with '+changes' when the tree is dirty)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                             text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (no git)"
+    return (rev + (" +uncommitted changes" if dirty else "")) if rev else "unknown (not a git checkout)"
+
+
 def run_all(out: Path, quick: bool = False, only: Optional[Sequence[str]] = None, command: str = "") -> Path:
     import matplotlib
 
@@ -548,10 +652,11 @@ def run_all(out: Path, quick: bool = False, only: Optional[Sequence[str]] = None
         f"{psutil.virtual_memory().total / 2**30:.0f} GiB, {platform.python_implementation()} "
         f"{platform.python_version()}, {time.monotonic() - t0:.0f} s. Dev tiers: yolov8n at 320/416/640 on the "
         f"CPU. Idle calibration: R_idle {cal.r_idle:.3f}, thresholds {cal.theta_low:.3f} / {cal.theta_high:.3f} "
-        f"(cpu_source = {cfg.monitor.cpu_source}). The paper's Exp. 9 (on-device power) cannot be measured here. "
+        f"(cpu_source = {cfg.monitor.cpu_source}). Generated from commit {source_commit()}. "
         "Benchmarks (overhead, switching, recording, report throughput) are in docs/benchmarks.md."
         + (" QUICK MODE: tiny sizes, not for citing." if quick else ""),
         "",
     ]
+    ctx.sections.append(EXP9)
     out.write_text("\n".join(head) + "\n\n".join(ctx.sections) + "\n")
     return out
