@@ -38,8 +38,8 @@ def test_quick_suite_writes_tables_and_plots(tmp_path):
     asset("models")
     from rams_daemon.experiments.suite import run_all
 
-    out = run_all(tmp_path / "docs" / "results.md", quick=True, only=["exp2", "exp3", "exp4", "exp7", "beyond"],
-                  command="test")
+    out = run_all(tmp_path / "docs" / "results.md", quick=True,
+                  only=["exp2", "exp3", "exp4", "exp5", "exp7", "beyond"], command="test")
     text = out.read_text()
     assert "Generated from commit " in text and "not a power measurement" in text
     assert "| paper | here | why different |" in text

@@ -44,6 +44,7 @@ class Sizes:
     kitti_frames: Optional[int] = None
     clip_frames: int = 200
     slideshow_repeat: int = 5
+    pareto_repeat: int = 4  # Exp. 5/10: 50 KITTI frames x 4 = N 200, the paper's N
     calib_n: int = 30
     loadgen_s: float = 3.0
     levels: tuple[str, ...] = ("idle", "light", "moderate", "heavy", "burst")
@@ -54,7 +55,7 @@ class Sizes:
     @classmethod
     def quick(cls) -> "Sizes":
         return cls(live_frames=3, sweep_frames=2, w_frames=6, inject_frames=4, step_seconds=(0.6, 1.2, 1.8),
-                   kitti_frames=6, clip_frames=12, slideshow_repeat=2, calib_n=3, loadgen_s=0.6,
+                   kitti_frames=6, clip_frames=12, slideshow_repeat=2, pareto_repeat=1, calib_n=3, loadgen_s=0.6,
                    levels=("idle", "heavy"), lambdas=(0.0, 1.0), ws=(1, 3), rates=(0.0, 1.0))
 
 
@@ -394,23 +395,6 @@ def exp7_8_10(ctx: Context, e1: dict) -> None:
     ctx.sections.append("## Exp. 8 — per-tier VRU recall (KITTI, IoU >= 0.5, Wilson 95 % CI)\n\n"
                         + _table(["tier", "TP", "GT VRUs", "recall", "95 % CI", "precision", "mAP50 (VRU)",
                                   "frame miss rate"], trows))
-    # Exp. 5 (proxy accuracy) and Exp. 10 (weighted recall) Paretos
-    fig, (a1, a2) = ctx.plt.subplots(1, 2, figsize=(11, 4))
-    for (level, pol), run in e1.items():
-        if level in ("moderate", "heavy"):
-            a1.scatter(_lat(run)[0], run.summary["a_bar"], marker="o" if level == "heavy" else "x")
-            a1.annotate(f"{pol} ({level[0]})", (_lat(run)[0], run.summary["a_bar"]), fontsize=6)
-    a1.set_xlabel("mean latency under real load (ms)")
-    a1.set_ylabel("mean accuracy proxy a_bar")
-    a1.set_title("Exp. 5")
-    for s in summaries["heavy"]:
-        if s["weighted_recall"] is not None:
-            a2.scatter(s["mean_ms"], s["weighted_recall"])
-            a2.annotate(s["policy"], (s["mean_ms"], s["weighted_recall"]), fontsize=6)
-    a2.set_xlabel("mean latency (ms)")
-    a2.set_ylabel("tier-weighted VRU recall")
-    a2.set_title("Exp. 10 (heavy)")
-    ctx.sections.append("## Exp. 5 and Exp. 10 — Pareto fronts\n\n" + _save(ctx, fig, "exp5_exp10_pareto.png"))
     heavy = {pol: run for (lv, pol), run in e1.items() if lv == "heavy"}
     if "safety2" in heavy and "fixed-medium" in heavy:
         speed = _lat(heavy["fixed-medium"])[0] / _lat(heavy["safety2"])[0]
@@ -425,6 +409,63 @@ def exp7_8_10(ctx: Context, e1: dict) -> None:
                 ["safety2 SWAS* gain over threshold, heavy (Exp. 7)", f"{100 * gain:+.1f} %", "+25.4 %"]])
             + "\n\nThe dev tiers are one YOLOv8n at three input sizes (about 3.5x latency range here), not "
               "yolov8n/s/m (the paper's ~37x range), so speed-ups are bounded by the smaller range.")
+
+
+def _pareto(ax, points: list[tuple[str, float, float]], ylabel: str, title: str) -> None:
+    """Scatter with labels offset in turn above/below, fixed-MEDIUM marked as the reference."""
+    for k, (name, x, y) in enumerate(sorted(points, key=lambda p: p[1])):
+        ref = name == "fixed-medium"
+        ax.scatter(x, y, marker="^" if name.startswith("fixed-") else "o", color="gray" if ref else None,
+                   s=50 if ref else 30, zorder=3)
+        ax.annotate(name + (" (reference)" if ref else ""), (x, y), xytext=(4, 8 if k % 2 else -12),
+                    textcoords="offset points", fontsize=7)
+    ax.set_xlabel("mean latency (ms)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.margins(0.15)
+
+
+def exp5_10(ctx: Context) -> None:
+    """Exp. 5 (latency vs proxy accuracy, heavy) and Exp. 10 (latency vs weighted recall, moderate)."""
+    base = kitti_frames(ctx.assets, ctx.sizes.kitti_frames)
+    frames = base * ctx.sizes.pareto_repeat
+    found: dict[str, list[dict]] = {}
+    with LoadGenerator(0.0) as gen:
+        for level in ("heavy", "moderate"):
+            gen.set_level(PROFILES[level])
+            time.sleep(1.0)
+            sums = []
+            for pol in PAPER_POLICIES + FIXED:
+                run = run_policy(ctx.lib, ctx.cfg, pol, frames, theta=ctx.theta, sampler=ctx.sampler,
+                                 source="kitti-slideshow")
+                s = run.summary
+                s["spread"], s["mean_ms"] = _spread(run), _lat(run)[0]
+                sums.append(s)
+            add_weighted_recall(sums)
+            found[level] = sums
+    n = len(frames)
+    cond = _conditions([
+        ["input", "KITTI replay, N = 200", f"the {len(base)} shared KITTI frames as a slideshow x"
+         f"{ctx.sizes.pareto_repeat}, N = {n}", "only 50 labelled frames are shared"],
+        ["load", "heavy (Exp. 5); Exp. 10 across loads", "rams loadgen heavy (Exp. 5), moderate (Exp. 10), "
+         "live monitor", "-"],
+        ["device", "Jetson Orin TRT", f"{platform.machine()} CPU, shared", "no Jetson here"]])
+    rows5 = [[s["policy"], s["N"], _mix(s), s["spread"], _f(s["a_bar"], 3)] for s in found["heavy"]]
+    rows10 = [[s["policy"], s["N"], _mix(s), s["spread"], _f(s["weighted_recall"], 3),
+               s["weighted_recall_ref"] or "-"] for s in found["moderate"]]
+    fig, (a1, a2) = ctx.plt.subplots(1, 2, figsize=(12, 4.5))
+    _pareto(a1, [(s["policy"], s["mean_ms"], s["a_bar"]) for s in found["heavy"]], "mean accuracy proxy a_bar",
+            "Exp. 5, heavy load")
+    _pareto(a2, [(s["policy"], s["mean_ms"], s["weighted_recall"]) for s in found["moderate"]
+                 if s["weighted_recall"] is not None], "tier-weighted VRU recall", "Exp. 10, moderate load")
+    ctx.sections.append(
+        "## Exp. 5 and Exp. 10 — Pareto fronts\n\n" + cond
+        + "Exp. 5, heavy load (fixed-medium is the reference):\n\n"
+        + _table(["policy", "N", "tier mix N/S/M %", "latency ms mean [P5-P95]", "a_bar"], rows5)
+        + "\n\nExp. 10, moderate load (weighted recall from the fixed-tier runs' per-tier recall):\n\n"
+        + _table(["policy", "N", "tier mix N/S/M %", "latency ms mean [P5-P95]", "weighted VRU recall", "ref"],
+                 rows10)
+        + "\n\n" + _save(ctx, fig, "exp5_exp10_pareto.png"))
 
 
 # ---------------------------------------------------------------- beyond the paper
@@ -640,7 +681,7 @@ def run_all(out: Path, quick: bool = False, only: Optional[Sequence[str]] = None
         e1.update(exp1(c))
 
     steps = {"loadgen": exp_loadgen, "exp1": run_exp1, "exp2": exp2, "exp3": exp3, "exp4": exp4,
-             "exp6": exp6, "exp7": lambda c: exp7_8_10(c, e1), "beyond": beyond}
+             "exp5": exp5_10, "exp6": exp6, "exp7": lambda c: exp7_8_10(c, e1), "beyond": beyond}
     for name, fn in steps.items():
         if not only or name in only:
             fn(ctx)
