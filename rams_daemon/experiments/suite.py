@@ -179,8 +179,7 @@ def exp1(ctx: Context) -> dict:
                                  source="vtest.avi")
                 results[(level, pol)] = run
                 s = run.summary
-                mean, p95 = _lat(run)
-                rows.append([level, pol, _f(mean), _f(p95), _mix(s), _f(s["a_bar"], 3),
+                rows.append([level, pol, s["N"], _spread(run), _mix(s), _f(s["a_bar"], 3),
                              _f(s["switches_per_inference"], 3), s["stalls"]])
     stalls = sum(r.summary["stalls"] for r in results.values())
     frames_total = sum(r.summary["N"] for r in results.values())
@@ -193,7 +192,7 @@ def exp1(ctx: Context) -> dict:
         f"Demo clip, {ctx.sizes.live_frames} frames per run back to back, `rams loadgen` at each profile, "
         f"pressure from the real monitor (cpu_source = {ctx.cfg.monitor.cpu_source}); thresholds "
         f"{ctx.theta[0]:.3f} / {ctx.theta[1]:.3f} from idle calibration.\n\n"
-        + _table(["load", "policy", "mean ms", "P95 ms", "tier mix N/S/M %", "a_bar", "switches/inf",
+        + _table(["load", "policy", "N", "latency ms mean [P5-P95]", "tier mix N/S/M %", "a_bar", "switches/inf",
                   "stalls"], rows))
     plt = ctx.plt
     fig, ax = plt.subplots(figsize=(9, 4))
