@@ -15,7 +15,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="rams-experiments", description="regenerate docs/results.md and its plots")
     p.add_argument("--out", type=Path, default=Path("docs/results.md"))
     p.add_argument("--quick", action="store_true", help="tiny sizes (smoke test)")
-    p.add_argument("--only", nargs="+", choices=["loadgen", "exp1", "exp2", "exp3", "exp4", "exp6", "exp7", "beyond"])
+    p.add_argument("--only", nargs="+", choices=["loadgen", "exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp7", "beyond"])
     args = p.parse_args(argv)
     configure("error", "console", sys.stderr)
     command = "rams-experiments " + " ".join(argv if argv is not None else sys.argv[1:])
