@@ -8,6 +8,7 @@ about lambda. Processes, not threads: the GIL would serialise thread load.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import time
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
@@ -51,8 +52,9 @@ def parse_steps(text: str) -> list[tuple[float, float]]:
     return steps
 
 
-def _worker(level, stop, period: float) -> None:  # pragma: no cover - runs in a child process
-    while not stop.is_set():
+def _worker(level, stop, period: float, parent: int) -> None:  # pragma: no cover - runs in a child process
+    # A parent killed by a signal never sets ``stop``: leave with it rather than spin forever.
+    while not stop.is_set() and os.getppid() == parent:
         lam = level.value
         start = time.perf_counter()
         busy_until = start + lam * period
@@ -79,7 +81,8 @@ class LoadGenerator:
 
     def start(self) -> "LoadGenerator":
         self.stop_event.clear()
-        self._procs = [self._ctx.Process(target=_worker, args=(self.level, self.stop_event, self.period_s),
+        self._procs = [self._ctx.Process(target=_worker, args=(self.level, self.stop_event, self.period_s,
+                                                               os.getpid()),
                                          daemon=True, name=f"rams-load-{i}") for i in range(self.workers)]
         for p in self._procs:
             p.start()

@@ -39,3 +39,28 @@ def test_schedule_and_cli():
     assert res.returncode == 0 and "largest deviation" in res.stdout
     bad = subprocess.run([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "2"], capture_output=True, text=True)
     assert bad.returncode == 1 and "within [0, 1]" in bad.stderr
+
+
+@pytest.mark.slow
+def test_workers_leave_when_the_loadgen_is_killed():
+    """SIGTERM/SIGKILL skip the clean-up that sets the stop event; the workers must not spin on."""
+    import signal
+    import time
+
+    import psutil
+
+    proc = subprocess.Popen([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "0.2", "--duration", "120"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    parent = psutil.Process(proc.pid)
+    end = time.monotonic() + 60
+    workers = []
+    while time.monotonic() < end and len(workers) < psutil.cpu_count():
+        workers = [c for c in parent.children() if "spawn_main" in " ".join(c.cmdline())]
+        time.sleep(0.2)
+    assert workers, "loadgen started no workers"
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=30)
+    gone, alive = psutil.wait_procs(workers, timeout=10)
+    for p in alive:  # do not leave them behind if the fix regresses
+        p.kill()
+    assert not alive
