@@ -5,8 +5,10 @@
 
 Streams every file once in constant memory; truncated files are reported and
 what was read before the damage is counted; records that do not match the RAMS
-layout are skipped and counted. Exit status: 0 report written, 65 an input is
-not a RAMS recording, 66 an input is missing or unreadable, 73 --plots cannot
+layout are skipped and counted. One row per run (its run id): rotated files of
+a run merge, different runs never do; each row is labelled by what differs
+(``safety2 +probe @ profile:heavy``). Exit status: 0 report written, 65 an input
+is not a RAMS recording, 66 an input is missing or unreadable, 73 --plots cannot
 write, 69 --plots without matplotlib.
 """
 

@@ -27,7 +27,7 @@ def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"{out}: cannot create the plot directory: {exc.strerror or exc}") from None
-    names = [f"{s['policy']}@{s['source'].rstrip('/').split('/')[-1]}" for s in summaries]
+    names = [s.get("label") or f"{s['policy']}@{s['source'].rstrip('/').split('/')[-1]}" for s in summaries]
     written = []
 
     fig, ax = plt.subplots(figsize=(8, 4))
