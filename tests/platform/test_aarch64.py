@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,7 +19,7 @@ import pytest
 from mcap.reader import make_reader
 from packaging.requirements import Requirement
 
-from assets import asset, dev_overrides
+from assets import dev_overrides
 
 from rams_daemon.boxes import iou
 from rams_daemon.recording import schemas
