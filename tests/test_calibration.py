@@ -243,8 +243,7 @@ def test_fixed_mode_writes_null_not_nan(tmp_path):
         raise AssertionError(f"{name} is not JSON")
 
     assert json.loads(raw[0], parse_constant=refuse)["r_idle"] is None
-    with pytest.raises(ValueError):
-        encode({"R": float("nan")})  # the recorder refuses to write invalid JSON at all
+    assert encode({"R": float("nan")}) == b'{"R":null}'  # the recorder never writes invalid JSON
 
 
 def test_state_file_never_holds_nan(tmp_path):
