@@ -220,8 +220,12 @@ def test_truncation_at_random_offsets_never_raises(tmp_path):
 
 
 def test_corrupted_bytes_inside_a_chunk(tmp_path):
-    data = bytearray(make_recording(tmp_path).read_bytes())
-    mid = len(data) // 2
+    path = make_recording(tmp_path)
+    with open(path, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    hit = chunks[len(chunks) // 2]  # inside a chunk, not between chunks (its message index)
+    data = bytearray(path.read_bytes())
+    mid = hit.chunk_start_offset + hit.chunk_length // 2
     data[mid: mid + 64] = bytes(64)
     p = tmp_path / "bad.mcap.active"
     p.write_bytes(bytes(data))
