@@ -104,6 +104,7 @@ class TensorRTConfig:
 
 @dataclass(frozen=True)
 class InferenceConfig:
+    thread_pool: Literal["global", "per-session"] = _f("per-session")
     intra_op_threads: int = _f(0, lo=0, hi=256)
     inter_op_threads: int = _f(1, lo=0, hi=256)
     allow_spinning: bool = _f(False)
