@@ -107,49 +107,41 @@ def postprocess(output: np.ndarray, lb: Letterbox, names: tuple[str, ...], *,
                 max_detections: int = 300) -> list[Detection]:
     """Decode ``[1, 4+C, N]``, filter by confidence, class-aware NMS, undo the letterbox."""
     pred = output[0]
-    scores_all = pred[4:]
-    keep = scores_all.max(axis=0) >= conf_threshold  # max is ~5x cheaper than argmax: filter first
-    if not keep.any():
+    best = pred[4:].max(axis=0)  # max is ~5x cheaper than argmax over all N: filter first
+    idx = np.flatnonzero(best >= conf_threshold)
+    if idx.size == 0:
         return []
-    kept = scores_all[:, keep]
-    class_ids = kept.argmax(axis=0)
-    scores = kept[class_ids, np.arange(kept.shape[1])]
-    cx, cy, bw, bh = pred[:4, keep]
-    x1 = (cx - bw / 2 - lb.pad_x) / lb.scale
-    y1 = (cy - bh / 2 - lb.pad_y) / lb.scale
-    x2 = (cx + bw / 2 - lb.pad_x) / lb.scale
-    y2 = (cy + bh / 2 - lb.pad_y) / lb.scale
-    boxes = np.stack([x1, y1, x2, y2], axis=1)
+    cand = pred[:, idx]  # one gather of the few candidates' rows
+    scores = best[idx]
+    class_ids = cand[4:].argmax(axis=0)
+    boxes = np.empty((idx.size, 4), np.float32)
+    half_w, half_h = cand[2] / 2, cand[3] / 2
+    np.subtract(cand[0], half_w, out=boxes[:, 0])
+    np.subtract(cand[1], half_h, out=boxes[:, 1])
+    np.add(cand[0], half_w, out=boxes[:, 2])
+    np.add(cand[1], half_h, out=boxes[:, 3])
+    boxes[:, 0::2] -= lb.pad_x
+    boxes[:, 1::2] -= lb.pad_y
+    boxes /= lb.scale
     np.clip(boxes[:, 0::2], 0, lb.width, out=boxes[:, 0::2])
     np.clip(boxes[:, 1::2], 0, lb.height, out=boxes[:, 1::2])
     order = nms(boxes, scores, class_ids, iou_threshold)[:max_detections]
-    dets = []
-    for i in order:
-        c = int(class_ids[i])
-        x1_, y1_, x2_, y2_ = boxes[i].tolist()
-        dets.append(Detection(names[c] if c < len(names) else str(c), c, float(scores[i]),
-                              (x1_, y1_, x2_, y2_)))
-    return dets
+    n = len(names)
+    return [Detection(names[c] if c < n else str(c), c, conf, (x1, y1, x2, y2))
+            for c, conf, (x1, y1, x2, y2) in zip(class_ids[order].tolist(), scores[order].tolist(),
+                                                 boxes[order].tolist())]
 
 
 def nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou_threshold: float) -> list[int]:
-    """Class-aware NMS on (x1, y1, x2, y2) boxes; indices kept, by descending score."""
+    """Class-aware NMS on (x1, y1, x2, y2) boxes; indices kept, by descending score.
+
+    OpenCV's batched NMS keeps the same boxes as the former NumPy loop (checked
+    on the shared frames, tests/test_reference_detections.py) at a fraction of
+    its cost when many candidates pass the confidence floor.
+    """
     if len(boxes) == 0:
         return []
-    # Offset each class into its own region so one pass never suppresses across classes.
-    offset = (class_ids.astype(np.float32) * (float(boxes.max()) + 1.0))[:, None]
-    shifted = boxes + offset
-    x1, y1, x2, y2 = shifted.T
-    areas = (x2 - x1) * (y2 - y1)
-    order = np.argsort(-scores, kind="stable")
-    kept: list[int] = []
-    while order.size:
-        i = int(order[0])
-        kept.append(i)
-        rest = order[1:]
-        w = np.clip(np.minimum(x2[i], x2[rest]) - np.maximum(x1[i], x1[rest]), 0, None)
-        h = np.clip(np.minimum(y2[i], y2[rest]) - np.maximum(y1[i], y1[rest]), 0, None)
-        inter = w * h
-        iou = inter / (areas[i] + areas[rest] - inter + 1e-9)
-        order = rest[iou <= iou_threshold]
-    return kept
+    xywh = boxes.copy()
+    xywh[:, 2:] -= boxes[:, :2]
+    # score_threshold -1: the caller has filtered already (OpenCV keeps score > threshold).
+    return cv2.dnn.NMSBoxesBatched(xywh, scores, class_ids, -1.0, iou_threshold).tolist()
