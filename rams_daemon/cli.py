@@ -57,6 +57,17 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--steps", help="seconds:level,... e.g. 0:0,5:0.8,15:0")
     p.add_argument("--duration", type=float, default=10.0, metavar="S", help="total seconds (default 10)")
 
+    p = sub.add_parser("models", help="model tools")
+    msub = p.add_subparsers(dest="models_command", required=True)
+    q = msub.add_parser("quantize", help="INT8 (static QDQ, per-channel) copy of a YOLOv8 ONNX model")
+    q.add_argument("model", metavar="MODEL.onnx")
+    q.add_argument("--calib", required=True, metavar="DIR", help="calibration images (png/jpg), real frames")
+    q.add_argument("--out", required=True, metavar="OUT.onnx")
+    q.add_argument("--frames", type=int, metavar="N", help="use at most N images (default all)")
+    q.add_argument("--method", default="minmax", choices=["minmax", "entropy", "percentile"],
+                   help="activation range calibration (default minmax)")
+    q.add_argument("--force", action="store_true", help="replace OUT if it exists")
+
     sub.add_parser("version", help="print the version")
     return parser
 
@@ -148,8 +159,18 @@ def cmd_loadgen(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_models(args: argparse.Namespace) -> int:
+    from .quantize import quantize
+
+    _setup_logging("warning")
+    summary = quantize(Path(args.model), Path(args.calib), Path(args.out), max_frames=args.frames,
+                       method=args.method, force=args.force)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
 COMMANDS = {"run": cmd_run, "calibrate": cmd_calibrate, "check-config": cmd_check_config,
-            "recover": cmd_recover, "status": cmd_status, "loadgen": cmd_loadgen,
+            "recover": cmd_recover, "status": cmd_status, "loadgen": cmd_loadgen, "models": cmd_models,
             "version": lambda _a: print(f"rams {__version__}") or 0}
 
 
