@@ -15,7 +15,7 @@ from .config import Config, InferenceConfig, ModelConfig
 from .errors import ModelError
 from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
-from .yolo import Detection, parse_names, postprocess, preprocess
+from .yolo import Detection, letterbox, parse_names, postprocess, preprocess
 
 log = structlog.get_logger(__name__)
 
@@ -145,6 +145,7 @@ class TierModel:
         self.input_size = cfg.input_size
         self.input_buffer = np.empty((1, 3, cfg.input_size, cfg.input_size), np.float32)
         self.buffer_geometry: Optional[tuple[int, int]] = None  # frame size whose padding the buffer holds
+        self.resize_buffer: Optional[np.ndarray] = None  # the resized frame (uint8 HWC), reused
 
     def run(self, blob: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: blob})[0]
@@ -192,9 +193,13 @@ class ModelLibrary:
         cfg = self.inference
         t0 = time.perf_counter()
         geometry = (frame_bgr.shape[1], frame_bgr.shape[0])
-        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer,
-                              padded=geometry == model.buffer_geometry)
-        model.buffer_geometry = geometry
+        same = geometry == model.buffer_geometry
+        if not same:
+            _, nw, nh = letterbox(geometry[0], geometry[1], model.input_size)
+            model.resize_buffer = np.empty((nh, nw, 3), np.uint8)
+        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer, padded=same,
+                              resized=model.resize_buffer)
+        model.buffer_geometry = geometry  # only once the padding of this geometry is written
         t1 = time.perf_counter()
         out = model.run(blob)
         t2 = time.perf_counter()

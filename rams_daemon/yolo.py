@@ -78,26 +78,36 @@ def letterbox(width: int, height: int, size: int) -> tuple[Letterbox, int, int]:
 
 
 def preprocess(frame_bgr: np.ndarray, size: int, out: np.ndarray | None = None,
-               padded: bool = False) -> tuple[np.ndarray, Letterbox]:
+               padded: bool = False, resized: np.ndarray | None = None) -> tuple[np.ndarray, Letterbox]:
     """Centred letterbox to ``size`` x ``size`` (pad 114), BGR->RGB, [0,1], NCHW float32.
 
     ``out`` (shape ``[1, 3, size, size]`` float32) is filled and returned when
     given, so a caller can reuse one buffer per model; ``padded=True`` says it
     already holds the padding of this frame geometry, so only the image area is
-    written (the padding of a fixed camera never changes).
+    written (the padding of a fixed camera never changes). ``resized``, a
+    uint8 HWC buffer of the resized frame's shape, saves the resize its
+    allocation.
     """
     h, w = frame_bgr.shape[:2]
     lb, nw, nh = letterbox(w, h, size)
-    resized = frame_bgr if (nw, nh) == (w, h) else cv2.resize(
-        frame_bgr, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    if (nw, nh) == (w, h):
+        image = frame_bgr
+    elif resized is not None and resized.shape == (nh, nw, 3):
+        image = cv2.resize(frame_bgr, (nw, nh), dst=resized, interpolation=cv2.INTER_LINEAR)
+    else:
+        image = cv2.resize(frame_bgr, (nw, nh), interpolation=cv2.INTER_LINEAR)
     blob = np.empty((1, 3, size, size), np.float32) if out is None else out
-    if out is None or not padded:
-        blob.fill(PAD_VALUE / 255.0)
     top, left = int(lb.pad_y), int(lb.pad_x)
+    if out is None or not padded:  # only the padding strips: the image area is written below
+        pad = PAD_VALUE / 255.0
+        blob[0, :, :top].fill(pad)
+        blob[0, :, top + nh:].fill(pad)
+        blob[0, :, top:top + nh, :left].fill(pad)
+        blob[0, :, top:top + nh, left + nw:].fill(pad)
     # Per-channel scaled copies into the image area, reversed for RGB: several
     # times faster than cv2.dnn.blobFromImage (measured 0.7 vs 3.6 ms at 640 px).
     scale = np.float32(1 / 255.0)
-    for i, channel in enumerate(cv2.split(resized)):
+    for i, channel in enumerate(cv2.split(image)):
         np.multiply(channel, scale, out=blob[0, 2 - i, top:top + nh, left:left + nw], casting="unsafe")
     return blob, lb
 
