@@ -80,7 +80,9 @@ def _setup_logging(cfg_level: str = "info", fmt: str = "auto") -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .daemon import RunOptions, effective_config, run
+    from .memory import pin_malloc_mmap_threshold
 
+    pin_malloc_mmap_threshold()  # before the first frame: RSS stays flat over months
     opts = RunOptions(args.config, args.overrides, args.source, args.record_dir, args.policy,
                       args.duration, args.max_frames)
     cfg = effective_config(opts)
