@@ -92,3 +92,16 @@ def test_decode_tail_is_the_float_decode_not_the_prediction_convolutions():
     assert {kinds[n] for n in tail} >= {"Softmax", "Concat", "Sigmoid", "Conv"}
     assert [n for n in tail if kinds[n] == "Conv"] == ["/model.22/dfl/conv/Conv"]
     assert graph.node[-1].name in tail and len(tail) < 40
+
+
+def test_raspi_int8_overlay_is_the_raspi_overlay_with_int8_tiers():
+    from rams_daemon.config import load_config
+
+    from assets import REPO
+
+    fp32 = load_config(REPO / "raspi" / "rams.toml")
+    int8 = load_config(REPO / "raspi" / "rams-int8.toml")
+    for tier, size in (("nano", 320), ("small", 416), ("medium", 640)):
+        m = getattr(int8.models, tier)
+        assert m.path.endswith(f"yolov8n-{size}-int8.onnx") and m.input_size == size
+    assert int8.inference == fp32.inference and int8.monitor == fp32.monitor and int8.source == fp32.source
