@@ -81,9 +81,13 @@ from rams_daemon.logsetup import configure
 configure("error")
 cfg = InferenceConfig(thread_pool="global", intra_op_threads=2)
 lib = ModelLibrary({{Tier.NANO: ModelConfig(path={str(path)!r}, input_size={size})}}, cfg)
-again = ModelLibrary({{Tier.NANO: ModelConfig(path={str(path)!r}, input_size={size})}}, cfg)
+from rams_daemon.models import global_thread_pool
+other = ModelLibrary({{Tier.NANO: ModelConfig(path={str(path)!r}, input_size={size})}},
+                     InferenceConfig(thread_pool="global", intra_op_threads=1))  # shares the first pool
+assert other.infer(Tier.NANO, cv2.imread({str(bus)!r})).detections
 dets = lib.infer(Tier.NANO, cv2.imread({str(bus)!r})).detections
 print(json.dumps({{"per_session": session_options(cfg).use_per_session_threads,
+                   "pool": global_thread_pool(1, 1),
                    "dets": [[d.label, d.conf, list(d.box)] for d in dets]}}))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -91,6 +95,6 @@ print(json.dumps({{"per_session": session_options(cfg).use_per_session_threads,
     lib = ModelLibrary({Tier.NANO: ModelConfig(path=str(path), input_size=size)},
                        InferenceConfig(thread_pool="per-session"))
     ref = [[d.label, d.conf, list(d.box)] for d in lib.infer(Tier.NANO, cv2.imread(str(bus))).detections]
-    assert got["per_session"] is False
+    assert got["per_session"] is False and got["pool"] == [2, 1]  # created once, by the first library
     assert [d[0] for d in got["dets"]] == [d[0] for d in ref]
     assert np.allclose([d[1] for d in got["dets"]], [d[1] for d in ref], atol=1e-4)
