@@ -15,7 +15,7 @@ from .config import Config, InferenceConfig, ModelConfig
 from .errors import ModelError
 from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
-from .yolo import Detection, parse_names, postprocess, preprocess
+from .yolo import Detection, letterbox, parse_names, postprocess, preprocess
 
 log = structlog.get_logger(__name__)
 
@@ -71,15 +71,43 @@ def with_options(providers: Sequence[str], model: Path, input_size: int,
     return out
 
 
+_global_pool: Optional[tuple[int, int]] = None  # (intra, inter) of this process's ORT pool
+
+
+def global_thread_pool(intra: int, inter: int) -> tuple[int, int]:
+    """Create ONNX Runtime's process-wide pools once; returns the sizes in force.
+
+    ORT lets a process create them once (a second call raises), so a later
+    library asking for other sizes shares the first pool and says so. The
+    Python API (1.32) takes sizes only: the global pool always spins; ORT's
+    spin control for it (``SetGlobalSpinControl``) exists in the C API alone.
+    """
+    global _global_pool
+    if _global_pool is None:
+        ort.set_global_thread_pool_sizes(intra, inter)
+        _global_pool = (intra, inter)
+    elif _global_pool != (intra, inter):
+        log.warning("ONNX Runtime global thread pool already created; sharing it",
+                    have=_global_pool, asked=(intra, inter))
+    return _global_pool
+
+
 def session_options(cfg: InferenceConfig) -> ort.SessionOptions:
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if cfg.thread_pool == "global":
+        # One pool for all resident tiers: their workers never compete for the
+        # cores, so spinning (fast hand-offs inside a run) no longer slows the
+        # next tier down. The per-session settings below do not apply to it.
+        global_thread_pool(cfg.intra_op_threads, cfg.inter_op_threads)
+        opts.use_per_session_threads = False
+        return opts
     if cfg.intra_op_threads:
         opts.intra_op_num_threads = cfg.intra_op_threads
     if cfg.inter_op_threads:
         opts.inter_op_num_threads = cfg.inter_op_threads
     # Spinning worker threads of one resident session steal the cores of the next
-    # one when tiers interleave; measured 1.3-1.65x slowdowns with spinning on.
+    # one when tiers interleave: interleaved 1.9-2.2x slower with spinning on.
     opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if cfg.allow_spinning else "0")
     opts.add_session_config_entry("session.inter_op.allow_spinning", "1" if cfg.allow_spinning else "0")
     return opts
@@ -117,6 +145,7 @@ class TierModel:
         self.input_size = cfg.input_size
         self.input_buffer = np.empty((1, 3, cfg.input_size, cfg.input_size), np.float32)
         self.buffer_geometry: Optional[tuple[int, int]] = None  # frame size whose padding the buffer holds
+        self.resize_buffer: Optional[np.ndarray] = None  # the resized frame (uint8 HWC), reused
 
     def run(self, blob: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: blob})[0]
@@ -164,9 +193,13 @@ class ModelLibrary:
         cfg = self.inference
         t0 = time.perf_counter()
         geometry = (frame_bgr.shape[1], frame_bgr.shape[0])
-        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer,
-                              padded=geometry == model.buffer_geometry)
-        model.buffer_geometry = geometry
+        same = geometry == model.buffer_geometry
+        if not same:
+            _, nw, nh = letterbox(geometry[0], geometry[1], model.input_size)
+            model.resize_buffer = np.empty((nh, nw, 3), np.uint8)
+        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer, padded=same,
+                              resized=model.resize_buffer)
+        model.buffer_geometry = geometry  # only once the padding of this geometry is written
         t1 = time.perf_counter()
         out = model.run(blob)
         t2 = time.perf_counter()
