@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Iterator, Optional, Sequence
 
 import cv2
-import numpy as np
 import onnxruntime as ort
 
 from .errors import ModelError
