@@ -70,7 +70,9 @@ class RecordingIOError(RecordingError):
 
 
 class SourceError(RamsError):
-    """A frame source could not be opened or read."""
+    """A frame source could not be opened or read (for an offline tool: its input is bad data)."""
+
+    exit_code = exitcodes.EX_DATAERR
 
 
 class StopRequested(RamsError):
@@ -95,3 +97,9 @@ class OutputError(RamsError):
     """An output file or directory cannot be created: exit EX_CANTCREAT (73)."""
 
     exit_code = exitcodes.EX_CANTCREAT
+
+
+class UnavailableError(RamsError):
+    """An optional part is not installed (e.g. matplotlib for --plots): exit EX_UNAVAILABLE (69)."""
+
+    exit_code = exitcodes.EX_UNAVAILABLE

@@ -26,9 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from rams_daemon.calibration import thresholds  # noqa: E402
 from rams_daemon.config import POLICY_NAMES, load_config  # noqa: E402
-from rams_daemon.errors import (ConfigError, ModelError, NoInputError, OutputError, RamsError,  # noqa: E402
-                                TraceError)
-from rams_daemon.exitcodes import EX_CANTCREAT, EX_CONFIG, EX_DATAERR, EX_NOINPUT  # noqa: E402
+from rams_daemon.errors import RamsError  # noqa: E402
+from rams_daemon.exitcodes import EX_DATAERR, EX_NOINPUT  # noqa: E402
 from rams_daemon.guards import guards_from_config  # noqa: E402
 from rams_daemon.logsetup import configure as configure_logging  # noqa: E402
 from rams_daemon.policies import policy_from_config  # noqa: E402
@@ -94,12 +93,9 @@ def trace_main(argv: list[str]) -> int:
         with fh:
             for out in run_trace_file(fh, policy, args.trace, args.frame_size, probe, deadline):
                 print(json.dumps(out))
-    except ConfigError as exc:
+    except RamsError as exc:  # each error type carries its sysexits code (rams_daemon/errors.py)
         print(f"error: {exc}", file=sys.stderr)
-        return EX_CONFIG
-    except TraceError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_DATAERR
+        return exc.exit_code
     except UnicodeDecodeError as exc:
         print(f"error: {args.trace}: not UTF-8 text (byte offset {exc.start})", file=sys.stderr)
         return EX_DATAERR
@@ -139,18 +135,9 @@ def replay_main(argv: list[str]) -> int:
         summary = replay(frames, cfg, out=args.out, policy=args.policy, pressure=args.pressure,
                          r_idle=args.r_idle, max_frames=args.max_frames, progress=args.progress,
                          overwrite=args.overwrite)
-    except (ConfigError, ModelError) as exc:
+    except RamsError as exc:  # config 78, missing input 66, --out 73, malformed input 65 (errors.py)
         print(f"error: {exc}", file=sys.stderr)
-        return EX_CONFIG
-    except NoInputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_NOINPUT
-    except OutputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_CANTCREAT
-    except RamsError as exc:  # the input is malformed (labels, timestamps, bag, recording)
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_DATAERR
+        return exc.exit_code
     except OSError as exc:  # an input file that exists but cannot be read
         print(f"error: {exc.filename or args.input}: cannot read: {exc.strerror or exc}", file=sys.stderr)
         return EX_NOINPUT

@@ -21,8 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from rams_daemon.errors import DataError, NoInputError, OutputError, RamsError  # noqa: E402
-from rams_daemon.exitcodes import EX_CANTCREAT, EX_DATAERR, EX_NOINPUT, EX_UNAVAILABLE  # noqa: E402
+from rams_daemon.errors import NoInputError, RamsError  # noqa: E402
 from rams_daemon.report import build_report  # noqa: E402
 from rams_daemon.report.render import markdown, to_csv, to_json, to_latex  # noqa: E402
 
@@ -82,18 +81,9 @@ def main(argv: list[str] | None = None) -> int:
 
             for path in write_plots(summaries, runs, args.plots):
                 print(f"plot: {path}", file=sys.stderr)
-    except DataError as exc:
+    except RamsError as exc:  # bad data 65, missing input 66, --plots 73 or 69 (rams_daemon/errors.py)
         print(f"error: {exc}", file=sys.stderr)
-        return EX_DATAERR
-    except NoInputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_NOINPUT
-    except OutputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_CANTCREAT
-    except RamsError as exc:  # --plots without matplotlib
-        print(f"error: {exc}", file=sys.stderr)
-        return EX_UNAVAILABLE
+        return exc.exit_code
     for f in files:
         if f["truncated"]:
             print(f"warning: {f['path']} is truncated ({f['truncated']})", file=sys.stderr)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import OutputError, RamsError
+from ..errors import OutputError, UnavailableError
 
 TIERS = ("NANO", "SMALL", "MEDIUM")
 
@@ -16,7 +16,7 @@ def _pyplot():
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        raise RamsError("--plots needs matplotlib: pip install 'rams-daemon[plots]'") from None
+        raise UnavailableError("--plots needs matplotlib: pip install 'rams-daemon[plots]'") from None
     return plt
 
 
