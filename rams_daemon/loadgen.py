@@ -60,8 +60,8 @@ def _worker(level, stop, period: float, parent: int) -> None:  # pragma: no cove
     while not stop.is_set() and os.getppid() == parent:
         lam = level.value
         start = time.perf_counter()
-        busy_until = start + lam * period
-        while time.perf_counter() < busy_until:
+        busy_until = time.thread_time() + lam * period  # CPU time, so preemption does not count as load
+        while time.thread_time() < busy_until:
             pass
         rest = start + period - time.perf_counter()
         if rest > 0:
@@ -99,6 +99,18 @@ class LoadGenerator:
                 p.kill()
         self._procs = []
 
+    def cpu_share(self, seconds: float) -> float:
+        """The workers' own CPU time over ``seconds``, per worker, in [0, 1]: what this
+        generator achieved, whatever else the machine runs (system CPU would count that too)."""
+        procs = [psutil.Process(p.pid) for p in self._procs]
+
+        def used() -> float:
+            return sum(sum(p.cpu_times()[:2]) for p in procs)
+
+        t0, c0 = time.monotonic(), used()
+        time.sleep(seconds)
+        return (used() - c0) / ((time.monotonic() - t0) * max(1, len(procs)))
+
     def __enter__(self) -> "LoadGenerator":
         return self.start()
 
@@ -109,7 +121,7 @@ class LoadGenerator:
 @dataclass(frozen=True)
 class LoadReport:
     requested: float
-    achieved: float  # mean system CPU in [0, 1] while the level was held
+    achieved: float  # the workers' own CPU share in [0, 1] while the level was held
     seconds: float
 
 
@@ -136,7 +148,7 @@ def run_schedule(steps: Sequence[tuple[float, float]], duration: float, *, settl
             time.sleep(max(0.0, min(settle_s, t1 - now)))
             hold = t1 - (time.monotonic() - start)
             if hold > 0.2:
-                rep = LoadReport(level, measure_cpu(hold), hold)
+                rep = LoadReport(level, gen.cpu_share(hold), hold)
                 reports.append(rep)
                 echo(rep)
     return reports

@@ -3,7 +3,7 @@ import sys
 
 import pytest
 
-from rams_daemon.loadgen import LoadGenerator, LoadSpecError, measure_cpu, parse_level, parse_steps, run_schedule
+from rams_daemon.loadgen import LoadGenerator, LoadSpecError, parse_level, parse_steps, run_schedule
 
 
 def test_levels_and_steps():
@@ -19,12 +19,12 @@ def test_levels_and_steps():
 
 @pytest.mark.slow
 def test_achieved_cpu_follows_the_level():
-    with LoadGenerator(0.6) as gen:
-        measure_cpu(0.5)
-        high = measure_cpu(2.0)
+    with LoadGenerator(0.6) as gen:  # the workers' own CPU time: true on a busy machine too
+        gen.cpu_share(0.5)
+        high = gen.cpu_share(2.0)
         gen.set_level(0.1)
-        measure_cpu(0.5)
-        low = measure_cpu(2.0)
+        gen.cpu_share(0.5)
+        low = gen.cpu_share(2.0)
     assert high == pytest.approx(0.6, abs=0.15) and low == pytest.approx(0.1, abs=0.15)
     assert gen._procs == []
 
