@@ -176,7 +176,7 @@ def test_recover_truncated_recording(probes, tmp_path):
     active = tmp_path / "rams-cut.mcap.active"
     active.write_bytes(src.read_bytes()[: last.chunk_start_offset + last.chunk_length // 2])
     out = check(emulate("rams", "recover", str(active)), "rams recover")
-    assert "(truncated:" in out and not active.exists(), out
+    assert "damaged region(s) skipped" in out and not active.exists(), out
     recovered, original = inference_messages(tmp_path / "rams-cut.mcap"), inference_messages(src)
     assert 0 < len(recovered) <= len(original)
     assert recovered == original[: len(recovered)]
