@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from pathlib import Path
 from typing import Optional, Sequence
 
 from . import __version__
 from .config import POLICY_NAMES, load_config
 from .errors import RamsError
-from .exitcodes import EX_DATAERR, EX_TEMPFAIL
+from .exitcodes import EX_DATAERR, EX_INTERRUPTED, EX_NOT_RUNNING, EX_SOFTWARE, EX_TEMPFAIL
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -163,7 +164,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         st = read_status(runtime_dir)
     except FileNotFoundError:
         print(f"rams is not running (no status file in {runtime_dir})", file=sys.stderr)
-        return 3
+        return EX_NOT_RUNNING
     print(json.dumps(st, indent=2) if args.json else format_status(st))
     return 0
 
@@ -203,7 +204,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
-        return 130
+        return EX_INTERRUPTED
+    except Exception:  # a bug: the traceback, and 70 rather than Python's 1
+        traceback.print_exc()
+        return EX_SOFTWARE
 
 
 if __name__ == "__main__":  # pragma: no cover

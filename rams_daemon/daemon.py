@@ -24,6 +24,7 @@ from . import calibration as calib
 from .config import Config, load_config
 from .controller import Controller, StepResult
 from .errors import ConfigError, RecordDirError, StopRequested
+from .exitcodes import EX_UNAVAILABLE
 from .guards import guards_from_config
 from .logsetup import LogThrottle
 from .models import ModelLibrary
@@ -195,7 +196,7 @@ class Daemon:
                     else:  # failed for good: non-zero, so Restart=on-failure restarts us
                         log.error("source failed for good", uri=self.cfg.source.uri,
                                   state=self.capture.state)
-                        code = 1
+                        code = EX_UNAVAILABLE
                     break
                 if self.capture.state != "connected":
                     self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera

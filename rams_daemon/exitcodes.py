@@ -10,3 +10,7 @@ EX_CANTCREAT = 73  # an output file or directory cannot be created
 EX_IOERR = 74  # a file could not be read or written
 EX_TEMPFAIL = 75  # try again later (a live writer holds the directory; the device is busy)
 EX_CONFIG = 78  # the configuration is invalid
+
+# Not sysexits, but conventions that other tools read:
+EX_NOT_RUNNING = 3  # `rams status`: the daemon is not running (the LSB status code systemctl uses)
+EX_INTERRUPTED = 130  # stopped by Ctrl-C (128 + SIGINT, as a shell reports it)

@@ -19,9 +19,9 @@ from .config import POLICY_NAMES, PolicyConfig
 from .pressure import PressureSample
 from .tiers import Tier
 from .tracker import Track, VruTracker
+from .vru import VRU_LABELS
 from .yolo import Detection
 
-VRU_LABELS = frozenset({"person", "pedestrian", "cyclist", "bicycle", "motorbike", "motorcycle"})
 # Float slack for the inclusive window edge (t - t_vru <= window_s).
 _EDGE_EPS = 1e-9
 

@@ -52,7 +52,7 @@ def test_source_that_fails_for_good_exits_non_zero(tmp_path):
     proc = start(tmp_path, f"dir:{folder}", "--set", "source.realtime=false",
                  "--set", "source.reconnect_attempts=2", "--set", "source.reconnect_initial_s=0.1")
     out, err = proc.communicate(timeout=180)
-    assert proc.returncode == 1, err[-3000:]  # before: 0 ("source ended"), so no restart
+    assert proc.returncode == 69, err[-3000:]  # EX_UNAVAILABLE; before: 0 ("source ended"), so no restart
     assert any(e.get("event") == "source failed for good" for e in log_events(err))
 
 

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
     from ..errors import RamsError
+    from ..exitcodes import EX_OK, EX_SOFTWARE, EX_UNAVAILABLE
     from ..logsetup import configure
     from .suite import run_all
 
@@ -21,11 +23,17 @@ def main(argv: list[str] | None = None) -> int:
     command = "rams-experiments " + " ".join(argv if argv is not None else sys.argv[1:])
     try:
         out = run_all(args.out, quick=args.quick, only=args.only, command=command.strip())
-    except (RamsError, ImportError) as exc:
+    except RamsError as exc:  # each error type carries its sysexits code (errors.py)
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return exc.exit_code
+    except ImportError as exc:  # an optional part (matplotlib for the plots)
+        print(f"error: {exc}", file=sys.stderr)
+        return EX_UNAVAILABLE
+    except Exception:  # a bug: the traceback, and 70 rather than Python's 1
+        traceback.print_exc()
+        return EX_SOFTWARE
     print(f"wrote {out}")
-    return 0
+    return EX_OK
 
 
 if __name__ == "__main__":

@@ -19,11 +19,11 @@ from ..calibration import calibrate
 from ..config import Config
 from ..loadgen import PROFILES, LoadGenerator, measure_cpu
 from ..models import ModelLibrary
-from ..policies import VRU_LABELS
 from ..pressure import PressureSampler
 from ..report.render import add_weighted_recall
 from ..tiers import Tier
 from ..tracker import VruTracker
+from ..vru import VRU_LABELS
 from .harness import Frame, RunResult, clip_frames, dev_config, find_assets, kitti_frames, person_injector, run_policy
 
 PAPER_POLICIES = ("threshold", "predictive", "adaptive", "safety", "safety2")

@@ -7,6 +7,8 @@ from typing import Optional
 
 import numpy as np
 
+from ..vru import is_vru_gt
+
 
 @dataclass(frozen=True, slots=True)
 class GTObject:
@@ -19,7 +21,7 @@ class GTObject:
 
     @property
     def vru(self) -> bool:
-        return self.label in ("person", "cyclist") and not self.ignore
+        return is_vru_gt(self.label, self.ignore)
 
     def to_dict(self) -> dict:
         return {"label": self.label, "kitti_type": self.kitti_type, "box": list(self.box),

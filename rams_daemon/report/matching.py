@@ -6,11 +6,7 @@ from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
 from ..boxes import Box, iou
-
-VRU_DET_LABELS = frozenset({"person", "pedestrian", "cyclist", "bicycle", "motorbike", "motorcycle"})
-# Per-class AP: which detection labels stand for which ground-truth class.
-CLASS_DETS = {"person": frozenset({"person", "pedestrian"}),
-              "cyclist": frozenset({"cyclist", "bicycle", "motorbike", "motorcycle"})}
+from ..vru import CLASS_DETS, VRU_LABELS, is_vru_gt
 
 __all__ = ["Box", "iou", "match", "match_class", "match_vru"]
 
@@ -59,9 +55,9 @@ def match(gt_boxes: Sequence[Box], ignore_boxes: Sequence[Box],
 def match_vru(gt: Sequence[dict], detections: Sequence[dict], conf_floor: float = 0.25,
               iou_threshold: float = 0.5) -> FrameMatch:
     """Class-agnostic VRU matching of recorded detections against recorded ground truth."""
-    gts = [o["box"] for o in gt if o["label"] in ("person", "cyclist") and not o.get("ignore")]
+    gts = [o["box"] for o in gt if is_vru_gt(o["label"], o.get("ignore", False))]
     ignore = [o["box"] for o in gt if o.get("ignore")]
-    dets = [(d["conf"], d["box"]) for d in detections if d["label"] in VRU_DET_LABELS and d["conf"] >= conf_floor]
+    dets = [(d["conf"], d["box"]) for d in detections if d["label"] in VRU_LABELS and d["conf"] >= conf_floor]
     return match(gts, ignore, dets, iou_threshold)
 
 

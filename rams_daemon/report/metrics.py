@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Iterable, Optional, Sequence
 
+from ..vru import VRU_GT_CLASSES
+
 
 def swas(accuracies: Sequence[float], vru: Sequence[bool], beta: float = 2.0) -> float:
     """Eq. (SWAS): 1/(N(1+beta)) * sum a_i (1 + beta v_i)."""
@@ -121,8 +123,7 @@ class DetectionCounts:
     fn: int = 0
     gt_frames: int = 0  # frames with a ground-truth VRU
     missed_frames: int = 0  # ... and no matched VRU detection
-    ap: dict[str, APAccumulator] = field(default_factory=lambda: {"person": APAccumulator(),
-                                                                   "cyclist": APAccumulator()})
+    ap: dict[str, APAccumulator] = field(default_factory=lambda: {c: APAccumulator() for c in VRU_GT_CLASSES})
 
     def summary(self) -> dict:
         rec_n, prec_n = self.tp + self.fn, self.tp + self.fp

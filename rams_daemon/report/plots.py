@@ -5,8 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import OutputError, UnavailableError
+from ..tiers import Tier
 
-TIERS = ("NANO", "SMALL", "MEDIUM")
+TIER_NAMES = [t.name for t in Tier]  # axis order: cheapest first
 
 
 def _pyplot():
@@ -33,9 +34,9 @@ def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(8, 4))
     width = 0.8 / max(1, len(summaries))
     for k, s in enumerate(summaries):
-        vals = [s["tier_latency_ms"].get(t, 0.0) for t in TIERS]
+        vals = [s["tier_latency_ms"].get(t, 0.0) for t in TIER_NAMES]
         ax.bar([i + k * width for i in range(3)], vals, width, label=names[k])
-    ax.set_xticks([i + 0.4 - width / 2 for i in range(3)], TIERS)
+    ax.set_xticks([i + 0.4 - width / 2 for i in range(3)], TIER_NAMES)
     ax.set_ylabel("mean latency (ms)")
     ax.legend(fontsize=7)
     written.append(_save(fig, out / "latency_per_tier.png"))
@@ -47,10 +48,10 @@ def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
         t0 = run.series[0][0]
         ts = [p[0] - t0 for p in run.series]
         ax1.plot(ts, [p[1] if p[1] is not None else float("nan") for p in run.series], lw=0.8, label=names[k])
-        ax2.step(ts, [TIERS.index(p[2]) for p in run.series], where="post", lw=0.8)
+        ax2.step(ts, [Tier[p[2]] for p in run.series], where="post", lw=0.8)
     ax1.set_ylabel("R(t)")
     ax1.legend(fontsize=7)
-    ax2.set_yticks(range(3), TIERS)
+    ax2.set_yticks(range(3), TIER_NAMES)
     ax2.set_xlabel("time (s)")
     written.append(_save(fig, out / "tier_and_pressure_over_time.png"))
 
@@ -60,7 +61,7 @@ def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
         width = 0.8 / len(with_gt)
         for k, (n, s) in enumerate(with_gt):
             xs, ys, err = [], [], [[], []]
-            for i, t in enumerate(TIERS):
+            for i, t in enumerate(TIER_NAMES):
                 c = s["per_tier"].get(t)
                 if c and c["recall"] == c["recall"]:
                     xs.append(i + k * width)
@@ -68,7 +69,7 @@ def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
                     err[0].append(c["recall"] - c["recall_ci95"][0])
                     err[1].append(c["recall_ci95"][1] - c["recall"])
             ax.bar(xs, ys, width, yerr=err, capsize=3, label=n)
-        ax.set_xticks([i + 0.4 - width / 2 for i in range(3)], TIERS)
+        ax.set_xticks([i + 0.4 - width / 2 for i in range(3)], TIER_NAMES)
         ax.set_ylabel("VRU recall (95% Wilson CI)")
         ax.set_ylim(0, 1)
         ax.legend(fontsize=7)

@@ -8,9 +8,8 @@ import json
 import math
 from typing import Any
 
+from ..tiers import Tier
 from .metrics import weighted
-
-TIERS = ("NANO", "SMALL", "MEDIUM")
 
 
 def add_weighted_recall(summaries: list[dict]) -> None:
@@ -27,8 +26,8 @@ def add_weighted_recall(summaries: list[dict]) -> None:
         if not s["vru"]:
             s["weighted_recall"], s["weighted_recall_ref"] = None, None
             continue
-        ref = {t: fixed.get((s["source"], t)) for t in TIERS}
-        if all(ref[t] is not None for t in TIERS if s["tier_share"].get(t)):
+        ref = {t.name: fixed.get((s["source"], t.name)) for t in Tier}
+        if all(r is not None for t, r in ref.items() if s["tier_share"].get(t)):
             s["weighted_recall"] = weighted(ref, s["tier_share"])
             s["weighted_recall_ref"] = "fixed"
         else:
@@ -46,7 +45,7 @@ def _f(x: Any, nd: int = 3) -> str:
 
 
 def _mix(s: dict) -> str:
-    return " / ".join(f"{100 * s['tier_share'].get(t, 0):.0f}" for t in TIERS)
+    return " / ".join(f"{100 * s['tier_share'].get(t.name, 0):.0f}" for t in Tier)
 
 
 def _name(s: dict) -> str:

@@ -15,13 +15,17 @@ from typing import Iterable, Optional
 
 from mcap.reader import NonSeekingReader
 
+from ..config import ModelsConfig, PolicyConfig
 from ..recording import schemas
+from ..tiers import Tier
+from ..vru import CLASS_DETS, is_vru_gt
 from . import records
-from .matching import CLASS_DETS, match_class, match_vru
+from .matching import match_class, match_vru
 from .metrics import DetectionCounts, Histogram, Moments
 
-TIERS = ("NANO", "SMALL", "MEDIUM")
-DEFAULT_ACCURACY = {"NANO": 0.372, "SMALL": 0.448, "MEDIUM": 0.503}
+# The configuration's own defaults, for recordings whose /rams/config lacks a tier's accuracy.
+DEFAULT_ACCURACY = {t.name: getattr(ModelsConfig(), t.key).accuracy for t in Tier}
+DEFAULT_VRU_CONF = PolicyConfig().vru_conf
 SERIES_POINTS = 2000  # kept for R(t)/tier plots, decimated by doubling the stride
 
 
@@ -45,7 +49,7 @@ class RunStats:
     source: str
     accuracy: dict[str, float]
     beta: float
-    vru_conf: float = 0.25
+    vru_conf: float = DEFAULT_VRU_CONF
     run: dict = field(default_factory=dict)  # the header's run description ({} for older files)
     label: str = ""  # what tells this run from the others in the report (see label_runs)
     n: int = 0
@@ -95,7 +99,7 @@ class RunStats:
         if gt is None:
             return
         self.gt_n += 1
-        v_star = any(o["label"] in ("person", "cyclist") and not o.get("ignore") for o in gt)
+        v_star = any(is_vru_gt(o["label"], o.get("ignore", False)) for o in gt)
         self.oracle_num += a * (1 + self.beta * v_star)
         self.oracle_den_norm += 1 + self.beta * v_star
         dets = msg.get("detections", [])
@@ -114,7 +118,7 @@ class RunStats:
     def summary(self) -> dict:
         n = self.n
         nan = float("nan")
-        shares = {t: self.tiers.get(t, 0) / n for t in TIERS} if n else {}
+        shares = {t.name: self.tiers.get(t.name, 0) / n for t in Tier} if n else {}
         return {
             "policy": self.policy, "source": self.source, "N": n,
             "run_id": self.run.get("id"), "pressure": self.run.get("pressure"),
@@ -134,13 +138,13 @@ class RunStats:
             "swas_oracle": self.oracle_num / (self.gt_n * (1 + self.beta)) if self.gt_n else nan,
             "swas_oracle_normalised": self.oracle_num / self.oracle_den_norm if self.gt_n else nan,
             "vru": self.all_det.summary() if self.gt_n else None,
-            "per_tier": {t: c.summary() for t, c in sorted(self.per_tier.items(), key=lambda kv: TIERS.index(kv[0]))},
+            "per_tier": {t: c.summary() for t, c in sorted(self.per_tier.items(), key=lambda kv: Tier[kv[0]])},
         }
 
 
 def _accuracies(config: dict) -> dict[str, float]:
     models = config.get("models", {})
-    return {t: float(models.get(t.lower(), {}).get("accuracy", DEFAULT_ACCURACY[t])) for t in TIERS}
+    return {t.name: float(models.get(t.key, {}).get("accuracy", DEFAULT_ACCURACY[t.name])) for t in Tier}
 
 
 def read_runs(paths: Iterable[Path], beta: float = 2.0,
@@ -158,7 +162,7 @@ def read_runs(paths: Iterable[Path], beta: float = 2.0,
         rep = FileReport(path)
         files.append(rep)
         acc = dict(accuracy) if accuracy else dict(DEFAULT_ACCURACY)
-        vru_conf = 0.25
+        vru_conf = DEFAULT_VRU_CONF
         run_info: dict = {}
         pending_gt: dict[int, list[dict]] = {}
         current: Optional[RunStats] = None
@@ -189,7 +193,7 @@ def read_runs(paths: Iterable[Path], beta: float = 2.0,
                         if not accuracy:
                             cfg = d["config"]
                             acc = _accuracies(cfg)
-                            vru_conf = float(cfg.get("policy", {}).get("vru_conf", 0.25))
+                            vru_conf = float(cfg.get("policy", {}).get("vru_conf", DEFAULT_VRU_CONF))
                     elif topic == schemas.EVENTS:
                         if d.get("kind") == "dropped-frames" and current is not None:
                             current.dropped += int(d.get("detail", {}).get("count", 0))

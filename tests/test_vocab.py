@@ -1,0 +1,81 @@
+"""The domain vocabulary is defined once: VRU labels, tiers, accuracy defaults, exit codes."""
+
+import pytest
+
+from rams_daemon import cli, exitcodes
+from rams_daemon.config import Config
+from rams_daemon.errors import DataError, NoInputError
+from rams_daemon.experiments import __main__ as experiments_main
+from rams_daemon.policies import vru_events
+from rams_daemon.replay.frames import GTObject
+from rams_daemon.report import runs
+from rams_daemon.report.matching import match_vru
+from rams_daemon.tiers import Tier
+from rams_daemon.vru import CLASS_DETS, VRU_GT_CLASSES, VRU_LABELS
+from rams_daemon.yolo import Detection
+
+BOX = (0.0, 0.0, 10.0, 30.0)
+
+
+@pytest.mark.parametrize("label", sorted(VRU_LABELS | {"car", "dog", "truck"}))
+def test_policy_and_report_agree_on_what_a_vru_detection_is(label):
+    """The VRU lock (policies) and the report's recall (matching) count the same labels."""
+    locks = bool(vru_events([Detection(label, 0, 0.9, BOX)]))
+    counted = match_vru([{"label": "person", "box": list(BOX)}],
+                        [{"label": label, "conf": 0.9, "box": list(BOX)}]).tp == 1
+    assert locks == counted == (label in VRU_LABELS)
+
+
+def test_every_vru_label_belongs_to_a_ground_truth_class():
+    assert set(CLASS_DETS) == set(VRU_GT_CLASSES)
+    assert VRU_LABELS == frozenset().union(*CLASS_DETS.values())
+
+
+@pytest.mark.parametrize("label,ignore,vru", [("person", False, True), ("cyclist", False, True),
+                                              ("person", True, False), ("other", False, False)])
+def test_replay_ground_truth_and_report_agree_on_what_a_vru_is(label, ignore, vru):
+    assert GTObject(label, "x", BOX, ignore).vru is vru
+    stats = runs.RunStats("p", "s", dict(runs.DEFAULT_ACCURACY), beta=2.0)
+    stats.add({"seq": 1, "tier": "NANO", "vru": False, "detections": []},
+              [{"label": label, "box": list(BOX), "ignore": ignore}])
+    assert (stats.summary()["vru"]["fn"] == 1) is vru
+
+
+def test_report_accuracy_defaults_are_the_configurations():
+    models = Config().models
+    expected = {t.name: getattr(models, t.key).accuracy for t in Tier}
+    assert runs.DEFAULT_ACCURACY == expected
+    # a recording whose /rams/config names no accuracy gets the same
+    assert runs._accuracies({"models": {}}) == expected
+    assert runs.DEFAULT_VRU_CONF == Config().policy.vru_conf
+
+
+def test_report_tier_order_is_tier_order():
+    stats = runs.RunStats("p", "s", dict(runs.DEFAULT_ACCURACY), beta=2.0)
+    for seq, tier in enumerate(["MEDIUM", "NANO", "SMALL"]):
+        stats.add({"seq": seq, "tier": tier, "vru": False, "detections": []}, [])
+    s = stats.summary()
+    assert list(s["tier_share"]) == list(s["per_tier"]) == [t.name for t in Tier]
+
+
+@pytest.mark.parametrize("exc,code", [(NoInputError("no assets"), exitcodes.EX_NOINPUT),
+                                      (DataError("bad labels"), exitcodes.EX_DATAERR),
+                                      (ImportError("no matplotlib"), exitcodes.EX_UNAVAILABLE),
+                                      (ZeroDivisionError("a bug"), exitcodes.EX_SOFTWARE)])
+def test_rams_experiments_exits_with_the_errors_sysexits_code(monkeypatch, capsys, exc, code):
+    """Before: 1 for every failure, so a missing input looked like a crash."""
+    def fail(*_a, **_k):
+        raise exc
+
+    monkeypatch.setattr("rams_daemon.experiments.suite.run_all", fail)
+    assert experiments_main.main(["--quick", "--out", "unused.md"]) == code
+    assert str(exc) in capsys.readouterr().err
+
+
+def test_rams_exits_70_not_1_on_an_internal_error(monkeypatch, capsys):
+    def bug(_args):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setitem(cli.COMMANDS, "version", bug)
+    assert cli.main(["version"]) == exitcodes.EX_SOFTWARE == 70
+    assert "ZeroDivisionError: a bug" in capsys.readouterr().err
