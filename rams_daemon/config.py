@@ -38,7 +38,8 @@ def _f(default: Any, *, lo: float | None = None, hi: float | None = None,
     """A field with a default, an optional range and a 'resolve as path' flag."""
     meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "path": path}
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
-        return field(default_factory=lambda: default, metadata=meta)
+        # a copy per instance: one shared list would let any config change every other one
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
     return field(default=default, metadata=meta)
 
 

@@ -1,3 +1,4 @@
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -32,8 +33,33 @@ def test_empty_file_gives_defaults(tmp_path):
 
 def test_config_is_immutable(tmp_path):
     cfg = load_config(write(tmp_path, ""))
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.policy.name = "threshold"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.models.nano.input_size = 640
+
+
+def _lists(obj, path=""):
+    """(key path, object) of every list or dict value in a config, tables walked."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from _lists(value, f"{path}{f.name}.")
+        elif isinstance(value, (list, dict)):
+            yield f"{path}{f.name}", value
+
+
+def test_no_two_configs_or_tables_share_a_default_list(tmp_path):
+    """Before: every default list was one object, so appending to one config's changed all."""
+    a, b = Config(), load_config(write(tmp_path, ""))
+    found = list(_lists(a)) + list(_lists(b))
+    assert len(found) >= 8  # providers and fallback_providers per tier, fallback_uris
+    shared = {}
+    for key, value in found:
+        shared.setdefault(id(value), []).append(key)
+    assert [keys for keys in shared.values() if len(keys) > 1] == []
+    a.models.nano.providers.append("CUDAExecutionProvider")
+    assert Config().models.nano.providers == ["CPUExecutionProvider"]
 
 
 def test_all_three_problem_kinds_reported_with_key_paths(tmp_path):
