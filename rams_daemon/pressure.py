@@ -72,26 +72,41 @@ class PressureSource(Protocol):
     def latest(self) -> Optional[PressureSample]: ...
 
 
+def _cpu_seconds() -> tuple[float, float]:
+    """(busy, total) CPU seconds since boot over all cores; guest time is already in user."""
+    t = psutil.cpu_times()
+    total = sum(t) - getattr(t, "guest", 0.0) - getattr(t, "guest_nice", 0.0)
+    return total - t.idle - getattr(t, "iowait", 0.0), total
+
+
 class CpuMeter:
     """CPU utilisation in [0, 1]: ``system`` wide, or ``external`` (minus this process).
 
-    The first psutil reading after construction is meaningless (always 0) and
-    is taken and discarded here.
+    Each meter keeps its own baseline, taken at construction, so its first
+    reading covers construction to now. (psutil's ``cpu_percent`` keeps one
+    baseline per thread for every caller: its first call in the monitor thread
+    returned 0, and any other caller in that thread reset the meter's interval.)
     """
 
     def __init__(self, source: str = "external"):
         self.source = source
-        self._ncpu = psutil.cpu_count() or 1
         self._proc = psutil.Process(os.getpid())
-        psutil.cpu_percent(interval=None)
-        self._proc.cpu_percent(interval=None)
+        self._last = (*_cpu_seconds(), self._own_seconds())
+        self._value = 0.0
+
+    def _own_seconds(self) -> float:
+        t = self._proc.cpu_times()
+        return t.user + t.system
 
     def read(self) -> float:
-        system = psutil.cpu_percent(interval=None) / 100.0
-        if self.source == "system":
-            return _clip01(system)
-        own = self._proc.cpu_percent(interval=None) / 100.0 / self._ncpu
-        return _clip01(system - own)
+        busy, total, own = *_cpu_seconds(), self._own_seconds()
+        busy0, total0, own0 = self._last
+        if total <= total0:  # read again within one clock tick: nothing new to measure
+            return self._value
+        self._last = (busy, total, own)
+        used = busy - busy0 - (own - own0 if self.source == "external" else 0.0)
+        self._value = _clip01(used / (total - total0))
+        return self._value
 
 
 class PressureSampler:

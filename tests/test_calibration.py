@@ -49,9 +49,19 @@ def test_noisy_idle_is_retried_then_accepted():
     assert cal.attempts == 2 and cal.r_idle == pytest.approx(0.5)  # accepted after retries
 
 
-def test_unreachable_nano_warns(capsys):
-    cal = calib.calibrate(scripted([0.8] * 4), CalibrationConfig(n_idle=3, retries=0), 10, sleep=no_sleep)
-    assert cal.theta_high >= 1.0
+def test_unreachable_nano_warns(tmp_path):
+    """An idle of 0.8 puts theta_high past 1 (NANO unreachable): a warning, and fallback thresholds."""
+    from structlog.testing import capture_logs
+
+    cfg = CalibrationConfig(n_idle=3, retries=0, mode="boot", state_file=str(tmp_path / "cal.json"))
+    with capture_logs() as logs:
+        cal = calib.resolve(cfg, scripted([0.8] * 4), 10, host="h", sleep=no_sleep)
+    warnings = [e for e in logs if e["log_level"] == "warning"]
+    assert len(warnings) == 1 and "NANO would be unreachable" in warnings[0]["event"], logs
+    assert warnings[0]["theta_high"] == pytest.approx(1.05) and warnings[0]["kept"] == "fallback"
+    assert cal.mode == "fallback" and (cal.theta_low, cal.theta_high) == (cfg.theta_low, cfg.theta_high)
+    assert cal.rejected["theta_high"] == pytest.approx(1.05)
+    assert not (tmp_path / "cal.json").exists()  # a busy measurement is not saved
 
 
 def test_persist_and_modes(tmp_path):

@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 
@@ -17,23 +18,49 @@ def test_levels_and_steps():
             parse_steps(bad)
 
 
+def _free_cpu():
+    """The share of a core each worker can get now (about 1.0 on an idle machine)."""
+    with LoadGenerator(1.0) as probe:  # as many always-busy workers as a generator starts
+        probe.cpu_share(0.3)
+        return probe.cpu_share(1.0)
+
+
+def _levels_that_fit(high):
+    """``high`` scaled to what the machine can give now, so a busy machine tests it too.
+
+    On a saturated machine (load 13 on 2 cores) a worker that wants 0.6 of a core gets
+    0.25: no measurement could show 0.6 there. Below 0.2 free there is nothing to test.
+    """
+    free = _free_cpu()
+    if free < 0.2:
+        pytest.skip(f"the machine is saturated: a busy worker gets {free:.2f} of a core "
+                    f"(load average {os.getloadavg()[0]:.1f})")
+    return min(high, 0.6 * free)
+
+
 @pytest.mark.slow
-def test_achieved_cpu_follows_the_level():
-    with LoadGenerator(0.6) as gen:  # the workers' own CPU time: true on a busy machine too
+def test_achieved_cpu_follows_the_level_not_the_machines_load():
+    """The workers' own CPU time: another program's load (here a second generator) is not counted."""
+    high = _levels_that_fit(0.6)
+    low, other = high / 4, high / 2
+    with LoadGenerator(other), LoadGenerator(high) as gen:
         gen.cpu_share(0.5)
-        high = gen.cpu_share(2.0)
-        gen.set_level(0.1)
+        got_high = gen.cpu_share(2.0)
+        gen.set_level(low)
         gen.cpu_share(0.5)
-        low = gen.cpu_share(2.0)
-    assert high == pytest.approx(0.6, abs=0.15) and low == pytest.approx(0.1, abs=0.15)
+        got_low = gen.cpu_share(2.0)
+    tol = 0.25 * high  # system CPU would read about high + other and low + other: outside it
+    assert got_high == pytest.approx(high, abs=tol) and got_low == pytest.approx(low, abs=tol), \
+        (high, got_high, low, got_low)
     assert gen._procs == []
 
 
 @pytest.mark.slow
 def test_schedule_and_cli():
-    reports = run_schedule([(0.0, 0.0), (2.0, 0.5)], 4.0, settle_s=0.5)
-    assert [r.requested for r in reports] == [0.0, 0.5]
-    assert reports[1].achieved > reports[0].achieved + 0.25
+    level = _levels_that_fit(0.5)
+    reports = run_schedule([(0.0, 0.0), (2.0, level)], 4.0, settle_s=0.5)
+    assert [r.requested for r in reports] == [0.0, level]
+    assert reports[0].achieved < 0.05 and reports[1].achieved == pytest.approx(level, abs=0.25 * level)
     res = subprocess.run([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "light", "--duration", "2"],
                          capture_output=True, text=True)
     assert res.returncode == 0 and "largest deviation" in res.stdout

@@ -1,10 +1,12 @@
+import threading
 import time
 
+import psutil
 import pytest
 
 from rams_daemon import pressure_index
 from rams_daemon.config import MonitorConfig
-from rams_daemon.pressure import PressureMonitor, PressureSampler
+from rams_daemon.pressure import CpuMeter, PressureMonitor, PressureSampler
 
 
 class FixedCpu:
@@ -62,9 +64,32 @@ def test_sampler_records_available_signals_and_seq():
     assert s2.sample().available == ("cpu", "mem", "battery")
 
 
-def test_real_cpu_meter_discards_first_reading():
+def _burn(cpu_s):
+    """Spin until this process has used ``cpu_s`` more CPU seconds; its share of all cores meanwhile."""
+    proc = psutil.Process()
+    ncpu = psutil.cpu_count() or 1
+    c0, w0 = sum(proc.cpu_times()[:2]), time.monotonic()
+    while sum(proc.cpu_times()[:2]) - c0 < cpu_s:
+        sum(i * i for i in range(10000))
+    return (sum(proc.cpu_times()[:2]) - c0) / ((time.monotonic() - w0) * ncpu)
+
+
+def test_real_cpu_meter_first_reading_measures_since_construction():
+    """The first reading covers construction to now (psutil's first is 0), in any thread, and
+    two meters do not reset each other (psutil keeps one baseline per thread for all callers)."""
+    system, external = CpuMeter("system"), CpuMeter("external")
+    own = _burn(0.3)
+    assert own > 0.1
+    read = {}
+    reader = threading.Thread(target=lambda: read.update(system=system.read(), external=external.read()))
+    reader.start()  # the monitor reads in its own thread, not the one that built the meter
+    reader.join()
+    assert read["system"] >= 0.8 * own, (read, own)
+    assert read["external"] <= read["system"] - 0.8 * own + 0.02, (read, own)  # our own burn left out
+
+
+def test_real_sampler_reads_cpu():
     s = PressureSampler(MonitorConfig(), temp=None, battery=lambda: None)
-    time.sleep(0.05)
     sample = s.sample()
     assert 0.0 <= sample.cpu <= 1.0 and 0.0 <= sample.r <= 1.0
     assert sample.cpu_source == "external"
