@@ -38,11 +38,14 @@ def test_auto_prefers_psutil_cpu_thermal(tmp_path, monkeypatch):
     assert reader.name == "psutil:cpu_thermal" and reader.read() == 62.0
 
 
-def test_auto_falls_back_to_first_readable_zone(tmp_path):
+def test_auto_falls_back_to_first_readable_zone(tmp_path, monkeypatch):
+    # no psutil sensors and no CPU zone: the first zone that reads, skipping one that does not
+    monkeypatch.setattr(psutil, "sensors_temperatures", lambda: {})
     zone(tmp_path, 0, "acpitz", "not-a-number")
     zone(tmp_path, 1, "pch_skylake", "38000")
-    reader = open_temp_sensor("sysfs:pch_skylake", tmp_path)
-    assert reader.read() == 38.0
+    zone(tmp_path, 2, "iwlwifi_1", "45000")
+    reader = open_temp_sensor("auto", tmp_path)
+    assert reader.name == "sysfs:pch_skylake" and reader.read() == 38.0
     assert open_temp_sensor("sysfs:acpitz", tmp_path) is None
 
 
