@@ -38,6 +38,14 @@ def test_wilson_known_values():
     assert all(math.isnan(x) for x in wilson(0, 0))
 
 
+def test_wilson_interval_holds_the_proportion():
+    """Before: wilson(10, 10) ended at 0.9999999999999999, and the recall plot's error bar was negative."""
+    for n in range(1, 60):
+        for k in range(n + 1):
+            lo, hi = wilson(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0, (k, n, lo, hi)
+
+
 def test_iou():
     assert iou((0, 0, 10, 10), (0, 0, 10, 10)) == 1.0
     assert iou((0, 0, 10, 10), (5, 0, 15, 10)) == pytest.approx(50 / 150)

@@ -31,7 +31,8 @@ def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float,
     den = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # rounding puts the bound of 10/10 at 0.9999999999999999: the interval must hold p itself
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
 class Moments:
