@@ -15,9 +15,10 @@ import os
 import stat
 import sys
 import typing
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping, Sequence
+from typing import Any, Literal
 
 from .errors import ConfigError
 
@@ -375,7 +376,7 @@ def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: l
         if name not in data:
             continue
         key, tp, value = prefix + name, hints[name], data[name]
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             kwargs[name] = _build(tp, value, key + ".", base_dir, problems, getattr(base, name))
             continue
         checked = _check_scalar(value, tp, key, problems)
@@ -503,7 +504,7 @@ def config_from_dict(data: dict[str, Any], source: str = "<dict>",
     problems: list[str] = []
     if _depth(data) > MAX_DEPTH:
         raise ConfigError(source, [f"tables or arrays nested more than {MAX_DEPTH} levels deep"])
-    cfg = _build(Config, data, "", base_dir, problems)
+    cfg: Config = _build(Config, data, "", base_dir, problems)
     if not problems:
         _cross_checks(cfg, problems)
     if problems:
@@ -577,7 +578,8 @@ def parse_toml(raw: bytes, source: str) -> dict[str, Any]:
     except UnicodeDecodeError as exc:
         raise ConfigError(source, [f"not valid UTF-8 (byte {exc.start})"]) from None
     try:
-        return tomllib.loads(text)
+        data: dict[str, Any] = tomllib.loads(text)
+        return data
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, [f"not valid TOML: {exc}"]) from None
     except ValueError as exc:  # e.g. int() refusing more than 4300 digits

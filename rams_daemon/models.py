@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any
 
 import numpy as np
 import onnxruntime as ort
@@ -71,7 +72,7 @@ def with_options(providers: Sequence[str], model: Path, input_size: int,
     return out
 
 
-_global_pool: Optional[tuple[int, int]] = None  # (intra, inter) of this process's ORT pool
+_global_pool: tuple[int, int] | None = None  # (intra, inter) of this process's ORT pool
 
 
 def global_thread_pool(intra: int, inter: int) -> tuple[int, int]:
@@ -144,11 +145,12 @@ class TierModel:
         self.providers = self.session.get_providers()
         self.input_size = cfg.input_size
         self.input_buffer = np.empty((1, 3, cfg.input_size, cfg.input_size), np.float32)
-        self.buffer_geometry: Optional[tuple[int, int]] = None  # frame size whose padding the buffer holds
-        self.resize_buffer: Optional[np.ndarray] = None  # the resized frame (uint8 HWC), reused
+        self.buffer_geometry: tuple[int, int] | None = None  # frame size whose padding the buffer holds
+        self.resize_buffer: np.ndarray | None = None  # the resized frame (uint8 HWC), reused
 
     def run(self, blob: np.ndarray) -> np.ndarray:
-        return self.session.run(None, {self.input_name: blob})[0]
+        out: np.ndarray = self.session.run(None, {self.input_name: blob})[0]
+        return out
 
     def warm(self) -> float:
         """One inference on a blank frame; returns its milliseconds."""
@@ -160,7 +162,7 @@ class TierModel:
 class ModelLibrary:
     """All tiers loaded and warmed at construction; ``infer(tier, frame)`` runs one."""
 
-    def __init__(self, models: Mapping[Tier, ModelConfig], inference: Optional[InferenceConfig] = None):
+    def __init__(self, models: Mapping[Tier, ModelConfig], inference: InferenceConfig | None = None):
         self.inference = inference or InferenceConfig()
         available = ort.get_available_providers()
         self.models: dict[Tier, TierModel] = {}
@@ -174,12 +176,12 @@ class ModelLibrary:
                      load_ms=round((time.perf_counter() - t0) * 1000.0, 1), warm_ms=round(warm_ms, 1))
 
     @classmethod
-    def from_config(cls, config: Config) -> "ModelLibrary":
+    def from_config(cls, config: Config) -> ModelLibrary:
         return cls({t: getattr(config.models, t.key) for t in Tier}, config.inference)
 
     @classmethod
     def from_paths(cls, paths: Mapping[Tier, tuple[str, int]],
-                   inference: Optional[InferenceConfig] = None) -> "ModelLibrary":
+                   inference: InferenceConfig | None = None) -> ModelLibrary:
         """Build from ``{tier: (path, input_size)}``."""
         return cls({t: ModelConfig(path=str(p), input_size=s) for t, (p, s) in paths.items()}, inference)
 

@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict
-from typing import Any, Iterable, Optional, Sequence, Union
+from typing import Any
 
 from .config import POLICY_NAMES, PolicyConfig
 from .pressure import PressureSample
@@ -25,7 +26,7 @@ from .yolo import Detection
 # Float slack for the inclusive window edge (t - t_vru <= window_s).
 _EDGE_EPS = 1e-9
 
-Pressure = Union[PressureSample, float]
+Pressure = PressureSample | float
 
 
 def raw_tier(r: float, theta_low: float, theta_high: float) -> Tier:
@@ -61,7 +62,7 @@ class Policy:
 
     def __init__(self, theta_low: float, theta_high: float, *, vru_conf: float = 0.25):
         self.theta_low, self.theta_high, self.vru_conf = theta_low, theta_high, vru_conf
-        self._seq: Optional[int] = None
+        self._seq: int | None = None
         self._auto_seq = 0
         self._tier = Tier.SMALL
         self.reason = "pressure"  # why the last output is what it is: pressure | vru-lock
@@ -73,9 +74,9 @@ class Policy:
         self._auto_seq -= 1  # negative, so never equal to a monitor seq
         return self._auto_seq, time.monotonic(), float(pressure)
 
-    def select_tier(self, pressure: Pressure, last_tier: Optional[Tier] = None,
+    def select_tier(self, pressure: Pressure, last_tier: Tier | None = None,
                     recent_detections: Sequence[Detection] = (), *,
-                    now: Optional[float] = None, frame_size: Optional[tuple[int, int]] = None) -> Tier:
+                    now: float | None = None, frame_size: tuple[int, int] | None = None) -> Tier:
         """Tier for the next inference.
 
         ``recent_detections`` are observed first (for callers that do not call
@@ -92,11 +93,11 @@ class Policy:
         self.reason = "pressure"
         return self._override(self._tier, now)
 
-    def observe(self, detections: Sequence[Detection], *, t: Optional[float] = None,
-                frame_size: Optional[tuple[int, int]] = None) -> None:
+    def observe(self, detections: Sequence[Detection], *, t: float | None = None,
+                frame_size: tuple[int, int] | None = None) -> None:
         """Learn from one inference's detections (only the VRU policies use them)."""
 
-    def lock(self, now: float) -> Optional[Tier]:
+    def lock(self, now: float) -> Tier | None:
         """The VRU lock tier in force at ``now`` (a floor for the output), or None."""
         return None
 
@@ -152,7 +153,7 @@ class PredictivePolicy(Policy):
     def __init__(self, theta_low: float, theta_high: float, *, alpha: float = 0.35, **kw: Any):
         super().__init__(theta_low, theta_high, **kw)
         self.alpha = alpha
-        self.forecast: Optional[float] = None
+        self.forecast: float | None = None
 
     def _alpha(self, r: float) -> float:
         return self.alpha
@@ -202,13 +203,13 @@ class SafetyPolicy(ThresholdPolicy):
         self.t_vru = -math.inf
         self.tracker = VruTracker(track.iou, window_s) if track is not None and track.enabled else None
         self.max_hold_s = track.max_hold_s if self.tracker else math.inf
-        self.frame_size: Optional[tuple[int, int]] = None
+        self.frame_size: tuple[int, int] | None = None
 
-    def _record_vru(self, vrus: list[Detection], frame_size: Optional[tuple[int, int]]) -> None:
+    def _record_vru(self, vrus: list[Detection], frame_size: tuple[int, int] | None) -> None:
         pass
 
-    def observe(self, detections: Sequence[Detection], *, t: Optional[float] = None,
-                frame_size: Optional[tuple[int, int]] = None) -> None:
+    def observe(self, detections: Sequence[Detection], *, t: float | None = None,
+                frame_size: tuple[int, int] | None = None) -> None:
         t = time.monotonic() if t is None else t
         vrus = vru_events(detections, self.vru_conf)
         if self.tracker is not None:
@@ -229,7 +230,7 @@ class SafetyPolicy(ThresholdPolicy):
     def _track_lock(self, held: list[Track]) -> Tier:
         return Tier.SMALL
 
-    def lock(self, now: float) -> Optional[Tier]:
+    def lock(self, now: float) -> Tier | None:
         """max(window lock, track lock), each only while in force."""
         locks = []
         if now - self.t_vru <= self.window_s + _EDGE_EPS:
@@ -269,7 +270,7 @@ class Safety2Policy(SafetyPolicy):
         self.area_threshold, self.area_ref_width = area_threshold, area_ref_width
         self.a_vru = 0.0
 
-    def _record_vru(self, vrus: list[Detection], frame_size: Optional[tuple[int, int]]) -> None:
+    def _record_vru(self, vrus: list[Detection], frame_size: tuple[int, int] | None) -> None:
         self.a_vru = reference_area(max(d.area for d in vrus), frame_size, self.area_ref_width)
 
     def _near_far(self, area: float) -> Tier:
@@ -283,7 +284,7 @@ class Safety2Policy(SafetyPolicy):
         return self._near_far(reference_area(area, self.frame_size, self.area_ref_width))
 
 
-def reference_area(area_px: float, frame_size: Optional[tuple[int, int]], area_ref_width: int) -> float:
+def reference_area(area_px: float, frame_size: tuple[int, int] | None, area_ref_width: int) -> float:
     """Box area in frame pixels, rescaled to a frame ``area_ref_width`` wide when that is set (> 0)."""
     if not area_ref_width or not frame_size:
         return area_px
@@ -310,7 +311,7 @@ def make_policy(name: str, theta_low: float, theta_high: float, **params: Any) -
 
 
 def policy_from_config(cfg: PolicyConfig, theta_low: float, theta_high: float,
-                       name: Optional[str] = None) -> Policy:
+                       name: str | None = None) -> Policy:
     """The configured policy (or ``name``) with its ``[policy.NAME]`` parameters."""
     name = name or cfg.name
     params: dict[str, Any] = {"vru_conf": cfg.vru_conf}

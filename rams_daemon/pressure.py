@@ -5,14 +5,15 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Optional, Protocol
+from typing import Any, Protocol
 
 import psutil
 import structlog
 
 from .config import MonitorConfig
-from .sensors import THROTTLE_NOW, ThrottleReader, TempReader, open_temp_sensor, open_throttle, read_battery
+from .sensors import THROTTLE_NOW, TempReader, ThrottleReader, open_temp_sensor, open_throttle, read_battery
 
 log = structlog.get_logger(__name__)
 
@@ -23,8 +24,8 @@ def _clip01(x: float) -> float:
     return 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
 
 
-def pressure_index(cpu: float, mem: float, temp_c: Optional[float] = None,
-                   battery: Optional[float] = None, *,
+def pressure_index(cpu: float, mem: float, temp_c: float | None = None,
+                   battery: float | None = None, *,
                    weights: tuple[float, float, float, float] = DEFAULT_WEIGHTS,
                    t_min: float = 70.0, t_max: float = 90.0) -> float:
     """R = w_c*c + w_m*m + w_T*That + w_b*(1-b); an unavailable signal's weight goes to w_c.
@@ -54,13 +55,13 @@ class PressureSample:
     r: float
     cpu: float
     mem: float
-    temp_c: Optional[float]
-    battery: Optional[float]
+    temp_c: float | None
+    battery: float | None
     available: tuple[str, ...]
     cpu_source: str
-    throttled: Optional[int] = None  # Raspberry Pi get_throttled flags, when read
+    throttled: int | None = None  # Raspberry Pi get_throttled flags, when read
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {"seq": self.seq, "t": self.t, "R": self.r, "c": self.cpu, "m": self.mem,
                 "T": self.temp_c, "b": self.battery, "available": list(self.available),
                 "cpu_source": self.cpu_source, "throttled": self.throttled}
@@ -69,7 +70,7 @@ class PressureSample:
 class PressureSource(Protocol):
     """Anything the controller can ask for the newest sample (the monitor, a script)."""
 
-    def latest(self) -> Optional[PressureSample]: ...
+    def latest(self) -> PressureSample | None: ...
 
 
 def _cpu_seconds() -> tuple[float, float]:
@@ -112,18 +113,17 @@ class CpuMeter:
 class PressureSampler:
     """Reads every signal once and computes R (no thread, no timing)."""
 
-    def __init__(self, cfg: MonitorConfig, *, cpu: Optional[CpuMeter] = None,
-                 temp: Optional[TempReader] | str = "open",
-                 battery: Optional[Callable[[], Optional[float]]] = None,
-                 throttle: Optional[ThrottleReader] | str = "open",
+    def __init__(self, cfg: MonitorConfig, *, cpu: CpuMeter | None = None,
+                 temp: TempReader | None | str = "open",
+                 battery: Callable[[], float | None] | None = None,
+                 throttle: ThrottleReader | None | str = "open",
                  clock: Callable[[], float] = time.monotonic):
         self.cfg = cfg
         self.cpu = cpu or CpuMeter(cfg.cpu_source)
-        self.temp = open_temp_sensor(cfg.temp_sensor, cfg.thermal_root) if temp == "open" else temp
-        if battery is None:
-            battery = (lambda: None) if cfg.battery == "off" else (lambda: read_battery(cfg.battery_on_ac))
-        self.battery = battery
-        if throttle == "open":
+        self.temp = open_temp_sensor(cfg.temp_sensor, cfg.thermal_root) if isinstance(temp, str) else temp
+        self.battery: Callable[[], float | None] = battery or (
+            (lambda: None) if cfg.battery == "off" else (lambda: read_battery(cfg.battery_on_ac)))
+        if isinstance(throttle, str):  # "open"
             throttle = open_throttle(cfg.throttle_source) if cfg.throttle != "off" else None
         self.throttle = throttle
         self.clock = clock
@@ -155,18 +155,18 @@ class PressureMonitor:
     """
 
     def __init__(self, sampler: PressureSampler, hz: float,
-                 on_sample: Optional[Callable[[PressureSample], None]] = None):
+                 on_sample: Callable[[PressureSample], None] | None = None):
         self.sampler = sampler
         self.period = 1.0 / hz
         self.on_sample = on_sample
-        self._latest: Optional[PressureSample] = None
+        self._latest: PressureSample | None = None
         self._stop = threading.Event()
-        self._thread: Optional[threading.Thread] = None
+        self._thread: threading.Thread | None = None
 
-    def latest(self) -> Optional[PressureSample]:
+    def latest(self) -> PressureSample | None:
         return self._latest
 
-    def start(self) -> "PressureMonitor":
+    def start(self) -> PressureMonitor:
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="rams-monitor", daemon=True)
         self._thread.start()

@@ -18,7 +18,7 @@ class Tier(enum.IntEnum):
         return self.name.lower()
 
     @classmethod
-    def parse(cls, text: str) -> "Tier":
+    def parse(cls, text: str) -> Tier:
         """Tier from its name, case-insensitive (``"nano"``, ``"MEDIUM"``)."""
         try:
             return cls[text.strip().upper()]

@@ -64,7 +64,8 @@ def test_schedule_and_cli():
     res = subprocess.run([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "light", "--duration", "2"],
                          capture_output=True, text=True)
     assert res.returncode == 0 and "largest deviation" in res.stdout
-    bad = subprocess.run([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "2"], capture_output=True, text=True)
+    bad = subprocess.run([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "2"],
+                         capture_output=True, text=True)
     assert bad.returncode == 64 and "within [0, 1]" in bad.stderr  # EX_USAGE
 
 

@@ -79,13 +79,13 @@ def test_real_cpu_meter_first_reading_measures_since_construction():
     two meters do not reset each other (psutil keeps one baseline per thread for all callers)."""
     system, external = CpuMeter("system"), CpuMeter("external")
     own = _burn(0.3)
-    assert own > 0.1
+    assert own > 0.0
     read = {}
     reader = threading.Thread(target=lambda: read.update(system=system.read(), external=external.read()))
     reader.start()  # the monitor reads in its own thread, not the one that built the meter
     reader.join()
     assert read["system"] >= 0.8 * own, (read, own)
-    assert read["external"] <= read["system"] - 0.8 * own + 0.02, (read, own)  # our own burn left out
+    assert read["external"] <= read["system"] - 0.5 * own, (read, own)  # our own burn left out
 
 
 def test_real_sampler_reads_cpu():

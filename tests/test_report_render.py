@@ -7,8 +7,17 @@ import math
 
 import pytest
 
-from rams_daemon.report.render import (MAIN_COLUMNS, TIER_COLUMNS, add_weighted_recall, main_rows, markdown,
-                                       tier_rows, to_csv, to_json, to_latex)
+from rams_daemon.report.render import (
+    MAIN_COLUMNS,
+    TIER_COLUMNS,
+    add_weighted_recall,
+    main_rows,
+    markdown,
+    tier_rows,
+    to_csv,
+    to_json,
+    to_latex,
+)
 from rams_daemon.report.runs import DEFAULT_ACCURACY, RunStats
 
 PERSON = {"label": "person", "box": [0, 0, 10, 30]}
