@@ -12,17 +12,19 @@ def main(argv: list[str] | None = None) -> int:
     from ..errors import RamsError
     from ..exitcodes import EX_OK, EX_SOFTWARE, EX_UNAVAILABLE
     from ..logsetup import configure
-    from .suite import run_all
+    from .suite import EXPERIMENTS, run_all
 
     p = argparse.ArgumentParser(prog="rams-experiments", description="regenerate docs/results.md and its plots")
     p.add_argument("--out", type=Path, default=Path("docs/results.md"))
     p.add_argument("--quick", action="store_true", help="tiny sizes (smoke test)")
-    p.add_argument("--only", nargs="+", choices=["loadgen", "exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp7", "beyond"])
+    p.add_argument("--only", nargs="+", choices=EXPERIMENTS)
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="a progress bar per experiment on stderr (default: on a terminal)")
     args = p.parse_args(argv)
     configure("error", "console", sys.stderr)
     command = "rams-experiments " + " ".join(argv if argv is not None else sys.argv[1:])
     try:
-        out = run_all(args.out, quick=args.quick, only=args.only, command=command.strip())
+        out = run_all(args.out, quick=args.quick, only=args.only, command=command.strip(), progress=args.progress)
     except RamsError as exc:  # each error type carries its sysexits code (errors.py)
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code

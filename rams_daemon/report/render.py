@@ -6,7 +6,7 @@ import csv
 import io
 import json
 import math
-from typing import Any
+from typing import Any, Sequence
 
 from ..tiers import Tier
 from .metrics import weighted
@@ -36,7 +36,8 @@ def add_weighted_recall(summaries: list[dict]) -> None:
             s["weighted_recall_ref"] = "own"
 
 
-def _f(x: Any, nd: int = 3) -> str:
+def fmt(x: Any, nd: int = 3) -> str:
+    """A table cell: '-' for a figure that is missing (None, NaN), a float to ``nd`` places."""
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
     if isinstance(x, float):
@@ -44,8 +45,15 @@ def _f(x: Any, nd: int = 3) -> str:
     return str(x)
 
 
-def _mix(s: dict) -> str:
-    return " / ".join(f"{100 * s['tier_share'].get(t.name, 0):.0f}" for t in Tier)
+_f = fmt
+
+
+def tier_mix(s: dict, sep: str = " / ") -> str:
+    """A run's tier shares in percent, NANO first: ``50 / 0 / 50``."""
+    return sep.join(f"{100 * s['tier_share'].get(t.name, 0):.0f}" for t in Tier)
+
+
+_mix = tier_mix
 
 
 def _name(s: dict) -> str:
@@ -88,10 +96,14 @@ def tier_rows(summaries: list[dict]) -> list[list[str]]:
     return rows
 
 
-def _md_table(cols: list[str], rows: list[list[str]]) -> str:
+def md_table(cols: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    """A Markdown table; cells are written with str()."""
     out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    out += ["| " + " | ".join(r) + " |" for r in rows]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     return "\n".join(out)
+
+
+_md_table = md_table
 
 
 def markdown(summaries: list[dict], files: list[dict]) -> str:
