@@ -213,8 +213,9 @@ def test_trace_with_an_extra_calibration_key_is_used(tmp_path):
 
 @pytest.mark.slow
 def test_replay_of_bad_and_extended_traces(tmp_path, library):
-    from assets import asset, dev_overrides
     from mcap.reader import make_reader
+
+    from assets import asset, dev_overrides
 
     from rams_daemon.config import load_config
     from rams_daemon.recording import schemas
@@ -413,8 +414,9 @@ def test_daemon_records_and_shows_a_rejected_calibration(tmp_path):
     import subprocess
     import sys
 
-    from assets import asset, dev_overrides
     from mcap.reader import make_reader
+
+    from assets import asset, dev_overrides
 
     args = [sys.executable, "-m", "rams_daemon", "run", "--config", "/dev/null", "--max-frames", "3",
             "--source", f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}", "--policy", "fixed-nano"]

@@ -4,8 +4,16 @@ from assets import asset
 
 from rams_daemon.experiments import prose
 from rams_daemon.experiments.harness import StepRec
-from rams_daemon.experiments.suite import (Context, Result, Sizes, blind_delays, cumulative_monotone,
-                                           reference_tracks, render, track_sentence)
+from rams_daemon.experiments.suite import (
+    Context,
+    Result,
+    Sizes,
+    blind_delays,
+    cumulative_monotone,
+    reference_tracks,
+    render,
+    track_sentence,
+)
 from rams_daemon.tiers import Tier
 from rams_daemon.yolo import Detection
 

@@ -11,8 +11,11 @@ from rams_daemon.report.render import (
     MAIN_COLUMNS,
     TIER_COLUMNS,
     add_weighted_recall,
+    fmt,
     main_rows,
     markdown,
+    md_table,
+    tier_mix,
     tier_rows,
     to_csv,
     to_json,
@@ -123,3 +126,14 @@ def test_latex_picks_its_columns_and_escapes_underscores(summaries):
     row = lines[6].removesuffix(" \\\\").split(" & ")
     assert row[:4] == ["safety2 window\\_s=0.8", "4", "50 / 0 / 50", "25.0"]
     assert row[-2:] == ["0.500", "0.500"]  # recall, weighted recall
+
+
+def test_md_table_writes_cells_with_str():
+    assert md_table(["a", "b"], [[1, None], ["x", 2.5]]).splitlines() == [
+        "| a | b |", "|---|---|", "| 1 | None |", "| x | 2.5 |"]
+
+
+def test_fmt_and_tier_mix():
+    assert (fmt(None), fmt(math.nan), fmt(0.12345), fmt(0.12345, 1), fmt(7)) == ("-", "-", "0.123", "0.1", "7")
+    s = {"tier_share": {"MEDIUM": 0.25, "NANO": 0.75}}
+    assert tier_mix(s) == "75 / 0 / 25" and tier_mix(s, sep="/") == "75/0/25"
