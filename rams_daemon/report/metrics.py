@@ -142,7 +142,7 @@ class DetectionCounts:
                 "ap50": {k: a.ap() for k, a in self.ap.items()}}
 
 
-def weighted(values: dict[str, float], shares: dict[str, float]) -> Optional[float]:
+def weighted(values: dict[str, Optional[float]], shares: dict[str, float]) -> Optional[float]:
     """sum over tiers of share x value; None when a tier with a share has no value."""
     total = 0.0
     for tier, share in shares.items():

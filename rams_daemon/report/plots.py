@@ -60,7 +60,9 @@ def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
         fig, ax = plt.subplots(figsize=(8, 4))
         width = 0.8 / len(with_gt)
         for k, (n, s) in enumerate(with_gt):
-            xs, ys, err = [], [], [[], []]
+            xs: list[float] = []
+            ys: list[float] = []
+            err: list[list[float]] = [[], []]  # below, above
             for i, t in enumerate(TIER_NAMES):
                 c = s["per_tier"].get(t)
                 if c and c["recall"] == c["recall"]:
