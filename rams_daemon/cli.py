@@ -47,6 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("recover", help="turn leftover *.mcap.active files into valid MCAP")
     p.add_argument("paths", nargs="+", metavar="PATH", help="files or recording directories")
 
+    p = sub.add_parser("info", help="what is in recordings: duration, topics, tiers, R, events, health")
+    p.add_argument("paths", nargs="+", type=Path, metavar="FILE|DIR")
+    p.add_argument("--json", action="store_true")
+
     p = sub.add_parser("status", help="print the running daemon's state")
     _config_args(p)
     p.add_argument("--runtime-dir", metavar="DIR", help="where status.json is (default from config)")
@@ -155,6 +159,15 @@ def cmd_recover(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_info(args: argparse.Namespace) -> int:
+    """Exit 0, 65 when a file is damaged or not a RAMS recording, 66 when one is missing."""
+    from .info import report
+
+    text, code = report(args.paths, args.json)
+    print(text)
+    return code
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     from .status import format_status, read_status
 
@@ -191,7 +204,7 @@ def cmd_models(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"run": cmd_run, "calibrate": cmd_calibrate, "check-config": cmd_check_config,
-            "recover": cmd_recover, "status": cmd_status, "loadgen": cmd_loadgen, "models": cmd_models,
+            "recover": cmd_recover, "info": cmd_info, "status": cmd_status, "loadgen": cmd_loadgen, "models": cmd_models,
             "version": lambda _a: print(f"rams {__version__}") or 0}
 
 

@@ -1,0 +1,327 @@
+"""``rams info``: what is in RAMS recordings, as ``mcap info`` / ``ros2 bag info`` say it for theirs.
+
+Per file: health, duration, messages per topic, tier mix, switches, stalls,
+probes, R, calibration and events by kind; for a directory one line per file
+and the totals. Health is what a user must act on: a ``.mcap.active`` file no
+recorder holds is a crash leftover (``rams recover``), a closed file that does
+not read to its end is damaged and named as such.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Iterable, Optional
+
+from .errors import DataError, NoInputError, RamsError, RecordingLocked
+from .recording import schemas
+from .recording.read import RecordingDamaged, messages
+from .recording.writer import ACTIVE_SUFFIX
+
+DAMAGED_SUFFIX = ".damaged"  # rams recover keeps an incompletely recovered original under this name
+CLOSED, RECORDING, NOT_CLOSED, DAMAGED, FOREIGN = "closed", "recording", "not closed", "damaged", "not RAMS"
+TIERS = ("NANO", "SMALL", "MEDIUM")
+
+
+@dataclass
+class Range:
+    """Count, mean, min and max of a stream of numbers (constant memory, mergeable)."""
+
+    n: int = 0
+    total: float = 0.0
+    lo: float = math.inf
+    hi: float = -math.inf
+
+    def add(self, x: float) -> None:
+        self.n += 1
+        self.total += x
+        self.lo, self.hi = min(self.lo, x), max(self.hi, x)
+
+    def merge(self, o: "Range") -> None:
+        self.n += o.n
+        self.total += o.total
+        self.lo, self.hi = min(self.lo, o.lo), max(self.hi, o.hi)
+
+    def to_dict(self) -> Optional[dict]:
+        return {"n": self.n, "min": self.lo, "mean": self.total / self.n, "max": self.hi} if self.n else None
+
+
+@dataclass
+class RecordingInfo:
+    path: Path
+    bytes: int = 0
+    health: str = CLOSED
+    note: str = ""  # what the health means for the user (the damage, the command to run)
+    start_ns: Optional[int] = None
+    end_ns: Optional[int] = None
+    messages: int = 0
+    topics: Counter = field(default_factory=Counter)
+    tiers: Counter = field(default_factory=Counter)
+    switches: int = 0  # tier changes (the first tier of a file is not one)
+    stalled_frames: int = 0
+    stall_episodes: int = 0
+    probes: int = 0
+    vru_frames: int = 0
+    r: Range = field(default_factory=Range)  # from /rams/pressure samples
+    r_frames: Range = field(default_factory=Range)  # the R each frame's tier was chosen with
+    calibrations: list = field(default_factory=list)  # distinct /rams/calibration messages
+    events: Counter = field(default_factory=Counter)
+    runs: list = field(default_factory=list)  # distinct run descriptions (/rams/config "run")
+    bad_records: int = 0
+    bad_first: Optional[str] = None
+    files: int = 1
+    recorded_s: float = 0.0  # seconds covered by the files themselves (totals leave out the gaps)
+
+    @property
+    def frames(self) -> int:
+        return sum(self.tiers.values())
+
+    def merge(self, o: "RecordingInfo") -> None:
+        """Add another file's figures (for a directory's totals)."""
+        self.files += o.files
+        self.bytes += o.bytes
+        self.messages += o.messages
+        for name in ("topics", "tiers", "events"):
+            getattr(self, name).update(getattr(o, name))
+        for name in ("switches", "stalled_frames", "stall_episodes", "probes", "vru_frames", "bad_records"):
+            setattr(self, name, getattr(self, name) + getattr(o, name))
+        self.r.merge(o.r)
+        self.r_frames.merge(o.r_frames)
+        self.calibrations += [c for c in o.calibrations if c not in self.calibrations]
+        self.runs += [r for r in o.runs if r not in self.runs]
+        self.bad_first = self.bad_first or o.bad_first
+        starts = [t for t in (self.start_ns, o.start_ns) if t is not None]
+        ends = [t for t in (self.end_ns, o.end_ns) if t is not None]
+        self.start_ns, self.end_ns = min(starts, default=None), max(ends, default=None)
+        self.recorded_s += o.recorded_s
+
+    def to_dict(self) -> dict:
+        return {
+            "path": str(self.path), "files": self.files, "bytes": self.bytes, "health": self.health,
+            "note": self.note, "start": _iso(self.start_ns), "end": _iso(self.end_ns),
+            "duration_s": self.recorded_s, "messages": self.messages, "topics": dict(sorted(self.topics.items())),
+            "frames": self.frames, "tiers": {t: self.tiers.get(t, 0) for t in TIERS},
+            "switches": self.switches, "stalled_frames": self.stalled_frames,
+            "stall_episodes": self.stall_episodes, "probes": self.probes, "vru_frames": self.vru_frames,
+            "R": self.r.to_dict(), "R_frames": self.r_frames.to_dict(), "calibration": self.calibrations,
+            "events": dict(sorted(self.events.items())), "runs": self.runs,
+            "bad_records": self.bad_records, "bad_first": self.bad_first,
+        }
+
+
+def _iso(ns: Optional[int]) -> Optional[str]:
+    if ns is None:
+        return None
+    return datetime.fromtimestamp(ns / 1e9, timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+# ------------------------------------------------------------------ reading
+def _writer_alive(directory: Path) -> bool:
+    """True when a live recorder holds the directory's lock (so its ``.active`` file is being written)."""
+    from .recording.dirlock import DirectoryLock
+
+    try:
+        DirectoryLock(directory).acquire().release()
+    except RecordingLocked:
+        return True
+    except RamsError:  # cannot open the directory: nothing tells us a writer is alive
+        return False
+    return False
+
+
+def _add(info: RecordingInfo, topic: str, log_time: int, d: dict, state: dict) -> None:
+    if topic == schemas.INFERENCE:
+        tier = d["tier"]
+        info.tiers[tier] += 1
+        if state.get("tier") not in (None, tier):
+            info.switches += 1
+        state["tier"] = tier
+        stalled = bool(d.get("stalled"))
+        info.stalled_frames += stalled
+        info.stall_episodes += stalled and not state.get("stalled")
+        state["stalled"] = stalled
+        info.probes += bool(d.get("probe"))
+        info.vru_frames += bool(d.get("vru"))
+        if d.get("R") is not None:
+            info.r_frames.add(float(d["R"]))
+    elif topic == schemas.PRESSURE:
+        r = d.get("R")
+        if isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r):
+            info.r.add(float(r))
+    elif topic == schemas.CALIBRATION:
+        cal = {k: d.get(k) for k in ("r_idle", "theta_low", "theta_high", "mode", "host", "time_unix")}
+        if cal not in info.calibrations:
+            info.calibrations.append(cal)
+    elif topic == schemas.EVENTS:
+        info.events[str(d.get("kind"))] += 1
+    elif topic == schemas.CONFIG:
+        run = d.get("run") or {}
+        run = {k: run.get(k) for k in ("id", "kind", "pressure", "source") if k in run}
+        policy = (d.get("config") or {}).get("policy", {}).get("name")
+        if policy:
+            run["policy"] = policy
+        if run and run not in info.runs:
+            info.runs.append(run)
+
+
+def read_info(path: Path) -> RecordingInfo:
+    """The figures of one recording; its health says whether it is closed, a leftover, or damaged."""
+    info = RecordingInfo(path)
+    try:
+        info.bytes = path.stat().st_size
+    except OSError as exc:
+        raise NoInputError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    name = path.name
+    state: dict = {}
+    try:
+        for rec in messages(path):
+            info.messages += 1
+            info.topics[rec.topic] += 1
+            info.start_ns = rec.log_time if info.start_ns is None else min(info.start_ns, rec.log_time)
+            info.end_ns = rec.log_time if info.end_ns is None else max(info.end_ns, rec.log_time)
+            if rec.data is None:
+                info.bad_records += 1
+                info.bad_first = info.bad_first or rec.error
+                continue
+            _add(info, rec.topic, rec.log_time, rec.data, state)
+    except RecordingDamaged as exc:
+        info.health, info.note = DAMAGED, f"{exc.reason}; {exc.read} messages readable before it"
+    if info.start_ns is not None:
+        info.recorded_s = (info.end_ns - info.start_ns) / 1e9
+    if name.endswith(ACTIVE_SUFFIX + DAMAGED_SUFFIX):
+        info.health = DAMAGED
+        info.note = ("the original of a partial recovery, kept by rams recover; its readable messages "
+                     "are in the .mcap beside it")
+    elif name.endswith(ACTIVE_SUFFIX):
+        if _writer_alive(path.parent):
+            info.health, info.note = RECORDING, "being written by a running recorder"
+        else:
+            info.health = NOT_CLOSED
+            info.note = f"not closed (the recorder stopped uncleanly): run rams recover {path.parent}"
+    return info
+
+
+def recordings_in(directory: Path) -> list[Path]:
+    """The recording files of a directory: closed, active and kept-damaged ones, by name."""
+    try:
+        names = sorted(p for p in directory.iterdir() if p.is_file() and (
+            p.name.endswith((".mcap", ".mcap" + ACTIVE_SUFFIX, ".mcap" + ACTIVE_SUFFIX + DAMAGED_SUFFIX))))
+    except OSError as exc:
+        raise NoInputError(f"{directory}: cannot read: {exc.strerror or exc}") from None
+    return names
+
+
+def foreign(path: Path, exc: DataError) -> RecordingInfo:
+    info = RecordingInfo(path, bytes=path.stat().st_size if path.exists() else 0, health=FOREIGN)
+    info.note = str(exc).removeprefix(f"{path}: ")
+    return info
+
+
+def read_directory(directory: Path) -> tuple[list[RecordingInfo], RecordingInfo]:
+    """One RecordingInfo per file and their totals (non-RAMS files are listed, not counted)."""
+    files = []
+    for p in recordings_in(directory):
+        try:
+            files.append(read_info(p))
+        except DataError as exc:
+            files.append(foreign(p, exc))
+    total = RecordingInfo(directory, files=0)
+    for f in files:
+        if f.health != FOREIGN:
+            total.merge(f)
+    total.health = _worst(f.health for f in files) if files else CLOSED
+    unhealthy = [f for f in files if f.health != CLOSED]
+    total.note = "; ".join(f"{f.path.name}: {f.note}" for f in unhealthy)
+    return files, total
+
+
+def _worst(healths: Iterable[str]) -> str:
+    order = [CLOSED, RECORDING, NOT_CLOSED, DAMAGED, FOREIGN]
+    return max(healths, key=order.index)
+
+
+# ------------------------------------------------------------------ text
+def _mib(n: int) -> str:
+    return f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n / 1024:.1f} KiB"
+
+
+def _mix(tiers: Counter) -> str:
+    n = sum(tiers.values())
+    if not n:
+        return "-"
+    return ", ".join(f"{t} {tiers[t]} ({tiers[t] / n:.0%})" for t in TIERS if tiers.get(t))
+
+
+def _num(x: object) -> str:
+    return f"{x:.3f}" if isinstance(x, float) else str(x)
+
+
+def _r(r: Range) -> str:
+    return f"min {r.lo:.3f}  mean {r.total / r.n:.3f}  max {r.hi:.3f}" if r.n else "-"
+
+
+def describe(info: RecordingInfo, title: Optional[str] = None) -> str:
+    """The detail block of one file (or a directory's totals)."""
+    lines = [title or str(info.path)]
+    row = lambda k, v: lines.append(f"  {k + ':':<13}{v}")  # noqa: E731
+    row("health", info.health + (f" ({info.note})" if info.note else ""))
+    row("files" if info.files > 1 else "size", f"{info.files}, {_mib(info.bytes)}" if info.files > 1
+        else _mib(info.bytes))
+    if info.start_ns is not None:
+        row("duration", f"{info.recorded_s:.1f} s ({_iso(info.start_ns)} .. {_iso(info.end_ns)})")
+    for run in info.runs:
+        row("run", ", ".join(f"{k} {v}" for k, v in run.items()))
+    row("messages", str(info.messages) + (f" ({info.bad_records} not matching the layout, first: "
+                                          f"{info.bad_first})" if info.bad_records else ""))
+    width = max((len(t) for t in info.topics), default=0)
+    for topic, n in sorted(info.topics.items()):
+        lines.append(f"    {topic:<{width}}  {n:>8}")
+    row("frames", f"{info.frames}: {_mix(info.tiers)}" + (f"; {info.vru_frames} with a VRU" if info.frames else ""))
+    row("switches", str(info.switches))
+    row("stalls", f"{info.stall_episodes} ({info.stalled_frames} frames on the fail-safe tier)")
+    row("probes", str(info.probes))
+    row("R", (_r(info.r) + f" ({info.r.n} pressure samples)") if info.r.n else
+        (_r(info.r_frames) + " (per frame)" if info.r_frames.n else "-"))
+    for cal in info.calibrations or [None]:
+        row("calibration", "-" if cal is None else
+            f"R_idle {_num(cal['r_idle'])}, theta {_num(cal['theta_low'])} / {_num(cal['theta_high'])} "
+            f"({cal['mode']}, {cal['host']}, {_iso(int(cal['time_unix'] * 1e9)) if cal['time_unix'] else '?'})")
+    row("events", ", ".join(f"{k} {n}" for k, n in sorted(info.events.items())) or "-")
+    return "\n".join(lines)
+
+
+def table(files: list[RecordingInfo]) -> str:
+    """One line per file: name, health, size, duration, frames, tier mix, switches, stalls."""
+    head = f"  {'file':<44} {'health':<10} {'size':>10} {'seconds':>8} {'frames':>7}  {'N/S/M':<14} {'sw':>4} {'st':>4}"
+    lines = [head]
+    for f in files:
+        mix = "/".join(str(f.tiers.get(t, 0)) for t in TIERS)
+        lines.append(f"  {f.path.name:<44} {f.health:<10} {_mib(f.bytes):>10} {f.recorded_s:>8.1f} "
+                     f"{f.frames:>7}  {mix:<14} {f.switches:>4} {f.stall_episodes:>4}")
+    return "\n".join(lines)
+
+
+def report(paths: list[Path], as_json: bool = False) -> tuple[str, int]:
+    """(the text or JSON, exit code): 0, or 65 when a file is damaged or not a RAMS recording."""
+    blocks, out, code = [], [], 0
+    for path in paths:
+        if path.is_dir():
+            files, total = read_directory(path)
+            out.append({"path": str(path), "files": [f.to_dict() for f in files], "total": total.to_dict()})
+            blocks.append(f"{path}: {len(files)} file(s)\n{table(files)}\n" + describe(total, "total")
+                          if files else f"{path}: no recordings")
+            code = code or (65 if any(f.health in (DAMAGED, FOREIGN) for f in files) else 0)
+        elif path.exists():
+            info = read_info(path)  # a file that is not a RAMS recording is an error (DataError)
+            out.append(info.to_dict())
+            blocks.append(describe(info))
+            code = code or (65 if info.health == DAMAGED else 0)
+        else:
+            raise NoInputError(f"{path}: no such file or directory")
+    if as_json:
+        return json.dumps(out if len(out) != 1 else out[0], indent=2, allow_nan=False), code
+    return "\n\n".join(blocks), code

@@ -1,0 +1,91 @@
+"""Stream the decoded messages of one RAMS recording, for the tools that read it (info, export).
+
+Decoding lives in this one function (``decoded``) so the tools share it: the
+topics the report checks go through report/records.py field by field, the
+others are parsed as JSON objects. A record that does not decode is yielded
+with its reason rather than raised, so a tool counts it and goes on; damage
+that ends the file (a truncated tail, a bad chunk) raises ``RecordingDamaged``
+after every message before it has been yielded.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import json
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Optional
+
+from ..errors import DataError
+from . import schemas
+
+
+class RecordingDamaged(DataError):
+    """A recording cannot be read to its end; ``read`` messages came before the damage."""
+
+    def __init__(self, path: Path, read: int, reason: str):
+        self.path, self.read, self.reason = path, read, reason
+        super().__init__(f"{path}: damaged after {read} messages ({reason})")
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    topic: str
+    log_time: int  # ns since the epoch
+    data: Optional[dict]  # None: it did not decode, ``error`` says why
+    error: Optional[str] = None
+
+
+def decoded(topic: str, raw: bytes) -> dict:
+    """The checked JSON object of one message; raises BadRecord (a DataError) when it does not decode."""
+    from ..report import records
+
+    if topic in records.CHECKS:
+        return records.decode(topic, raw)
+    try:
+        d = json.loads(raw)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise records.BadRecord(f"{topic}: not JSON ({type(exc).__name__})") from None
+    if not isinstance(d, dict):
+        raise records.BadRecord(f"{topic}: not a JSON object")
+    return d
+
+
+def image_bytes(d: dict) -> bytes:
+    """The encoded image (JPEG) of a decoded ``/camera/image/compressed`` message."""
+    from ..report.records import BadRecord
+
+    try:
+        return base64.b64decode(d["data"], validate=True)
+    except (KeyError, TypeError, ValueError, binascii.Error) as exc:
+        raise BadRecord(f"{schemas.IMAGE}: data is not base64 ({type(exc).__name__})") from None
+
+
+def messages(path: Path) -> Iterator[Record]:
+    """Every message of ``path`` in file order; refuses files that are not RAMS recordings."""
+    from mcap.reader import NonSeekingReader
+
+    from ..report.records import require_rams_recording
+
+    require_rams_recording(path)
+    n = 0
+    try:
+        with open(path, "rb") as fh:
+            for _schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
+                n += 1
+                try:
+                    yield Record(channel.topic, msg.log_time, decoded(channel.topic, msg.data))
+                except DataError as exc:
+                    yield Record(channel.topic, msg.log_time, None, str(exc))
+    except OSError as exc:
+        raise RecordingDamaged(path, n, f"read error: {exc.strerror or exc}") from None
+    except Exception as exc:  # mcap raises its own types (and struct.error) on a cut or bad record
+        if isinstance(exc, DataError):
+            raise
+        from mcap.exceptions import EndOfFile
+
+        cut = isinstance(exc, (EndOfFile, struct.error))
+        reason = "the file ends inside a record (cut short)" if cut else f"{type(exc).__name__}: {exc}"
+        raise RecordingDamaged(path, n, reason) from None
