@@ -51,6 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("paths", nargs="+", type=Path, metavar="FILE|DIR")
     p.add_argument("--json", action="store_true")
 
+    p = sub.add_parser("export", help="recordings as a ROS 2 bag (vision_msgs detections, images, tiers)")
+    p.add_argument("paths", nargs="+", type=Path, metavar="RECORDING", help="files or recording directories")
+    p.add_argument("--ros2", required=True, type=Path, metavar="OUT", help="the bag directory to create")
+    p.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap", help="bag storage (default mcap)")
+    p.add_argument("--ros-distro", choices=["humble", "jazzy"], default="humble",
+                   help="whose standard message definitions to use (default humble)")
+
     p = sub.add_parser("status", help="print the running daemon's state")
     _config_args(p)
     p.add_argument("--runtime-dir", metavar="DIR", help="where status.json is (default from config)")
@@ -168,6 +175,18 @@ def cmd_info(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    """Exit 0 (warnings name inputs that did not read to their end), 65 not a recording, 73 OUT exists."""
+    from .ros2.export import export_ros2
+
+    _setup_logging("warning")
+    summary = export_ros2(args.paths, args.ros2, args.storage, args.ros_distro)
+    print(summary.describe())
+    for damage in summary.damaged:
+        print(f"warning: {damage}", file=sys.stderr)
+    return 0
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     from .status import format_status, read_status
 
@@ -204,7 +223,7 @@ def cmd_models(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"run": cmd_run, "calibrate": cmd_calibrate, "check-config": cmd_check_config,
-            "recover": cmd_recover, "info": cmd_info, "status": cmd_status, "loadgen": cmd_loadgen, "models": cmd_models,
+            "recover": cmd_recover, "info": cmd_info, "export": cmd_export, "status": cmd_status, "loadgen": cmd_loadgen, "models": cmd_models,
             "version": lambda _a: print(f"rams {__version__}") or 0}
 
 

@@ -1,0 +1,28 @@
+"""ROS 2 interop: the message types RAMS reads and writes, on top of rosbags' typestores."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+DISTROS = ("humble", "jazzy")
+MSG_DIR = Path(__file__).with_name("msg")
+
+
+@lru_cache(maxsize=None)
+def typestore(distro: str = "humble"):
+    """rosbags' typestore for ``distro`` with vision_msgs and rams_msgs registered.
+
+    The typestores ship the core ROS 2 messages but not vision_msgs; the
+    official definitions are in msg/vision_msgs (see its README).
+    """
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    if distro not in DISTROS:
+        raise ValueError(f"ROS distro {distro!r}: expected one of {', '.join(DISTROS)}")
+    store = get_typestore(Stores[f"ROS2_{distro.upper()}"])
+    types: dict = {}
+    for path in sorted(MSG_DIR.glob("*/*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"{path.parent.name}/msg/{path.stem}"))
+    store.register(types)
+    return store

@@ -1,0 +1,204 @@
+"""``rams export --ros2``: RAMS recordings as a ROS 2 bag that ROS tools read without RAMS.
+
+Detections become ``vision_msgs/msg/Detection2DArray`` on /rams/detections
+(class_id is the label, score the confidence, the box its centre and size),
+recorded JPEG frames ``sensor_msgs/msg/CompressedImage`` with the same bytes,
+tiers, switches and pressure the small rams_msgs types (ros2/msg/rams_msgs),
+and events, calibration and config ``std_msgs/msg/String`` holding the
+recorded JSON. Every connection carries its message definition, so a reader
+needs neither RAMS nor vision_msgs installed. Bag time is each message's log
+time; header stamps are the capture time.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from ..errors import DataError, NoInputError, OutputError
+from ..recording import schemas
+from ..recording.read import RecordingDamaged, image_bytes, messages
+from ..recording.writer import encode
+from ..report.records import require_rams_recording
+from . import typestore
+
+DETECTIONS = "/rams/detections"
+TIER = "/rams/tier"
+FRAME_ID = "camera"
+STORAGES = ("mcap", "sqlite3")
+
+# RAMS topic -> (bag topic, ROS type)
+TOPICS = {
+    schemas.INFERENCE: (DETECTIONS, "vision_msgs/msg/Detection2DArray"),
+    schemas.IMAGE: (schemas.IMAGE, "sensor_msgs/msg/CompressedImage"),
+    schemas.TIER_SWITCH: (schemas.TIER_SWITCH, "rams_msgs/msg/TierSwitch"),
+    schemas.PRESSURE: (schemas.PRESSURE, "rams_msgs/msg/Pressure"),
+    schemas.EVENTS: (schemas.EVENTS, "std_msgs/msg/String"),
+    schemas.CALIBRATION: (schemas.CALIBRATION, "std_msgs/msg/String"),
+    schemas.CONFIG: (schemas.CONFIG, "std_msgs/msg/String"),
+}
+
+
+@dataclass
+class ExportSummary:
+    out: Path
+    inputs: int = 0
+    messages: dict[str, int] = field(default_factory=dict)  # per bag topic
+    skipped: int = 0  # records that did not decode
+    damaged: list[str] = field(default_factory=list)  # inputs that did not read to their end
+
+    def describe(self) -> str:
+        lines = [f"{self.out}: {sum(self.messages.values())} messages from {self.inputs} recording(s)"]
+        lines += [f"  {t:<28} {n:>8}" for t, n in sorted(self.messages.items())]
+        if self.skipped:
+            lines.append(f"  {self.skipped} record(s) not matching the RAMS layout skipped")
+        return "\n".join(lines)
+
+
+class _Builder:
+    """Builds the ROS messages of one typestore from decoded RAMS messages."""
+
+    def __init__(self, store):
+        self.store = store
+        self.t = store.types
+
+    def header(self, ns: int, frame_id: str = FRAME_ID):
+        stamp = self.t["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return self.t["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
+
+    def detections(self, d: dict, ns: int):
+        t = self.t
+        header = self.header(d.get("capture_ns", ns))
+        pose = t["geometry_msgs/msg/PoseWithCovariance"](
+            pose=t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                                             orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+            covariance=np.zeros(36, np.float64))
+        out = []
+        for det in d.get("detections", []):
+            x1, y1, x2, y2 = (float(v) for v in det["box"])
+            bbox = t["vision_msgs/msg/BoundingBox2D"](
+                center=t["vision_msgs/msg/Pose2D"](position=t["vision_msgs/msg/Point2D"](x=(x1 + x2) / 2, y=(y1 + y2) / 2),
+                                                  theta=0.0),
+                size_x=x2 - x1, size_y=y2 - y1)
+            hyp = t["vision_msgs/msg/ObjectHypothesis"](class_id=det["label"], score=float(det["conf"]))
+            out.append(t["vision_msgs/msg/Detection2D"](
+                header=header, results=[t["vision_msgs/msg/ObjectHypothesisWithPose"](hypothesis=hyp, pose=pose)],
+                bbox=bbox, id=""))
+        return t["vision_msgs/msg/Detection2DArray"](header=header, detections=out)
+
+    def tier(self, d: dict, ns: int):
+        lat = d.get("latency_ms") or {}
+        return self.t["rams_msgs/msg/TierState"](
+            header=self.header(d.get("capture_ns", ns)), seq=d["seq"], tier=d["tier"], policy=d["policy"],
+            r=_real(d.get("R")), stalled=bool(d.get("stalled")), vru=bool(d.get("vru")),
+            probe=bool(d.get("probe")), latency_ms=float(sum(lat.get(k, 0.0) for k in ("pre", "infer", "post"))))
+
+    def image(self, d: dict, ns: int):
+        stamp = d.get("timestamp") or {}
+        sec, nsec = stamp.get("sec"), stamp.get("nsec")
+        cap = sec * 1_000_000_000 + nsec if isinstance(sec, int) and isinstance(nsec, int) else ns
+        return self.t["sensor_msgs/msg/CompressedImage"](
+            header=self.header(cap, str(d.get("frame_id") or FRAME_ID)), format=str(d.get("format", "jpeg")),
+            data=np.frombuffer(image_bytes(d), np.uint8))
+
+    def switch(self, d: dict, ns: int):
+        return self.t["rams_msgs/msg/TierSwitch"](header=self.header(ns), from_tier=d.get("from") or "",
+                                                  to_tier=str(d["to"]), r=_real(d.get("R")),
+                                                  reason=str(d.get("reason", "")))
+
+    def pressure(self, d: dict, ns: int):
+        return self.t["rams_msgs/msg/Pressure"](
+            header=self.header(ns), seq=int(d.get("seq", 0)), r=_real(d.get("R")), cpu=_real(d.get("c")),
+            mem=_real(d.get("m")), temperature_c=_real(d.get("T")), battery=_real(d.get("b")),
+            cpu_source=str(d.get("cpu_source", "")))
+
+    def string(self, raw: str):
+        return self.t["std_msgs/msg/String"](data=raw)
+
+
+def _real(v: object) -> float:
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+
+def expand(paths: Iterable[Path]) -> list[Path]:
+    """Files as given; a directory's closed recordings (``*.mcap``) by name."""
+    out: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            out += sorted(q for q in p.iterdir() if q.is_file() and q.name.endswith(".mcap"))
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise NoInputError(f"{p}: no such file or directory")
+    if not out:
+        raise NoInputError(f"no recordings in {', '.join(map(str, paths))}")
+    return out
+
+
+def export_ros2(paths: Iterable[Path], out: Path, storage: str = "mcap", distro: str = "humble") -> ExportSummary:
+    """Write every message of the recordings into the new ROS 2 bag ``out``."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    files = expand(list(paths))
+    for f in files:  # refuse a foreign input before creating anything
+        require_rams_recording(f)
+    if out.exists() or out.is_symlink():
+        raise OutputError(f"{out}: exists; the bag is written into a new directory")
+    if not out.parent.is_dir():
+        raise OutputError(f"{out.parent}: no such directory")
+    store = typestore(distro)
+    build = _Builder(store)
+    summary = ExportSummary(out)
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    try:
+        writer = Writer(out, version=9, storage_plugin=plugin)
+        writer.open()
+    except Exception as exc:  # rosbags' own error types
+        raise OutputError(f"{out}: cannot create the bag: {exc}") from None
+    conns: dict = {}
+
+    def put(topic: str, msgtype: str, msg, ns: int) -> None:
+        if topic not in conns:
+            conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
+        writer.write(conns[topic], ns, store.serialize_cdr(msg, msgtype))
+        summary.messages[topic] = summary.messages.get(topic, 0) + 1
+
+    try:
+        for f in files:
+            summary.inputs += 1
+            try:
+                for rec in messages(f):
+                    if rec.topic not in TOPICS:
+                        continue
+                    if rec.data is None:
+                        summary.skipped += 1
+                        continue
+                    d, ns = rec.data, rec.log_time
+                    topic, msgtype = TOPICS[rec.topic]
+                    try:
+                        if rec.topic == schemas.INFERENCE:
+                            put(DETECTIONS, msgtype, build.detections(d, ns), ns)
+                            put(TIER, "rams_msgs/msg/TierState", build.tier(d, ns), ns)
+                        elif rec.topic == schemas.IMAGE:
+                            put(topic, msgtype, build.image(d, ns), ns)
+                        elif rec.topic == schemas.TIER_SWITCH:
+                            put(topic, msgtype, build.switch(d, ns), ns)
+                        elif rec.topic == schemas.PRESSURE:
+                            put(topic, msgtype, build.pressure(d, ns), ns)
+                        else:
+                            put(topic, msgtype, build.string(encode(d).decode()), ns)
+                    except (KeyError, TypeError, ValueError, OverflowError, DataError) as exc:
+                        summary.skipped += 1  # a field the layout allows to be absent, but ROS needs
+                        if summary.skipped == 1:
+                            print(f"warning: {f}: {rec.topic}: skipped ({type(exc).__name__}: {exc})",
+                                  file=sys.stderr)
+            except RecordingDamaged as exc:
+                summary.damaged.append(f"{exc}; the messages before it are exported")
+    finally:
+        writer.close()
+    return summary
