@@ -114,6 +114,8 @@ def replay_main(argv: list[str]) -> int:
     p.add_argument("--out", type=Path, required=True, help="an .mcap file, or a directory for rotated files")
     p.add_argument("--format", choices=FORMATS)
     p.add_argument("--topic", help="image topic of a bag")
+    p.add_argument("--ros-distro", choices=["humble", "jazzy"], default="humble",
+                   help="standard messages for a ROS 2 bag without embedded definitions (default humble)")
     p.add_argument("--sequence", help="KITTI tracking sequence (default: the first)")
     p.add_argument("--policy", choices=POLICY_NAMES, help="default: policy.name of the config")
     p.add_argument("--pressure", default="profile:moderate",
@@ -131,7 +133,8 @@ def replay_main(argv: list[str]) -> int:
     configure_logging("warning", "console", sys.stderr)
     try:
         cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
-        frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence)
+        frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence,
+                            ros_distro=args.ros_distro)
         summary = replay(frames, cfg, out=args.out, policy=args.policy, pressure=args.pressure,
                          r_idle=args.r_idle, max_frames=args.max_frames, progress=args.progress,
                          overwrite=args.overwrite)

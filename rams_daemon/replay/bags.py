@@ -19,8 +19,25 @@ log = structlog.get_logger(__name__)
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
 
+# ROS encoding -> OpenCV conversion to BGR (sensor_msgs/image_encodings.h; cv_bridge's Bayer mapping:
+# OpenCV names a Bayer pattern by its second row's first two pixels)
+_BAYER = {"bayer_rggb": cv2.COLOR_BayerBG2BGR, "bayer_bggr": cv2.COLOR_BayerRG2BGR,
+          "bayer_gbrg": cv2.COLOR_BayerGR2BGR, "bayer_grbg": cv2.COLOR_BayerGB2BGR}
+_YUV422 = {"yuv422": cv2.COLOR_YUV2BGR_UYVY, "uyvy": cv2.COLOR_YUV2BGR_UYVY,
+           "yuv422_yuy2": cv2.COLOR_YUV2BGR_YUY2, "yuyv": cv2.COLOR_YUV2BGR_YUY2}
+ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC1", "mono16", "16UC1",
+             *(f"{b}{d}" for b in _BAYER for d in (8, 16)), *_YUV422)
+
+
+def _to_8bit(img16: np.ndarray) -> np.ndarray:
+    """16-bit pixels stretched to 8 bits by the frame's own maximum (depth in mm, 12-bit sensors)."""
+    top = int(img16.max())
+    return (img16.astype(np.float32) * (255.0 / top)).round().astype(np.uint8) if top else \
+        np.zeros(img16.shape, np.uint8)
+
+
 def image_from_msg(msg: object, msgtype: str) -> np.ndarray:
-    """BGR image from a sensor_msgs Image (rgb8, bgr8, mono8) or CompressedImage."""
+    """BGR image from a sensor_msgs CompressedImage, or an Image in one of ``ENCODINGS``."""
     if msgtype.endswith("CompressedImage"):
         image = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)  # type: ignore[attr-defined]
         if image is None:
@@ -32,40 +49,85 @@ def image_from_msg(msg: object, msgtype: str) -> np.ndarray:
     if data.size < h * step:
         raise ValueError(f"image data too short ({data.size} < {h * step})")
     rows = data[: h * step].reshape(h, step)
+
+    def pixels(channels: int, nbytes: int = 1) -> np.ndarray:
+        if step < w * channels * nbytes:
+            raise ValueError(f"step {step} is less than width {w} x {channels * nbytes} bytes")
+        px = rows[:, : w * channels * nbytes]
+        if nbytes == 2:
+            px = px.copy().view(">u2" if msg.is_bigendian else "<u2")  # type: ignore[attr-defined]
+        return px.reshape(h, w, channels) if channels > 1 else px.reshape(h, w)
+
     if enc in ("rgb8", "bgr8"):
-        img = rows[:, : w * 3].reshape(h, w, 3)
+        img = pixels(3)
         return cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if enc == "rgb8" else img.copy()
+    if enc in ("rgba8", "bgra8"):
+        return cv2.cvtColor(np.ascontiguousarray(pixels(4)),
+                            cv2.COLOR_RGBA2BGR if enc == "rgba8" else cv2.COLOR_BGRA2BGR)
     if enc in ("mono8", "8uc1"):
-        return cv2.cvtColor(rows[:, :w].copy(), cv2.COLOR_GRAY2BGR)
-    raise ValueError(f"unsupported image encoding {msg.encoding!r} (rgb8, bgr8, mono8)")  # type: ignore[attr-defined]
+        return cv2.cvtColor(np.ascontiguousarray(pixels(1)), cv2.COLOR_GRAY2BGR)
+    if enc in ("mono16", "16uc1"):
+        return cv2.cvtColor(_to_8bit(pixels(1, 2)), cv2.COLOR_GRAY2BGR)
+    if (enc[:-1] in _BAYER and enc.endswith("8")) or (enc[:-2] in _BAYER and enc.endswith("16")):
+        raw = np.ascontiguousarray(pixels(1)) if enc.endswith("8") else _to_8bit(pixels(1, 2))
+        return cv2.cvtColor(raw, _BAYER[enc[:10]])
+    if enc in _YUV422:
+        return cv2.cvtColor(np.ascontiguousarray(pixels(2)), _YUV422[enc])
+    raise ValueError(f"unsupported image encoding {msg.encoding!r} ({', '.join(ENCODINGS)})")  # type: ignore[attr-defined]
+
+
+def bag_path(path: Path) -> Path:
+    """The bag for ``path``: a ROS 2 bag's directory also when given its ``.db3``/``.mcap`` file."""
+    if path.is_file() and path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file():
+        return path.parent
+    return path
+
+
+def open_bag(path: Path, distro: str = "humble"):
+    """An open rosbags AnyReader for a ROS 1 ``.bag`` file or a ROS 2 bag directory.
+
+    Bags without embedded message definitions (rosbag2 before Iron) are read with
+    the standard messages of ``distro``. AnyReader tells ROS 1 by the ``.bag``
+    suffix; a ROS 2 bag is a directory, whatever its name.
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader as Reader2
+
+    from ..ros2 import typestore
+
+    try:
+        reader = AnyReader([path], default_typestore=typestore(distro))
+        if path.is_dir() and not reader.is2:
+            reader.is2, reader.readers = True, [Reader2(path)]
+        reader.open()
+    except Exception as exc:  # rosbags raises its own error types per format
+        raise SourceError(f"{path}: cannot open bag: {exc}") from None
+    return reader
 
 
 class BagFrames:
-    """Image messages of one topic from a ROS 1 ``.bag`` or a ROS 2 bag folder."""
+    """Image messages of one topic from a ROS 1 ``.bag`` or a ROS 2 bag (its folder, or a file in it)."""
 
-    def __init__(self, path: Path, topic: Optional[str]):
-        self.path, self.topic = path, topic
+    def __init__(self, path: Path, topic: Optional[str], ros_distro: str = "humble"):
+        self.path, self.topic, self.ros_distro = bag_path(path), topic, ros_distro
         self.skipped = 0
 
     def __iter__(self) -> Iterator[ReplayFrame]:
-        from rosbags.highlevel import AnyReader
-
-        try:
-            reader = AnyReader([self.path])
-            reader.open()
-        except Exception as exc:  # rosbags raises its own error types per format
-            raise SourceError(f"{self.path}: cannot open bag: {exc}") from None
+        reader = open_bag(self.path, self.ros_distro)
         try:
             images = {c.topic: c for c in reader.connections if c.msgtype in IMAGE_TYPES}
+            listed = ", ".join(sorted(images))
             if self.topic is None:
-                if len(images) != 1:
-                    raise SourceError(f"{self.path}: choose an image topic with --topic "
-                                      f"(image topics: {', '.join(sorted(images)) or 'none'})")
+                if not images:
+                    raise SourceError(f"{self.path}: no image topics (topics: "
+                                      f"{', '.join(sorted({c.topic for c in reader.connections})) or 'none'})")
+                if len(images) > 1:
+                    raise SourceError(f"{self.path}: choose an image topic with --topic (image topics: {listed})")
                 self.topic = next(iter(images))
             conns = [c for c in reader.connections if c.topic == self.topic]
             if not conns:
                 raise SourceError(f"{self.path}: unknown topic {self.topic!r} "
-                                  f"(image topics: {', '.join(sorted(images)) or 'none'})")
+                                  + (f"(image topics: {listed})" if images else "(no image topics)"))
             if conns[0].msgtype not in IMAGE_TYPES:
                 raise SourceError(f"{self.path}: topic {self.topic} is {conns[0].msgtype}, not an image")
             t0 = None

@@ -34,7 +34,7 @@ FORMATS = ("kitti-object", "kitti-tracking", "kitti-raw", "rosbag", "rams")
 
 
 def detect_format(path: Path) -> str:
-    if path.is_file() and path.suffix == ".bag":
+    if path.is_file() and path.suffix in (".bag", ".db3"):
         return "rosbag"
     if path.is_file() and path.suffix == ".mcap":
         return "rams" if _is_rams_recording(path) else "rosbag"
@@ -60,7 +60,7 @@ def _is_rams_recording(path: Path) -> bool:
 
 
 def open_input(path: Path, fmt: Optional[str] = None, *, topic: Optional[str] = None,
-               fps: float = 10.0, sequence: Optional[str] = None):
+               fps: float = 10.0, sequence: Optional[str] = None, ros_distro: str = "humble"):
     """An iterable of :class:`ReplayFrame` with a ``skipped`` counter."""
     if not path.exists():
         raise NoInputError(f"{path}: no such file or directory")
@@ -72,7 +72,7 @@ def open_input(path: Path, fmt: Optional[str] = None, *, topic: Optional[str] = 
     if fmt == "kitti-raw":
         return kitti_raw(path, fps)
     if fmt == "rosbag":
-        return BagFrames(path, topic)
+        return BagFrames(path, topic, ros_distro)
     if fmt == "rams":
         return RamsFrames(sorted(path.glob("*.mcap")) if path.is_dir() else [path])
     raise SourceError(f"--format {fmt}: expected one of {', '.join(FORMATS)}")
