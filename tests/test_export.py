@@ -88,6 +88,9 @@ def test_exported_bag_reads_back_with_identical_detections_and_images(recording,
         assert bytes(img.data) == base64.b64decode(m["data"]) and img.format == "jpeg"
     assert len(msgs[schemas.PRESSURE]) == len(rec[schemas.PRESSURE])
     assert [json.loads(s.data)["kind"] for _t, s in msgs[schemas.EVENTS]] == [e["kind"] for e in rec[schemas.EVENTS]]
+    from rams_daemon.replay import open_input  # and the bag replays: its one image topic, every frame
+
+    assert len(list(open_input(bag))) == len(images)
 
 
 def test_export_refuses_an_existing_output_and_foreign_input(recording, tmp_path):
