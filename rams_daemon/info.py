@@ -133,7 +133,8 @@ def _writer_alive(directory: Path) -> bool:
     return False
 
 
-def _add(info: RecordingInfo, topic: str, log_time: int, d: dict, state: dict) -> None:
+def _add(info: RecordingInfo, topic: str, d: dict, state: dict) -> None:
+    """Count one decoded message; fields outside report/records.py's checks are type-checked here."""
     if topic == schemas.INFERENCE:
         tier = d["tier"]
         info.tiers[tier] += 1
@@ -159,10 +160,10 @@ def _add(info: RecordingInfo, topic: str, log_time: int, d: dict, state: dict) -
     elif topic == schemas.EVENTS:
         info.events[str(d.get("kind"))] += 1
     elif topic == schemas.CONFIG:
-        run = d.get("run") or {}
-        run = {k: run.get(k) for k in ("id", "kind", "pressure", "source") if k in run}
-        policy = (d.get("config") or {}).get("policy", {}).get("name")
-        if policy:
+        run = d.get("run") if isinstance(d.get("run"), dict) else {}
+        run = {k: run[k] for k in ("id", "kind", "pressure", "source") if isinstance(run.get(k), str)}
+        policy = d["config"].get("policy", {}).get("name")
+        if isinstance(policy, str):
             run["policy"] = policy
         if run and run not in info.runs:
             info.runs.append(run)
@@ -187,7 +188,7 @@ def read_info(path: Path) -> RecordingInfo:
                 info.bad_records += 1
                 info.bad_first = info.bad_first or rec.error
                 continue
-            _add(info, rec.topic, rec.log_time, rec.data, state)
+            _add(info, rec.topic, rec.data, state)
     except RecordingDamaged as exc:
         info.health, info.note = DAMAGED, f"{exc.reason}; {exc.read} messages readable before it"
     if info.start_ns is not None:
@@ -256,6 +257,11 @@ def _mix(tiers: Counter) -> str:
     return ", ".join(f"{t} {tiers[t]} ({tiers[t] / n:.0%})" for t in TIERS if tiers.get(t))
 
 
+def _when(unix: object) -> str:
+    ok = isinstance(unix, (int, float)) and not isinstance(unix, bool) and 0 < unix < 2**62 / 1e9
+    return _iso(int(unix * 1e9)) if ok else "?"  # type: ignore[operator]
+
+
 def _num(x: object) -> str:
     return f"{x:.3f}" if isinstance(x, float) else str(x)
 
@@ -289,18 +295,19 @@ def describe(info: RecordingInfo, title: Optional[str] = None) -> str:
     for cal in info.calibrations or [None]:
         row("calibration", "-" if cal is None else
             f"R_idle {_num(cal['r_idle'])}, theta {_num(cal['theta_low'])} / {_num(cal['theta_high'])} "
-            f"({cal['mode']}, {cal['host']}, {_iso(int(cal['time_unix'] * 1e9)) if cal['time_unix'] else '?'})")
+            f"({cal['mode']}, {cal['host']}, {_when(cal['time_unix'])})")
     row("events", ", ".join(f"{k} {n}" for k, n in sorted(info.events.items())) or "-")
     return "\n".join(lines)
 
 
 def table(files: list[RecordingInfo]) -> str:
     """One line per file: name, health, size, duration, frames, tier mix, switches, stalls."""
-    head = f"  {'file':<44} {'health':<10} {'size':>10} {'seconds':>8} {'frames':>7}  {'N/S/M':<14} {'sw':>4} {'st':>4}"
+    w = max([len("file")] + [len(f.path.name) for f in files])
+    head = f"  {'file':<{w}} {'health':<10} {'size':>10} {'seconds':>8} {'frames':>7}  {'N/S/M':<14} {'sw':>4} {'st':>4}"
     lines = [head]
     for f in files:
         mix = "/".join(str(f.tiers.get(t, 0)) for t in TIERS)
-        lines.append(f"  {f.path.name:<44} {f.health:<10} {_mib(f.bytes):>10} {f.recorded_s:>8.1f} "
+        lines.append(f"  {f.path.name:<{w}} {f.health:<10} {_mib(f.bytes):>10} {f.recorded_s:>8.1f} "
                      f"{f.frames:>7}  {mix:<14} {f.switches:>4} {f.stall_episodes:>4}")
     return "\n".join(lines)
 

@@ -117,3 +117,23 @@ def test_jazzy_export_and_a_cut_recording_exports_what_it_holds(recording, tmp_p
     assert f"warning: {cut}: damaged after" in res.stderr
     _types, msgs = read_bag(bag)
     assert 0 < len(msgs["/rams/detections"]) <= 8
+
+
+def test_records_the_bag_cannot_hold_are_skipped_and_counted(tmp_path):
+    from rams_daemon.config import RecordingConfig
+    from rams_daemon.recording import Recorder
+    from rams_daemon.ros2.export import export_ros2
+
+    rec = Recorder(RecordingConfig(dir=str(tmp_path / "r")), header=lambda: {}).open()
+    rec.write(schemas.PRESSURE, {"seq": -1, "R": 0.5})  # uint64 seq in ROS
+    rec.write(schemas.PRESSURE, {"seq": 2, "R": 0.5, "c": 0.4, "m": 0.2, "T": None, "b": None})
+    rec.write(schemas.IMAGE, {"data": "not base64!", "format": "jpeg"})
+    rec.write(schemas.TIER_SWITCH, {"t": 1.0, "from": None, "to": "NANO", "R": 0.1, "reason": "start"})
+    final = rec.close()
+    summary = export_ros2([final], tmp_path / "bag")
+    assert summary.skipped == 2 and summary.messages == {schemas.PRESSURE: 1, schemas.TIER_SWITCH: 1}
+    _types, msgs = read_bag(tmp_path / "bag")
+    (_t, p), = msgs[schemas.PRESSURE]
+    assert p.seq == 2 and p.r == 0.5 and p.temperature_c != p.temperature_c  # NaN: not measured
+    (_t, sw), = msgs[schemas.TIER_SWITCH]
+    assert (sw.from_tier, sw.to_tier, sw.reason) == ("", "NANO", "start")

@@ -111,3 +111,15 @@ def test_a_file_that_is_not_a_recording_is_named(tmp_path):
     assert res.returncode == 65 and f"{bag}: not a RAMS recording" in res.stderr
     res = subprocess.run(RAMS + ["info", str(tmp_path / "none.mcap")], capture_output=True, text=True)
     assert res.returncode == 66 and "no such file" in res.stderr
+
+
+def test_records_that_do_not_match_the_layout_are_counted_not_fatal(tmp_path):
+    rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=lambda: {}).open()
+    rec.write(schemas.CALIBRATION, {"r_idle": "low", "theta_low": 0.2, "theta_high": 0.4, "time_unix": "x"})
+    rec.write(schemas.CONFIG, {"config": {"policy": {"name": 7}}, "run": ["not", "an", "object"]})
+    rec.write(schemas.INFERENCE, {"seq": 1, "tier": "XYZ"})
+    rec.write(schemas.PRESSURE, {"R": "high"})
+    final = rec.close()
+    text, code = report([final])
+    assert code == 0 and "1 not matching the layout, first: /rams/inference: source is missing" in text
+    assert "R_idle low, theta 0.200 / 0.400 (None, None, ?)" in text and "R:           -" in text

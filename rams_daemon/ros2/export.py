@@ -13,7 +13,7 @@ time; header stamps are the capture time.
 from __future__ import annotations
 
 import math
-import sys
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
@@ -49,14 +49,19 @@ class ExportSummary:
     out: Path
     inputs: int = 0
     messages: dict[str, int] = field(default_factory=dict)  # per bag topic
-    skipped: int = 0  # records that did not decode
+    skipped: int = 0  # records that did not decode or do not fit their ROS type
+    skipped_first: str = ""
     damaged: list[str] = field(default_factory=list)  # inputs that did not read to their end
+
+    def skip(self, reason: str) -> None:
+        self.skipped += 1
+        self.skipped_first = self.skipped_first or reason
 
     def describe(self) -> str:
         lines = [f"{self.out}: {sum(self.messages.values())} messages from {self.inputs} recording(s)"]
         lines += [f"  {t:<28} {n:>8}" for t, n in sorted(self.messages.items())]
         if self.skipped:
-            lines.append(f"  {self.skipped} record(s) not matching the RAMS layout skipped")
+            lines.append(f"  {self.skipped} record(s) skipped, first: {self.skipped_first}")
         return "\n".join(lines)
 
 
@@ -176,7 +181,7 @@ def export_ros2(paths: Iterable[Path], out: Path, storage: str = "mcap", distro:
                     if rec.topic not in TOPICS:
                         continue
                     if rec.data is None:
-                        summary.skipped += 1
+                        summary.skip(f"{f}: {rec.error}")
                         continue
                     d, ns = rec.data, rec.log_time
                     topic, msgtype = TOPICS[rec.topic]
@@ -192,11 +197,9 @@ def export_ros2(paths: Iterable[Path], out: Path, storage: str = "mcap", distro:
                             put(topic, msgtype, build.pressure(d, ns), ns)
                         else:
                             put(topic, msgtype, build.string(encode(d).decode()), ns)
-                    except (KeyError, TypeError, ValueError, OverflowError, DataError) as exc:
-                        summary.skipped += 1  # a field the layout allows to be absent, but ROS needs
-                        if summary.skipped == 1:
-                            print(f"warning: {f}: {rec.topic}: skipped ({type(exc).__name__}: {exc})",
-                                  file=sys.stderr)
+                    except (KeyError, TypeError, ValueError, OverflowError, struct.error, DataError) as exc:
+                        # a field the layout lets be absent or wider than the ROS type holds
+                        summary.skip(f"{f}: {rec.topic}: {type(exc).__name__}: {exc}")
             except RecordingDamaged as exc:
                 summary.damaged.append(f"{exc}; the messages before it are exported")
     finally:
