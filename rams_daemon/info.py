@@ -41,7 +41,7 @@ class Range:
         self.total += x
         self.lo, self.hi = min(self.lo, x), max(self.hi, x)
 
-    def merge(self, o: "Range") -> None:
+    def merge(self, o: Range) -> None:
         self.n += o.n
         self.total += o.total
         self.lo, self.hi = min(self.lo, o.lo), max(self.hi, o.hi)
@@ -80,7 +80,7 @@ class RecordingInfo:
     def frames(self) -> int:
         return sum(self.tiers.values())
 
-    def merge(self, o: "RecordingInfo") -> None:
+    def merge(self, o: RecordingInfo) -> None:
         """Add another file's figures (for a directory's totals)."""
         self.files += o.files
         self.bytes += o.bytes
@@ -273,7 +273,7 @@ def _r(r: Range) -> str:
 def describe(info: RecordingInfo, title: Optional[str] = None) -> str:
     """The detail block of one file (or a directory's totals)."""
     lines = [title or str(info.path)]
-    row = lambda k, v: lines.append(f"  {k + ':':<13}{v}")  # noqa: E731
+    row = lambda k, v: lines.append(f"  {k + ':':<13}{v}")
     row("health", info.health + (f" ({info.note})" if info.note else ""))
     row("files" if info.files > 1 else "size", f"{info.files}, {_mib(info.bytes)}" if info.files > 1
         else _mib(info.bytes))
@@ -303,7 +303,8 @@ def describe(info: RecordingInfo, title: Optional[str] = None) -> str:
 def table(files: list[RecordingInfo]) -> str:
     """One line per file: name, health, size, duration, frames, tier mix, switches, stalls."""
     w = max([len("file")] + [len(f.path.name) for f in files])
-    head = f"  {'file':<{w}} {'health':<10} {'size':>10} {'seconds':>8} {'frames':>7}  {'N/S/M':<14} {'sw':>4} {'st':>4}"
+    head = (f"  {'file':<{w}} {'health':<10} {'size':>10} {'seconds':>8} {'frames':>7}  {'N/S/M':<14} "
+            f"{'sw':>4} {'st':>4}")
     lines = [head]
     for f in files:
         mix = "/".join(str(f.tiers.get(t, 0)) for t in TIERS)

@@ -10,7 +10,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-
 from assets import asset, dev_overrides
 
 from rams_daemon import load_config
@@ -176,7 +175,8 @@ def test_ros1_bag_given_to_the_report_and_info_is_not_a_rams_recording(frame, tm
         t = store.types
         px = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
         msg = t["sensor_msgs/msg/Image"](
-            header=t["std_msgs/msg/Header"](seq=0, stamp=t["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="c"),
+            header=t["std_msgs/msg/Header"](seq=0, stamp=t["builtin_interfaces/msg/Time"](sec=1, nanosec=0),
+                                            frame_id="c"),
             height=px.shape[0], width=px.shape[1], encoding="rgb8", is_bigendian=0, step=px.shape[1] * 3,
             data=px.ravel())
         w.write(conn, 10**9, store.serialize_ros1(msg, "sensor_msgs/msg/Image"))
@@ -186,4 +186,5 @@ def test_ros1_bag_given_to_the_report_and_info_is_not_a_rams_recording(frame, tm
     for cmd in ([sys.executable, str(REPO / "tools" / "swas_report.py"), str(bag)],
                 [sys.executable, "-m", "rams_daemon", "info", str(bag)]):
         res = subprocess.run(cmd, capture_output=True, text=True)
-        assert res.returncode == 65 and "not a RAMS recording" in res.stderr and "truncated" not in res.stderr + res.stdout
+        assert res.returncode == 65 and "not a RAMS recording" in res.stderr
+        assert "truncated" not in res.stderr + res.stdout

@@ -8,9 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
-
 from assets import asset, dev_overrides
+from mcap.reader import make_reader
 
 from rams_daemon.recording import schemas
 
@@ -88,7 +87,9 @@ def test_exported_bag_reads_back_with_identical_detections_and_images(recording,
         assert bytes(img.data) == base64.b64decode(m["data"]) and img.format == "jpeg"
     assert len(msgs[schemas.PRESSURE]) == len(rec[schemas.PRESSURE])
     assert [json.loads(s.data)["kind"] for _t, s in msgs[schemas.EVENTS]] == [e["kind"] for e in rec[schemas.EVENTS]]
-    from rams_daemon.replay import open_input  # and the bag replays: its one image topic, every frame
+    from rams_daemon.replay import (
+        open_input,  # and the bag replays: its one image topic, every frame
+    )
 
     assert len(list(open_input(bag))) == len(images)
 
@@ -124,7 +125,7 @@ def test_records_the_bag_cannot_hold_are_skipped_and_counted(tmp_path):
     from rams_daemon.recording import Recorder
     from rams_daemon.ros2.export import export_ros2
 
-    rec = Recorder(RecordingConfig(dir=str(tmp_path / "r")), header=lambda: {}).open()
+    rec = Recorder(RecordingConfig(dir=str(tmp_path / "r")), header=dict).open()
     rec.write(schemas.PRESSURE, {"seq": -1, "R": 0.5})  # uint64 seq in ROS
     rec.write(schemas.PRESSURE, {"seq": 2, "R": 0.5, "c": 0.4, "m": 0.2, "T": None, "b": None})
     rec.write(schemas.IMAGE, {"data": "not base64!", "format": "jpeg"})

@@ -9,9 +9,8 @@ from collections import Counter
 from dataclasses import replace
 
 import pytest
-from mcap.reader import make_reader
-
 from assets import asset, dev_overrides
+from mcap.reader import make_reader
 
 from rams_daemon import load_config
 from rams_daemon.config import RecordingConfig
@@ -27,7 +26,7 @@ RAMS = [sys.executable, "-m", "rams_daemon"]
 def replayed(tmp_path_factory, library):
     """A replay of 25 KITTI frames whose pressure trace stops for 1 s: switches, a stall, probes."""
     tmp = tmp_path_factory.mktemp("info")
-    trace = Recorder(RecordingConfig(dir=str(tmp / "trace")), header=lambda: {}).open()
+    trace = Recorder(RecordingConfig(dir=str(tmp / "trace")), header=dict).open()
     for i, t in enumerate([0.0, 0.1, 0.2, 0.3, 1.5, 1.6, 1.7, 1.8, 1.9, 2.0, 2.1, 2.2, 2.3, 2.4, 2.5]):
         r = 0.9 if t < 1.0 else 0.1
         trace.pressure(PressureSample(i, t, r, r, 0.2, None, None, ("cpu",), "trace"))
@@ -54,7 +53,8 @@ def test_info_agrees_with_the_controller_and_the_file(replayed):
         summary = make_reader(fh).get_summary()
         names = {c.id: c.topic for c in summary.channels.values()}
         per_topic = {names[i]: n for i, n in summary.statistics.channel_message_counts.items() if n}
-        inference = [json.loads(m.data) for _s, c, m in make_reader(open(out, "rb")).iter_messages()
+        fh.seek(0)
+        inference = [json.loads(m.data) for _s, c, m in make_reader(fh).iter_messages()
                      if c.topic == schemas.INFERENCE]
     assert info["topics"] == per_topic and info["messages"] == summary.statistics.message_count
     assert info["probes"] == sum(m["probe"] for m in inference) > 0
@@ -77,7 +77,7 @@ def test_directory_lists_each_file_with_its_health_and_totals(replayed, tmp_path
     (d / "other.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)  # not a RAMS recording
     text, code = report([d])
     assert code == 65  # a damaged file
-    lines = {ln.split()[0]: ln for ln in text.splitlines() if ln.startswith("  rams-") or ln.startswith("  other")}
+    lines = {ln.split()[0]: ln for ln in text.splitlines() if ln.startswith(("  rams-", "  other"))}
     assert set(lines) == {"rams-a-0001.mcap", "rams-a-0002.mcap.active", "rams-a-0003.mcap", "other.mcap"}
     assert " closed " in lines["rams-a-0001.mcap"] and " not closed " in lines["rams-a-0002.mcap.active"]
     assert " damaged " in lines["rams-a-0003.mcap"] and " not RAMS " in lines["other.mcap"]
@@ -92,7 +92,7 @@ def test_directory_lists_each_file_with_its_health_and_totals(replayed, tmp_path
 
 
 def test_active_file_of_a_running_recorder_is_not_a_leftover(tmp_path):
-    rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=lambda: {}).open()
+    rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=dict).open()
     rec.event("start", t=0.0)
     rec._file.flush()
     try:
@@ -114,7 +114,7 @@ def test_a_file_that_is_not_a_recording_is_named(tmp_path):
 
 
 def test_records_that_do_not_match_the_layout_are_counted_not_fatal(tmp_path):
-    rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=lambda: {}).open()
+    rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=dict).open()
     rec.write(schemas.CALIBRATION, {"r_idle": "low", "theta_low": 0.2, "theta_high": 0.4, "time_unix": "x"})
     rec.write(schemas.CONFIG, {"config": {"policy": {"name": 7}}, "run": ["not", "an", "object"]})
     rec.write(schemas.INFERENCE, {"seq": 1, "tier": "XYZ"})

@@ -86,10 +86,9 @@ class _Builder:
         out = []
         for det in d.get("detections", []):
             x1, y1, x2, y2 = (float(v) for v in det["box"])
-            bbox = t["vision_msgs/msg/BoundingBox2D"](
-                center=t["vision_msgs/msg/Pose2D"](position=t["vision_msgs/msg/Point2D"](x=(x1 + x2) / 2, y=(y1 + y2) / 2),
-                                                  theta=0.0),
-                size_x=x2 - x1, size_y=y2 - y1)
+            centre = t["vision_msgs/msg/Point2D"](x=(x1 + x2) / 2, y=(y1 + y2) / 2)
+            bbox = t["vision_msgs/msg/BoundingBox2D"](center=t["vision_msgs/msg/Pose2D"](position=centre, theta=0.0),
+                                                     size_x=x2 - x1, size_y=y2 - y1)
             hyp = t["vision_msgs/msg/ObjectHypothesis"](class_id=det["label"], score=float(det["conf"]))
             out.append(t["vision_msgs/msg/Detection2D"](
                 header=header, results=[t["vision_msgs/msg/ObjectHypothesisWithPose"](hypothesis=hyp, pose=pose)],
