@@ -152,6 +152,10 @@ def test_bag_directory_named_dot_bag_and_a_storage_file_inside(frame, tmp_path):
         frames = list(open_input(inner))
         assert len(frames) == 2 and np.array_equal(frames[0].image, frame)
         assert frames[0].source == f"{bag}#{TOPIC}"
+        alone = tmp_path / f"alone{inner.suffix}"
+        inner.rename(alone)
+        with pytest.raises(SourceError, match=f"{alone}: a ROS 2 bag file outside its bag directory"):
+            list(open_input(alone))
 
 
 def test_bag_without_image_topics_says_so(tmp_path):

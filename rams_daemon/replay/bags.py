@@ -78,7 +78,10 @@ def image_from_msg(msg: object, msgtype: str) -> np.ndarray:
 
 def bag_path(path: Path) -> Path:
     """The bag for ``path``: a ROS 2 bag's directory also when given its ``.db3``/``.mcap`` file."""
-    if path.is_file() and path.suffix in (".db3", ".mcap") and (path.parent / "metadata.yaml").is_file():
+    if path.is_file() and path.suffix in (".db3", ".mcap"):
+        if not (path.parent / "metadata.yaml").is_file():
+            raise SourceError(f"{path}: a ROS 2 bag file outside its bag directory (no metadata.yaml beside it); "
+                              "give the bag directory")
         return path.parent
     return path
 
@@ -109,10 +112,11 @@ class BagFrames:
     """Image messages of one topic from a ROS 1 ``.bag`` or a ROS 2 bag (its folder, or a file in it)."""
 
     def __init__(self, path: Path, topic: Optional[str], ros_distro: str = "humble"):
-        self.path, self.topic, self.ros_distro = bag_path(path), topic, ros_distro
+        self.path, self.topic, self.ros_distro = path, topic, ros_distro
         self.skipped = 0
 
     def __iter__(self) -> Iterator[ReplayFrame]:
+        self.path = bag_path(self.path)
         reader = open_bag(self.path, self.ros_distro)
         try:
             images = {c.topic: c for c in reader.connections if c.msgtype in IMAGE_TYPES}
