@@ -31,7 +31,8 @@ def report(*args) -> subprocess.CompletedProcess:
 
 
 def inference(seq: int = 1, **changes) -> dict:
-    msg = {"seq": seq, "capture_ns": 1_000_000 * seq, "inference_ns": 2_000_000 * seq, "source": "kitti/x",
+    msg = {"seq": seq, "capture_time": {"sec": 0, "nsec": 1_000_000 * seq},
+           "inference_time": {"sec": 0, "nsec": 2_000_000 * seq}, "source": "kitti/x",
            "frame_w": 1242, "frame_h": 375, "tier": "SMALL", "policy": "safety2", "R": 0.2,
            "stalled": False, "probe": False, "latency_ms": {"pre": 1.0, "infer": 20.0, "post": 2.0},
            "detections": [{"label": "person", "class_id": 0, "conf": 0.9, "box": [0, 0, 10, 20]}],
@@ -97,7 +98,9 @@ BAD_RECORDS = {
     "r-string": (schemas.INFERENCE, inference(2, R="high"), "R"),
     "r-nan": (schemas.INFERENCE, inference(2, R=NAN), "R"),
     "vru-string": (schemas.INFERENCE, inference(2, vru="yes"), "vru"),
-    "capture-float": (schemas.INFERENCE, inference(2, capture_ns="now"), "capture_ns"),
+    "capture-string": (schemas.INFERENCE, inference(2, capture_time="now"), "capture_time"),
+    "capture-nsec-too-big": (schemas.INFERENCE, inference(2, capture_time={"sec": 1, "nsec": 10**9}),
+                             "capture_time.nsec"),
     "detections-object": (schemas.INFERENCE, inference(2, detections={"label": "person"}), "detections"),
     "detection-conf-string": (schemas.INFERENCE, inference(2, detections=[
         {"label": "person", "class_id": 0, "conf": "high", "box": [0, 0, 1, 1]}]), "detections[0].conf"),

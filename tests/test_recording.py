@@ -16,7 +16,7 @@ from rams_daemon.config import ImagesConfig, RecordingConfig
 from rams_daemon.controller import StepResult, TierSwitch
 from rams_daemon.models import InferenceResult, Latency
 from rams_daemon.pressure import PressureSample
-from rams_daemon.recording import Recorder, recover_dir, recover_file, schemas
+from rams_daemon.recording import Recorder, messages, recover_dir, recover_file, schemas
 from rams_daemon.recording.retention import enforce_retention
 from rams_daemon.yolo import Detection
 
@@ -138,14 +138,17 @@ def test_retention_deletes_oldest_closed_never_protected(tmp_path):
 def test_recorder_runs_retention_on_rotation(tmp_path):
     rec = Recorder(RecordingConfig(dir=str(tmp_path), max_file_bytes=8000, budget_bytes=30_000,
                                    min_free_bytes=0), header=header, chunk_size=2048).open()
+    largest = 0
     for i in range(1, 1500):
         rec.inference(step(i), source="s", capture_ns=i)
-        if i % 100 == 0:  # age every closed file past protect_s (max_file_s)
+        if i % 10 == 0:  # age every closed file past protect_s (max_file_s)
             for p in tmp_path.glob("rams-*.mcap"):
+                largest = max(largest, p.stat().st_size)
                 os.utime(p, (p.stat().st_mtime - 3600, p.stat().st_mtime - 3600))
     rec.close()
-    total = sum(p.stat().st_size for p in tmp_path.glob("rams-*.mcap"))
-    assert rec.stats.deleted_files > 0 and total <= 30_000 + 12_000
+    sizes = [p.stat().st_size for p in tmp_path.glob("rams-*.mcap")]
+    # within the budget but for the newest file, which retention never deletes
+    assert rec.stats.deleted_files > 0 and sum(sizes) <= 30_000 + largest
 
 
 WRITER_SCRIPT = textwrap.dedent("""
@@ -178,7 +181,8 @@ def test_sigkill_mid_file_recovers_everything_older_than_flush_interval(tmp_path
     report = recover_file(active)
     assert not active.exists() and report.output.exists()
     with open(report.output, "rb") as fh:
-        caps = [json.loads(m.data)["capture_ns"]
+        decode = messages.Decoder(schemas.INFERENCE)
+        caps = [messages.ns_of(decode(m.data)["capture_time"])
                 for _, _, m in make_reader(fh).iter_messages(topics=[schemas.INFERENCE])]
     assert caps == sorted(caps)
     written_before = kill_ns - int(0.2e9)

@@ -86,9 +86,11 @@ def test_files_without_a_run_id_are_still_read(tmp_path):
                    header=lambda: {schemas.CONFIG: {"config": {}}}).open()
     for seq in (1, 2):
         rec.write(schemas.INFERENCE, {"seq": seq, "policy": "safety", "source": "cam", "tier": "SMALL",
-                                      "vru": False, "stalled": False, "detections": [],
+                                      "vru": False, "stalled": False, "probe": False, "detections": [],
                                       "latency_ms": {"pre": 1.0, "infer": 10.0, "post": 1.0},
-                                      "capture_ns": seq, "R": 0.5})
+                                      "capture_time": {"sec": 0, "nsec": seq},
+                                      "inference_time": {"sec": 0, "nsec": seq},
+                                      "frame_w": 64, "frame_h": 48, "R": 0.5})
         path = rec.rotate()
     rec.close()
     summaries, _, _ = build_report([path.parent / p.name for p in sorted(tmp_path.glob("rams-*.mcap"))])

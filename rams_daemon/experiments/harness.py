@@ -19,6 +19,7 @@ from ..guards import guards_from_config
 from ..models import InferenceResult, ModelLibrary
 from ..policies import policy_from_config
 from ..pressure import PressureMonitor, PressureSampler
+from ..recording import messages
 from ..replay.kitti import kitti_object
 from ..replay.pressure import ScheduledPressure
 from ..report.runs import RunStats
@@ -154,10 +155,9 @@ def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Fra
             r = None if step.stalled or step.pressure is None else step.pressure.r
             result.steps.append(StepRec(t - (start if live else 0.0), step.tier, r, step.stalled, step.probe,
                                         lat.total, res.detections, pol.committed))
-            stats.add({"tier": step.tier.name, "vru": step.vru, "stalled": step.stalled, "R": r,
-                       "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-                       "detections": [d.to_dict() for d in res.detections],
-                       "capture_ns": int(t * 1e9)}, frame.gt)
+            stamp = int(max(t, 0.0) * 1e9)
+            stats.add(dict(messages.inference(step, source=source, capture_ns=stamp, inference_ns=stamp)),
+                      frame.gt)
     finally:
         if live:
             monitor.stop()

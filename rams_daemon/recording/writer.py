@@ -15,9 +15,6 @@ closed are never touched by this path.
 
 from __future__ import annotations
 
-import base64
-import json
-import math
 import os
 import re
 import socket
@@ -36,8 +33,8 @@ from mcap.records import Channel, Message
 from mcap.writer import CompressionType, Writer
 
 from ..config import RecordingConfig
-from ..logsetup import json_default
-from . import schemas
+from . import messages, schemas
+from .messages import encode
 from .dirlock import DirectoryLock
 from .retention import enforce_retention
 
@@ -46,6 +43,7 @@ log = structlog.get_logger(__name__)
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
 ACTIVE_SUFFIX = ".active"
+_VERSIONED = frozenset(t for t, spec in schemas.TOPICS.items() if not spec.foxglove)  # carry schema_version
 
 
 def file_name(host: str, start_unix: float, seq: int) -> str:
@@ -54,28 +52,6 @@ def file_name(host: str, start_unix: float, seq: int) -> str:
     stamp = datetime.fromtimestamp(start_unix, timezone.utc).strftime("%Y%m%dT%H%M%S") \
         + f"{int(start_unix * 1000) % 1000:03d}Z"
     return f"rams-{host}-{stamp}-{seq:04d}.mcap"
-
-
-def encode(obj: dict) -> bytes:
-    """Strict JSON: a NaN or infinity (a sensor's "no reading") is written as null, never as ``NaN``."""
-    try:
-        return json.dumps(obj, separators=(",", ":"), default=json_default, allow_nan=False).encode()
-    except ValueError:
-        return json.dumps(_finite(obj), separators=(",", ":"), default=json_default,
-                          allow_nan=False).encode()
-
-
-def _finite(value: Any) -> Any:
-    """``value`` with every non-finite float replaced by None (only on the rare slow path)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if hasattr(value, "dtype"):  # numpy scalars and arrays: through their Python values
-        return _finite(value.tolist())
-    return value
 
 
 @dataclass
@@ -342,16 +318,17 @@ class Recorder:
         self._limits_unreachable = unreachable
 
     # ------------------------------------------------------------ writing
-    def _write(self, topic: str, payload: dict, log_time_ns: Optional[int] = None) -> None:
+    def _write(self, topic: str, payload: Any, log_time_ns: Optional[int] = None) -> None:
         assert self._file is not None
         now = self.clock_ns() if log_time_ns is None else log_time_ns
-        payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
+        if topic in _VERSIONED:
+            payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
         self._file.writer.add_message(self._file.channels[topic], log_time=now, data=encode(payload),
                                       publish_time=now)
         self.stats.messages += 1
         self.stats.per_topic[topic] = self.stats.per_topic.get(topic, 0) + 1
 
-    def write(self, topic: str, payload: dict, log_time_ns: Optional[int] = None) -> bool:
+    def write(self, topic: str, payload: Any, log_time_ns: Optional[int] = None) -> bool:
         """Record one message; False when it was dropped (degraded)."""
         with self._lock:
             if self._file is None:
@@ -430,23 +407,19 @@ class Recorder:
         return self.write(schemas.PRESSURE, sample.to_dict())
 
     def tier_switch(self, switch: Any) -> bool:
-        return self.write(schemas.TIER_SWITCH, {
-            "t": switch.t, "from": switch.from_tier.name if switch.from_tier is not None else None,
-            "to": switch.to_tier.name, "R": switch.r, "reason": switch.reason})
+        return self.write(schemas.TIER_SWITCH, messages.tier_switch(switch))
 
     def inference(self, step: Any, *, source: str, capture_ns: int) -> bool:
         """One ``/rams/inference`` message for a controller StepResult."""
-        res = step.result
-        w, h = res.frame_size
-        lat = res.latency_ms
-        return self.write(schemas.INFERENCE, {
-            "seq": step.frame_seq, "capture_ns": capture_ns, "inference_ns": self.clock_ns(),
-            "source": source, "frame_w": w, "frame_h": h, "tier": step.tier.name,
-            "policy": step.policy, "R": None if step.stalled or step.pressure is None else step.pressure.r,
-            "stalled": step.stalled, "probe": bool(getattr(step, "probe", False)),
-            "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-            "detections": [d.to_dict() for d in res.detections], "vru": step.vru,
-        }, log_time_ns=capture_ns)
+        return self.write(schemas.INFERENCE, messages.inference(step, source=source, capture_ns=capture_ns,
+                                                                inference_ns=self.clock_ns()),
+                          log_time_ns=capture_ns)
+
+    def ground_truth(self, seq: int, objects: Any, *, source: str, name: str, capture_ns: int) -> bool:
+        """The labels of one replayed frame (``objects``: GTObjects), under its inference's ``seq``."""
+        return self.write(schemas.GROUND_TRUTH, {"seq": seq, "source": source, "name": name,
+                                                 "objects": [o.to_dict() for o in objects]},
+                          log_time_ns=capture_ns)
 
     def image(self, frame: np.ndarray, *, capture_ns: int, t: float, frame_id: str = "camera",
               detections: Any = ()) -> bool:
@@ -458,28 +431,10 @@ class Recorder:
         if not ok:
             return False
         self._last_image = t
-        stamp = {"sec": capture_ns // 1_000_000_000, "nsec": capture_ns % 1_000_000_000}
-        written = self.write(schemas.IMAGE, {"timestamp": stamp, "frame_id": frame_id,
-                                             "data": base64.b64encode(jpg.tobytes()).decode(),
-                                             "format": "jpeg"}, log_time_ns=capture_ns)
+        stamp = messages.time_of(capture_ns)
+        image: messages.CompressedImage = {"timestamp": stamp, "frame_id": frame_id, "data": jpg.tobytes(),
+                                           "format": "jpeg"}
+        written = self.write(schemas.IMAGE, image, log_time_ns=capture_ns)
         if written and icfg.annotations:
-            self.write(schemas.ANNOTATIONS, annotations(detections, stamp), log_time_ns=capture_ns)
+            self.write(schemas.ANNOTATIONS, messages.annotations(detections, stamp), log_time_ns=capture_ns)
         return written
-
-
-def annotations(detections: Any, stamp: dict) -> dict:
-    """``foxglove.ImageAnnotations`` with one closed box outline and label per detection."""
-    points, texts = [], []
-    for d in detections:
-        x1, y1, x2, y2 = d.box
-        points.append({"timestamp": stamp, "type": 2,  # LINE_LOOP
-                       "points": [{"x": x1, "y": y1}, {"x": x2, "y": y1},
-                                  {"x": x2, "y": y2}, {"x": x1, "y": y2}],
-                       "outline_color": {"r": 1.0, "g": 0.2, "b": 0.2, "a": 1.0},
-                       "outline_colors": [], "fill_color": {"r": 0, "g": 0, "b": 0, "a": 0},
-                       "thickness": 2.0})
-        texts.append({"timestamp": stamp, "position": {"x": x1, "y": max(0.0, y1 - 4)},
-                      "text": f"{d.label} {d.conf:.2f}", "font_size": 14.0,
-                      "text_color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
-                      "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.6}})
-    return {"circles": [], "points": points, "texts": texts}

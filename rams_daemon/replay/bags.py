@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import base64
-import json
 from pathlib import Path
 from typing import Iterator, Optional
 
@@ -12,6 +10,7 @@ import numpy as np
 import structlog
 
 from ..errors import SourceError
+from ..recording import messages
 from .frames import ReplayFrame
 
 log = structlog.get_logger(__name__)
@@ -101,23 +100,24 @@ class RamsFrames:
     def __iter__(self) -> Iterator[ReplayFrame]:
         from mcap.reader import NonSeekingReader
 
+        decoders = messages.Decoders({messages.IMAGE})
         t0 = None
         found = False
         for path in self.paths:
             with open(path, "rb") as fh:
                 try:
-                    for _schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                        if channel.topic != "/camera/image/compressed":
+                    for schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
+                        decode = decoders.for_channel(channel, schema)
+                        if decode is None:
                             continue
                         found = True
                         t0 = msg.log_time if t0 is None else t0
                         try:
-                            payload = json.loads(msg.data)
-                            buf = np.frombuffer(base64.b64decode(payload["data"]), np.uint8)
+                            buf = np.frombuffer(decode(msg.data)["data"], np.uint8)
                             image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
                             if image is None:
                                 raise ValueError("undecodable JPEG")
-                        except (ValueError, KeyError, TypeError, cv2.error) as exc:
+                        except (ValueError, messages.BadRecord, cv2.error) as exc:
                             self.skipped += 1
                             log.warning("unreadable recorded frame skipped", path=str(path), error=str(exc))
                             continue
@@ -126,5 +126,5 @@ class RamsFrames:
                 except Exception as exc:  # truncated recording: keep the frames read so far
                     log.warning("recording truncated", path=str(path), error=str(exc))
         if not found:
-            raise SourceError(f"{', '.join(map(str, self.paths))}: no /camera/image/compressed frames "
+            raise SourceError(f"{', '.join(map(str, self.paths))}: no {messages.IMAGE} frames "
                               "(record with recording.images.enabled = true)")

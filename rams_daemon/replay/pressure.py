@@ -6,18 +6,17 @@ Synthetic levels model a CPU load lambda on top of idle: ``R = R_idle + w_c * la
 from __future__ import annotations
 
 import bisect
-import json
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import structlog
 from mcap.reader import NonSeekingReader
 
 from ..calibration import Calibration
-from ..config import check_value
 from ..errors import CalibrationError, RamsError
 from ..loadgen import PROFILES, LoadSpecError, parse_steps
 from ..pressure import PressureSample
+from ..recording import messages
 
 log = structlog.get_logger(__name__)
 
@@ -61,18 +60,19 @@ class TracePressure:
         self.calibration_problem: Optional[str] = None
         self.skipped = 0
         problems: list[str] = []
+        decoders = messages.Decoders({messages.PRESSURE, messages.CALIBRATION})
         try:
             with open(path, "rb") as fh:
-                for _s, ch, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                    if ch.topic == "/rams/pressure":
-                        sample = _sample(msg.data, problems)
+                for schema, ch, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
+                    if ch.topic == messages.PRESSURE:
+                        sample = _sample(decoders.for_channel(ch, schema), msg.data, problems)
                         if sample is None:
                             self.skipped += 1
                         else:
                             self.samples.append(sample)
-                    elif ch.topic == "/rams/calibration" and self.calibration is None \
+                    elif ch.topic == messages.CALIBRATION and self.calibration is None \
                             and self.calibration_problem is None:
-                        self._read_calibration(path, msg.data)
+                        self._read_calibration(path, decoders.for_channel(ch, schema), msg.data)
         except OSError as exc:
             raise PressureSpecError(f"{path}: cannot read pressure trace: {exc.strerror}") from None
         except Exception as exc:  # truncated: keep what was read
@@ -89,10 +89,10 @@ class TracePressure:
         self._times = [s.t - self.t0 for s in self.samples]
         self.t = 0.0
 
-    def _read_calibration(self, path: Path, data: bytes) -> None:
+    def _read_calibration(self, path: Path, decode: Any, data: bytes) -> None:
         try:
-            self.calibration = Calibration.from_dict(json.loads(data), f"{path}: /rams/calibration").to_dict()
-        except (ValueError, RecursionError, CalibrationError) as exc:
+            self.calibration = Calibration.from_dict(decode(data), f"{path}: {messages.CALIBRATION}").to_dict()
+        except (messages.BadRecord, CalibrationError) as exc:
             self.calibration_problem = str(exc)[:300]
             log.warning("trace: ignoring its recorded calibration, using thresholds from "
                         "--r-idle and the config", error=self.calibration_problem)
@@ -110,29 +110,15 @@ class TracePressure:
                               s.available, s.cpu_source)
 
 
-def _sample(data: bytes, problems: list[str]) -> Optional[PressureSample]:
-    """One recorded sample, or None (its problem appended) when a value is unusable."""
+def _sample(decode: Any, data: bytes, problems: list[str]) -> Optional[PressureSample]:
+    """One recorded sample, or None (its problem appended) when the codec refuses it."""
     try:
-        d = json.loads(data)
-    except (ValueError, RecursionError) as exc:
-        problems.append(f"not JSON: {str(exc)[:80]}")
+        d = decode(data)
+    except messages.BadRecord as exc:
+        problems.append(str(exc)[:300])
         return None
-    if not isinstance(d, dict):
-        problems.append("not a JSON object")
-        return None
-    mine: list[str] = []
-    v = {key: check_value(d.get(key), tp, key, mine, lo=lo, hi=hi) for key, tp, lo, hi in (
-        ("seq", int, None, None), ("t", float, None, None),
-        ("R", float, 0.0, 1.0), ("c", float, 0.0, 1.0), ("m", float, 0.0, 1.0))}
-    temp = None if d.get("T") is None else check_value(d["T"], float, "T", mine, lo=-273.0, hi=1000.0)
-    batt = None if d.get("b") is None else check_value(d["b"], float, "b", mine, lo=0.0, hi=1.0)
-    available = check_value(d.get("available", []), list[str], "available", mine)
-    cpu_source = check_value(d.get("cpu_source", "trace"), str, "cpu_source", mine)
-    if mine:
-        problems.extend(mine)
-        return None
-    return PressureSample(v["seq"], v["t"], v["R"], v["c"], v["m"], temp, batt, tuple(available),
-                          cpu_source)
+    return PressureSample(d["seq"], d["t"], d["R"], d["c"], d["m"], d["T"], d["b"], tuple(d["available"]),
+                          d["cpu_source"], d.get("throttled"))
 
 
 def make_pressure(spec: str, r_idle: float, w_c: float):

@@ -16,6 +16,7 @@ from typing import Iterable, Optional
 from mcap.reader import NonSeekingReader
 
 from ..recording import schemas
+from ..recording.messages import seconds
 from . import records
 from .matching import CLASS_DETS, match_class, match_vru
 from .metrics import DetectionCounts, Histogram, Moments
@@ -88,7 +89,7 @@ class RunStats:
         self.swas_num += a * (1 + self.beta * v)
         self.swas_den_norm += 1 + self.beta * v
         if self.n % self._stride == 0:
-            self.series.append((msg.get("capture_ns", 0) / 1e9, msg.get("R"), tier))
+            self.series.append((seconds(msg.get("capture_time")), msg.get("R"), tier))
             if len(self.series) >= SERIES_POINTS:
                 self.series = self.series[::2]
                 self._stride *= 2
@@ -162,15 +163,17 @@ def read_runs(paths: Iterable[Path], beta: float = 2.0,
         run_info: dict = {}
         pending_gt: dict[int, list[dict]] = {}
         current: Optional[RunStats] = None
+        decoders = records.decoders()
         try:
             with open(path, "rb") as fh:
-                for _schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
+                for schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
                     rep.messages += 1
                     topic = channel.topic
-                    if topic not in records.CHECKS:
-                        continue
                     try:
-                        d = records.decode(topic, msg.data)
+                        decode = decoders.for_channel(channel, schema)
+                        if decode is None:
+                            continue
+                        d = decode(msg.data)
                     except records.BadRecord as exc:
                         rep.skip(exc)
                         continue

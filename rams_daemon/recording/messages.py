@@ -1,0 +1,563 @@
+"""The RAMS recording layout: one typed definition per topic, and its codec.
+
+Each message is a ``TypedDict``: the writer builds it (mypy checks every key),
+msgspec encodes it, and decoding checks every field's type and range in C and
+returns the same plain dict, so the report's accumulators and matching take
+it unchanged. schemas.py generates the JSON Schemas embedded in each file from
+these definitions; docs/recording.md describes them (a test keeps it true).
+
+A channel's layout version is its ``schema_version`` metadata (files without
+it are version 1). Version 2 writes wall-clock times as ``{sec, nsec}``, as
+Foxglove's own schemas do: a nanosecond integer (~1.8e18) is rounded by any
+JavaScript reader. Version 1 files are decoded into the version 2 layout.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from typing import TYPE_CHECKING, Annotated, Any, Callable, Literal, Optional, TypedDict, Union
+
+import msgspec
+from msgspec import Meta
+
+from ..errors import DataError
+from ..logsetup import json_default
+
+if sys.version_info >= (3, 11):
+    from typing import NotRequired
+else:  # pragma: no cover - Python 3.10
+    from typing_extensions import NotRequired
+
+if TYPE_CHECKING:
+    from mcap.records import Channel, Schema
+
+SCHEMA_VERSION = 2
+VERSIONS = (1, 2)
+PROFILE = "rams"
+LIBRARY = "rams-daemon"  # the MCAP header's library field starts with this in every RAMS file
+
+INFERENCE = "/rams/inference"
+PRESSURE = "/rams/pressure"
+TIER_SWITCH = "/rams/tier_switch"
+CALIBRATION = "/rams/calibration"
+CONFIG = "/rams/config"
+EVENTS = "/rams/events"
+GROUND_TRUTH = "/rams/ground_truth"
+IMAGE = "/camera/image/compressed"
+ANNOTATIONS = "/rams/annotations"
+
+MAX_NS = 2**63 - 1  # MCAP timestamps are uint64; RAMS writes signed nanoseconds since the epoch
+MAX_LATENCY_MS = 1e6  # also the top of the report's latency histogram
+
+
+class BadRecord(DataError):
+    """One record does not match the RAMS layout; readers skip it and count it."""
+
+
+# ----------------------------------------------------------------- field types
+Int = Annotated[int, Meta(ge=-MAX_NS, le=MAX_NS)]
+Count = Annotated[int, Meta(ge=0, le=MAX_NS)]
+Nanos = Annotated[int, Meta(ge=0, le=MAX_NS, description="wall-clock ns since the epoch")]
+Pixels = Annotated[int, Meta(ge=0)]
+Unit = Annotated[float, Meta(ge=0.0, le=1.0)]
+Ms = Annotated[float, Meta(ge=0.0, le=MAX_LATENCY_MS, description="ms")]
+Box = Annotated[list[float], Meta(min_length=4, max_length=4, description="x1, y1, x2, y2 in frame pixels")]
+TierName = Literal["NANO", "SMALL", "MEDIUM"]
+SwitchReason = Literal["start", "pressure", "vru-lock", "stall", "stall-recovered", "probe", "deadline",
+                       "deadline-retry"]
+
+
+class Time(TypedDict):
+    """A wall-clock time, as foxglove's ``time``."""
+
+    sec: Annotated[int, Meta(ge=0, le=2**32 - 1)]
+    nsec: Annotated[int, Meta(ge=0, le=999_999_999)]
+
+
+def time_of(ns: int) -> Time:
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def ns_of(t: Time) -> int:
+    return t["sec"] * 1_000_000_000 + t["nsec"]
+
+
+# ----------------------------------------------------------------- RAMS topics
+class Detection(TypedDict):
+    label: str
+    class_id: int
+    conf: Unit
+    box: Box
+
+
+class Latency(TypedDict):
+    pre: Ms
+    infer: Ms
+    post: Ms
+
+
+class Inference(TypedDict):
+    """``/rams/inference``: one processed frame."""
+
+    schema_version: NotRequired[int]
+    seq: Int
+    capture_time: Time
+    inference_time: Time
+    source: str
+    frame_w: Pixels
+    frame_h: Pixels
+    tier: TierName
+    policy: str
+    R: Optional[float]
+    stalled: bool
+    probe: bool
+    latency_ms: Latency
+    detections: list[Detection]
+    vru: bool
+
+
+class Pressure(TypedDict):
+    """``/rams/pressure``: one monitor sample (pressure.PressureSample.to_dict)."""
+
+    schema_version: NotRequired[int]
+    seq: Int
+    t: float
+    R: Unit
+    c: Unit
+    m: Unit
+    T: Optional[Annotated[float, Meta(ge=-273.0, le=1000.0)]]
+    b: Optional[Unit]
+    available: list[str]
+    cpu_source: str
+    throttled: NotRequired[Optional[Int]]
+
+
+TierSwitch = TypedDict("TierSwitch", {
+    "schema_version": NotRequired[int], "t": float, "from": Optional[TierName], "to": TierName,
+    "R": Optional[float], "reason": SwitchReason})
+TierSwitch.__doc__ = "``/rams/tier_switch``: one tier change."
+
+
+class Calibration(TypedDict):
+    """``/rams/calibration``: calibration.Calibration.to_dict, at the start of every file."""
+
+    schema_version: NotRequired[int]
+    r_idle: Optional[float]
+    theta_low: float
+    theta_high: float
+    n: int
+    std: float
+    min: Optional[float]
+    max: Optional[float]
+    host: str
+    time_unix: float
+    signals: list[str]
+    mode: str
+    attempts: int
+
+
+class RunInfo(TypedDict):
+    id: str
+    kind: NotRequired[Literal["daemon", "replay"]]
+    started_unix: NotRequired[float]
+    pressure: str
+    source: NotRequired[str]
+    policy: dict[str, Any]
+
+
+class Config(TypedDict):
+    """``/rams/config``: the effective configuration and the run, at the start of every file."""
+
+    schema_version: NotRequired[int]
+    config: dict[str, Any]
+    run: NotRequired[RunInfo]
+
+
+class Event(TypedDict):
+    """``/rams/events``: something that happened; ``detail`` per kind in ``EVENT_KINDS``."""
+
+    schema_version: NotRequired[int]
+    kind: str
+    t: float
+    detail: NotRequired[dict[str, Any]]
+
+
+class GroundTruthObject(TypedDict):
+    label: str
+    kitti_type: NotRequired[str]
+    box: Box
+    ignore: NotRequired[bool]
+
+
+class GroundTruth(TypedDict):
+    """``/rams/ground_truth``: the labels of one replayed frame (same ``seq`` as its inference)."""
+
+    schema_version: NotRequired[int]
+    seq: Int
+    source: str
+    name: NotRequired[str]
+    objects: list[GroundTruthObject]
+
+
+# ----------------------------------------------------------------- foxglove topics
+class Point2(TypedDict):
+    x: float
+    y: float
+
+
+class Color(TypedDict):
+    r: float
+    g: float
+    b: float
+    a: float
+
+
+class CompressedImage(TypedDict):
+    """``foxglove.CompressedImage`` (the official schema is embedded, see foxglove/)."""
+
+    timestamp: Time
+    frame_id: str
+    data: bytes  # base64 in JSON
+    format: str
+
+
+class PointsAnnotation(TypedDict):
+    timestamp: Time
+    type: Literal[0, 1, 2, 3, 4]
+    points: list[Point2]
+    outline_color: Color
+    outline_colors: list[Color]
+    fill_color: Color
+    thickness: float
+
+
+class TextAnnotation(TypedDict):
+    timestamp: Time
+    position: Point2
+    text: str
+    font_size: float
+    text_color: Color
+    background_color: Color
+
+
+class ImageAnnotations(TypedDict):
+    """``foxglove.ImageAnnotations`` (the official schema is embedded, see foxglove/)."""
+
+    circles: list[dict[str, Any]]
+    points: list[PointsAnnotation]
+    texts: list[TextAnnotation]
+
+
+LINE_LOOP = 2
+
+# ----------------------------------------------------------------- events
+class DroppedFrames(TypedDict):
+    count: Count
+    total: NotRequired[Count]
+
+
+class _Detail(TypedDict, total=False):
+    """An event detail whose fields are documented but not checked."""
+
+
+EVENT_KINDS: dict[str, tuple[str, type]] = {
+    # kind: (its detail, documented in docs/recording.md; the type the decoder checks it against)
+    "start": ("policy, source", _Detail),
+    "stop": ("frames", _Detail),
+    "stall": ("seq, stalls", _Detail),
+    "throttle": ("flags (hex of the Pi firmware get_throttled bits), state", _Detail),
+    "source-connected": ("uri", _Detail),
+    "source-reconnecting": ("uri, error", _Detail),
+    "source-failed": ("uri, error, attempts", _Detail),
+    "source-ended": ("uri", _Detail),
+    "dropped-frames": ("count, total", DroppedFrames),
+    "frame-error": ("seq, error", _Detail),
+    "recording-degraded": ("error, errno", _Detail),
+    "recording-resumed": ("path", _Detail),
+    "reload": ("applied, needs_restart", _Detail),
+    "reload-rejected": ("error", _Detail),
+    "calibration-rejected": ("reason, r_idle, theta_low, theta_high, std, n, max_theta_high, max_r_idle, "
+                             "kept, theta_low_in_force, theta_high_in_force", _Detail),
+}
+
+
+class _ModelAccuracy(TypedDict, total=False):
+    accuracy: Unit
+
+
+class _VruConf(TypedDict, total=False):
+    vru_conf: Unit
+
+
+class _Models(TypedDict, total=False):
+    nano: _ModelAccuracy
+    small: _ModelAccuracy
+    medium: _ModelAccuracy
+
+
+class _ReportedConfig(TypedDict, total=False):
+    """The parts of ``config`` the report reads, checked; the rest is kept as recorded."""
+
+    models: _Models
+    policy: _VruConf
+
+
+# ----------------------------------------------------------------- the layout
+class Topic:
+    """One channel of the layout: its schema name and its typed definition per version."""
+
+    def __init__(self, topic: str, schema_name: str, versions: dict[int, type],
+                 upgrade: Optional[Callable[[dict], dict]] = None, foxglove: bool = False):
+        self.topic, self.schema_name, self.versions = topic, schema_name, versions
+        self.upgrade, self.foxglove = upgrade, foxglove
+
+    @property
+    def type(self) -> type:
+        return self.versions[SCHEMA_VERSION]
+
+
+class InferenceV1(TypedDict):
+    """``/rams/inference`` of version 1 files (read only): times as integer ns, most fields optional."""
+
+    schema_version: NotRequired[int]
+    seq: Int
+    capture_ns: NotRequired[Nanos]
+    inference_ns: NotRequired[Nanos]
+    source: str
+    frame_w: NotRequired[Pixels]
+    frame_h: NotRequired[Pixels]
+    tier: TierName
+    policy: str
+    R: NotRequired[Optional[float]]
+    stalled: NotRequired[bool]
+    probe: NotRequired[bool]
+    latency_ms: NotRequired[dict[str, Ms]]
+    detections: NotRequired[list[Detection]]
+    vru: NotRequired[bool]
+
+
+def _upgrade_inference(d: dict) -> dict:
+    for old, new in (("capture_ns", "capture_time"), ("inference_ns", "inference_time")):
+        if old in d:
+            d[new] = time_of(d.pop(old))
+    return d
+
+
+def _same(t: type) -> dict[int, type]:
+    return {v: t for v in VERSIONS}
+
+
+TOPICS: dict[str, Topic] = {t.topic: t for t in (
+    Topic(INFERENCE, "rams.Inference", {1: InferenceV1, 2: Inference}, _upgrade_inference),
+    Topic(PRESSURE, "rams.Pressure", _same(Pressure)),
+    Topic(TIER_SWITCH, "rams.TierSwitch", _same(TierSwitch)),
+    Topic(CALIBRATION, "rams.Calibration", _same(Calibration)),
+    Topic(CONFIG, "rams.Config", _same(Config)),
+    Topic(EVENTS, "rams.Event", _same(Event)),
+    Topic(GROUND_TRUTH, "rams.GroundTruth", _same(GroundTruth)),
+    Topic(IMAGE, "foxglove.CompressedImage", _same(CompressedImage), foxglove=True),
+    Topic(ANNOTATIONS, "foxglove.ImageAnnotations", _same(ImageAnnotations), foxglove=True),
+)}
+
+
+# ----------------------------------------------------------------- encoding
+_encoder = msgspec.json.Encoder(enc_hook=json_default)
+
+
+def encode(payload: Any) -> bytes:
+    """Compact JSON; a NaN or infinity (a sensor's "no reading") is written as null."""
+    return _encoder.encode(payload)
+
+
+def inference(step: Any, *, source: str, capture_ns: int, inference_ns: int) -> Inference:
+    """The ``/rams/inference`` message of a controller StepResult."""
+    res = step.result
+    w, h = res.frame_size
+    lat = res.latency_ms
+    return {
+        "seq": step.frame_seq, "capture_time": time_of(capture_ns), "inference_time": time_of(inference_ns),
+        "source": source, "frame_w": w, "frame_h": h, "tier": step.tier.name, "policy": step.policy,
+        "R": None if step.stalled or step.pressure is None else step.pressure.r,
+        "stalled": step.stalled, "probe": bool(getattr(step, "probe", False)),
+        "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
+        "detections": [d.to_dict() for d in res.detections], "vru": step.vru,
+    }
+
+
+def tier_switch(switch: Any) -> TierSwitch:
+    return {"t": switch.t, "from": switch.from_tier.name if switch.from_tier is not None else None,
+            "to": switch.to_tier.name, "R": switch.r, "reason": switch.reason}
+
+
+def annotations(detections: Any, stamp: Time) -> ImageAnnotations:
+    """One closed box outline and one label per detection."""
+    points: list[PointsAnnotation] = []
+    texts: list[TextAnnotation] = []
+    for d in detections:
+        x1, y1, x2, y2 = (float(v) for v in d.box)
+        points.append({"timestamp": stamp, "type": LINE_LOOP,
+                       "points": [{"x": x1, "y": y1}, {"x": x2, "y": y1}, {"x": x2, "y": y2}, {"x": x1, "y": y2}],
+                       "outline_color": {"r": 1.0, "g": 0.2, "b": 0.2, "a": 1.0}, "outline_colors": [],
+                       "fill_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.0}, "thickness": 2.0})
+        texts.append({"timestamp": stamp, "position": {"x": x1, "y": max(0.0, y1 - 4)},
+                      "text": f"{d.label} {d.conf:.2f}", "font_size": 14.0,
+                      "text_color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
+                      "background_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.6}})
+    return {"circles": [], "points": points, "texts": texts}
+
+
+# ----------------------------------------------------------------- decoding
+_PATH = re.compile(r" - at `\$\.?(.*)`$")
+_MISSING = re.compile(r"^Object missing required field `(.+)`$")
+
+
+def _bad(topic: str, exc: msgspec.ValidationError, prefix: str = "") -> BadRecord:
+    """``topic: field.path what`` from msgspec's ``what - at `$.field.path```."""
+    text = str(exc)
+    m = _PATH.search(text)
+    path, what = (m.group(1), text[:m.start()]) if m else ("", text)
+    missing = _MISSING.match(what)
+    if missing:
+        field = ".".join(p for p in (prefix, path, missing.group(1)) if p)
+        return BadRecord(f"{topic}: {field} is missing")
+    field = ".".join(p for p in (prefix, path) if p).replace(".[", "[")
+    if not field:
+        return BadRecord(f"{topic}: not a JSON object" if "got `" in what else f"{topic}: {what}")
+    return BadRecord(f"{topic}: {field}: {what[0].lower()}{what[1:]}")
+
+
+class _NonFinite(float):
+    """A NaN or infinity literal (not JSON, but Python's json writes it): marks where it was."""
+
+
+def _first_non_finite(value: Any, path: str = "") -> Optional[str]:
+    if isinstance(value, _NonFinite):
+        return path or "$"
+    if isinstance(value, dict):
+        items: Any = ((f"{path}.{k}" if path else str(k), v) for k, v in value.items())
+    elif isinstance(value, list):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    for p, v in items:
+        found = _first_non_finite(v, p)
+        if found:
+            return found
+    return None
+
+
+def _not_json(topic: str, data: bytes) -> BadRecord:
+    """The error for bytes msgspec refused: name the non-finite number if that is all it is."""
+    try:
+        d = json.loads(data, parse_constant=lambda c: _NonFinite(c.replace("Infinity", "inf")))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        return BadRecord(f"{topic}: not JSON ({type(exc).__name__})")
+    path = _first_non_finite(d)
+    if path:
+        return BadRecord(f"{topic}: {path} is not a finite number")
+    return BadRecord(f"{topic}: not JSON")
+
+
+class Decoder:
+    """Decodes and checks the records of one topic at one layout version (into the current layout)."""
+
+    def __init__(self, topic: str, version: int = SCHEMA_VERSION):
+        spec = TOPICS[topic]
+        if version not in spec.versions:
+            raise BadRecord(f"{topic}: unknown schema_version {version} (this RAMS reads {VERSIONS})")
+        self.topic, self.version = topic, version
+        self._decoder = msgspec.json.Decoder(spec.versions[version])
+        self._upgrade = spec.upgrade if version != SCHEMA_VERSION else None
+
+    def __call__(self, data: bytes) -> Any:
+        try:
+            d = self._decoder.decode(data)
+        except msgspec.ValidationError as exc:
+            raise _bad(self.topic, exc) from None
+        except msgspec.DecodeError:
+            raise _not_json(self.topic, data) from None
+        if self.topic == CONFIG:
+            _check(self.topic, d["config"], _ReportedConfig, "config")
+        elif self.topic == EVENTS and "detail" in d:
+            kind = EVENT_KINDS.get(d["kind"])
+            if kind is not None and kind[1] is not _Detail:
+                _check(self.topic, d["detail"], kind[1], "detail")
+        return self._upgrade(d) if self._upgrade else d
+
+
+def _check(topic: str, value: Any, tp: type, prefix: str) -> None:
+    try:
+        msgspec.convert(value, tp)
+    except msgspec.ValidationError as exc:
+        raise _bad(topic, exc, prefix) from None
+
+
+def version_of(channel: "Channel", schema: Optional["Schema"] = None) -> int:
+    """The layout version of a channel: its metadata, else its schema's ``schema_version`` const, else 1."""
+    meta = channel.metadata.get("schema_version")
+    if meta is not None:
+        try:
+            return int(meta)
+        except ValueError:
+            raise BadRecord(f"{channel.topic}: schema_version {meta!r} is not a number") from None
+    if schema is not None and schema.data:
+        try:
+            const = json.loads(schema.data).get("properties", {}).get("schema_version", {}).get("const")
+        except (ValueError, AttributeError, RecursionError):
+            const = None
+        if isinstance(const, int):
+            return const
+    return 1
+
+
+class Decoders:
+    """The decoder of each RAMS channel of the files being read, made once per channel.
+
+    ``for_channel`` returns None for a topic outside ``topics`` (or not RAMS);
+    raises BadRecord for a channel of an unknown layout version.
+    """
+
+    def __init__(self, topics: Union[set[str], frozenset[str], None] = None):
+        self.topics = frozenset(TOPICS if topics is None else topics)
+        self._cache: dict[tuple[str, int], Decoder] = {}
+
+    def for_channel(self, channel: "Channel", schema: Optional["Schema"] = None) -> Optional[Decoder]:
+        if channel.topic not in self.topics:
+            return None
+        foxglove = TOPICS[channel.topic].foxglove  # Foxglove's layout has no RAMS version
+        key = (channel.topic, SCHEMA_VERSION if foxglove else version_of(channel, schema))
+        dec = self._cache.get(key)
+        if dec is None:
+            dec = self._cache[key] = Decoder(*key)
+        return dec
+
+
+try:
+    from mcap.decoder import DecoderFactory as _McapDecoderFactory
+except ImportError:  # pragma: no cover - mcap < 1.0
+    _McapDecoderFactory = object  # type: ignore[assignment,misc]
+
+
+class DecoderFactory(_McapDecoderFactory):  # type: ignore[misc,valid-type]
+    """For mcap's ``iter_decoded_messages``: RAMS records decode to their checked dicts."""
+
+    def __init__(self) -> None:
+        self._names = {t.schema_name: t.topic for t in TOPICS.values()}
+
+    def decoder_for(self, message_encoding: str, schema: Optional["Schema"]) -> Optional[Callable[[bytes], Any]]:
+        if message_encoding != "json" or schema is None or schema.name not in self._names:
+            return None
+        topic = self._names[schema.name]
+        version = 1
+        if not TOPICS[topic].foxglove:
+            from mcap.records import Channel
+
+            version = version_of(Channel(0, 0, topic, "json", {}), schema)
+        return Decoder(topic, version)
+
+
+def seconds(t: Optional[Time]) -> float:
+    """Seconds since the epoch of a decoded time (0.0 when absent)."""
+    return t["sec"] + t["nsec"] * 1e-9 if t else 0.0
