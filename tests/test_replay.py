@@ -2,6 +2,7 @@
 
 import json
 import shutil
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +16,7 @@ from assets import asset, dev_overrides
 from rams_daemon import load_config
 from rams_daemon.config import ImagesConfig, RecordingConfig
 from rams_daemon.errors import SourceError
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages, schemas
 from rams_daemon.replay import detect_format, open_input, replay
 from rams_daemon.replay.pressure import PressureSpecError, make_pressure
 from rams_daemon.loadgen import parse_steps
@@ -41,9 +42,10 @@ def frames_of(kitti, n=N):
 
 def topics(path):
     out = {}
-    with open(path, "rb") as fh:
-        for _, ch, msg in make_reader(fh).iter_messages():
-            out.setdefault(ch.topic, []).append(json.loads(msg.data))
+    with open(path, "rb") as fh:  # decoded through the layout's codec, as any mcap user would
+        for _, ch, _, decoded in make_reader(fh, decoder_factories=[messages.DecoderFactory()]) \
+                .iter_decoded_messages():
+            out.setdefault(ch.topic, []).append(decoded)
     return out
 
 
@@ -187,7 +189,8 @@ def test_bags(kind, kitti, cfg, library, tmp_path):
     assert s.frames == 3
     inf = t[schemas.INFERENCE]
     assert (inf[0]["frame_w"], inf[0]["frame_h"]) == (images[0].shape[1], images[0].shape[0])
-    assert inf[1]["capture_ns"] - inf[0]["capture_ns"] == 100_000_000  # the bag's own timing
+    gap = messages.ns_of(inf[1]["capture_time"]) - messages.ns_of(inf[0]["capture_time"])
+    assert gap == 100_000_000  # the bag's own timing
     if kind == "ros1":  # lossless rgb8: the same detections as on the PNG
         direct = library.infer(library.tiers[0], images[0]).detections
         assert [d["label"] for d in inf[0]["detections"]] == [d.label for d in direct]
@@ -292,8 +295,9 @@ def test_report_tolerates_truncated_files(kitti, cfg, library, tmp_path):
     cfg = dc_replace(cfg, recording=dc_replace(cfg.recording, flush_interval_s=0.001))  # many chunks
     replay(open_input(kitti), cfg, out=out, policy="fixed-nano", library=library, progress=False, max_frames=30)
     data = out.read_bytes()
+    (summary_start,) = struct.unpack_from("<Q", data, len(data) - 8 - 20)  # the Footer's summary_start
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: len(data) * 2 // 3])
+    cut.write_bytes(data[: summary_start * 2 // 3])  # two thirds into the messages
     summaries, files, _ = build_report([cut])
     assert files[0]["truncated"] and 0 < summaries[0]["N"] < 30
     res = subprocess.run([sys.executable, str(REPO / "tools" / "swas_report.py"), str(cut)],

@@ -497,19 +497,23 @@ def _check(topic: str, value: Any, tp: type, prefix: str) -> None:
 def version_of(channel: "Channel", schema: Optional["Schema"] = None) -> int:
     """The layout version of a channel: its metadata, else its schema's ``schema_version`` const, else 1."""
     meta = channel.metadata.get("schema_version")
-    if meta is not None:
-        try:
-            return int(meta)
-        except ValueError:
-            raise BadRecord(f"{channel.topic}: schema_version {meta!r} is not a number") from None
-    if schema is not None and schema.data:
-        try:
-            const = json.loads(schema.data).get("properties", {}).get("schema_version", {}).get("const")
-        except (ValueError, AttributeError, RecursionError):
-            const = None
-        if isinstance(const, int):
-            return const
-    return 1
+    if meta is None:
+        return schema_version(schema)
+    try:
+        return int(meta)
+    except ValueError:
+        raise BadRecord(f"{channel.topic}: schema_version {meta!r} is not a number") from None
+
+
+def schema_version(schema: Optional["Schema"]) -> int:
+    """The ``schema_version`` const of a RAMS schema (1 when it has none: the oldest files)."""
+    if schema is None or not schema.data:
+        return 1
+    try:
+        const = json.loads(schema.data).get("properties", {}).get("schema_version", {}).get("const")
+    except (ValueError, AttributeError, RecursionError):
+        const = None
+    return const if isinstance(const, int) else 1
 
 
 class Decoders:
@@ -550,12 +554,7 @@ class DecoderFactory(_McapDecoderFactory):  # type: ignore[misc,valid-type]
         if message_encoding != "json" or schema is None or schema.name not in self._names:
             return None
         topic = self._names[schema.name]
-        version = 1
-        if not TOPICS[topic].foxglove:
-            from mcap.records import Channel
-
-            version = version_of(Channel(0, 0, topic, "json", {}), schema)
-        return Decoder(topic, version)
+        return Decoder(topic, SCHEMA_VERSION if TOPICS[topic].foxglove else schema_version(schema))
 
 
 def seconds(t: Optional[Time]) -> float:
