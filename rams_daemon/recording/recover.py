@@ -6,7 +6,7 @@ resynchronises on the next chunk that verifies (scanning from the end of the
 last verified one) and goes on, so one flipped bit costs the chunk it hits.
 The writer repeats each channel's record in every chunk that uses it; a schema
 lost with the first chunk is restored from schemas.py when the channel's
-``schema_version`` is this version's.
+``schema_version`` names a version this RAMS knows (messages.VERSIONS).
 
 The original is deleted only once the output, read back, holds every message
 the walk could read; otherwise it is kept as ``*.mcap.active.damaged``. An
@@ -33,6 +33,7 @@ from mcap.writer import CompressionType, Writer
 
 from ..errors import RecordingError, RecordingIOError
 from . import schemas as layout
+from .messages import VERSIONS
 from .dirlock import DirectoryLock
 from .retention import MAGIC
 from .writer import ACTIVE_SUFFIX, _fsync_dir
@@ -40,6 +41,7 @@ from .writer import ACTIVE_SUFFIX, _fsync_dir
 log = structlog.get_logger(__name__)
 
 DAMAGED_SUFFIX = ".damaged"
+_KNOWN_VERSIONS = {str(v) for v in VERSIONS}  # a lost schema of these is restored from the layout
 _HEADER, _FOOTER, _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07
 _SKIPPED = {0x08, 0x09, 0x0A, 0x0B, 0x0C, 0x0D, 0x0E, 0x0F}  # indexes, summary, attachments, data end
 _CHUNK_FIXED = 8 + 8 + 8 + 4 + 4  # start, end, uncompressed size, crc, compression length
@@ -286,8 +288,8 @@ def _write_output(walk: _Walk, tmp: Path) -> tuple[int, int, int, int]:
                             if s is not None:
                                 out_schemas[ch.schema_id] = writer.register_schema(s.name, s.encoding, s.data)
                             elif ch.topic in layout.SCHEMAS and \
-                                    ch.metadata.get("schema_version") == str(layout.SCHEMA_VERSION):
-                                name, data = layout.schema_data(ch.topic)
+                                    ch.metadata.get("schema_version") in _KNOWN_VERSIONS:
+                                name, data = layout.schema_data(ch.topic, int(ch.metadata["schema_version"]))
                                 out_schemas[ch.schema_id] = writer.register_schema(name, "jsonschema", data)
                                 restored += 1
                             else:
