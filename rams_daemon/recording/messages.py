@@ -20,6 +20,7 @@ import sys
 from typing import TYPE_CHECKING, Annotated, Any, Callable, Literal, Optional, TypedDict, Union
 
 import msgspec
+from mcap.decoder import DecoderFactory as McapDecoderFactory
 from msgspec import Meta
 
 from ..errors import DataError
@@ -250,7 +251,7 @@ class ImageAnnotations(TypedDict):
     texts: list[TextAnnotation]
 
 
-LINE_LOOP = 2
+LINE_LOOP: Literal[2] = 2  # foxglove.PointsAnnotationType: a closed polygon
 
 # ----------------------------------------------------------------- events
 class DroppedFrames(TypedDict):
@@ -309,7 +310,7 @@ class Topic:
     """One channel of the layout: its schema name and its typed definition per version."""
 
     def __init__(self, topic: str, schema_name: str, versions: dict[int, type],
-                 upgrade: Optional[Callable[[dict], dict]] = None, foxglove: bool = False):
+                 upgrade: Optional[Callable[[dict[str, Any]], dict[str, Any]]] = None, foxglove: bool = False):
         self.topic, self.schema_name, self.versions = topic, schema_name, versions
         self.upgrade, self.foxglove = upgrade, foxglove
 
@@ -338,7 +339,7 @@ class InferenceV1(TypedDict):
     vru: NotRequired[bool]
 
 
-def _upgrade_inference(d: dict) -> dict:
+def _upgrade_inference(d: dict[str, Any]) -> dict[str, Any]:
     for old, new in (("capture_ns", "capture_time"), ("inference_ns", "inference_time")):
         if old in d:
             d[new] = time_of(d.pop(old))
@@ -391,7 +392,7 @@ def tier_switch(switch: Any) -> TierSwitch:
             "to": switch.to_tier.name, "R": switch.r, "reason": switch.reason}
 
 
-def annotations(detections: Any, stamp: Time) -> ImageAnnotations:
+def image_annotations(detections: Any, stamp: Time) -> ImageAnnotations:
     """One closed box outline and one label per detection."""
     points: list[PointsAnnotation] = []
     texts: list[TextAnnotation] = []
@@ -468,7 +469,7 @@ class Decoder:
         if version not in spec.versions:
             raise BadRecord(f"{topic}: unknown schema_version {version} (this RAMS reads {VERSIONS})")
         self.topic, self.version = topic, version
-        self._decoder = msgspec.json.Decoder(spec.versions[version])
+        self._decoder: msgspec.json.Decoder[Any] = msgspec.json.Decoder(spec.versions[version])
         self._upgrade = spec.upgrade if version != SCHEMA_VERSION else None
 
     def __call__(self, data: bytes) -> Any:
@@ -517,34 +518,30 @@ def schema_version(schema: Optional["Schema"]) -> int:
 
 
 class Decoders:
-    """The decoder of each RAMS channel of the files being read, made once per channel.
+    """The decoder of each RAMS channel of one file being read, made once per channel.
 
     ``for_channel`` returns None for a topic outside ``topics`` (or not RAMS);
-    raises BadRecord for a channel of an unknown layout version.
+    raises BadRecord for a channel of an unknown layout version. Use one per
+    file: channel ids are only unique within a file.
     """
 
     def __init__(self, topics: Union[set[str], frozenset[str], None] = None):
         self.topics = frozenset(TOPICS if topics is None else topics)
-        self._cache: dict[tuple[str, int], Decoder] = {}
+        self._by_id: dict[int, tuple[str, Optional[Decoder]]] = {}
 
     def for_channel(self, channel: "Channel", schema: Optional["Schema"] = None) -> Optional[Decoder]:
-        if channel.topic not in self.topics:
-            return None
-        foxglove = TOPICS[channel.topic].foxglove  # Foxglove's layout has no RAMS version
-        key = (channel.topic, SCHEMA_VERSION if foxglove else version_of(channel, schema))
-        dec = self._cache.get(key)
-        if dec is None:
-            dec = self._cache[key] = Decoder(*key)
-        return dec
+        known = self._by_id.get(channel.id)
+        if known is not None and known[0] == channel.topic:
+            return known[1]
+        decoder = None
+        if channel.topic in self.topics:
+            foxglove = TOPICS[channel.topic].foxglove  # Foxglove's layout has no RAMS version
+            decoder = Decoder(channel.topic, SCHEMA_VERSION if foxglove else version_of(channel, schema))
+        self._by_id[channel.id] = (channel.topic, decoder)
+        return decoder
 
 
-try:
-    from mcap.decoder import DecoderFactory as _McapDecoderFactory
-except ImportError:  # pragma: no cover - mcap < 1.0
-    _McapDecoderFactory = object  # type: ignore[assignment,misc]
-
-
-class DecoderFactory(_McapDecoderFactory):  # type: ignore[misc,valid-type]
+class DecoderFactory(McapDecoderFactory):
     """For mcap's ``iter_decoded_messages``: RAMS records decode to their checked dicts."""
 
     def __init__(self) -> None:

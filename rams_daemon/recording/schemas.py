@@ -16,15 +16,19 @@ from typing import Any, get_args
 
 import msgspec
 
-from .messages import (ANNOTATIONS, CALIBRATION, CONFIG, EVENTS, GROUND_TRUTH, IMAGE, INFERENCE,  # noqa: F401
+from .messages import (ANNOTATIONS, CALIBRATION, CONFIG, EVENTS, GROUND_TRUTH, IMAGE, INFERENCE,
                        LIBRARY, PRESSURE, PROFILE, SCHEMA_VERSION, TIER_SWITCH, TOPICS, SwitchReason, TierName)
+
+__all__ = ["ANNOTATIONS", "CALIBRATION", "CONFIG", "EVENTS", "FOXGLOVE_DIR", "GROUND_TRUTH", "IMAGE", "INFERENCE",
+           "LIBRARY", "PRESSURE", "PROFILE", "SCHEMAS", "SCHEMA_VERSION", "TIER_SWITCH", "TOPICS", "generate",
+           "schema_data"]
 
 FOXGLOVE_DIR = Path(__file__).with_name("foxglove")
 _DRAFT = "https://json-schema.org/draft/2020-12/schema"
 _ENUM_ORDERS = (get_args(TierName), get_args(SwitchReason))
 
 
-def _inline(node: Any, defs: dict) -> Any:
+def _inline(node: Any, defs: dict[str, Any]) -> Any:
     """``node`` with every ``$ref`` replaced by its definition and ``X | null`` as ``type: [X, null]``."""
     if isinstance(node, list):
         return [_inline(v, defs) for v in node]
@@ -44,11 +48,12 @@ def _inline(node: Any, defs: dict) -> Any:
     return out
 
 
-def generate(topic: str, version: int = SCHEMA_VERSION) -> dict:
+def generate(topic: str, version: int = SCHEMA_VERSION) -> dict[str, Any]:
     """The JSON Schema of ``topic`` at layout ``version``."""
     spec = TOPICS[topic]
     if spec.foxglove:
-        return json.loads((FOXGLOVE_DIR / f"{spec.schema_name.split('.', 1)[1]}.json").read_text())
+        official: dict[str, Any] = json.loads((FOXGLOVE_DIR / f"{spec.schema_name.split('.', 1)[1]}.json").read_text())
+        return official
     raw = msgspec.json.schema(spec.versions[version])
     schema = _inline(raw, raw.get("$defs", {}))
     order = ["schema_version", *spec.versions[version].__annotations__]  # the definition's order
@@ -66,4 +71,4 @@ def schema_data(topic: str, version: int = SCHEMA_VERSION) -> tuple[str, bytes]:
 
 
 # topic -> (schema name, schema) of the current version, as embedded in every new file
-SCHEMAS: dict[str, tuple[str, dict]] = {t: (TOPICS[t].schema_name, generate(t)) for t in TOPICS}
+SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {t: (TOPICS[t].schema_name, generate(t)) for t in TOPICS}

@@ -436,5 +436,5 @@ class Recorder:
                                            "format": "jpeg"}
         written = self.write(schemas.IMAGE, image, log_time_ns=capture_ns)
         if written and icfg.annotations:
-            self.write(schemas.ANNOTATIONS, messages.annotations(detections, stamp), log_time_ns=capture_ns)
+            self.write(schemas.ANNOTATIONS, messages.image_annotations(detections, stamp), log_time_ns=capture_ns)
         return written

@@ -100,10 +100,10 @@ class RamsFrames:
     def __iter__(self) -> Iterator[ReplayFrame]:
         from mcap.reader import NonSeekingReader
 
-        decoders = messages.Decoders({messages.IMAGE})
         t0 = None
         found = False
         for path in self.paths:
+            decoders = messages.Decoders({messages.IMAGE})
             with open(path, "rb") as fh:
                 try:
                     for schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
