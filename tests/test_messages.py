@@ -27,6 +27,7 @@ from rams_daemon.replay.bags import RamsFrames
 from rams_daemon.replay.frames import GTObject
 from rams_daemon.replay.pressure import TracePressure
 from rams_daemon.report import build_report
+from rams_daemon.report.runs import read_runs
 from rams_daemon.yolo import Detection
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -113,6 +114,8 @@ def test_every_channel_round_trips_through_the_codec_and_validates(tmp_path):
     assert [t["text"] for t in ann["texts"]] == ["person 0.80", "car 0.50"]
     assert seen[schemas.CONFIG][0]["run"]["kind"] == "daemon"
     assert seen[schemas.CALIBRATION][0]["mode"] == "measured"
+    (run,) = read_runs([path])[0].values()  # the report reads the same file through the same codec
+    assert run.n == 2 and run.stalls == 1 and run.series[0][0] == pytest.approx(CAPTURE_NS / 1e9)
 
 
 def test_no_integer_in_a_recording_loses_precision_in_javascript(tmp_path):
@@ -216,6 +219,8 @@ def test_version_1_files_are_read_in_the_current_layout(tmp_path, metadata):
     assert messages.ns_of(decoded[0]["inference_time"]) == CAPTURE_NS + 9
     summaries, files, _ = build_report([path])
     assert files[0]["skipped"] == 0 and summaries[0]["N"] == 2 and summaries[0]["policy"] == "safety2"
+    (run,) = read_runs([path])[0].values()
+    assert [t for t, _, _ in run.series] == pytest.approx([CAPTURE_NS / 1e9, CAPTURE_NS / 1e9 + 0.1])
     trace = TracePressure(path)
     assert trace.skipped == 0 and [s.r for s in trace.samples] == [0.4]
     assert trace.calibration["theta_high"] == 0.3

@@ -2,6 +2,7 @@ import math
 
 import pytest
 
+from rams_daemon.recording.messages import time_of
 from rams_daemon.report import swas, swas_normalised, wilson
 from rams_daemon.report.matching import iou, match, match_vru
 from rams_daemon.report.metrics import APAccumulator, Histogram, Moments, weighted
@@ -116,7 +117,7 @@ def test_weighted_recall():
 
 def _msg(seq, tier, vru, dets=(), stalled=False):
     return {"seq": seq, "tier": tier, "vru": vru, "stalled": stalled, "detections": list(dets),
-            "latency_ms": {"pre": 1.0, "infer": 10.0, "post": 1.0}, "capture_ns": seq * 10**8, "R": 0.3}
+            "latency_ms": {"pre": 1.0, "infer": 10.0, "post": 1.0}, "capture_time": time_of(seq * 10**8), "R": 0.3}
 
 
 def test_run_stats_swas_oracle_and_switches():
