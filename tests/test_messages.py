@@ -238,6 +238,7 @@ def test_a_newer_layout_version_is_refused_naming_it(tmp_path):
     (dict(V1_INFERENCE, tier="XYZ"), "tier"),
     (dict(V1_INFERENCE, latency_ms={"pre": float("nan")}), "latency_ms.pre is not a finite number"),
     (dict(V1_INFERENCE, capture_ns=-5), "capture_ns"),
+    (dict(V1_INFERENCE, latency_ms={"pre": "20"}), "latency_ms.pre"),
     (dict(V1_INFERENCE, detections=[{"label": "person", "conf": 0.5, "box": [0, 0, 1, 1]}]),
      "detections[0].class_id is missing"),
 ])

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import re
 import sys
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated, Any, Callable, Literal, Optional, TypedDict, Union
 
 import msgspec
@@ -306,17 +307,25 @@ class _ReportedConfig(TypedDict, total=False):
 
 
 # ----------------------------------------------------------------- the layout
+@dataclass(frozen=True)
 class Topic:
     """One channel of the layout: its schema name and its typed definition per version."""
 
-    def __init__(self, topic: str, schema_name: str, versions: dict[int, type],
-                 upgrade: Optional[Callable[[dict[str, Any]], dict[str, Any]]] = None, foxglove: bool = False):
-        self.topic, self.schema_name, self.versions = topic, schema_name, versions
-        self.upgrade, self.foxglove = upgrade, foxglove
+    topic: str
+    schema_name: str
+    versions: dict[int, type]
+    upgrade: Optional[Callable[[dict[str, Any]], dict[str, Any]]] = None  # an older version's record, made current
+    foxglove: bool = False  # Foxglove's own schema, embedded as published
 
     @property
     def type(self) -> type:
         return self.versions[SCHEMA_VERSION]
+
+
+class _LatencyV1(TypedDict, total=False):
+    pre: Ms
+    infer: Ms
+    post: Ms
 
 
 class InferenceV1(TypedDict):
@@ -334,7 +343,7 @@ class InferenceV1(TypedDict):
     R: NotRequired[Optional[float]]
     stalled: NotRequired[bool]
     probe: NotRequired[bool]
-    latency_ms: NotRequired[dict[str, Ms]]
+    latency_ms: NotRequired[_LatencyV1]
     detections: NotRequired[list[Detection]]
     vru: NotRequired[bool]
 
