@@ -16,10 +16,12 @@ import json
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Optional
+from typing import Any, Callable, Iterator, Optional
 
 from ..errors import DataError
+from . import messages as messages_codec
 from . import schemas
+from .messages import BadRecord
 
 
 class RecordingDamaged(DataError):
@@ -38,25 +40,22 @@ class Record:
     error: Optional[str] = None
 
 
-def decoded(topic: str, raw: bytes) -> dict:
-    """The checked JSON object of one message; raises BadRecord (a DataError) when it does not decode."""
-    from ..report import records
-
-    if topic in records.CHECKS:
-        return records.decode(topic, raw)
+def decoded(topic: str, raw: bytes, decoder: Optional[Callable[[bytes], Any]] = None) -> dict:
+    """The checked object of one message: through the codec's ``decoder`` for a RAMS
+    channel, else parsed as a JSON object; raises BadRecord (a DataError)."""
+    if decoder is not None:
+        return decoder(raw)
     try:
         d = json.loads(raw)
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise records.BadRecord(f"{topic}: not JSON ({type(exc).__name__})") from None
+        raise BadRecord(f"{topic}: not JSON ({type(exc).__name__})") from None
     if not isinstance(d, dict):
-        raise records.BadRecord(f"{topic}: not a JSON object")
+        raise BadRecord(f"{topic}: not a JSON object")
     return d
 
 
 def image_bytes(d: dict) -> bytes:
     """The encoded image (JPEG) of a decoded ``/camera/image/compressed`` message."""
-    from ..report.records import BadRecord
-
     try:
         return base64.b64decode(d["data"], validate=True)
     except (KeyError, TypeError, ValueError, binascii.Error) as exc:
@@ -71,12 +70,14 @@ def messages(path: Path) -> Iterator[Record]:
 
     require_rams_recording(path)
     n = 0
+    decoders = messages_codec.Decoders()
     try:
         with open(path, "rb") as fh:
-            for _schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
+            for schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
                 n += 1
                 try:
-                    yield Record(channel.topic, msg.log_time, decoded(channel.topic, msg.data))
+                    decoder = decoders.for_channel(channel, schema)
+                    yield Record(channel.topic, msg.log_time, decoded(channel.topic, msg.data, decoder))
                 except DataError as exc:
                     yield Record(channel.topic, msg.log_time, None, str(exc))
     except OSError as exc:

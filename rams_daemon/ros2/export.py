@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import DataError, NoInputError, OutputError
 from ..recording import schemas
+from ..recording.messages import ns_of
 from ..recording.read import RecordingDamaged, image_bytes, messages
 from ..recording.writer import encode
 from ..report.records import require_rams_recording
@@ -65,6 +66,12 @@ class ExportSummary:
         return "\n".join(lines)
 
 
+def _capture_ns(d: dict, fallback: int) -> int:
+    """The capture time of a decoded inference record (layout v2 ``{sec, nsec}``; v1 is upgraded on read)."""
+    t = d.get("capture_time")
+    return ns_of(t) if t else fallback
+
+
 class _Builder:
     """Builds the ROS messages of one typestore from decoded RAMS messages."""
 
@@ -78,7 +85,7 @@ class _Builder:
 
     def detections(self, d: dict, ns: int):
         t = self.t
-        header = self.header(d.get("capture_ns", ns))
+        header = self.header(_capture_ns(d, ns))
         pose = t["geometry_msgs/msg/PoseWithCovariance"](
             pose=t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
                                              orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
@@ -98,7 +105,7 @@ class _Builder:
     def tier(self, d: dict, ns: int):
         lat = d.get("latency_ms") or {}
         return self.t["rams_msgs/msg/TierState"](
-            header=self.header(d.get("capture_ns", ns)), seq=d["seq"], tier=d["tier"], policy=d["policy"],
+            header=self.header(_capture_ns(d, ns)), seq=d["seq"], tier=d["tier"], policy=d["policy"],
             r=_real(d.get("R")), stalled=bool(d.get("stalled")), vru=bool(d.get("vru")),
             probe=bool(d.get("probe")), latency_ms=float(sum(lat.get(k, 0.0) for k in ("pre", "infer", "post"))))
 
