@@ -69,8 +69,9 @@ def test_exported_bag_reads_back_with_identical_detections_and_images(recording,
     assert len(dets) == len(inference) == 8
     assert sum(len(m["detections"]) for m in inference) > 0
     for m, (stamp, arr) in zip(inference, dets):
-        assert stamp == m["capture_ns"]
-        assert arr.header.stamp.sec * 10**9 + arr.header.stamp.nanosec == m["capture_ns"]
+        capture_ns = m["capture_time"]["sec"] * 10**9 + m["capture_time"]["nsec"]  # layout v2
+        assert stamp == capture_ns
+        assert arr.header.stamp.sec * 10**9 + arr.header.stamp.nanosec == capture_ns
         got = [(d.results[0].hypothesis.class_id, d.results[0].hypothesis.score,
                 [d.bbox.center.position.x - d.bbox.size_x / 2, d.bbox.center.position.y - d.bbox.size_y / 2,
                  d.bbox.center.position.x + d.bbox.size_x / 2, d.bbox.center.position.y + d.bbox.size_y / 2])
@@ -127,7 +128,8 @@ def test_records_the_bag_cannot_hold_are_skipped_and_counted(tmp_path):
 
     rec = Recorder(RecordingConfig(dir=str(tmp_path / "r")), header=dict).open()
     rec.write(schemas.PRESSURE, {"seq": -1, "R": 0.5})  # uint64 seq in ROS
-    rec.write(schemas.PRESSURE, {"seq": 2, "R": 0.5, "c": 0.4, "m": 0.2, "T": None, "b": None})
+    rec.write(schemas.PRESSURE, {"seq": 2, "t": 1.0, "R": 0.5, "c": 0.4, "m": 0.2, "T": None, "b": None,
+                                 "available": ["cpu", "mem"], "cpu_source": "system"})
     rec.write(schemas.IMAGE, {"data": "not base64!", "format": "jpeg"})
     rec.write(schemas.TIER_SWITCH, {"t": 1.0, "from": None, "to": "NANO", "R": 0.1, "reason": "start"})
     final = rec.close()

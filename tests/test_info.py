@@ -121,5 +121,6 @@ def test_records_that_do_not_match_the_layout_are_counted_not_fatal(tmp_path):
     rec.write(schemas.PRESSURE, {"R": "high"})
     final = rec.close()
     text, code = report([final])
-    assert code == 0 and "1 not matching the layout, first: /rams/inference: source is missing" in text
-    assert "R_idle low, theta 0.200 / 0.400 (None, None, ?)" in text and "R:           -" in text
+    # every RAMS channel is checked by the codec: all four are counted, the first one named
+    assert code == 0 and "4 not matching the layout, first: /rams/calibration: r_idle: expected" in text
+    assert "calibration: -" in text and "R:           -" in text and "frames:      0" in text

@@ -55,10 +55,14 @@ def decoded(topic: str, raw: bytes, decoder: Optional[Callable[[bytes], Any]] = 
 
 
 def image_bytes(d: dict) -> bytes:
-    """The encoded image (JPEG) of a decoded ``/camera/image/compressed`` message."""
+    """The encoded image (JPEG) of a decoded ``/camera/image/compressed`` message
+    (the codec decodes the base64 to bytes; a plain JSON dict still holds the string)."""
+    data = d.get("data")
+    if isinstance(data, bytes):
+        return data
     try:
-        return base64.b64decode(d["data"], validate=True)
-    except (KeyError, TypeError, ValueError, binascii.Error) as exc:
+        return base64.b64decode(data, validate=True)  # type: ignore[arg-type]
+    except (TypeError, ValueError, binascii.Error) as exc:
         raise BadRecord(f"{schemas.IMAGE}: data is not base64 ({type(exc).__name__})") from None
 
 
