@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import ipaddress
 import math
 import os
 import stat
@@ -247,6 +248,20 @@ class DaemonConfig:
 
 
 @dataclass(frozen=True)
+class LiveConfig:
+    enabled: bool = _f(False)
+    bind: str = _f("127.0.0.1")
+    port: int = _f(8765, lo=0, hi=65535)
+    image_rate_hz: float = _f(5.0, lo=0.0, hi=100.0)
+    image_quality: int = _f(70, lo=1, hi=100)
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    textfile: str = _f("", path=True)
+
+
+@dataclass(frozen=True)
 class Config:
     monitor: MonitorConfig = _sub(MonitorConfig)
     calibration: CalibrationConfig = _sub(CalibrationConfig)
@@ -257,6 +272,8 @@ class Config:
     recording: RecordingConfig = _sub(RecordingConfig)
     logging: LoggingConfig = _sub(LoggingConfig)
     daemon: DaemonConfig = _sub(DaemonConfig)
+    live: LiveConfig = _sub(LiveConfig)
+    metrics: MetricsConfig = _sub(MetricsConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for recording the effective configuration)."""
@@ -427,6 +444,27 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
         model = getattr(cfg.models, tier)
         if not model.providers:
             problems.append(f"models.{tier}.providers: at least one execution provider is required")
+    _sink_checks(cfg, problems)
+
+
+def _sink_checks(cfg: Config, problems: list[str]) -> None:
+    """[live] and [metrics]: an address the server can bind, the optional package, a .prom name."""
+    live = cfg.live
+    try:
+        ipaddress.ip_address(live.bind)
+    except ValueError:
+        if live.bind != "localhost":
+            problems.append(f"live.bind: expected an IP address (127.0.0.1, ::1, or 0.0.0.0 for every "
+                            f"interface) or localhost, got {show(live.bind)}")
+    if live.enabled:
+        try:
+            import foxglove  # noqa: F401  (the live view's WebSocket server)
+        except ImportError:
+            problems.append("live.enabled: the live view needs the foxglove-sdk package, which is not "
+                            "installed: pip install 'rams-daemon[live]' (or set live.enabled = false)")
+    if cfg.metrics.textfile and not cfg.metrics.textfile.endswith(".prom"):
+        problems.append(f"metrics.textfile: node_exporter's textfile collector reads only *.prom files, "
+                        f"got {show(cfg.metrics.textfile)}")
 
 
 def source_uri_problem(uri: str) -> str | None:

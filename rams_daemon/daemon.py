@@ -21,6 +21,7 @@ from typing import Any, Optional, Sequence
 import structlog
 
 from . import calibration as calib
+from . import live, metrics
 from .config import Config, load_config
 from .controller import Controller, StepResult
 from .errors import ConfigError, RecordDirError, StopRequested
@@ -81,6 +82,9 @@ class Daemon:
         self._throttled: Optional[int] = None
         self.calibration: Optional[calib.Calibration] = None
         self.state = "starting"
+        self.sinks: list[Any] = []  # live view, metrics: pipeline.Sink
+        self.sink_errors = 0
+        self._sink_error_log = LogThrottle()
 
     # ------------------------------------------------------------ signals
     def install_signals(self) -> None:
@@ -118,9 +122,11 @@ class Daemon:
         self.run_info = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri)
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
-            self.recorder.event("start", policy=cfg.policy.name, source=cfg.source.uri)
-            if self.calibration.rejected:
-                self.recorder.event("calibration-rejected", **self.calibration.rejected)
+        self.sinks = [s for s in (live.from_config(cfg.live, source=cfg.source.uri), metrics.from_config(cfg))
+                      if s is not None]
+        self._event("start", policy=cfg.policy.name, source=cfg.source.uri)
+        if self.calibration.rejected:
+            self._event("calibration-rejected", **self.calibration.rejected)
         policy = policy_from_config(cfg.policy, self.calibration.theta_low, self.calibration.theta_high)
         self.monitor = PressureMonitor(self.sampler, cfg.monitor.hz, on_sample=self._on_sample).start()
         probe, deadline = guards_from_config(cfg.policy, self.calibration.theta_high)
@@ -146,30 +152,48 @@ class Daemon:
                 schemas.CONFIG: {"config": self.cfg.to_dict(), "run": self.run_info}}
 
     # ------------------------------------------------------------ callbacks
+    def _fanout(self, hook: str, *args: Any) -> None:
+        """Call ``hook`` on every sink; one that raises is logged (throttled) and counted, never fatal."""
+        for sink in self.sinks:
+            try:
+                getattr(sink, hook)(*args)
+            except Exception:
+                self.sink_errors += 1
+                held = self._sink_error_log.allow()
+                if held is not None:
+                    log.exception("sink failed", sink=type(sink).__name__, hook=hook, not_logged=held)
+
+    def _event(self, kind: str, **detail: Any) -> None:
+        """One event to the recording and every sink."""
+        if getattr(self, "recorder", None):
+            self.recorder.event(kind, **detail)
+        self._fanout("on_event", kind, detail)
+
     def _on_sample(self, sample: Any) -> None:
         if self.recorder:
             self.recorder.pressure(sample)
+        self._fanout("on_pressure", sample)
         flags = sample.throttled
         if flags is not None and flags != self._throttled:
             self._throttled = flags
             state = describe_throttle(flags)
             log.warning("firmware throttling changed", flags=hex(flags), state=state)
-            if self.recorder:
-                self.recorder.event("throttle", flags=hex(flags), state=state)
+            self._event("throttle", flags=hex(flags), state=state)
 
     def _on_switch(self, switch: Any) -> None:
         if self.recorder:
             self.recorder.tier_switch(switch)
+        self._fanout("on_switch", switch)
 
     def _on_source_state(self, state: str, detail: dict) -> None:
-        if getattr(self, "recorder", None):
-            self.recorder.event(f"source-{state}", **detail)
+        self._event(f"source-{state}", **detail)
 
     def _on_rec_event(self, kind: str, detail: dict) -> None:
         log.info("recording event", kind=kind, **detail)
         rec = getattr(self, "recorder", None)
         if rec and rec.active_path:
             rec.event(kind, **detail)
+        self._fanout("on_event", kind, detail)
 
     # ------------------------------------------------------------ loop
     def run(self) -> int:
@@ -214,18 +238,18 @@ class Daemon:
             held = self._frame_error_log.allow()
             if held is not None:  # a fault that hits every frame logs one traceback per 10 s
                 log.exception("frame failed", seq=frame.seq, errors=self.frame_errors, not_logged=held)
-            if self.recorder:
-                self.recorder.event("frame-error", seq=frame.seq, error=f"{type(exc).__name__}: {exc}")
+            self._event("frame-error", seq=frame.seq, error=f"{type(exc).__name__}: {exc}")
             return None
         self._times.append(time.monotonic())
         if step.pressure is not None and not step.stalled:
             self._last_r = step.pressure.r
+        if step.stalled and (step.switch is not None):
+            self._event("stall", seq=step.frame_seq, stalls=self.controller.stalls)
         if self.recorder:
-            if step.stalled and (step.switch is not None):
-                self.recorder.event("stall", seq=step.frame_seq, stalls=self.controller.stalls)
             self.recorder.inference(step, source=self.cfg.source.uri, capture_ns=frame.capture_ns)
             self.recorder.image(frame.image, capture_ns=frame.capture_ns, t=frame.t,
                                 detections=step.result.detections)
+        self._fanout("on_step", step, frame)
         return step
 
     def fps(self) -> float:
@@ -270,9 +294,10 @@ class Daemon:
             write_status(self.cfg.daemon.runtime_dir, st)
         except OSError as exc:
             log.warning("cannot write status file", dir=self.cfg.daemon.runtime_dir, error=str(exc))
+        self._fanout("on_status", st)
         dropped = self.capture.dropped
-        if self.recorder and dropped > self._dropped_reported:
-            self.recorder.event("dropped-frames", count=dropped - self._dropped_reported, total=dropped)
+        if dropped > self._dropped_reported:
+            self._event("dropped-frames", count=dropped - self._dropped_reported, total=dropped)
             self._dropped_reported = dropped
 
     # ------------------------------------------------------------ reload / stop
@@ -289,15 +314,15 @@ class Daemon:
         except Exception as exc:  # never let a reload kill a recording daemon
             error = str(exc) if isinstance(exc, ConfigError) else f"{type(exc).__name__}: {exc}"
             log.error("reload rejected, keeping the running configuration", error=error[:2000])
-            if self.recorder:
-                self.recorder.event("reload-rejected", error=error[:2000])
+            self._event("reload-rejected", error=error[:2000])
         finally:
             self.notifier.ready()
 
     def _reload(self) -> None:
         new = effective_config(self.opts)
         old = self.cfg
-        restart = [s for s in ("monitor", "calibration", "models", "inference", "source", "logging", "daemon")
+        restart = [s for s in ("monitor", "calibration", "models", "inference", "source", "logging", "daemon",
+                               "live", "metrics")
                    if getattr(old, s) != getattr(new, s)]
         if new.recording.dir != old.recording.dir:
             restart.append("recording.dir")
@@ -318,8 +343,7 @@ class Daemon:
             if self.recorder:
                 self.recorder.write(schemas.CONFIG, self._header()[schemas.CONFIG])
         log.info("configuration reloaded", applied=applied, needs_restart=restart)
-        if self.recorder:
-            self.recorder.event("reload", applied=applied, needs_restart=restart)
+        self._event("reload", applied=applied, needs_restart=restart)
 
     def shutdown(self) -> None:
         self.state = "stopping"
@@ -330,8 +354,8 @@ class Daemon:
                 obj.stop()
         rec = getattr(self, "recorder", None)
         final = None
+        self._event("stop", frames=self.controller.frames if hasattr(self, "controller") else 0)
         if rec is not None:
-            rec.event("stop", frames=self.controller.frames if hasattr(self, "controller") else 0)
             final = rec.close()
         if hasattr(self, "controller"):
             st = self.status()
@@ -341,8 +365,10 @@ class Daemon:
                 write_status(self.cfg.daemon.runtime_dir, st)
             except OSError:
                 pass
+            self._fanout("on_status", st)
             log.info("stopped", frames=self.controller.frames, tier_counts=st["tier_counts"],
                      stalls=self.controller.stalls, dropped=self.capture.dropped, recording=str(final))
+        self._fanout("close")
         self.final_recording = final
 
 

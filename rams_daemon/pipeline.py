@@ -18,7 +18,7 @@ from .config import Config
 from .controller import Controller, InferFn, StepResult, TierSwitch
 from .guards import guards_from_config
 from .policies import policy_from_config
-from .pressure import PressureSource
+from .pressure import PressureSample, PressureSource
 
 log = structlog.get_logger(__name__)
 
@@ -51,6 +51,10 @@ class Sink(Protocol):
 
     def on_event(self, kind: str, detail: dict[str, Any]) -> None: ...
 
+    def on_pressure(self, sample: PressureSample) -> None: ...
+
+    def on_status(self, status: dict[str, Any]) -> None: ...
+
     def close(self) -> None: ...
 
 
@@ -65,6 +69,12 @@ class BaseSink:
 
     def on_event(self, kind: str, detail: dict[str, Any]) -> None:
         pass
+
+    def on_pressure(self, sample: PressureSample) -> None:
+        """Every monitor sample, from the monitor's thread (not one per frame)."""
+
+    def on_status(self, status: dict[str, Any]) -> None:
+        """The daemon's status (Daemon.status()) every daemon.status_interval_s."""
 
     def close(self) -> None:
         pass
