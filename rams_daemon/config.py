@@ -252,7 +252,7 @@ class LiveConfig:
     enabled: bool = _f(False)
     bind: str = _f("127.0.0.1")
     port: int = _f(8765, lo=0, hi=65535)
-    image_rate_hz: float = _f(5.0, lo=0.0, hi=100.0)
+    image_rate_hz: float = _f(2.0, lo=0.0, hi=100.0)
     image_quality: int = _f(70, lo=1, hi=100)
 
 
