@@ -165,8 +165,9 @@ class Daemon:
 
     def _event(self, kind: str, **detail: Any) -> None:
         """One event to the recording and every sink."""
-        if getattr(self, "recorder", None):
-            self.recorder.event(kind, **detail)
+        rec = getattr(self, "recorder", None)
+        if rec:
+            rec.event(kind, **detail)
         self._fanout("on_event", kind, detail)
 
     def _on_sample(self, sample: Any) -> None:

@@ -66,7 +66,7 @@ class LiveSink(BaseSink):
         foxglove = _sdk()
         self.cfg, self.source = cfg, source
         self.context = foxglove.Context()  # its own: nothing else logged in-process reaches the clients
-        self.channels = {}
+        self.channels: dict[str, Any] = {}
         for topic in TOPICS:
             name, data = schemas.schema_data(topic)
             self.channels[topic] = foxglove.Channel(
