@@ -284,7 +284,7 @@ def test_docs_list_every_topic_and_every_field():
 
 
 def emitted_event_kinds() -> set[str]:
-    """Every event kind the package emits: ``.event("kind", ...)``, ``_emit("kind", ...)``,
+    """Every event kind the package emits: ``.event("kind", ...)``, ``_event(...)``, ``_emit("kind", ...)``,
     ``on_event("kind", ...)``, and the sources' ``_set_state("state")`` recorded as ``source-state``."""
     kinds = set()
     for path in (REPO / "rams_daemon").rglob("*.py"):
@@ -294,7 +294,7 @@ def emitted_event_kinds() -> set[str]:
             name = getattr(node.func, "attr", getattr(node.func, "id", ""))
             arg = node.args[0]
             if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
-                if name in ("event", "_emit", "on_event"):
+                if name in ("event", "_event", "_emit", "on_event"):
                     kinds.add(arg.value)
                 elif name == "_set_state":
                     kinds.add(f"source-{arg.value}")
