@@ -33,6 +33,17 @@ class TierSwitch:
 
 
 @dataclass(frozen=True, slots=True)
+class Decision:
+    """What :meth:`Controller.select` chose for one step, and why."""
+
+    tier: Tier
+    sample: Optional[PressureSample]
+    stalled: bool
+    reason: str  # pressure | vru-lock | stall | stall-recovered | probe | deadline | deadline-retry
+    probe: bool = False
+
+
+@dataclass(frozen=True, slots=True)
 class StepResult:
     """Everything one controller step decided and measured."""
 
@@ -74,21 +85,23 @@ class Controller:
         self.tier_counts: Counter[Tier] = Counter()
         self._was_stalled = False
 
+    def use(self, policy: Policy, probe: Optional[ProbeSchedule], deadline: Optional[LatencyDeadline]) -> None:
+        """Switch to another policy and guards (a reload); the current tier and counts stay."""
+        self.policy, self.probe, self.deadline = policy, probe, deadline
+
     def is_stalled(self, sample: Optional[PressureSample], now: float) -> bool:
         return sample is None or now - sample.t > self.stall_after_s
 
-    def select(self, now: float, t: float,
-               frame_size: Optional[tuple[int, int]]) -> tuple[Tier, Optional[PressureSample], bool, str, bool]:
-        """Choose this step's tier; returns (tier, sample, stalled, reason, probe)."""
+    def select(self, now: float, t: float, frame_size: Optional[tuple[int, int]]) -> Decision:
+        """Choose this step's tier."""
         sample = self.pressure.latest()
         if self.is_stalled(sample, now):
             self.stalls += 1
             log.warning("pressure monitor stalled, using fail-safe tier", tier=FAILSAFE_TIER.name,
                         sample_age_s=None if sample is None else round(now - sample.t, 3),
                         stalls=self.stalls)
-            return FAILSAFE_TIER, sample, True, "stall", False
-        tier = self.policy.select_tier(sample, self.tier, now=t, frame_size=frame_size)
-        reason = self.policy.reason
+            return Decision(FAILSAFE_TIER, sample, True, "stall")
+        tier, reason = self.policy.decide(sample, now=t, frame_size=frame_size)
         if self.deadline is not None:
             limited = self.deadline.limit(tier, t)
             lock = self.policy.lock(t)
@@ -104,7 +117,7 @@ class Controller:
             tier, reason = self.probe.tier, "probe"
         if self._was_stalled:
             reason = "stall-recovered"
-        return tier, sample, False, reason, probe
+        return Decision(tier, sample, False, reason, probe)
 
     def step(self, frame: Any, *, t: Optional[float] = None, frame_seq: Optional[int] = None,
              frame_size: Optional[tuple[int, int]] = None) -> StepResult:
@@ -113,11 +126,12 @@ class Controller:
         t = now if t is None else t
         if frame_size is None and isinstance(frame, np.ndarray):
             frame_size = (frame.shape[1], frame.shape[0])
-        tier, sample, stalled, reason, probe = self.select(now, t, frame_size)
+        d = self.select(now, t, frame_size)
+        tier, sample, stalled = d.tier, d.sample, d.stalled
         switch = None
         if tier != self.tier:
             switch = TierSwitch(t, self.tier, tier, None if stalled or sample is None else sample.r,
-                                reason if self.tier is not None else "start")
+                                d.reason if self.tier is not None else "start")
             if self.tier is not None:
                 self.switches += 1
             log.info("tier switch", from_tier=self.tier.name if self.tier is not None else None,
@@ -128,7 +142,7 @@ class Controller:
         self._was_stalled = stalled
         result = self.infer(tier, frame)
         if self.probe is not None:
-            self.probe.ran(tier, t, probe)
+            self.probe.ran(tier, t, d.probe)
         if self.deadline is not None:
             self.deadline.observe(tier, result.latency_ms.total, t)
         # Detections of a stalled cycle are still observed (the VRU window stays live).
@@ -137,7 +151,7 @@ class Controller:
         self.tier_counts[tier] += 1
         vru = bool(vru_events(result.detections, self.policy.vru_conf))
         return StepResult(self.frames if frame_seq is None else frame_seq, t, tier, self.policy.name,
-                          sample, stalled, result, switch, vru, probe)
+                          sample, stalled, result, switch, vru, d.probe)
 
     def run(self, frames: Iterable[tuple[Any, float]]) -> Iterator[StepResult]:
         """Step through ``(frame, t)`` pairs."""

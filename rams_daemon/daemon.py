@@ -14,9 +14,10 @@ import tempfile
 import threading
 import time
 from collections import deque
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, Callable, Iterator, Optional, Sequence
 
 import structlog
 
@@ -24,10 +25,10 @@ from . import calibration as calib
 from .config import Config, load_config
 from .controller import Controller, StepResult
 from .errors import ConfigError, RecordDirError, StopRequested
-from .guards import guards_from_config
 from .logsetup import LogThrottle
 from .models import ModelLibrary
-from .policies import policy_from_config
+from .pipeline import (BaseSink, PipelineFrame, RecorderSink, Sinks, build_controller, policy_and_guards,
+                       run_frames)
 from .pressure import PressureMonitor, PressureSampler
 from .recording import Recorder, prepare_dir, schemas
 from .recording.run import new_run
@@ -67,7 +68,36 @@ def effective_config(opts: RunOptions) -> Config:
     return cfg
 
 
+class DaemonStats(BaseSink):
+    """The daemon's own sink: frame rate and the last R for the status, then the
+    watchdog ping and the periodic status, once per frame."""
+
+    def __init__(self, heartbeat: Callable[[], None]):
+        self.heartbeat = heartbeat
+        self.times: deque[float] = deque(maxlen=64)
+        self.last_r: Optional[float] = None
+
+    def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
+        self.times.append(time.monotonic())
+        if step.pressure is not None and not step.stalled:
+            self.last_r = step.pressure.r
+        self.heartbeat()
+
+    def fps(self) -> float:
+        if len(self.times) < 2:
+            return 0.0
+        span = self.times[-1] - self.times[0]
+        return (len(self.times) - 1) / span if span > 0 else 0.0
+
+
 class Daemon:
+    """The appliance: built completely by :meth:`start` (each part opened in
+    order, closed by :meth:`shutdown` in reverse), then :meth:`run`.
+
+    ``sinks`` receive every step, switch and event; append one (live view,
+    metrics) before :meth:`start`, or after it for steps from then on.
+    """
+
     def __init__(self, opts: RunOptions, cfg: Config, notifier: Optional[Notifier] = None):
         self.opts, self.cfg = opts, cfg
         self.notifier = notifier or Notifier()
@@ -75,12 +105,34 @@ class Daemon:
         self.reload_event = threading.Event()
         self.frame_errors = 0
         self._frame_error_log = LogThrottle()
-        self._times: deque[float] = deque(maxlen=64)
-        self._last_r: Optional[float] = None
         self._dropped_reported = 0
         self._throttled: Optional[int] = None
-        self.calibration: Optional[calib.Calibration] = None
         self.state = "starting"
+        self.stats = DaemonStats(self._heartbeat)
+        self.sinks = Sinks()
+        self._parts = ExitStack()  # what start() opened that shutdown() stops: monitor, capture
+        self.calibration: Optional[calib.Calibration] = None
+        self.recorder: Optional[Recorder] = None  # None: recording off (or not yet open)
+        self.running: Optional[Running] = None  # set once start() has built everything
+        self.final_recording: Optional[Path] = None
+        self.exit_code = 0
+        self._last_status = 0.0
+
+    # The parts a started daemon has (AttributeError-free access for callers and tests).
+    @property
+    def controller(self) -> Controller:
+        assert self.running is not None, "the daemon has not started"
+        return self.running.controller
+
+    @property
+    def library(self) -> ModelLibrary:
+        assert self.running is not None, "the daemon has not started"
+        return self.running.library
+
+    @property
+    def capture(self) -> Capture:
+        assert self.running is not None, "the daemon has not started"
+        return self.running.capture
 
     # ------------------------------------------------------------ signals
     def install_signals(self) -> None:
@@ -95,45 +147,39 @@ class Daemon:
         Path(cfg.recording.dir).mkdir(parents=True, exist_ok=True)
         prepare_dir(cfg.recording)  # retention, then recovery; logs and skips what fails
         nt.status("calibrating")
-        self.sampler = PressureSampler(cfg.monitor)
+        sampler = PressureSampler(cfg.monitor)
         nt.extend_timeout(cfg.calibration.n_idle / cfg.monitor.hz * (cfg.calibration.retries + 1) + 30)
-        self.calibration = calib.resolve(cfg.calibration, self.sampler.sample, cfg.monitor.hz,
-                                         sleep=self.stop_event.wait,
-                                         should_stop=self.stop_event.is_set)
-        log.info("calibration in force", **self.calibration.to_dict())
+        cal = self.calibration = calib.resolve(cfg.calibration, sampler.sample, cfg.monitor.hz,
+                                               sleep=self.stop_event.wait, should_stop=self.stop_event.is_set)
+        log.info("calibration in force", **cal.to_dict())
         self._check_stop()
         nt.status("loading models")
         nt.extend_timeout(120)
-        self.library = ModelLibrary.from_config(cfg)
+        library = ModelLibrary.from_config(cfg)
         self._check_stop()
         nt.status("opening source")
-        self.capture = Capture(open_source(cfg.source.uri, cfg.source),
-                               lossless=not cfg.source.realtime and cfg.source.uri.startswith(("file:", "dir:")),
-                               initial_backoff_s=cfg.source.reconnect_initial_s,
-                               max_backoff_s=cfg.source.reconnect_max_s,
-                               max_attempts=cfg.source.reconnect_attempts,
-                               on_state=self._on_source_state)
-        self.recorder: Optional[Recorder] = None
+        capture = Capture(open_source(cfg.source.uri, cfg.source),
+                          initial_backoff_s=cfg.source.reconnect_initial_s,
+                          max_backoff_s=cfg.source.reconnect_max_s,
+                          max_attempts=cfg.source.reconnect_attempts,
+                          on_state=self._on_source_state)
         self._check_stop()
         self.run_info = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri)
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
-            self.recorder.event("start", policy=cfg.policy.name, source=cfg.source.uri)
-            if self.calibration.rejected:
-                self.recorder.event("calibration-rejected", **self.calibration.rejected)
-        policy = policy_from_config(cfg.policy, self.calibration.theta_low, self.calibration.theta_high)
-        self.monitor = PressureMonitor(self.sampler, cfg.monitor.hz, on_sample=self._on_sample).start()
-        probe, deadline = guards_from_config(cfg.policy, self.calibration.theta_high)
-        self.controller = Controller(self.library.infer, policy, self.monitor,
-                                     stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
-                                     on_switch=self._on_switch, probe=probe, deadline=deadline)
-        self.capture.start()
+            self.sinks.insert(0, RecorderSink(self.recorder))
+            self.event("start", policy=cfg.policy.name, source=cfg.source.uri)
+            if cal.rejected:
+                self.event("calibration-rejected", **cal.rejected)
+        self.sinks.append(self.stats)
+        monitor = self._parts.enter_context(PressureMonitor(sampler, cfg.monitor.hz, on_sample=self._on_sample))
+        controller = build_controller(cfg, cal, library.infer, monitor, on_switch=self.sinks.on_switch)
+        self._parts.enter_context(capture)
+        self.running = Running(library, monitor, capture, controller, time.monotonic())
         self.state = "running"
-        self.started = time.monotonic()
-        self._last_status = 0.0
         nt.ready()
-        log.info("ready", policy=policy.name, source=cfg.source.uri,
-                 theta_low=self.calibration.theta_low, theta_high=self.calibration.theta_high)
+        log.info("ready", policy=controller.policy.name, source=cfg.source.uri,
+                 theta_low=cal.theta_low, theta_high=cal.theta_high)
 
     def _check_stop(self) -> None:
         """Between start-up phases: after SIGTERM nothing more is loaded or opened."""
@@ -146,6 +192,10 @@ class Daemon:
                 schemas.CONFIG: {"config": self.cfg.to_dict(), "run": self.run_info}}
 
     # ------------------------------------------------------------ callbacks
+    def event(self, kind: str, **detail: Any) -> None:
+        """An event for every sink (the recording's /rams/events, the live view, metrics)."""
+        self.sinks.on_event(kind, detail)
+
     def _on_sample(self, sample: Any) -> None:
         if self.recorder:
             self.recorder.pressure(sample)
@@ -154,96 +204,83 @@ class Daemon:
             self._throttled = flags
             state = describe_throttle(flags)
             log.warning("firmware throttling changed", flags=hex(flags), state=state)
-            if self.recorder:
-                self.recorder.event("throttle", flags=hex(flags), state=state)
-
-    def _on_switch(self, switch: Any) -> None:
-        if self.recorder:
-            self.recorder.tier_switch(switch)
+            self.event("throttle", flags=hex(flags), state=state)
 
     def _on_source_state(self, state: str, detail: dict) -> None:
-        if getattr(self, "recorder", None):
-            self.recorder.event(f"source-{state}", **detail)
+        self.event(f"source-{state}", **detail)
 
     def _on_rec_event(self, kind: str, detail: dict) -> None:
         log.info("recording event", kind=kind, **detail)
-        rec = getattr(self, "recorder", None)
-        if rec and rec.active_path:
-            rec.event(kind, **detail)
+        self.event(kind, **detail)
 
     # ------------------------------------------------------------ loop
-    def run(self) -> int:
-        """The main loop until stopped, the source ends, or a limit is reached; exit code."""
-        opts, ctl = self.opts, self.controller
-        deadline = None if opts.duration_s is None else self.started + opts.duration_s
-        code = 0
+    def frames(self) -> Iterator[PipelineFrame]:
+        """The daemon's frame source: the newest captured frame, until stopped, the
+        duration is up or the source ends (``exit_code`` 1 when it failed for good).
+        Between frames it applies a pending reload and keeps the watchdog and status going."""
+        run, opts = self.running, self.opts
+        assert run is not None
+        deadline = None if opts.duration_s is None else run.started + opts.duration_s
+        uri = self.cfg.source.uri
         while not self.stop_event.is_set():
             if self.reload_event.is_set():
                 self.reload_event.clear()
                 self.reload()
             if deadline is not None and time.monotonic() >= deadline:
                 log.info("duration reached", duration_s=opts.duration_s)
-                break
-            if opts.max_frames is not None and ctl.frames >= opts.max_frames:
-                log.info("frame limit reached", frames=ctl.frames)
-                break
-            frame = self.capture.get(timeout=0.25)
-            if frame is None:
-                if self.capture.ended.is_set():
-                    if self.capture.state == "ended":
-                        log.info("source ended", uri=self.cfg.source.uri)
-                    else:  # failed for good: non-zero, so Restart=on-failure restarts us
-                        log.error("source failed for good", uri=self.cfg.source.uri,
-                                  state=self.capture.state)
-                        code = 1
-                    break
-                if self.capture.state != "connected":
-                    self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera
-                self._periodic()
+                return
+            frame = run.capture.get(timeout=0.25)
+            if frame is not None:
+                yield PipelineFrame(frame.image, frame.t, frame.seq, frame.capture_ns, source=uri)
                 continue
-            self._process(frame)
-            self.notifier.watchdog()
+            if run.capture.ended.is_set():
+                if run.capture.state == "ended":
+                    log.info("source ended", uri=uri)
+                else:  # failed for good: non-zero, so Restart=on-failure restarts us
+                    log.error("source failed for good", uri=uri, state=run.capture.state)
+                    self.exit_code = 1
+                return
+            if run.capture.state != "connected":
+                self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera
             self._periodic()
-        return code
 
-    def _process(self, frame: Any) -> Optional[StepResult]:
-        try:
-            step = self.controller.step(frame.image, t=frame.t, frame_seq=frame.seq)
-        except Exception as exc:  # one bad frame never kills the daemon
-            self.frame_errors += 1
-            held = self._frame_error_log.allow()
-            if held is not None:  # a fault that hits every frame logs one traceback per 10 s
-                log.exception("frame failed", seq=frame.seq, errors=self.frame_errors, not_logged=held)
-            if self.recorder:
-                self.recorder.event("frame-error", seq=frame.seq, error=f"{type(exc).__name__}: {exc}")
-            return None
-        self._times.append(time.monotonic())
-        if step.pressure is not None and not step.stalled:
-            self._last_r = step.pressure.r
-        if self.recorder:
-            if step.stalled and (step.switch is not None):
-                self.recorder.event("stall", seq=step.frame_seq, stalls=self.controller.stalls)
-            self.recorder.inference(step, source=self.cfg.source.uri, capture_ns=frame.capture_ns)
-            self.recorder.image(frame.image, capture_ns=frame.capture_ns, t=frame.t,
-                                detections=step.result.detections)
-        return step
+    def run(self) -> int:
+        """The main loop until stopped, the source ends, or a limit is reached; exit code."""
+        assert self.running is not None, "start() first"
+        loop = run_frames(self.frames(), self.running.controller, self.sinks, max_frames=self.opts.max_frames,
+                          should_stop=self.stop_event.is_set, on_frame_error=self._frame_failed)
+        if loop.limit_reached:
+            log.info("frame limit reached", frames=loop.frames)
+        return self.exit_code
+
+    def _frame_failed(self, frame: PipelineFrame, exc: Exception) -> None:
+        """One bad frame never kills the daemon: count, log (throttled), record, carry on."""
+        self.frame_errors += 1
+        held = self._frame_error_log.allow()
+        if held is not None:  # a fault that hits every frame logs one traceback per 10 s
+            log.exception("frame failed", seq=frame.seq, errors=self.frame_errors, not_logged=held)
+        self.event("frame-error", seq=frame.seq, error=f"{type(exc).__name__}: {exc}")
+        self._heartbeat()
+
+    def _heartbeat(self) -> None:
+        self.notifier.watchdog()
+        self._periodic()
 
     def fps(self) -> float:
-        if len(self._times) < 2:
-            return 0.0
-        span = self._times[-1] - self._times[0]
-        return (len(self._times) - 1) / span if span > 0 else 0.0
+        return self.stats.fps()
 
     def status(self) -> dict[str, Any]:
-        ctl, cal, rec = self.controller, self.calibration, self.recorder
+        run, cal, rec = self.running, self.calibration, self.recorder
+        assert run is not None
+        ctl = run.controller
         return {
             "state": self.state, "pid": os.getpid(),
             "tier": ctl.tier.name if ctl.tier is not None else None, "policy": ctl.policy.name,
-            "fps": self.fps(), "frames": ctl.frames, "R": self._last_r,
+            "fps": self.fps(), "frames": ctl.frames, "R": self.stats.last_r,
             "theta_low": cal.theta_low if cal else None, "theta_high": cal.theta_high if cal else None,
             "calibration_rejected": cal.rejected if cal else None,
             "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
-            "switches": ctl.switches, "stalls": ctl.stalls, "dropped": self.capture.dropped,
+            "switches": ctl.switches, "stalls": ctl.stalls, "dropped": run.capture.dropped,
             "probes": ctl.probe.probes if ctl.probe else 0,
             "frame_errors": self.frame_errors,
             "recording": {"file": str(rec.active_path) if rec and rec.active_path else None,
@@ -251,8 +288,8 @@ class Daemon:
                           "degraded": rec.degraded if rec else None,
                           "messages": rec.stats.messages if rec else 0,
                           "dropped": rec.stats.dropped if rec else 0},
-            "source": self.cfg.source.uri, "source_state": self.capture.state,
-            "source_errors": self.capture.read_errors,
+            "source": self.cfg.source.uri, "source_state": run.capture.state,
+            "source_errors": run.capture.read_errors,
             "status_interval_s": self.cfg.daemon.status_interval_s,
         }
 
@@ -270,9 +307,9 @@ class Daemon:
             write_status(self.cfg.daemon.runtime_dir, st)
         except OSError as exc:
             log.warning("cannot write status file", dir=self.cfg.daemon.runtime_dir, error=str(exc))
-        dropped = self.capture.dropped
-        if self.recorder and dropped > self._dropped_reported:
-            self.recorder.event("dropped-frames", count=dropped - self._dropped_reported, total=dropped)
+        dropped = st["dropped"]
+        if dropped > self._dropped_reported:
+            self.event("dropped-frames", count=dropped - self._dropped_reported, total=dropped)
             self._dropped_reported = dropped
 
     # ------------------------------------------------------------ reload / stop
@@ -289,8 +326,7 @@ class Daemon:
         except Exception as exc:  # never let a reload kill a recording daemon
             error = str(exc) if isinstance(exc, ConfigError) else f"{type(exc).__name__}: {exc}"
             log.error("reload rejected, keeping the running configuration", error=error[:2000])
-            if self.recorder:
-                self.recorder.event("reload-rejected", error=error[:2000])
+            self.event("reload-rejected", error=error[:2000])
         finally:
             self.notifier.ready()
 
@@ -303,47 +339,53 @@ class Daemon:
             restart.append("recording.dir")
             new = replace(new, recording=replace(new.recording, dir=old.recording.dir))
         applied = [s for s in LIVE_SECTIONS if getattr(old, s) != getattr(new, s)]
-        ctl = self.controller
-        policy, (probe, deadline) = ctl.policy, (ctl.probe, ctl.deadline)
-        if new.policy != old.policy and self.calibration:
-            policy = policy_from_config(new.policy, self.calibration.theta_low,
-                                        self.calibration.theta_high)
-            probe, deadline = guards_from_config(new.policy, self.calibration.theta_high)
-        ctl.policy, ctl.probe, ctl.deadline = policy, probe, deadline
+        assert self.running is not None and self.calibration is not None
+        ctl = self.running.controller
+        if new.policy != old.policy:
+            ctl.use(*policy_and_guards(new, self.calibration))
         if self.recorder:
-            self.recorder.cfg = new.recording
+            self.recorder.reconfigure(new.recording)
         self.cfg = replace(old, policy=new.policy, recording=new.recording)
         if new.policy != old.policy:  # what follows is another run (the report keeps it apart)
             self.run_info = new_run("daemon", pressure="live", policy=new.policy, source=old.source.uri)
             if self.recorder:
                 self.recorder.write(schemas.CONFIG, self._header()[schemas.CONFIG])
         log.info("configuration reloaded", applied=applied, needs_restart=restart)
-        if self.recorder:
-            self.recorder.event("reload", applied=applied, needs_restart=restart)
+        self.event("reload", applied=applied, needs_restart=restart)
 
     def shutdown(self) -> None:
+        """Stop capture and monitor, record the stop, close the recording and the sinks.
+        Safe after a start-up cut short: it stops only what was opened."""
         self.state = "stopping"
         self.notifier.stopping()
-        for part in ("capture", "monitor"):
-            obj = getattr(self, part, None)
-            if obj is not None:
-                obj.stop()
-        rec = getattr(self, "recorder", None)
-        final = None
-        if rec is not None:
-            rec.event("stop", frames=self.controller.frames if hasattr(self, "controller") else 0)
-            final = rec.close()
-        if hasattr(self, "controller"):
-            st = self.status()
-            st["state"] = "stopped"
-            st["recording"]["file"] = str(final) if final else None
-            try:
-                write_status(self.cfg.daemon.runtime_dir, st)
-            except OSError:
-                pass
-            log.info("stopped", frames=self.controller.frames, tier_counts=st["tier_counts"],
-                     stalls=self.controller.stalls, dropped=self.capture.dropped, recording=str(final))
-        self.final_recording = final
+        self._parts.close()
+        run = self.running
+        if self.recorder is not None:
+            self.event("stop", frames=run.controller.frames if run else 0)
+            self.final_recording = self.recorder.close()
+        self.sinks.close()
+        if run is None:
+            return
+        st = self.status()
+        st["state"] = "stopped"
+        st["recording"]["file"] = str(self.final_recording) if self.final_recording else None
+        try:
+            write_status(self.cfg.daemon.runtime_dir, st)
+        except OSError:
+            pass
+        log.info("stopped", frames=run.controller.frames, tier_counts=st["tier_counts"],
+                 stalls=run.controller.stalls, dropped=run.capture.dropped, recording=str(self.final_recording))
+
+
+@dataclass(frozen=True)
+class Running:
+    """What a started daemon runs on: built together at the end of start-up."""
+
+    library: ModelLibrary
+    monitor: PressureMonitor
+    capture: Capture
+    controller: Controller
+    started: float
 
 
 def check_record_dir(path: str) -> None:
@@ -388,20 +430,21 @@ def run(opts: RunOptions, notifier: Optional[Notifier] = None) -> int:
 
 def summary(daemon: Daemon) -> str:
     """The few lines printed when ``rams run`` ends."""
-    ctl = getattr(daemon, "controller", None)
-    if ctl is None:
+    run = daemon.running
+    if run is None:
         return "rams: stopped before start-up finished"
-    span = time.monotonic() - daemon.started
+    ctl = run.controller
+    span = time.monotonic() - run.started
     mix = ", ".join(f"{t.name} {n}" for t, n in sorted(ctl.tier_counts.items()))
     rec = daemon.recorder
     lines = [f"frames:    {ctl.frames} in {span:.1f} s ({ctl.frames / span if span else 0:.1f} fps), "
              f"policy {ctl.policy.name}",
              f"tiers:     {mix or '-'}; switches {ctl.switches}, stalls {ctl.stalls}, "
-             f"dropped {daemon.capture.dropped}, frame errors {daemon.frame_errors}"]
+             f"dropped {run.capture.dropped}, frame errors {daemon.frame_errors}"]
     if daemon.calibration:
         c = daemon.calibration
         lines.append(f"pressure:  R_idle {c.r_idle:.3f}, thresholds {c.theta_low:.3f} / {c.theta_high:.3f}")
     if rec is not None:
-        lines.append(f"recording: {getattr(daemon, 'final_recording', None)} "
+        lines.append(f"recording: {daemon.final_recording} "
                      f"({rec.stats.messages} messages, {rec.stats.files_closed} file(s) in {rec.dir})")
     return "\n".join(lines)

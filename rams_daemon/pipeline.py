@@ -7,18 +7,21 @@ controller and the loop itself live here, once.
 
 from __future__ import annotations
 
+import math
+import sys
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Optional, Protocol, Sequence
+from typing import IO, Any, Callable, Iterable, Iterator, Optional, Protocol, Sequence, Union
 
 import structlog
 
 from .calibration import Calibration
 from .config import Config
 from .controller import Controller, InferFn, StepResult, TierSwitch
-from .guards import guards_from_config
-from .policies import policy_from_config
+from .guards import LatencyDeadline, ProbeSchedule, guards_from_config
+from .policies import Policy, policy_from_config
 from .pressure import PressureSource
+from .recording import schemas
 
 log = structlog.get_logger(__name__)
 
@@ -29,7 +32,8 @@ class PipelineFrame:
 
     ``t`` is the controller's time (monotonic s, or seconds from the start of
     a recorded input); ``capture_ns`` the wall-clock stamp written to MCAP;
-    ``gt`` the ground truth when the input has labels (None: no labels).
+    ``gt`` the ground truth when the input has labels (None: no labels);
+    ``frame_size`` (w, h) only where ``image`` is not a pixel array (the trace driver).
     """
 
     image: Any
@@ -39,11 +43,15 @@ class PipelineFrame:
     source: str = ""
     name: str = ""
     gt: Optional[list[Any]] = None
+    frame_size: Optional[tuple[int, int]] = None
 
 
 class Sink(Protocol):
-    """Receives every step of the loop. A sink must not raise for one bad step;
-    the loop logs and counts what a sink raises and carries on."""
+    """Receives every step of the loop, every tier switch and every event.
+
+    A sink must not raise for one bad step; the loop logs and counts what a
+    sink raises and carries on.
+    """
 
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None: ...
 
@@ -70,43 +78,122 @@ class BaseSink:
         pass
 
 
-def build_controller(cfg: Config, calibration: Calibration, infer: InferFn, pressure: PressureSource,
-                     clock: Callable[[], float] = time.monotonic, *, policy: Optional[str] = None,
+class Sinks(list):  # type: ignore[type-arg]
+    """The sinks of one run, a plain list (append to add one) that also fans a
+    switch or an event out to each; one sink that raises never stops the others."""
+
+    errors = 0
+
+    def _each(self, method: str, *args: Any) -> None:
+        for sink in self:
+            try:
+                getattr(sink, method)(*args)
+            except Exception:
+                self.errors += 1
+                log.exception("sink failed", sink=type(sink).__name__, call=method)
+
+    def on_switch(self, switch: TierSwitch) -> None:
+        self._each("on_switch", switch)
+
+    def on_event(self, kind: str, detail: dict[str, Any]) -> None:
+        self._each("on_event", kind, detail)
+
+    def close(self) -> None:
+        self._each("close")
+
+
+# ------------------------------------------------------------------ the controller
+
+Guards = tuple[Optional[ProbeSchedule], Optional[LatencyDeadline]]
+
+
+def policy_and_guards(cfg: Config, calibration: Optional[Calibration], policy: Union[str, Policy, None] = None,
+                      guards: Optional[Guards] = None) -> tuple[Policy, Optional[ProbeSchedule],
+                                                                Optional[LatencyDeadline]]:
+    """The policy and its guards (probe, deadline) from ``[policy]`` and the thresholds.
+
+    ``policy`` names another policy than ``cfg.policy.name``, or is one already
+    built (the trace driver's tests); ``guards`` replaces the configured ones.
+    ``calibration`` may be None only when nothing is built from the config.
+    """
+    if isinstance(policy, Policy):
+        pol = policy
+    else:
+        assert calibration is not None, "a policy built from the config needs the calibration"
+        pol = policy_from_config(cfg.policy, calibration.theta_low, calibration.theta_high, name=policy)
+    if guards is None:
+        assert calibration is not None, "guards built from the config need the calibration"
+        guards = guards_from_config(cfg.policy, calibration.theta_high)
+    return pol, guards[0], guards[1]
+
+
+def build_controller(cfg: Config, calibration: Optional[Calibration], infer: InferFn, pressure: PressureSource,
+                     clock: Callable[[], float] = time.monotonic, *, policy: Union[str, Policy, None] = None,
+                     guards: Optional[Guards] = None,
                      on_switch: Optional[Callable[[TierSwitch], None]] = None) -> Controller:
-    """The one place configuration becomes a Controller with its guards."""
-    pol = policy_from_config(cfg.policy, calibration.theta_low, calibration.theta_high, name=policy)
-    probe, deadline = guards_from_config(cfg.policy, calibration.theta_high)
+    """The one place configuration becomes a Controller with its guards (see
+    :func:`policy_and_guards` for ``policy`` and ``guards``)."""
+    pol, probe, deadline = policy_and_guards(cfg, calibration, policy, guards)
     return Controller(infer, pol, pressure, stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
                       clock=clock, on_switch=on_switch, probe=probe, deadline=deadline)
 
+
+def fixed_calibration(theta_low: float, theta_high: float, r_idle: float = math.nan,
+                      mode: str = "replay") -> Calibration:
+    """Thresholds given rather than measured (replay, experiments, traces)."""
+    return Calibration(r_idle, theta_low, theta_high, 0, 0.0, r_idle, r_idle, mode, time.time(), (), mode)
+
+
+class FrameClock:
+    """The controller's clock on recorded time: reads the time of the frame in the loop.
+
+    ``follow`` passes frames through, setting the clock to each one's ``t``
+    before the controller sees it.
+    """
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def follow(self, frames: Iterable[PipelineFrame]) -> Iterator[PipelineFrame]:
+        for frame in frames:
+            self.t = frame.t
+            yield frame
+
+
+# ------------------------------------------------------------------ the loop
 
 @dataclass
 class LoopStats:
     frames: int = 0
     frame_errors: int = 0
     sink_errors: int = 0
+    limit_reached: bool = False
 
 
-def run_frames(frames: Iterable[Optional[PipelineFrame]], controller: Controller, sinks: Sequence[Sink], *,
+def run_frames(frames: Iterable[PipelineFrame], controller: Controller, sinks: Sequence[Sink], *,
                max_frames: Optional[int] = None, should_stop: Callable[[], bool] = lambda: False,
-               on_idle: Optional[Callable[[], None]] = None,
                on_frame_error: Optional[Callable[[PipelineFrame, Exception], None]] = None) -> LoopStats:
-    """The one frame loop. ``frames`` may yield None when no frame is ready
-    (a live camera), which calls ``on_idle`` so the caller can keep its
-    watchdog and status going. A frame that raises is counted and skipped.
+    """The one frame loop: each frame -> ``controller.step`` -> every sink.
+
+    ``max_frames`` and ``should_stop`` are checked before the next frame is
+    taken (a lossless capture is not asked for one more). A frame whose step
+    raises goes to ``on_frame_error`` and the loop carries on; without that
+    handler it raises (offline tools stop on a broken model).
     """
     stats = LoopStats()
-    for frame in frames:
-        if should_stop():
-            break
-        if frame is None:
-            if on_idle is not None:
-                on_idle()
-            continue
+    it = iter(frames)
+    while not should_stop():
         if max_frames is not None and stats.frames >= max_frames:
+            stats.limit_reached = True
+            break
+        frame = next(it, None)
+        if frame is None:
             break
         try:
-            step = controller.step(frame.image, t=frame.t, frame_seq=frame.seq)
+            step = controller.step(frame.image, t=frame.t, frame_seq=frame.seq, frame_size=frame.frame_size)
         except Exception as exc:  # one bad frame never ends the loop
             stats.frame_errors += 1
             if on_frame_error is None:
@@ -120,6 +207,69 @@ def run_frames(frames: Iterable[Optional[PipelineFrame]], controller: Controller
             except Exception:
                 stats.sink_errors += 1
                 log.exception("sink failed", sink=type(sink).__name__, seq=frame.seq)
-        if on_idle is not None:
-            on_idle()
     return stats
+
+
+# ------------------------------------------------------------------ sinks
+
+class RecorderSink(BaseSink):
+    """The RAMS recording layout of a step, the same for the daemon and replay:
+    ground truth (when the frame has it), the stall event, /rams/inference, the
+    image and its annotations at ``recording.images.rate_hz``; tier switches and
+    events. ``pressure_from_steps`` records each new sample a step used (replayed
+    pressure; the live monitor records its own samples)."""
+
+    def __init__(self, recorder: Any, *, pressure_from_steps: bool = False):
+        self.recorder = recorder
+        self.pressure_from_steps = pressure_from_steps
+        self.stalls = 0
+        self.gt_frames = 0
+        self._last_seq: Optional[int] = None
+
+    def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
+        rec = self.recorder
+        sample = step.pressure
+        if self.pressure_from_steps and sample is not None and sample.seq != self._last_seq:
+            self._last_seq = sample.seq
+            rec.pressure(sample)
+        if frame.gt is not None:
+            self.gt_frames += 1
+            rec.write(schemas.GROUND_TRUTH, {"seq": frame.seq, "source": frame.source, "name": frame.name,
+                                             "objects": [o.to_dict() for o in frame.gt]},
+                      log_time_ns=frame.capture_ns)
+        if step.stalled:
+            self.stalls += 1
+            if step.switch is not None:
+                rec.event("stall", seq=step.frame_seq, stalls=self.stalls)
+        rec.inference(step, source=frame.source, capture_ns=frame.capture_ns)
+        rec.image(frame.image, capture_ns=frame.capture_ns, t=frame.t, detections=step.result.detections)
+
+    def on_switch(self, switch: TierSwitch) -> None:
+        self.recorder.tier_switch(switch)
+
+    def on_event(self, kind: str, detail: dict[str, Any]) -> None:
+        # The recorder's own state events are written only into an open file:
+        # writing one while degraded would retry the open from inside its failure.
+        if kind.startswith("recording-") and not self.recorder.active_path:
+            return
+        self.recorder.event(kind, **detail)
+
+
+class ProgressSink(BaseSink):
+    """A progress bar on stderr: count, rate, tier, and ETA when ``total`` is known."""
+
+    def __init__(self, total: Optional[int] = None, *, enabled: Optional[bool] = None,
+                 file: Optional[IO[str]] = None):
+        from tqdm import tqdm
+
+        file = file or sys.stderr
+        enabled = file.isatty() if enabled is None else enabled
+        self.bar = tqdm(total=total, unit="frame", file=file, disable=not enabled, mininterval=0.5,
+                        dynamic_ncols=True)
+
+    def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
+        self.bar.set_postfix_str(f"tier {step.tier.name}", refresh=False)
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()

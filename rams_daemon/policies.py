@@ -1,9 +1,10 @@
 """The switching policies: threshold, predictive, adaptive, safety, safety2, fixed baselines.
 
-Every policy answers ``select_tier(pressure, last_tier, recent_detections)``
-and learns from ``observe(detections, t=..., frame_size=...)``. ``pressure`` is
-a :class:`~rams_daemon.pressure.PressureSample` (or a bare float, taken as a
-new sample each call). State advances once per monitor sample (by ``seq``):
+Every policy answers ``decide(pressure, now=..., frame_size=...)`` with a tier
+and the reason for it (``select_tier``: the tier alone), and learns from
+``observe(detections, t=..., frame_size=...)``. ``pressure`` is a
+:class:`~rams_daemon.pressure.PressureSample` (or a bare float, taken as a new
+sample each call). State advances once per monitor sample (by ``seq``):
 a frame that sees the sample of the previous frame does not advance it.
 """
 
@@ -64,7 +65,6 @@ class Policy:
         self._seq: Optional[int] = None
         self._auto_seq = 0
         self._tier = Tier.SMALL
-        self.reason = "pressure"  # why the last output is what it is: pressure | vru-lock
 
     # -- sample bookkeeping
     def _as_sample(self, pressure: Pressure) -> tuple[int, float, float]:
@@ -73,10 +73,9 @@ class Policy:
         self._auto_seq -= 1  # negative, so never equal to a monitor seq
         return self._auto_seq, time.monotonic(), float(pressure)
 
-    def select_tier(self, pressure: Pressure, last_tier: Optional[Tier] = None,
-                    recent_detections: Sequence[Detection] = (), *,
-                    now: Optional[float] = None, frame_size: Optional[tuple[int, int]] = None) -> Tier:
-        """Tier for the next inference.
+    def decide(self, pressure: Pressure, recent_detections: Sequence[Detection] = (), *,
+               now: Optional[float] = None, frame_size: Optional[tuple[int, int]] = None) -> tuple[Tier, str]:
+        """Tier for the next inference and why: ``pressure`` or ``vru-lock``.
 
         ``recent_detections`` are observed first (for callers that do not call
         :meth:`observe` themselves); ``now`` is the frame time (default: the
@@ -89,8 +88,13 @@ class Policy:
         if seq != self._seq:
             self._seq = seq
             self._tier = self._update(r)
-        self.reason = "pressure"
-        return self._override(self._tier, now)
+        out = self._override(self._tier, now)
+        return out, "pressure" if out == self._tier else "vru-lock"
+
+    def select_tier(self, pressure: Pressure, recent_detections: Sequence[Detection] = (), *,
+                    now: Optional[float] = None, frame_size: Optional[tuple[int, int]] = None) -> Tier:
+        """The tier of :meth:`decide` alone."""
+        return self.decide(pressure, recent_detections, now=now, frame_size=frame_size)[0]
 
     def observe(self, detections: Sequence[Detection], *, t: Optional[float] = None,
                 frame_size: Optional[tuple[int, int]] = None) -> None:
@@ -242,12 +246,7 @@ class SafetyPolicy(ThresholdPolicy):
 
     def _override(self, base: Tier, now: float) -> Tier:
         lock = self.lock(now)
-        if lock is None:
-            return base
-        out = max(base, lock)
-        if out != base:
-            self.reason = "vru-lock"
-        return out
+        return base if lock is None else max(base, lock)
 
 
 class Safety2Policy(SafetyPolicy):

@@ -162,6 +162,12 @@ class PressureMonitor:
         if self._thread:
             self._thread.join(timeout=2 * self.period + 1.0)
 
+    def __enter__(self) -> "PressureMonitor":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
     def _run(self) -> None:
         deadline = time.monotonic()
         while not self._stop.is_set():

@@ -121,3 +121,28 @@ def test_really_stopped_monitor_gives_medium_on_the_next_frame(library, kitti_fr
     step = ctl.step(kitti_frames[0])
     assert step.stalled and step.tier == Tier.MEDIUM and step.switch.reason == "start"
     assert ctl.step(kitti_frames[0]).tier == Tier.MEDIUM  # and stays there while it is stopped
+
+
+def test_select_returns_a_frozen_decision_with_its_reason(library):
+    import dataclasses
+
+    from rams_daemon.controller import Decision
+
+    pressure = ScriptedPressure()
+    policy = make_policy("safety", 0.3, 0.5, hysteresis=1)
+    ctl = Controller(library.infer, policy, pressure, stall_after_s=0.1, clock=lambda: 1.0)
+    stalled = ctl.select(1.0, 1.0, None)  # no sample yet
+    assert stalled == Decision(Tier.MEDIUM, None, True, "stall", False)
+    pressure.set(1, 1.0, 0.9)
+    policy.observe([person_at_the_kerb()], t=1.0)
+    locked = ctl.select(1.0, 1.0, (1242, 375))
+    assert (locked.tier, locked.stalled, locked.reason, locked.probe) == (Tier.SMALL, False, "vru-lock", False)
+    assert locked.sample is pressure.sample
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        locked.tier = Tier.NANO  # type: ignore[misc]
+
+
+def person_at_the_kerb():
+    from rams_daemon.yolo import Detection
+
+    return Detection("person", 0, 0.9, (100.0, 80.0, 180.0, 300.0))

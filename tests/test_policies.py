@@ -138,9 +138,12 @@ def test_safety_window_edge_exactly_half_second():
 def test_safety_override_never_feeds_base():
     p = make_policy("safety", LO, HI, hysteresis=3)
     p.observe([person()], t=0.0)
-    out = [p.select_tier(sample(i, 0.9, t=0.1 * i)) for i in range(1, 4)]
-    # base goes SMALL -> NANO after 3 samples; the output is at least SMALL while locked
-    assert out == [Tier.SMALL] * 3 and p.committed == Tier.NANO and p.reason == "vru-lock"
+    out = [p.decide(sample(i, 0.9, t=0.1 * i)) for i in range(1, 4)]
+    # base goes SMALL -> NANO after 3 samples; the output is at least SMALL while locked,
+    # and the reason says the lock (not pressure) chose it only once it differs from the base
+    assert [tier for tier, _ in out] == [Tier.SMALL] * 3 and p.committed == Tier.NANO
+    assert [reason for _, reason in out] == ["pressure", "pressure", "vru-lock"]
+    assert not hasattr(p, "reason")  # the reason travels with the decision, not as policy state
 
 
 def test_safety_does_not_lower_medium():
@@ -208,4 +211,4 @@ def test_float_pressure_is_a_new_sample_each_call():
 
 def test_recent_detections_argument_is_observed():
     p = make_policy("safety", LO, HI, hysteresis=1)
-    assert p.select_tier(sample(1, 0.9, t=0.0), Tier.NANO, [person()]) == Tier.SMALL
+    assert p.select_tier(sample(1, 0.9, t=0.0), [person()]) == Tier.SMALL

@@ -248,6 +248,20 @@ class Recorder:
         self._lock_file.release()
         return final
 
+    def __enter__(self) -> "Recorder":
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def reconfigure(self, cfg: RecordingConfig) -> None:
+        """Apply a reloaded ``[recording]`` (rates, limits, compression of the next
+        file); the directory stays: a recording never moves while it is written."""
+        if cfg.dir != self.cfg.dir:
+            raise ValueError(f"recording.dir cannot change while recording ({self.cfg.dir} -> {cfg.dir})")
+        with self._lock:
+            self.cfg = cfg
+
     @property
     def active_path(self) -> Optional[Path]:
         return self._file.path if self._file else None

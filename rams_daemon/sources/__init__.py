@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from ..config import SourceConfig
 from ..errors import SourceError
+from typing import Callable
+
 from .base import Capture, Frame, FrameSource
 from .fallback import FallbackSource
 from .folder import DirSource
@@ -11,7 +13,19 @@ from .gst import GstSource
 from .opencv import FileSource, V4L2Source
 
 __all__ = ["Capture", "Frame", "FrameSource", "DirSource", "FileSource", "GstSource",
-           "V4L2Source", "open_source"]
+           "V4L2Source", "SCHEMES", "open_source"]
+
+# URI scheme -> factory(rest of the URI, source config): the one place a scheme is known.
+SourceFactory = Callable[[str, SourceConfig], FrameSource]
+SCHEMES: dict[str, SourceFactory] = {
+    "v4l2://": lambda dev, cfg: V4L2Source(dev, width=cfg.width, height=cfg.height, fps=cfg.fps,
+                                           fourcc=cfg.fourcc),
+    "gst:": lambda pipeline, cfg: GstSource(pipeline),
+    "rtsp://": lambda rest, cfg: GstSource(f"uridecodebin uri=rtsp://{rest} ! videoconvert ! appsink"),
+    "rtsps://": lambda rest, cfg: GstSource(f"uridecodebin uri=rtsps://{rest} ! videoconvert ! appsink"),
+    "file:": lambda path, cfg: FileSource(path, loop=cfg.loop, realtime=cfg.realtime, fps=cfg.fps),
+    "dir:": lambda path, cfg: DirSource(path, fps=cfg.dir_fps, loop=cfg.loop, realtime=cfg.realtime),
+}
 
 
 def open_source(uri: str, cfg: SourceConfig | None = None) -> FrameSource:
@@ -24,16 +38,7 @@ def open_source(uri: str, cfg: SourceConfig | None = None) -> FrameSource:
 
 
 def _single(uri: str, cfg: SourceConfig) -> FrameSource:
-    if uri.startswith("v4l2://"):
-        return V4L2Source(uri[len("v4l2://"):], width=cfg.width, height=cfg.height, fps=cfg.fps,
-                          fourcc=cfg.fourcc)
-    if uri.startswith("gst:"):
-        return GstSource(uri[len("gst:"):])
-    if uri.startswith(("rtsp://", "rtsps://")):
-        return GstSource(f"uridecodebin uri={uri} ! videoconvert ! appsink")
-    if uri.startswith("file:"):
-        return FileSource(uri[len("file:"):], loop=cfg.loop, realtime=cfg.realtime, fps=cfg.fps)
-    if uri.startswith("dir:"):
-        return DirSource(uri[len("dir:"):], fps=cfg.dir_fps, loop=cfg.loop, realtime=cfg.realtime)
-    raise SourceError(f"source.uri: unsupported source {uri!r} "
-                      "(expected v4l2://, gst:, rtsp://, file: or dir:)")
+    scheme = next((s for s in SCHEMES if uri.startswith(s)), None)
+    if scheme is None:
+        raise SourceError(f"source.uri: unsupported source {uri!r} (expected {', '.join(SCHEMES)})")
+    return SCHEMES[scheme](uri[len(scheme):], cfg)

@@ -38,12 +38,17 @@ class FrameSource(Protocol):
     @property
     def finite(self) -> bool: ...
 
+    @property
+    def lossless(self) -> bool:
+        """Whether each frame must be taken before the next is read (an unpaced file), not dropped."""
+        ...
+
 
 class Capture:
     """Reads a source on its own thread and hands over the newest frame.
 
-    ``lossless`` waits for each frame to be taken (offline files without
-    real-time pacing); otherwise an untaken frame is overwritten and counted
+    ``lossless`` (default: the source's own) waits for each frame to be taken
+    (offline files without real-time pacing); otherwise an untaken frame is overwritten and counted
     in ``dropped``. Any exception a source raises is a source error, never the
     end of capture: a read that raises something other than SourceError (a
     decoder bug, cv2.error) skips that frame; a SourceError, an end of stream
@@ -58,12 +63,12 @@ class Capture:
 
     SKIPS_BEFORE_RECONNECT = 10
 
-    def __init__(self, source: FrameSource, *, lossless: bool = False,
+    def __init__(self, source: FrameSource, *, lossless: Optional[bool] = None,
                  initial_backoff_s: float = 0.5, max_backoff_s: float = 30.0,
                  max_attempts: int = 0, healthy_after_s: float = 10.0,
                  on_state: Optional[Callable[[str, dict], None]] = None):
         self.source = source
-        self.lossless = lossless
+        self.lossless = source.lossless if lossless is None else lossless
         self.initial_backoff_s, self.max_backoff_s = initial_backoff_s, max_backoff_s
         self.max_attempts = max_attempts
         self.healthy_after_s = healthy_after_s
@@ -86,6 +91,12 @@ class Capture:
         self._thread = threading.Thread(target=self._run, name="rams-capture", daemon=True)
         self._thread.start()
         return self
+
+    def __enter__(self) -> "Capture":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
     def stop(self, timeout: float = 5.0) -> None:
         self._stop.set()

@@ -26,6 +26,10 @@ class FallbackSource:
     def finite(self) -> bool:
         return self.current.finite
 
+    @property
+    def lossless(self) -> bool:
+        return self.current.lossless
+
     def open(self) -> None:
         errors = []
         for src in self.sources:

@@ -36,6 +36,7 @@ class DirSource:
         self.folder = Path(folder)
         self.fps, self.loop, self.realtime = fps, loop, realtime
         self.finite = not loop
+        self.lossless = not realtime  # unpaced: every image is processed, none dropped
         self.skipped = 0
         self._files: list[Path] = []
         self._i = 0

@@ -58,6 +58,7 @@ def parse_pipeline(pipeline: str) -> Any:
 
 class GstSource:
     finite = False
+    lossless = False
 
     def __init__(self, pipeline: str, *, pull_timeout_s: float = 2.0):
         self.uri = f"gst:{pipeline}"

@@ -27,6 +27,7 @@ class FileSource:
         self.realtime = realtime
         self.fps_override = fps
         self.finite = not loop
+        self.lossless = not realtime  # unpaced: every frame is processed, none dropped
         self._cap: Optional[cv2.VideoCapture] = None
         self._period = 0.0
         self._next = 0.0
@@ -71,6 +72,7 @@ class V4L2Source:
     """A V4L2 camera through OpenCV's ``CAP_V4L2`` backend (thin: no device exists in CI)."""
 
     finite = False
+    lossless = False
 
     def __init__(self, device: str, *, width: int = 0, height: int = 0, fps: float = 0.0,
                  fourcc: str = "", opener=cv2.VideoCapture):
