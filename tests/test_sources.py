@@ -93,6 +93,23 @@ def test_missing_inputs_are_source_errors(tmp_path):
         open_source("http://camera")
 
 
+def test_each_scheme_builds_its_source_and_the_source_says_whether_it_is_lossless(tmp_path):
+    from rams_daemon.config import SOURCE_SCHEMES, SourceConfig
+    from rams_daemon.sources import SCHEMES
+
+    assert tuple(SCHEMES) == SOURCE_SCHEMES  # the validator and the registry know the same schemes
+    paced, unpaced = SourceConfig(realtime=True), SourceConfig(realtime=False)
+    video = f"file:{asset('media', 'vtest.avi')}"
+    assert isinstance(open_source(video, paced), FileSource) and not open_source(video, paced).lossless
+    assert open_source(video, unpaced).lossless  # an unpaced file: every frame is processed
+    assert open_source(f"dir:{tmp_path}", unpaced).lossless and not open_source(f"dir:{tmp_path}", paced).lossless
+    for live in ("v4l2:///dev/video0", "gst:videotestsrc ! appsink", "rtsp://cam/stream"):
+        assert not open_source(live, unpaced).lossless  # a camera is never waited for
+    rtsp = open_source("rtsp://cam/stream", paced)
+    assert isinstance(rtsp, GstSource) and "uri=rtsp://cam/stream" in rtsp.uri
+    assert Capture(open_source(video, unpaced)).lossless and not Capture(open_source(video, paced)).lossless
+
+
 def test_file_source_paces_at_fps():
     src = FileSource(str(asset("media", "vtest.avi")), realtime=True, fps=50)
     src.open()
@@ -177,6 +194,7 @@ class RaisingSource:
 
     uri = "test:raising"
     finite = True
+    lossless = False
 
     def __init__(self, n_frames, raise_on, open_raises=0):
         self.n_frames, self.raise_on, self.open_raises = n_frames, set(raise_on), open_raises
