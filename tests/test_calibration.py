@@ -187,7 +187,7 @@ def _trace(tmp_path, calibration):
 def test_trace_with_inverted_thresholds_is_not_used(tmp_path):
     from rams_daemon.replay.pressure import TracePressure
 
-    trace = TracePressure(_trace(tmp_path, _good(theta_low=0.9, theta_high=-3)))
+    trace = TracePressure(_trace(tmp_path, _good(theta_low=0.9, theta_high=-3)), clock=lambda: 0.0)
     assert trace.calibration is None and len(trace.samples) == 20
     assert "theta_high: -3.0 is out of range" in trace.calibration_problem
     assert "/rams/calibration" in trace.calibration_problem
@@ -196,7 +196,7 @@ def test_trace_with_inverted_thresholds_is_not_used(tmp_path):
 def test_trace_with_an_extra_calibration_key_is_used(tmp_path):
     from rams_daemon.replay.pressure import TracePressure
 
-    trace = TracePressure(_trace(tmp_path, {**_good(), "gpu_idle": 0.3}))
+    trace = TracePressure(_trace(tmp_path, {**_good(), "gpu_idle": 0.3}), clock=lambda: 0.0)
     assert trace.calibration_problem is None
     assert calib.Calibration.from_dict(trace.calibration) == calib.Calibration.from_dict(_good())
 
@@ -447,8 +447,8 @@ def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
     rec.write(schemas.PRESSURE, {k: v for k, v in good.items() if k != "R"})  # a missing key
     for i in range(5):
         rec.write(schemas.PRESSURE, {**good, "seq": 20 + i, "t": 110.0 + i})
-    trace = TracePressure(rec.close())
+    trace = TracePressure(rec.close(), clock=lambda: 0.0)
     assert trace.skipped == 8 and [s.seq for s in trace.samples] == [20, 21, 22, 23, 24]
     for spec in ("const:nan", "const:inf", "const:-0.1", "const:1.5"):
         with pytest.raises(PressureSpecError, match="expected const:<R in"):
-            make_pressure(spec, 0.0, 0.5)
+            make_pressure(spec, 0.0, 0.5, clock=lambda: 0.0)

@@ -17,6 +17,7 @@ from rams_daemon.config import ImagesConfig, RecordingConfig
 from rams_daemon.errors import SourceError
 from rams_daemon.recording import Recorder, schemas
 from rams_daemon.replay import detect_format, open_input, replay
+from rams_daemon.pipeline import FrameClock
 from rams_daemon.replay.pressure import PressureSpecError, make_pressure
 from rams_daemon.loadgen import parse_steps
 from rams_daemon.report import build_report
@@ -221,19 +222,24 @@ def test_rams_recording_frames(kitti, cfg, library, tmp_path):
 
 
 def test_pressure_specs():
-    p = make_pressure("profile:heavy", 0.05, 0.5)
-    p.at(1.0)
+    clock = FrameClock()
+    p = make_pressure("profile:heavy", 0.05, 0.5, clock=clock)
+    clock.t = 1.0
     assert p.latest().r == pytest.approx(0.05 + 0.5 * 0.75)
-    steps = make_pressure("profile:steps:0:0,5:0.8,15:0", 0.1, 0.5)
-    got = []
+    steps = make_pressure("profile:steps:0:0,5:0.8,15:0", 0.1, 0.5, clock=clock)
+    got, seqs = [], []
     for t in (0, 4.9, 5, 14.9, 15):
-        steps.at(t)
-        got.append(round(steps.latest().r, 3))
+        clock.t = t
+        sample = steps.latest()
+        got.append(round(sample.r, 3))
+        seqs.append((sample.seq, sample.t))
+        assert steps.latest().seq == sample.seq  # read again at the same time: the same sample
     assert got == [0.1, 0.1, 0.5, 0.5, 0.1]
-    assert make_pressure("const:0.7", 0, 0.5).latest().r == 0.7
-    for bad in ("profile:nope", "const:x", "bogus", "profile:steps:5:1,2:0"):
+    assert seqs == [(1, 0), (2, 4.9), (3, 5), (4, 14.9), (5, 15)]  # a fresh sample each time the clock moves
+    assert make_pressure("const:0.7", 0, 0.5, clock=clock).latest().r == 0.7
+    for bad in ("profile:nope", "const:x", "bogus", "live:x", "profile:steps:5:1,2:0"):
         with pytest.raises(PressureSpecError):
-            make_pressure(bad, 0, 0.5)
+            make_pressure(bad, 0, 0.5, clock=clock)
     assert parse_steps("0:0,5:0.8") == [(0.0, 0.0), (5.0, 0.8)]
 
 

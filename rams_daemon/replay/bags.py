@@ -12,6 +12,7 @@ import numpy as np
 import structlog
 
 from ..errors import SourceError
+from ..recording import schemas
 from .frames import ReplayFrame
 
 log = structlog.get_logger(__name__)
@@ -92,7 +93,7 @@ class BagFrames:
 
 
 class RamsFrames:
-    """JPEG frames recorded on ``/camera/image/compressed`` in RAMS recordings."""
+    """JPEG frames recorded on ``/camera/image/compressed`` (schemas.IMAGE) in RAMS recordings."""
 
     def __init__(self, paths: list[Path]):
         self.paths = paths
@@ -107,7 +108,7 @@ class RamsFrames:
             with open(path, "rb") as fh:
                 try:
                     for _schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                        if channel.topic != "/camera/image/compressed":
+                        if channel.topic != schemas.IMAGE:
                             continue
                         found = True
                         t0 = msg.log_time if t0 is None else t0
@@ -126,5 +127,5 @@ class RamsFrames:
                 except Exception as exc:  # truncated recording: keep the frames read so far
                     log.warning("recording truncated", path=str(path), error=str(exc))
         if not found:
-            raise SourceError(f"{', '.join(map(str, self.paths))}: no /camera/image/compressed frames "
+            raise SourceError(f"{', '.join(map(str, self.paths))}: no {schemas.IMAGE} frames "
                               "(record with recording.images.enabled = true)")

@@ -91,6 +91,9 @@ class ImageSequence:
     timestamps: Optional[list[float]] = None
     skipped: int = 0
 
+    def __len__(self) -> int:  # known up front: replay's progress shows an ETA
+        return len(self.images)
+
     def __iter__(self) -> Iterator[ReplayFrame]:
         for i, path in enumerate(self.images):
             image = read_image(path)

@@ -1,6 +1,8 @@
 """Pressure during replay: constant, synthetic load profiles, a recorded trace, or live.
 
 Synthetic levels model a CPU load lambda on top of idle: ``R = R_idle + w_c * lambda``.
+Each source reads the replay's clock (the time of the frame being replayed), as
+the live monitor is read at the controller's time.
 """
 
 from __future__ import annotations
@@ -8,7 +10,7 @@ from __future__ import annotations
 import bisect
 import json
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import structlog
 from mcap.reader import NonSeekingReader
@@ -17,7 +19,8 @@ from ..calibration import Calibration
 from ..config import check_value
 from ..errors import CalibrationError, RamsError
 from ..loadgen import PROFILES, LoadSpecError, parse_steps
-from ..pressure import PressureSample
+from ..pressure import PressureSample, PressureSource
+from ..recording import schemas
 
 log = structlog.get_logger(__name__)
 
@@ -25,22 +28,26 @@ class PressureSpecError(RamsError):
     """A ``--pressure`` value that cannot be used."""
 
 
-class ScheduledPressure:
-    """A fresh sample at every replay step; R is a function of replay time."""
+Clock = Callable[[], float]
 
-    def __init__(self, level_at, name: str):
+
+class ScheduledPressure:
+    """R as a function of replay time: a fresh sample (a new ``seq``) whenever the clock has moved."""
+
+    def __init__(self, level_at: Callable[[float], float], name: str, *, clock: Clock):
         self.level_at = level_at
         self.name = name
-        self.t = 0.0
+        self.clock = clock
+        self._t: Optional[float] = None
         self._seq = 0
 
-    def at(self, t: float) -> None:
-        self.t = t
-        self._seq += 1
-
     def latest(self) -> Optional[PressureSample]:
-        r = min(1.0, max(0.0, self.level_at(self.t)))
-        return PressureSample(self._seq, self.t, r, r, 0.0, None, None, ("synthetic",), self.name)
+        t = self.clock()
+        if t != self._t:
+            self._t = t
+            self._seq += 1
+        r = min(1.0, max(0.0, self.level_at(t)))
+        return PressureSample(self._seq, t, r, r, 0.0, None, None, ("synthetic",), self.name)
 
 
 class TracePressure:
@@ -54,8 +61,9 @@ class TracePressure:
     and a warning) when it is invalid.
     """
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, *, clock: Clock):
         self.name = f"trace:{path}"
+        self.clock = clock
         self.samples: list[PressureSample] = []
         self.calibration: Optional[dict] = None
         self.calibration_problem: Optional[str] = None
@@ -64,13 +72,13 @@ class TracePressure:
         try:
             with open(path, "rb") as fh:
                 for _s, ch, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                    if ch.topic == "/rams/pressure":
+                    if ch.topic == schemas.PRESSURE:
                         sample = _sample(msg.data, problems)
                         if sample is None:
                             self.skipped += 1
                         else:
                             self.samples.append(sample)
-                    elif ch.topic == "/rams/calibration" and self.calibration is None \
+                    elif ch.topic == schemas.CALIBRATION and self.calibration is None \
                             and self.calibration_problem is None:
                         self._read_calibration(path, msg.data)
         except OSError as exc:
@@ -87,7 +95,6 @@ class TracePressure:
         self.samples.sort(key=lambda s: s.t)
         self.t0 = self.samples[0].t
         self._times = [s.t - self.t0 for s in self.samples]
-        self.t = 0.0
 
     def _read_calibration(self, path: Path, data: bytes) -> None:
         try:
@@ -97,11 +104,8 @@ class TracePressure:
             log.warning("trace: ignoring its recorded calibration, using thresholds from "
                         "--r-idle and the config", error=self.calibration_problem)
 
-    def at(self, t: float) -> None:
-        self.t = t
-
     def latest(self) -> Optional[PressureSample]:
-        i = bisect.bisect_right(self._times, self.t) - 1
+        i = bisect.bisect_right(self._times, self.clock()) - 1
         if i < 0:
             return None
         s = self.samples[i]
@@ -135,35 +139,49 @@ def _sample(data: bytes, problems: list[str]) -> Optional[PressureSample]:
                           cpu_source)
 
 
-def make_pressure(spec: str, r_idle: float, w_c: float):
-    """Build the replay pressure source for ``--pressure`` (``live`` is handled by the caller)."""
-    if spec.startswith("const:"):
+def _const(spec: str, arg: str, r_idle: float, w_c: float, clock: Clock) -> PressureSource:
+    try:
+        value = float(arg)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 <= value <= 1.0:  # also refuses nan
+        raise PressureSpecError(f"--pressure {spec}: expected const:<R in [0,1]>")
+    return ScheduledPressure(lambda t: value, spec, clock=clock)
+
+
+def _profile(spec: str, name: str, r_idle: float, w_c: float, clock: Clock) -> PressureSource:
+    if name in PROFILES:
+        lam = PROFILES[name]
+        return ScheduledPressure(lambda t: r_idle + w_c * lam, spec, clock=clock)
+    if name.startswith("steps:"):
         try:
-            value = float(spec[6:])
-        except ValueError:
-            value = float("nan")
-        if not 0.0 <= value <= 1.0:  # also refuses nan
-            raise PressureSpecError(f"--pressure {spec}: expected const:<R in [0,1]>")
-        return ScheduledPressure(lambda t: value, spec)
-    if spec.startswith("profile:"):
-        name = spec[8:]
-        if name in PROFILES:
-            lam = PROFILES[name]
-            return ScheduledPressure(lambda t: r_idle + w_c * lam, spec)
-        if name.startswith("steps:"):
-            try:
-                steps = parse_steps(name[6:])
-            except LoadSpecError as exc:
-                raise PressureSpecError(f"--pressure {spec}: {exc}") from None
-            times = [s[0] for s in steps]
+            steps = parse_steps(name[6:])
+        except LoadSpecError as exc:
+            raise PressureSpecError(f"--pressure {spec}: {exc}") from None
+        times = [s[0] for s in steps]
 
-            def level(t: float) -> float:
-                i = max(0, bisect.bisect_right(times, t) - 1)
-                return r_idle + w_c * steps[i][1]
+        def level(t: float) -> float:
+            i = max(0, bisect.bisect_right(times, t) - 1)
+            return r_idle + w_c * steps[i][1]
 
-            return ScheduledPressure(level, spec)
-        raise PressureSpecError(f"--pressure {spec}: unknown profile (have {', '.join(PROFILES)}, "
-                                "or steps:0:0,5:0.8,...)")
-    if spec.startswith("trace:"):
-        return TracePressure(Path(spec[6:]))
-    raise PressureSpecError(f"--pressure {spec}: expected live, const:R, profile:NAME or trace:FILE.mcap")
+        return ScheduledPressure(level, spec, clock=clock)
+    raise PressureSpecError(f"--pressure {spec}: unknown profile (have {', '.join(PROFILES)}, "
+                            "or steps:0:0,5:0.8,...)")
+
+
+def _trace(spec: str, path: str, r_idle: float, w_c: float, clock: Clock) -> PressureSource:
+    return TracePressure(Path(path), clock=clock)
+
+
+# ``--pressure KIND:ARG`` -> factory(spec, ARG, r_idle, w_c, clock); ``live`` is the real monitor (the caller's).
+SPECS: dict[str, Callable[[str, str, float, float, Clock], PressureSource]] = {
+    "const": _const, "profile": _profile, "trace": _trace}
+
+
+def make_pressure(spec: str, r_idle: float, w_c: float, *, clock: Clock) -> PressureSource:
+    """The replay pressure source for ``--pressure``, read at ``clock`` (the replay's time)."""
+    kind, colon, arg = spec.partition(":")
+    factory = SPECS.get(kind) if colon else None
+    if factory is None:
+        raise PressureSpecError(f"--pressure {spec}: expected live, const:R, profile:NAME or trace:FILE.mcap")
+    return factory(spec, arg, r_idle, w_c, clock)

@@ -2,25 +2,25 @@
 
 from __future__ import annotations
 
+import operator
 import os
 import shutil
-import sys
 import tempfile
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Iterable, Optional
+from typing import Callable, Iterable, Iterator, Optional
 
 import structlog
 
 from .. import calibration as calib
 from ..config import Config
-from ..controller import Controller
 from ..errors import NoInputError, OutputError, SourceError
-from ..guards import guards_from_config
 from ..models import ModelLibrary
-from ..policies import policy_from_config
-from ..pressure import PressureMonitor, PressureSampler
+from ..pipeline import (FrameClock, PipelineFrame, ProgressSink, RecorderSink, Sinks, build_controller,
+                        fixed_calibration, run_frames)
+from ..pressure import PressureMonitor, PressureSampler, PressureSource
 from ..recording import Recorder, schemas
 from ..recording.run import new_run
 from .bags import BagFrames, RamsFrames
@@ -30,20 +30,54 @@ from .pressure import TracePressure, make_pressure
 
 log = structlog.get_logger(__name__)
 
-FORMATS = ("kitti-object", "kitti-tracking", "kitti-raw", "rosbag", "rams")
+
+@dataclass(frozen=True)
+class InputOptions:
+    """What an input format may need beyond its path."""
+
+    topic: Optional[str] = None
+    fps: float = 10.0
+    sequence: Optional[str] = None
+
+
+# Input format name -> opener: an iterable of ReplayFrame with a ``skipped`` counter.
+OPENERS: dict[str, Callable[[Path, InputOptions], Iterable[ReplayFrame]]] = {
+    "kitti-object": lambda path, o: kitti_object(path, o.fps),
+    "kitti-tracking": lambda path, o: kitti_tracking(path, o.sequence, o.fps),
+    "kitti-raw": lambda path, o: kitti_raw(path, o.fps),
+    "rosbag": lambda path, o: BagFrames(path, o.topic),
+    "rams": lambda path, o: RamsFrames(sorted(path.glob("*.mcap")) if path.is_dir() else [path]),
+}
+FORMATS = tuple(OPENERS)
+
+
+def _bag_file(path: Path) -> Optional[str]:
+    return "rosbag" if path.is_file() and path.suffix == ".bag" else None
+
+
+def _mcap_file(path: Path) -> Optional[str]:
+    if not (path.is_file() and path.suffix == ".mcap"):
+        return None
+    return "rams" if _is_rams_recording(path) else "rosbag"
+
+
+def _kitti_folder(path: Path) -> Optional[str]:
+    return detect_kitti(path) if path.is_dir() else None
+
+
+def _ros2_folder(path: Path) -> Optional[str]:
+    return "rosbag" if path.is_dir() and (path / "metadata.yaml").is_file() else None
+
+
+# Tried in order; the first that names a format wins.
+DETECTORS: list[Callable[[Path], Optional[str]]] = [_bag_file, _mcap_file, _kitti_folder, _ros2_folder]
 
 
 def detect_format(path: Path) -> str:
-    if path.is_file() and path.suffix == ".bag":
-        return "rosbag"
-    if path.is_file() and path.suffix == ".mcap":
-        return "rams" if _is_rams_recording(path) else "rosbag"
-    if path.is_dir():
-        kitti = detect_kitti(path)
-        if kitti:
-            return kitti
-        if (path / "metadata.yaml").is_file():
-            return "rosbag"
+    for detect in DETECTORS:
+        fmt = detect(path)
+        if fmt:
+            return fmt
     raise SourceError(f"{path}: cannot tell the input format; name it with --format ({', '.join(FORMATS)})")
 
 
@@ -53,29 +87,22 @@ def _is_rams_recording(path: Path) -> bool:
     try:
         with open(path, "rb") as fh:
             for record in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                return record[1].topic.startswith(("/rams/", "/camera/image/compressed"))
+                return record[1].topic in schemas.SCHEMAS  # any topic of the RAMS layout
     except Exception:
         return False
     return False
 
 
 def open_input(path: Path, fmt: Optional[str] = None, *, topic: Optional[str] = None,
-               fps: float = 10.0, sequence: Optional[str] = None):
+               fps: float = 10.0, sequence: Optional[str] = None) -> Iterable[ReplayFrame]:
     """An iterable of :class:`ReplayFrame` with a ``skipped`` counter."""
     if not path.exists():
         raise NoInputError(f"{path}: no such file or directory")
     fmt = fmt or detect_format(path)
-    if fmt == "kitti-object":
-        return kitti_object(path, fps)
-    if fmt == "kitti-tracking":
-        return kitti_tracking(path, sequence, fps)
-    if fmt == "kitti-raw":
-        return kitti_raw(path, fps)
-    if fmt == "rosbag":
-        return BagFrames(path, topic)
-    if fmt == "rams":
-        return RamsFrames(sorted(path.glob("*.mcap")) if path.is_dir() else [path])
-    raise SourceError(f"--format {fmt}: expected one of {', '.join(FORMATS)}")
+    opener = OPENERS.get(fmt)
+    if opener is None:
+        raise SourceError(f"--format {fmt}: expected one of {', '.join(FORMATS)}")
+    return opener(path, InputOptions(topic, fps, sequence))
 
 
 @dataclass
@@ -133,6 +160,15 @@ def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Optional
     return Recorder(rcfg, header=header), None
 
 
+def _pipeline_frames(frames: Iterable[ReplayFrame], live: bool) -> Iterator[PipelineFrame]:
+    """Replayed frames as the loop takes them: ``capture_ns`` is the frame's time from
+    now; the controller's time is the frame's own, or the monotonic clock (live pressure)."""
+    base_ns = time.time_ns()
+    for n, f in enumerate(frames, 1):
+        yield PipelineFrame(f.image, time.monotonic() if live else f.t, n, base_ns + int(f.t * 1e9),
+                            f.source, f.name, f.gt)
+
+
 def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Optional[str] = None,
            pressure: str = "profile:moderate", r_idle: float = 0.05,
            max_frames: Optional[int] = None, library: Optional[ModelLibrary] = None,
@@ -140,76 +176,46 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
     """Run every frame through the controller; write the daemon's MCAP layout to ``out``."""
     prepare_output(out, overwrite)
     live = pressure == "live"
-    monitor = None
+    clock: Callable[[], float]
+    monitor: Optional[PressureMonitor] = None
+    source: PressureSource
     if live:
+        clock = time.monotonic
         sampler = PressureSampler(cfg.monitor)
         cal = calib.resolve(cfg.calibration, sampler.sample, cfg.monitor.hz)
         source = monitor = PressureMonitor(sampler, cfg.monitor.hz)
     else:
-        source = make_pressure(pressure, r_idle, cfg.monitor.w_c)
+        clock = frame_clock = FrameClock()
+        source = make_pressure(pressure, r_idle, cfg.monitor.w_c, clock=clock)
         recorded = source.calibration if isinstance(source, TracePressure) else None
         if recorded:
             cal = calib.Calibration.from_dict({k: v for k, v in recorded.items() if k != "schema_version"})
         else:
             lo, hi = calib.thresholds(r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
-            cal = calib.Calibration(r_idle, lo, hi, 0, 0.0, r_idle, r_idle, "replay", time.time(),
-                                    (), "replay")
-    pol = policy_from_config(cfg.policy, cal.theta_low, cal.theta_high, name=policy)
-    eff_cfg = replace(cfg, policy=replace(cfg.policy, name=pol.name))
+            cal = fixed_calibration(lo, hi, r_idle)
+    lib = library or ModelLibrary.from_config(cfg)
+    sinks = Sinks()
+    ctl = build_controller(cfg, cal, lib.infer, source, clock, policy=policy, on_switch=sinks.on_switch)
+    eff_cfg = replace(cfg, policy=replace(cfg.policy, name=ctl.policy.name))
     run = new_run("replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames))
     header = lambda: {schemas.CALIBRATION: cal.to_dict(),  # noqa: E731
                       schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run}}
-    lib = library or ModelLibrary.from_config(cfg)
     rec, scratch = _output_recorder(cfg, out, header)
-    now = [0.0]
-    probe, deadline = guards_from_config(cfg.policy, cal.theta_high)
-    ctl = Controller(lib.infer, pol, source, stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
-                     clock=time.monotonic if live else (lambda: now[0]), on_switch=rec.tier_switch,
-                     probe=probe, deadline=deadline)
+    recording = RecorderSink(rec, pressure_from_steps=not live)
+    sinks += [recording, ProgressSink(operator.length_hint(frames) or None, enabled=progress)]
     if monitor is not None:
         monitor.on_sample = rec.pressure
-    show = sys.stderr.isatty() if progress is None else progress
     start = time.monotonic()
-    base_ns = time.time_ns()
-    n = gt_frames = 0
-    last_seq = None
     rec.open()
     if rec.degraded:
         rec.close()
         raise OutputError(f"{out}: cannot write the recording: {rec.degraded}")
-    if monitor is not None:
-        monitor.start()
     try:
-        for frame in frames:
-            if max_frames is not None and n >= max_frames:
-                break
-            n += 1
-            if live:
-                t = time.monotonic()
-            else:
-                t = now[0] = frame.t
-                source.at(t)
-                sample = source.latest()
-                if sample is not None and sample.seq != last_seq:
-                    last_seq = sample.seq
-                    rec.pressure(sample)
-            capture_ns = base_ns + int(frame.t * 1e9)
-            if frame.gt is not None:
-                gt_frames += 1
-                rec.write(schemas.GROUND_TRUTH, {"seq": n, "source": frame.source, "name": frame.name,
-                                                 "objects": [o.to_dict() for o in frame.gt]},
-                          log_time_ns=capture_ns)
-            step = ctl.step(frame.image, t=t, frame_seq=n)
-            rec.inference(step, source=frame.source, capture_ns=capture_ns)
-            if show and n % 5 == 0:
-                el = time.monotonic() - start
-                print(f"\r{n} frames  {n / el:5.1f} frames/s  tier {step.tier.name:<6}",
-                      end="", file=sys.stderr, flush=True)
+        with monitor if monitor is not None else nullcontext():
+            feed = _pipeline_frames(frames, live)
+            loop = run_frames(feed if live else frame_clock.follow(feed), ctl, sinks, max_frames=max_frames)
     finally:
-        if monitor is not None:
-            monitor.stop()
-        if show:
-            print(file=sys.stderr)
+        sinks.close()
         final = rec.close()
     outputs = sorted(Path(rec.dir).glob("rams-*.mcap"))
     if scratch is not None:
@@ -221,11 +227,11 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
         shutil.rmtree(scratch, ignore_errors=True)
         outputs = [out]
     if rec.stats.dropped:
-        raise OutputError(f"{out}: {rec.stats.dropped} messages of {n} frames could not be written "
+        raise OutputError(f"{out}: {rec.stats.dropped} messages of {loop.frames} frames could not be written "
                           f"({rec.degraded or 'write error'}); what was written is in {', '.join(map(str, outputs))}")
-    return ReplaySummary(n, getattr(frames, "skipped", 0), time.monotonic() - start,
+    return ReplaySummary(loop.frames, getattr(frames, "skipped", 0), time.monotonic() - start,
                          {t.name: c for t, c in sorted(ctl.tier_counts.items())}, ctl.switches,
-                         ctl.stalls, outputs, pol.name, pressure, gt_frames)
+                         ctl.stalls, outputs, ctl.policy.name, pressure, recording.gt_frames)
 
 
 def format_summary(s: ReplaySummary) -> str:
