@@ -1,5 +1,6 @@
 """Replay real inputs built from the shared KITTI frames, end to end with the dev models."""
 
+import base64
 import json
 import shutil
 import subprocess
@@ -401,3 +402,74 @@ def test_probe_flag_is_recorded(kitti, cfg, library, tmp_path):
     assert [m["seq"] for m in probes] == [1, 11, 21]  # 10 fps, interval 1 s
     assert all(m["tier"] == "MEDIUM" for m in probes)
     assert any(sw["reason"] == "probe" for sw in t[schemas.TIER_SWITCH])
+
+
+def _layout(value):
+    """The shape of a decoded payload: field names and JSON types, not values."""
+    if isinstance(value, dict):
+        return {k: _layout(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_layout(value[0])] if value else []
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, (int, float)):
+        return "number"
+    return "null" if value is None else type(value).__name__
+
+
+def _same_layout(a, b, nullable=("R",)):
+    """Equal layouts, where a nullable field may be null on one side; an empty list matches any."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert a.keys() == b.keys(), (sorted(a.keys() ^ b.keys()))
+        for k in a:
+            if k in nullable and "null" in (a[k], b[k]):
+                continue
+            _same_layout(a[k], b[k], nullable)
+    elif isinstance(a, list) and isinstance(b, list):
+        if a and b:
+            _same_layout(a[0], b[0], nullable)
+    else:
+        assert a == b
+
+
+def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_layout(kitti, library, tmp_path):
+    """Replay writes what the daemon writes: with recording.images.enabled the replay of
+    a KITTI folder holds JPEG frames and box annotations, and /rams/inference has the
+    daemon's fields, field for field (the daemon here records a file: source)."""
+    import numpy as np
+
+    from rams_daemon.daemon import Daemon, RunOptions, effective_config
+    from rams_daemon.systemd import Notifier
+
+    images = ["recording.images.enabled=true", "recording.images.annotations=true", "recording.images.rate_hz=100"]
+    cfg = load_config("/dev/null", dev_overrides(tmp_path / "r") + images)
+    summary, rt = run(open_input(kitti), cfg, library, tmp_path, policy="fixed-nano", max_frames=3)
+    assert summary.frames == 3
+    assert len(rt[schemas.IMAGE]) == len(rt[schemas.ANNOTATIONS]) == len(rt[schemas.INFERENCE]) == 3
+    for img, ann, inf, png in zip(rt[schemas.IMAGE], rt[schemas.ANNOTATIONS], rt[schemas.INFERENCE],
+                                  frames_of(kitti, 3)):
+        jpeg = cv2.imdecode(np.frombuffer(base64.b64decode(img["data"]), np.uint8), cv2.IMREAD_COLOR)
+        assert img["format"] == "jpeg" and jpeg.shape == cv2.imread(str(png)).shape
+        assert all(p["timestamp"] == img["timestamp"] for p in ann["points"])
+        assert len(ann["points"]) == len(ann["texts"]) == len(inf["detections"])  # one box per detection
+        assert img["timestamp"]["sec"] * 10**9 + img["timestamp"]["nsec"] == inf["capture_ns"]
+    assert sum(len(m["detections"]) for m in rt[schemas.INFERENCE]) > 0  # boxes to draw, not just empty lists
+    assert len(rt[schemas.GROUND_TRUTH]) == 3
+
+    opts = RunOptions("/dev/null", dev_overrides(tmp_path / "d") + images + [
+        "source.realtime=false", 'calibration.mode="fixed"'],
+        source=f"file:{asset('media', 'vtest.avi')}", policy="fixed-nano", max_frames=3)
+    daemon = Daemon(opts, effective_config(opts), Notifier(environ={}))
+    try:
+        daemon.start()
+        daemon.run()
+    finally:
+        daemon.shutdown()
+    dt = topics(daemon.final_recording)
+    assert len(dt[schemas.INFERENCE]) == 3
+    for d, r in zip(dt[schemas.INFERENCE], rt[schemas.INFERENCE]):
+        _same_layout(_layout(d), _layout(r))
+    _same_layout(_layout(dt[schemas.IMAGE][0]), _layout(rt[schemas.IMAGE][0]))
+    with_boxes = [(d, r) for d, r in zip(dt[schemas.ANNOTATIONS], rt[schemas.ANNOTATIONS]) if d["points"] and r["points"]]
+    for d, r in with_boxes[:1]:
+        _same_layout(_layout(d), _layout(r))
