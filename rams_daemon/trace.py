@@ -14,12 +14,15 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from typing import IO, Iterable, Iterator, Optional
+from typing import IO, Any, Callable, Iterable, Iterator, Optional, Union
 
-from .controller import Controller
+from .calibration import Calibration
+from .config import Config
+from .controller import StepResult
 from .errors import TraceError
 from .guards import LatencyDeadline, ProbeSchedule
 from .models import InferenceResult, Latency
+from .pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, run_frames
 from .policies import Policy
 from .pressure import PressureSample
 from .tiers import Tier
@@ -86,46 +89,75 @@ def parse_trace(lines: Iterable[str], name: str = "<trace>") -> Iterator[TraceSt
 
 
 class _TracePressure:
-    """The newest sample is the current line's (fresh), or None when it is null."""
+    """The newest sample is the current line's (fresh), or None when it is null.
 
-    def __init__(self) -> None:
+    ``follow`` turns trace steps into the loop's frames, serving each line's
+    pressure as that step's sample.
+    """
+
+    def __init__(self, frame_size: tuple[int, int]) -> None:
         self.sample: Optional[PressureSample] = None
+        self.frame_size = frame_size
 
     def latest(self) -> Optional[PressureSample]:
         return self.sample
 
-
-def run_trace(steps: Iterable[TraceStep], policy: Policy, frame_size: tuple[int, int] = (1242, 375),
-              probe: Optional[ProbeSchedule] = None,
-              deadline: Optional[LatencyDeadline] = None) -> Iterator[dict]:
-    """One output object per step: t, tier, R, stalled, probe, committed base tier, switch reason."""
-    pressure = _TracePressure()
-    now = [0.0]
-    current: list[TraceStep] = []
-
-    def infer(tier: Tier, frame: object) -> InferenceResult:
-        step = current[0]
-        return InferenceResult(tier, step.detections, Latency(0.0, step.latency_ms, 0.0), frame_size)
-
-    ctl = Controller(infer, policy, pressure, stall_after_s=math.inf, clock=lambda: now[0],
-                     probe=probe, deadline=deadline)
-    seq = 0
-    for step in steps:
-        now[0] = step.t
-        current[:] = [step]
-        if step.pressure is None:
-            pressure.sample = None
-        else:
-            seq += 1
-            pressure.sample = PressureSample(seq, step.t, step.pressure, step.pressure, 0.0,
+    def follow(self, steps: Iterable[TraceStep]) -> Iterator[PipelineFrame]:
+        seq = 0
+        for step in steps:
+            if step.pressure is None:
+                self.sample = None
+            else:
+                seq += 1
+                self.sample = PressureSample(seq, step.t, step.pressure, step.pressure, 0.0,
                                              None, None, ("trace",), "trace")
-        res = ctl.step(None, t=step.t, frame_seq=step.line, frame_size=frame_size)
-        yield {"t": step.t, "line": step.line, "tier": res.tier.name, "R": step.pressure,
-               "stalled": res.stalled, "probe": res.probe, "base": policy.committed.name,
-               "switch": res.switch.reason if res.switch else None}
+            yield PipelineFrame(step, step.t, step.line, 0, frame_size=self.frame_size)
 
 
-def run_trace_file(fh: IO[str], policy: Policy, name: str, frame_size: tuple[int, int] = (1242, 375),
-                   probe: Optional[ProbeSchedule] = None,
-                   deadline: Optional[LatencyDeadline] = None) -> Iterator[dict]:
-    return run_trace(parse_trace(fh, name), policy, frame_size, probe, deadline)
+def _scripted_infer(frame_size: tuple[int, int]) -> Callable[[Tier, Any], InferenceResult]:
+    """Inference that returns the line's own detections and latency (the frame is the TraceStep)."""
+    def infer(tier: Tier, step: TraceStep) -> InferenceResult:
+        return InferenceResult(tier, step.detections, Latency(0.0, step.latency_ms, 0.0), frame_size)
+    return infer
+
+
+class TraceRows(BaseSink):
+    """One output object per step (t, line, tier, R, stalled, probe, committed base tier,
+    switch reason) handed to ``emit``: the JSONL printer of ``replay.py trace``."""
+
+    def __init__(self, policy: Policy, emit: Callable[[dict], None]):
+        self.policy, self.emit = policy, emit
+
+    def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
+        line: TraceStep = frame.image
+        self.emit({"t": line.t, "line": line.line, "tier": step.tier.name, "R": line.pressure,
+                   "stalled": step.stalled, "probe": step.probe, "base": self.policy.committed.name,
+                   "switch": step.switch.reason if step.switch else None})
+
+
+def jsonl_printer(fh: IO[str]) -> Callable[[dict], None]:
+    return lambda row: print(json.dumps(row), file=fh, flush=True)
+
+
+def run_trace(steps: Iterable[TraceStep], policy: Union[str, Policy], frame_size: tuple[int, int] = (1242, 375),
+              probe: Optional[ProbeSchedule] = None, deadline: Optional[LatencyDeadline] = None, *,
+              cfg: Optional[Config] = None, calibration: Optional[Calibration] = None,
+              emit: Optional[Callable[[dict], None]] = None) -> list[dict]:
+    """Run ``policy`` (a name built from ``cfg`` and ``calibration``, or a Policy with
+    the given ``probe`` and ``deadline``) over the trace; each output row goes to
+    ``emit``, or is returned in a list when there is none."""
+    cfg = cfg or Config()
+    pressure = _TracePressure(frame_size)
+    rows: list[dict] = []
+    guards = (probe, deadline) if isinstance(policy, Policy) else None
+    clock = FrameClock()
+    ctl = build_controller(cfg, calibration, _scripted_infer(frame_size), pressure, clock,
+                           policy=policy, guards=guards)
+    run_frames(clock.follow(pressure.follow(steps)), ctl, [TraceRows(ctl.policy, emit or rows.append)])
+    return rows
+
+
+def run_trace_file(fh: IO[str], policy: Union[str, Policy], name: str, frame_size: tuple[int, int] = (1242, 375),
+                   probe: Optional[ProbeSchedule] = None, deadline: Optional[LatencyDeadline] = None,
+                   **kw: Any) -> list[dict]:
+    return run_trace(parse_trace(fh, name), policy, frame_size, probe, deadline, **kw)

@@ -17,7 +17,6 @@ pressure/detection trace without models and prints one JSON object per step.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -28,10 +27,9 @@ from rams_daemon.calibration import thresholds  # noqa: E402
 from rams_daemon.config import POLICY_NAMES, load_config  # noqa: E402
 from rams_daemon.errors import RamsError  # noqa: E402
 from rams_daemon.exitcodes import EX_DATAERR, EX_NOINPUT  # noqa: E402
-from rams_daemon.guards import guards_from_config  # noqa: E402
 from rams_daemon.logsetup import configure as configure_logging  # noqa: E402
-from rams_daemon.policies import policy_from_config  # noqa: E402
-from rams_daemon.trace import run_trace_file  # noqa: E402
+from rams_daemon.pipeline import fixed_calibration  # noqa: E402
+from rams_daemon.trace import jsonl_printer, run_trace_file  # noqa: E402
 
 EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
 
@@ -87,12 +85,11 @@ def trace_main(argv: list[str]) -> int:
     try:
         cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
         lo, hi = thresholds(args.r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
-        policy = policy_from_config(cfg.policy, lo, hi, name=args.policy)
-        probe, deadline = guards_from_config(cfg.policy, hi)
         fh = sys.stdin if args.trace == "-" else open(args.trace, encoding="utf-8")
         with fh:
-            for out in run_trace_file(fh, policy, args.trace, args.frame_size, probe, deadline):
-                print(json.dumps(out))
+            run_trace_file(fh, args.policy, args.trace, args.frame_size, cfg=cfg,
+                           calibration=fixed_calibration(lo, hi, args.r_idle, mode="trace"),
+                           emit=jsonl_printer(sys.stdout))
     except RamsError as exc:  # each error type carries its sysexits code (rams_daemon/errors.py)
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -7,17 +7,18 @@ import random
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Optional, Sequence
+from contextlib import ExitStack
+from typing import Callable, Iterable, Iterator, Optional, Sequence
 
 import cv2
 import numpy as np
 
 from ..config import Config, load_config
-from ..controller import Controller
+from ..controller import StepResult
 from ..errors import RamsError
-from ..guards import guards_from_config
 from ..models import InferenceResult, ModelLibrary
-from ..policies import policy_from_config
+from ..pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, fixed_calibration, run_frames
+from ..policies import Policy
 from ..pressure import PressureMonitor, PressureSampler
 from ..replay.kitti import kitti_object
 from ..replay.pressure import ScheduledPressure
@@ -101,6 +102,42 @@ def person_injector(rate: float, seed: int = 1, box=(500.0, 60.0, 760.0, 370.0))
     return inject
 
 
+class HarnessSink(BaseSink):
+    """One experiment run's steps (``StepRec``) and its report statistics."""
+
+    def __init__(self, result: RunResult, stats: RunStats, policy: Policy, t0: float):
+        self.result, self.stats, self.policy, self.t0 = result, stats, policy, t0
+
+    def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
+        res = step.result
+        lat = res.latency_ms
+        r = None if step.stalled or step.pressure is None else step.pressure.r
+        self.result.steps.append(StepRec(frame.t - self.t0, step.tier, r, step.stalled, step.probe,
+                                         lat.total, res.detections, self.policy.committed))
+        self.stats.add({"tier": step.tier.name, "vru": step.vru, "stalled": step.stalled, "R": r,
+                        "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
+                        "detections": [d.to_dict() for d in res.detections],
+                        "capture_ns": int(frame.t * 1e9)}, frame.gt)
+
+
+def _scheduled(frames: Sequence[Frame], fps: float, repeat: int) -> Iterator[PipelineFrame]:
+    """Each frame ``repeat`` times at ``fps`` of synthetic time."""
+    for i in range(len(frames) * repeat):
+        t = i / fps
+        frame = frames[i // repeat]
+        yield PipelineFrame(frame.image, t, i + 1, int(t * 1e9), gt=frame.gt)
+
+
+def _back_to_back(frames: Sequence[Frame], looping: bool) -> Iterator[PipelineFrame]:
+    """Frames in real time, as fast as the controller takes them (looping when ``looping``)."""
+    i = 0
+    while looping or i < len(frames):
+        frame = frames[i % len(frames)]
+        i += 1
+        t = time.monotonic()
+        yield PipelineFrame(frame.image, t, i, int(t * 1e9), gt=frame.gt)
+
+
 def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Frame], *,
                theta: tuple[float, float], label: Optional[str] = None,
                level: Optional[Callable[[float], float]] = None, sampler: Optional[PressureSampler] = None,
@@ -110,55 +147,25 @@ def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Fra
     """One run. ``level`` gives synthetic R by frame time (frames at ``fps``, each
     shown ``repeat`` times); with ``sampler`` instead, the real monitor runs and
     frames go through back to back in real time (looping for ``seconds`` if given)."""
-    lo, hi = theta
-    pol = policy_from_config(cfg.policy, lo, hi, name=policy)
-    probe, deadline = guards_from_config(cfg.policy, hi)
-    accuracy = {t.name: getattr(cfg.models, t.key).accuracy for t in Tier}
-    stats = RunStats(label or pol.name, source, accuracy, beta, cfg.policy.vru_conf)
-    result = RunResult(label or pol.name, stats=stats)
     infer = lib.infer if inject is None else (lambda tier, img: inject(lib.infer(tier, img)))
-    live = sampler is not None
-    now = [0.0]
-    if live:
-        sampler.sample()  # restart the CPU meters' interval: the first reading would span the gap
-        monitor = PressureMonitor(sampler, cfg.monitor.hz).start()
-        pressure = monitor
-        while monitor.latest() is None:  # as in the daemon, frames start once R exists
-            time.sleep(0.01)
-    else:
-        pressure = ScheduledPressure(level or (lambda t: 0.0), "synthetic")
-    ctl = Controller(infer, pol, pressure, stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
-                     clock=time.monotonic if live else (lambda: now[0]), probe=probe, deadline=deadline)
-    try:
-        start = time.monotonic()
-        i = 0
-        while True:
-            if live:
-                if seconds is not None:
-                    if time.monotonic() - start >= seconds:
-                        break
-                elif i >= len(frames):
-                    break
-                frame = frames[i % len(frames)]
-                t = time.monotonic()
-            else:
-                if i >= len(frames) * repeat:
-                    break
-                frame = frames[i // repeat]
-                t = now[0] = i / fps
-                pressure.at(t)
-            i += 1
-            step = ctl.step(frame.image, t=t, frame_seq=i)
-            res = step.result
-            lat = res.latency_ms
-            r = None if step.stalled or step.pressure is None else step.pressure.r
-            result.steps.append(StepRec(t - (start if live else 0.0), step.tier, r, step.stalled, step.probe,
-                                        lat.total, res.detections, pol.committed))
-            stats.add({"tier": step.tier.name, "vru": step.vru, "stalled": step.stalled, "R": r,
-                       "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-                       "detections": [d.to_dict() for d in res.detections],
-                       "capture_ns": int(t * 1e9)}, frame.gt)
-    finally:
-        if live:
-            monitor.stop()
+    cal = fixed_calibration(*theta, mode="experiment")
+    with ExitStack() as parts:
+        if sampler is not None:
+            sampler.sample()  # restart the CPU meters' interval: the first reading would span the gap
+            monitor = parts.enter_context(PressureMonitor(sampler, cfg.monitor.hz))
+            while monitor.latest() is None:  # as in the daemon, frames start once R exists
+                time.sleep(0.01)
+            ctl = build_controller(cfg, cal, infer, monitor, policy=policy)
+            start = time.monotonic()
+            feed: Iterable[PipelineFrame] = _back_to_back(frames, looping=seconds is not None)
+            stop = (lambda: time.monotonic() - start >= seconds) if seconds is not None else (lambda: False)
+        else:
+            clock = FrameClock()
+            pressure = ScheduledPressure(level or (lambda t: 0.0), "synthetic", clock=clock)
+            ctl = build_controller(cfg, cal, infer, pressure, clock, policy=policy)
+            start, feed, stop = 0.0, clock.follow(_scheduled(frames, fps, repeat)), (lambda: False)
+        accuracy = {t.name: getattr(cfg.models, t.key).accuracy for t in Tier}
+        stats = RunStats(label or ctl.policy.name, source, accuracy, beta, cfg.policy.vru_conf)
+        result = RunResult(label or ctl.policy.name, stats=stats)
+        run_frames(feed, ctl, [HarnessSink(result, stats, ctl.policy, start)], should_stop=stop)
     return result
