@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import structlog
@@ -152,8 +152,3 @@ class Controller:
         vru = bool(vru_events(result.detections, self.policy.vru_conf))
         return StepResult(self.frames if frame_seq is None else frame_seq, t, tier, self.policy.name,
                           sample, stalled, result, switch, vru, d.probe)
-
-    def run(self, frames: Iterable[tuple[Any, float]]) -> Iterator[StepResult]:
-        """Step through ``(frame, t)`` pairs."""
-        for seq, (frame, t) in enumerate(frames, 1):
-            yield self.step(frame, t=t, frame_seq=seq)
