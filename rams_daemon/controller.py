@@ -101,6 +101,7 @@ class Controller:
                         sample_age_s=None if sample is None else round(now - sample.t, 3),
                         stalls=self.stalls)
             return Decision(FAILSAFE_TIER, sample, True, "stall")
+        assert sample is not None  # no sample is a stall
         tier, reason = self.policy.decide(sample, now=t, frame_size=frame_size)
         if self.deadline is not None:
             limited = self.deadline.limit(tier, t)
@@ -112,9 +113,9 @@ class Controller:
                 self.deadline.step_downs += 1
             elif self.deadline.retrying == tier:
                 reason = "deadline-retry"
-        probe = self.probe is not None and self.probe.due(tier, t, sample.r)
-        if probe:
-            tier, reason = self.probe.tier, "probe"
+        probe = False
+        if self.probe is not None and self.probe.due(tier, t, sample.r):
+            tier, reason, probe = self.probe.tier, "probe", True
         if self._was_stalled:
             reason = "stall-recovered"
         return Decision(tier, sample, False, reason, probe)

@@ -118,21 +118,14 @@ class Daemon:
         self.exit_code = 0
         self._last_status = 0.0
 
-    # The parts a started daemon has (AttributeError-free access for callers and tests).
-    @property
-    def controller(self) -> Controller:
+    # The parts of a started daemon (start() builds them together).
+    def _started(self) -> "Running":
         assert self.running is not None, "the daemon has not started"
-        return self.running.controller
+        return self.running
 
-    @property
-    def library(self) -> ModelLibrary:
-        assert self.running is not None, "the daemon has not started"
-        return self.running.library
-
-    @property
-    def capture(self) -> Capture:
-        assert self.running is not None, "the daemon has not started"
-        return self.running.capture
+    controller = property(lambda self: self._started().controller)
+    library = property(lambda self: self._started().library)
+    capture = property(lambda self: self._started().capture)
 
     # ------------------------------------------------------------ signals
     def install_signals(self) -> None:
