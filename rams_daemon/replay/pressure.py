@@ -85,12 +85,12 @@ class TracePressure:
             raise PressureSpecError(f"{path}: cannot read pressure trace: {exc.strerror}") from None
         except Exception as exc:  # truncated: keep what was read
             if not self.samples:
-                raise PressureSpecError(f"{path}: no readable /rams/pressure samples ({exc})") from None
+                raise PressureSpecError(f"{path}: no readable {schemas.PRESSURE} samples ({exc})") from None
         if self.skipped:
-            log.warning("trace: skipped invalid /rams/pressure samples", path=str(path),
+            log.warning(f"trace: skipped invalid {schemas.PRESSURE} samples", path=str(path),
                         skipped=self.skipped, first_problem=problems[0] if problems else None)
         if not self.samples:
-            raise PressureSpecError(f"{path}: no valid /rams/pressure samples"
+            raise PressureSpecError(f"{path}: no valid {schemas.PRESSURE} samples"
                                     + (f" ({problems[0]})" if problems else ""))
         self.samples.sort(key=lambda s: s.t)
         self.t0 = self.samples[0].t
@@ -98,7 +98,7 @@ class TracePressure:
 
     def _read_calibration(self, path: Path, data: bytes) -> None:
         try:
-            self.calibration = Calibration.from_dict(json.loads(data), f"{path}: /rams/calibration").to_dict()
+            self.calibration = Calibration.from_dict(json.loads(data), f"{path}: {schemas.CALIBRATION}").to_dict()
         except (ValueError, RecursionError, CalibrationError) as exc:
             self.calibration_problem = str(exc)[:300]
             log.warning("trace: ignoring its recorded calibration, using thresholds from "
