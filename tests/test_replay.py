@@ -432,6 +432,25 @@ def _same_layout(a, b, nullable=("R",)):
         assert a == b
 
 
+class Seen:
+    """A sink appended to the daemon's list: what it was handed."""
+
+    def __init__(self):
+        self.seqs, self.switches, self.kinds, self.closed = [], [], [], False
+
+    def on_step(self, step, frame):
+        self.seqs.append(step.frame_seq)
+
+    def on_switch(self, switch):
+        self.switches.append(switch.to_tier.name)
+
+    def on_event(self, kind, detail):
+        self.kinds.append(kind)
+
+    def close(self):
+        self.closed = True
+
+
 def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_layout(kitti, library, tmp_path):
     """Replay writes what the daemon writes: with recording.images.enabled the replay of
     a KITTI folder holds JPEG frames and box annotations, and /rams/inference has the
@@ -460,6 +479,8 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
         "source.realtime=false", 'calibration.mode="fixed"'],
         source=f"file:{asset('media', 'vtest.avi')}", policy="fixed-nano", max_frames=3)
     daemon = Daemon(opts, effective_config(opts), Notifier(environ={}))
+    extra = Seen()
+    daemon.sinks.append(extra)  # how the live view and metrics sinks join the daemon
     try:
         daemon.start()
         daemon.run()
@@ -467,6 +488,10 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
         daemon.shutdown()
     dt = topics(daemon.final_recording)
     assert len(dt[schemas.INFERENCE]) == 3
+    assert extra.seqs == [m["seq"] for m in dt[schemas.INFERENCE]]
+    assert extra.switches == [m["to"] for m in dt[schemas.TIER_SWITCH]]
+    assert extra.kinds[0] == "start" and extra.kinds[-1] == "stop" and extra.closed
+    assert extra.kinds == [m["kind"] for m in dt[schemas.EVENTS]]
     for d, r in zip(dt[schemas.INFERENCE], rt[schemas.INFERENCE]):
         _same_layout(_layout(d), _layout(r))
     _same_layout(_layout(dt[schemas.IMAGE][0]), _layout(rt[schemas.IMAGE][0]))
