@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from contextlib import ExitStack
-from typing import Callable, Iterable, Iterator, Optional, Sequence
+from typing import Callable, Iterator, Optional, Sequence
 
 import cv2
 import numpy as np
@@ -19,7 +20,7 @@ from ..errors import RamsError
 from ..models import InferenceResult, ModelLibrary
 from ..pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, fixed_calibration, run_frames
 from ..policies import Policy
-from ..pressure import PressureMonitor, PressureSampler
+from ..pressure import PressureMonitor, PressureSampler, PressureSource
 from ..replay.kitti import kitti_object
 from ..replay.pressure import ScheduledPressure
 from ..report.runs import RunStats
@@ -149,23 +150,26 @@ def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Fra
     frames go through back to back in real time (looping for ``seconds`` if given)."""
     infer = lib.infer if inject is None else (lambda tier, img: inject(lib.infer(tier, img)))
     cal = fixed_calibration(*theta, mode="experiment")
+    live = sampler is not None
+    clock: Callable[[], float]
+    pressure: PressureSource
     with ExitStack() as parts:
         if sampler is not None:
             sampler.sample()  # restart the CPU meters' interval: the first reading would span the gap
-            monitor = parts.enter_context(PressureMonitor(sampler, cfg.monitor.hz))
+            pressure = monitor = parts.enter_context(PressureMonitor(sampler, cfg.monitor.hz))
             while monitor.latest() is None:  # as in the daemon, frames start once R exists
                 time.sleep(0.01)
-            ctl = build_controller(cfg, cal, infer, monitor, policy=policy)
-            start = time.monotonic()
-            feed: Iterable[PipelineFrame] = _back_to_back(frames, looping=seconds is not None)
-            stop = (lambda: time.monotonic() - start >= seconds) if seconds is not None else (lambda: False)
+            clock, feed = time.monotonic, _back_to_back(frames, looping=seconds is not None)
         else:
-            clock = FrameClock()
+            clock = frame_clock = FrameClock()
             pressure = ScheduledPressure(level or (lambda t: 0.0), "synthetic", clock=clock)
-            ctl = build_controller(cfg, cal, infer, pressure, clock, policy=policy)
-            start, feed, stop = 0.0, clock.follow(_scheduled(frames, fps, repeat)), (lambda: False)
+            feed = frame_clock.follow(_scheduled(frames, fps, repeat))
+        ctl = build_controller(cfg, cal, infer, pressure, clock, policy=policy)
         accuracy = {t.name: getattr(cfg.models, t.key).accuracy for t in Tier}
         stats = RunStats(label or ctl.policy.name, source, accuracy, beta, cfg.policy.vru_conf)
         result = RunResult(label or ctl.policy.name, stats=stats)
-        run_frames(feed, ctl, [HarnessSink(result, stats, ctl.policy, start)], should_stop=stop)
+        start = time.monotonic() if live else 0.0
+        limit_s = seconds if live and seconds is not None else math.inf
+        run_frames(feed, ctl, [HarnessSink(result, stats, ctl.policy, start)],
+                   should_stop=lambda: time.monotonic() - start >= limit_s)
     return result
