@@ -2,24 +2,26 @@
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Optional, Sequence
+from contextlib import ExitStack
+from typing import Callable, Iterator, Optional, Sequence
 
 import cv2
 import numpy as np
 
 from ..config import Config, load_config
-from ..controller import Controller
+from ..controller import StepResult
 from ..errors import RamsError
-from ..guards import guards_from_config
 from ..models import InferenceResult, ModelLibrary
-from ..policies import policy_from_config
-from ..pressure import PressureMonitor, PressureSampler
 from ..recording import messages
+from ..pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, fixed_calibration, run_frames
+from ..policies import Policy
+from ..pressure import PressureMonitor, PressureSampler, PressureSource
 from ..replay.kitti import kitti_object
 from ..replay.pressure import ScheduledPressure
 from ..report.runs import RunStats
@@ -102,6 +104,42 @@ def person_injector(rate: float, seed: int = 1, box=(500.0, 60.0, 760.0, 370.0))
     return inject
 
 
+class HarnessSink(BaseSink):
+    """One experiment run's steps (``StepRec``) and its report statistics."""
+
+    def __init__(self, result: RunResult, stats: RunStats, policy: Policy, t0: float):
+        self.result, self.stats, self.policy, self.t0 = result, stats, policy, t0
+        self.stats_source = stats.source
+
+    def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
+        res = step.result
+        lat = res.latency_ms
+        r = None if step.stalled or step.pressure is None else step.pressure.r
+        self.result.steps.append(StepRec(frame.t - self.t0, step.tier, r, step.stalled, step.probe,
+                                         lat.total, res.detections, self.policy.committed))
+        stamp = int(max(frame.t, 0.0) * 1e9)
+        self.stats.add(dict(messages.inference(step, source=self.stats_source, capture_ns=stamp,
+                                               inference_ns=stamp)), frame.gt)
+
+
+def _scheduled(frames: Sequence[Frame], fps: float, repeat: int) -> Iterator[PipelineFrame]:
+    """Each frame ``repeat`` times at ``fps`` of synthetic time."""
+    for i in range(len(frames) * repeat):
+        t = i / fps
+        frame = frames[i // repeat]
+        yield PipelineFrame(frame.image, t, i + 1, int(t * 1e9), gt=frame.gt)
+
+
+def _back_to_back(frames: Sequence[Frame], looping: bool) -> Iterator[PipelineFrame]:
+    """Frames in real time, as fast as the controller takes them (looping when ``looping``)."""
+    i = 0
+    while looping or i < len(frames):
+        frame = frames[i % len(frames)]
+        i += 1
+        t = time.monotonic()
+        yield PipelineFrame(frame.image, t, i, int(t * 1e9), gt=frame.gt)
+
+
 def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Frame], *,
                theta: tuple[float, float], label: Optional[str] = None,
                level: Optional[Callable[[float], float]] = None, sampler: Optional[PressureSampler] = None,
@@ -111,54 +149,28 @@ def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Fra
     """One run. ``level`` gives synthetic R by frame time (frames at ``fps``, each
     shown ``repeat`` times); with ``sampler`` instead, the real monitor runs and
     frames go through back to back in real time (looping for ``seconds`` if given)."""
-    lo, hi = theta
-    pol = policy_from_config(cfg.policy, lo, hi, name=policy)
-    probe, deadline = guards_from_config(cfg.policy, hi)
-    accuracy = {t.name: getattr(cfg.models, t.key).accuracy for t in Tier}
-    stats = RunStats(label or pol.name, source, accuracy, beta, cfg.policy.vru_conf)
-    result = RunResult(label or pol.name, stats=stats)
     infer = lib.infer if inject is None else (lambda tier, img: inject(lib.infer(tier, img)))
+    cal = fixed_calibration(*theta, mode="experiment")
     live = sampler is not None
-    now = [0.0]
-    if live:
-        sampler.sample()  # restart the CPU meters' interval: the first reading would span the gap
-        monitor = PressureMonitor(sampler, cfg.monitor.hz).start()
-        pressure = monitor
-        while monitor.latest() is None:  # as in the daemon, frames start once R exists
-            time.sleep(0.01)
-    else:
-        pressure = ScheduledPressure(level or (lambda t: 0.0), "synthetic")
-    ctl = Controller(infer, pol, pressure, stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
-                     clock=time.monotonic if live else (lambda: now[0]), probe=probe, deadline=deadline)
-    try:
-        start = time.monotonic()
-        i = 0
-        while True:
-            if live:
-                if seconds is not None:
-                    if time.monotonic() - start >= seconds:
-                        break
-                elif i >= len(frames):
-                    break
-                frame = frames[i % len(frames)]
-                t = time.monotonic()
-            else:
-                if i >= len(frames) * repeat:
-                    break
-                frame = frames[i // repeat]
-                t = now[0] = i / fps
-                pressure.at(t)
-            i += 1
-            step = ctl.step(frame.image, t=t, frame_seq=i)
-            res = step.result
-            lat = res.latency_ms
-            r = None if step.stalled or step.pressure is None else step.pressure.r
-            result.steps.append(StepRec(t - (start if live else 0.0), step.tier, r, step.stalled, step.probe,
-                                        lat.total, res.detections, pol.committed))
-            stamp = int(max(t, 0.0) * 1e9)
-            stats.add(dict(messages.inference(step, source=source, capture_ns=stamp, inference_ns=stamp)),
-                      frame.gt)
-    finally:
-        if live:
-            monitor.stop()
+    clock: Callable[[], float]
+    pressure: PressureSource
+    with ExitStack() as parts:
+        if sampler is not None:
+            sampler.sample()  # restart the CPU meters' interval: the first reading would span the gap
+            pressure = monitor = parts.enter_context(PressureMonitor(sampler, cfg.monitor.hz))
+            while monitor.latest() is None:  # as in the daemon, frames start once R exists
+                time.sleep(0.01)
+            clock, feed = time.monotonic, _back_to_back(frames, looping=seconds is not None)
+        else:
+            clock = frame_clock = FrameClock()
+            pressure = ScheduledPressure(level or (lambda t: 0.0), "synthetic", clock=clock)
+            feed = frame_clock.follow(_scheduled(frames, fps, repeat))
+        ctl = build_controller(cfg, cal, infer, pressure, clock, policy=policy)
+        accuracy = {t.name: getattr(cfg.models, t.key).accuracy for t in Tier}
+        stats = RunStats(label or ctl.policy.name, source, accuracy, beta, cfg.policy.vru_conf)
+        result = RunResult(label or ctl.policy.name, stats=stats)
+        start = time.monotonic() if live else 0.0
+        limit_s = seconds if live and seconds is not None else math.inf
+        run_frames(feed, ctl, [HarnessSink(result, stats, ctl.policy, start)],
+                   should_stop=lambda: time.monotonic() - start >= limit_s)
     return result

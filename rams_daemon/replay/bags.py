@@ -157,7 +157,7 @@ class BagFrames:
 
 
 class RamsFrames:
-    """JPEG frames recorded on ``/camera/image/compressed`` in RAMS recordings."""
+    """JPEG frames recorded on ``/camera/image/compressed`` (schemas.IMAGE) in RAMS recordings."""
 
     def __init__(self, paths: list[Path]):
         self.paths = paths
