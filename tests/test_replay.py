@@ -455,6 +455,24 @@ class Seen:
         self.closed = True
 
 
+def _validates_against_official_foxglove_schemas(path):
+    """Every image and annotation payload of ``path`` validates against the schema embedded
+    in the file, and that schema is the official Foxglove definition, unchanged."""
+    import jsonschema
+
+    official = Path(messages.__file__).parent / "foxglove"
+    checked = set()
+    with open(path, "rb") as fh:
+        for schema, ch, msg in make_reader(fh).iter_messages():
+            if ch.topic not in (schemas.IMAGE, schemas.ANNOTATIONS):
+                continue
+            embedded = json.loads(schema.data)
+            assert embedded == json.loads((official / f"{schema.name.split('.')[-1]}.json").read_text())
+            jsonschema.Draft202012Validator(embedded).validate(json.loads(msg.data))
+            checked.add(ch.topic)
+    assert checked == {schemas.IMAGE, schemas.ANNOTATIONS}
+
+
 def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_layout(kitti, library, tmp_path):
     """Replay writes what the daemon writes: with recording.images.enabled the replay of
     a KITTI folder holds JPEG frames and box annotations, and /rams/inference has the
@@ -471,11 +489,12 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
     assert len(rt[schemas.IMAGE]) == len(rt[schemas.ANNOTATIONS]) == len(rt[schemas.INFERENCE]) == 3
     for img, ann, inf, png in zip(rt[schemas.IMAGE], rt[schemas.ANNOTATIONS], rt[schemas.INFERENCE],
                                   frames_of(kitti, 3)):
-        jpeg = cv2.imdecode(np.frombuffer(base64.b64decode(img["data"]), np.uint8), cv2.IMREAD_COLOR)
+        jpeg = cv2.imdecode(np.frombuffer(img["data"], np.uint8), cv2.IMREAD_COLOR)  # the codec un-base64s
         assert img["format"] == "jpeg" and jpeg.shape == cv2.imread(str(png)).shape
         assert all(p["timestamp"] == img["timestamp"] for p in ann["points"])
         assert len(ann["points"]) == len(ann["texts"]) == len(inf["detections"])  # one box per detection
-        assert img["timestamp"]["sec"] * 10**9 + img["timestamp"]["nsec"] == inf["capture_ns"]
+        assert img["timestamp"] == inf["capture_time"]
+    _validates_against_official_foxglove_schemas(tmp_path / "out.mcap")
     assert sum(len(m["detections"]) for m in rt[schemas.INFERENCE]) > 0  # boxes to draw, not just empty lists
     assert len(rt[schemas.GROUND_TRUTH]) == 3
 
