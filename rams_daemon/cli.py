@@ -12,6 +12,7 @@ from . import __version__
 from .config import POLICY_NAMES, load_config
 from .errors import RamsError
 from .exitcodes import EX_DATAERR, EX_TEMPFAIL
+from .sweep_cli import add_commands as add_sweep_commands
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -71,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--force", action="store_true", help="replace OUT if it exists")
 
     sub.add_parser("version", help="print the version")
+    COMMANDS.update(add_sweep_commands(sub))
     return parser
 
 

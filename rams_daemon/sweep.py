@@ -1,0 +1,236 @@
+"""Counterfactual policy sweeps over a detection cache.
+
+The real controller, policies and guards run frame by frame; the chosen tier's
+cached detections and latency stand in for inference, and the report's own
+accumulator (:class:`~rams_daemon.report.runs.RunStats`) scores the run from
+the same message layout the recorder writes. So a sweep row equals the
+report of a full replay of the same input, policy, parameters and pressure,
+at the cost of the controller alone.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import io
+import itertools
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Iterator, Optional, Sequence
+
+from . import calibration as calib
+from .config import Config, load_config
+from .detcache import DetectionCache
+from .errors import ConfigError
+from .pipeline import build_controller
+from .replay.pressure import TracePressure, make_pressure
+from .report.render import _clean
+from .report.runs import TIERS, RunStats
+
+EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One configuration of a sweep: a policy, its grid overrides and a pressure spec."""
+
+    policy: str
+    params: tuple[str, ...]  # --set overrides of this grid point, "key=value"
+    pressure: str
+
+    @property
+    def params_text(self) -> str:
+        return " ".join(self.params) or "-"
+
+
+def parse_grid(items: Sequence[str]) -> list[tuple[str, ...]]:
+    """``key=v1,v2`` items into the cartesian product of ``key=value`` overrides.
+
+    Values are TOML values as ``--set`` takes them, split on commas (a grid of
+    strings that contain commas is not supported).
+    """
+    axes = []
+    for item in items:
+        key, sep, values = item.partition("=")
+        if not sep or not key.strip() or not values.strip():
+            raise ConfigError("--grid", [f"{item!r}: expected key=value1,value2,..."])
+        axes.append([f"{key.strip()}={v.strip()}" for v in values.split(",") if v.strip()])
+    return [tuple(p) for p in itertools.product(*axes)] if axes else [()]
+
+
+def points(policies: Sequence[str], grid: Sequence[tuple[str, ...]],
+           pressures: Sequence[str]) -> list[SweepPoint]:
+    return [SweepPoint(pol, params, pres) for pol in policies for params in grid for pres in pressures]
+
+
+class PressureSources:
+    """Builds a fresh pressure source per configuration; a ``trace:`` file is read only once."""
+
+    def __init__(self, r_idle: float):
+        self.r_idle = r_idle
+        self._traces: dict[str, TracePressure] = {}
+
+    def make(self, spec: str, w_c: float):
+        if spec.startswith("trace:"):
+            if spec not in self._traces:
+                self._traces[spec] = make_pressure(spec, self.r_idle, w_c)
+            return copy.copy(self._traces[spec])  # its only state is the current time
+        return make_pressure(spec, self.r_idle, w_c)
+
+
+def calibration_for(source, r_idle: float, cfg: Config) -> calib.Calibration:
+    """The thresholds a replay uses: the trace's recorded calibration, else r_idle + deltas."""
+    recorded = source.calibration if isinstance(source, TracePressure) else None
+    if recorded:
+        return calib.Calibration.from_dict({k: v for k, v in recorded.items() if k != "schema_version"})
+    lo, hi = calib.thresholds(r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
+    return calib.Calibration(r_idle, lo, hi, 0, 0.0, r_idle, r_idle, "replay", 0.0, (), "replay")
+
+
+@dataclass
+class PointResult:
+    point: SweepPoint
+    stats: RunStats
+    tiers: str  # one letter per frame (N/S/M): the tier the controller chose
+    seconds: float
+
+
+def run_point(cache: DetectionCache, point: SweepPoint, *, config: Optional[str] = None,
+              overrides: Sequence[str] = (), r_idle: float = 0.05, beta: float = 2.0,
+              sources: Optional[PressureSources] = None) -> PointResult:
+    """Replay the controller over the cache for one configuration and score it."""
+    t0 = time.perf_counter()
+    cfg = load_config(config or EMPTY_CONFIG, [*overrides, *point.params])
+    source = (sources or PressureSources(r_idle)).make(point.pressure, cfg.monitor.w_c)
+    cal = calibration_for(source, r_idle, cfg)
+    frames = cache.frames
+    now = [0.0]
+    ctl = build_controller(cfg, cal, lambda tier, i: frames[i].results[tier], source,
+                           clock=lambda: now[0], policy=point.policy)
+    accuracy = {t: getattr(cfg.models, t.lower()).accuracy for t in TIERS}
+    stats = RunStats(ctl.policy.name, cache.header.get("input", ""), accuracy, beta, cfg.policy.vru_conf,
+                     run={"pressure": point.pressure, "params": list(point.params)})
+    letters = []
+    add = stats.add
+    for i, f in enumerate(frames):
+        now[0] = f.t
+        source.at(f.t)
+        step = ctl.step(i, t=f.t, frame_seq=f.seq, frame_size=f.frame_size)
+        lat = step.result.latency_ms
+        add({"tier": step.tier.name, "vru": step.vru, "stalled": step.stalled,
+             "R": None if step.stalled or step.pressure is None else step.pressure.r,
+             "capture_ns": int(f.t * 1e9), "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
+             "detections": f.detections[step.tier]}, f.gt)
+        letters.append(step.tier.name[0])
+    stats.label = f"{ctl.policy.name} {point.params_text} @ {point.pressure}"
+    return PointResult(point, stats, "".join(letters), time.perf_counter() - t0)
+
+
+def run_sweep(cache: DetectionCache, pts: Iterable[SweepPoint], **kw) -> Iterator[PointResult]:
+    """Every point in-process, in order (the Dask path in fleet.py runs the same run_point)."""
+    sources = kw.pop("sources", None) or PressureSources(kw.get("r_idle", 0.05))
+    for p in pts:
+        yield run_point(cache, p, sources=sources, **kw)
+
+
+# ---------------------------------------------------------------- output
+
+ROW_COLUMNS = ["policy", "params", "pressure", "N", "swas", "swas_normalised", "swas_star",
+               "swas_star_normalised", "vru_recall", "vru_recall_lo", "vru_recall_hi", "frame_miss",
+               "share_nano", "share_small", "share_medium", "latency_mean_ms", "latency_p95_ms",
+               "switches", "stalls"]
+
+
+def row(res: PointResult) -> dict:
+    """The sweep's row for one configuration: the report's metrics, flat."""
+    s = res.stats.summary()
+    vru = s["vru"] or {}
+    lo, hi = vru.get("recall_ci95", [math.nan, math.nan])
+    return {"policy": s["policy"], "params": res.point.params_text, "pressure": res.point.pressure,
+            "N": s["N"], "swas": s["swas"], "swas_normalised": s["swas_normalised"],
+            "swas_star": s["swas_oracle"], "swas_star_normalised": s["swas_oracle_normalised"],
+            "vru_recall": vru.get("recall", math.nan), "vru_recall_lo": lo, "vru_recall_hi": hi,
+            "frame_miss": vru.get("frame_miss_rate", math.nan),
+            **{f"share_{t.lower()}": s["tier_share"].get(t, 0.0) for t in TIERS},
+            "latency_mean_ms": s["latency_ms"]["mean"], "latency_p95_ms": s["latency_ms"]["p95"],
+            "switches": s["switches"], "stalls": s["stalls"]}
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "-" if math.isnan(v) else f"{v:.3f}"
+    return str(v)
+
+
+def to_markdown(rows: list[dict]) -> str:
+    cols = ["policy", "params", "pressure", "N", "SWAS", "SWAS*", "VRU recall [95% CI]", "frame miss",
+            "N/S/M %", "lat mean", "lat P95", "switches", "stalls"]
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        ci = f"{_fmt(r['vru_recall'])} [{_fmt(r['vru_recall_lo'])}, {_fmt(r['vru_recall_hi'])}]"
+        mix = " / ".join(f"{100 * r[f'share_{t.lower()}']:.0f}" for t in TIERS)
+        out.append("| " + " | ".join([r["policy"], r["params"], r["pressure"], str(r["N"]), _fmt(r["swas"]),
+                                      _fmt(r["swas_star"]), ci, _fmt(r["frame_miss"]), mix,
+                                      f"{r['latency_mean_ms']:.1f}", f"{r['latency_p95_ms']:.1f}",
+                                      str(r["switches"]), str(r["stalls"])]) + " |")
+    return "\n".join(out) + "\n"
+
+
+def to_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, ROW_COLUMNS)
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def to_json(rows: list[dict]) -> str:
+    return json.dumps(_clean({"rows": rows}), indent=2)
+
+
+def pareto(rows: list[dict], x: str = "latency_mean_ms", y: str = "swas_star") -> list[int]:
+    """Indices of the rows no other row beats (lower ``x`` and higher ``y``, one strictly)."""
+    keep = []
+    for i, r in enumerate(rows):
+        if math.isnan(r[y]):
+            continue
+        if not any(o is not r and not math.isnan(o[y]) and o[x] <= r[x] and o[y] >= r[y]
+                   and (o[x] < r[x] or o[y] > r[y]) for o in rows):
+            keep.append(i)
+    return keep
+
+
+def write_pareto_plot(rows: list[dict], path: Path, y: str = "swas_star") -> Path:
+    """Mean latency against SWAS* (or another column) per configuration; the front joined."""
+    from .report.plots import _pyplot
+
+    plt = _pyplot()
+    if all(math.isnan(r[y]) for r in rows):  # no ground truth: SWAS from detections
+        y = "swas"
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for pol in dict.fromkeys(r["policy"] for r in rows):
+        mine = [r for r in rows if r["policy"] == pol]
+        ax.scatter([r["latency_mean_ms"] for r in mine], [r[y] for r in mine], s=18, label=pol)
+    front = sorted((rows[i] for i in pareto(rows, y=y)), key=lambda r: r["latency_mean_ms"])
+    ax.plot([r["latency_mean_ms"] for r in front], [r[y] for r in front], "k--", lw=0.8, label="Pareto front")
+    ax.set_xlabel("mean latency (ms, cached per-tier latencies)")
+    ax.set_ylabel(y.replace("_", " "))
+    ax.legend(fontsize=7)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def sweep_rows(results: Iterable[PointResult], on_row: Optional[Callable[[dict], None]] = None) -> list[dict]:
+    rows = []
+    for res in results:
+        r = row(res)
+        rows.append(r)
+        if on_row is not None:
+            on_row(r)
+    return rows
