@@ -62,6 +62,12 @@ class Histogram:
         self.bins[i] += 1
         self.n += 1
 
+    def merge(self, other: "Histogram") -> None:
+        if (self.lo, self.log_r, len(self.bins)) != (other.lo, other.log_r, len(other.bins)):
+            raise ValueError("histograms with different bins do not merge")
+        self.bins = [a + b for a, b in zip(self.bins, other.bins)]
+        self.n += other.n
+
     def percentile(self, q: float) -> float:
         """Value at quantile ``q`` in [0, 1] (bin geometric centre; within 0.5 %)."""
         if self.n == 0:
@@ -93,6 +99,13 @@ class APAccumulator:
                 self.fp[i] += 1
         self.npos += npos
 
+    def merge(self, other: "APAccumulator") -> None:
+        if len(self.tp) != len(other.tp):
+            raise ValueError("AP accumulators with different bins do not merge")
+        self.tp = [a + b for a, b in zip(self.tp, other.tp)]
+        self.fp = [a + b for a, b in zip(self.fp, other.fp)]
+        self.npos += other.npos
+
     def ap(self) -> float:
         """All-point interpolated AP (VOC 2010+ / COCO style, on binned scores)."""
         if self.npos == 0:
@@ -105,9 +118,12 @@ class APAccumulator:
                 fp += self.fp[i]
                 precisions.append(tp / (tp + fp))
                 recalls.append(tp / self.npos)
+        best = precisions[:]  # best[k] = max(precisions[k:]), the interpolated precision
+        for k in range(len(best) - 2, -1, -1):
+            best[k] = max(best[k], best[k + 1])
         ap, prev_r = 0.0, 0.0
         for k, r in enumerate(recalls):
-            ap += (r - prev_r) * max(precisions[k:])
+            ap += (r - prev_r) * best[k]
             prev_r = r
         return ap
 
@@ -124,12 +140,22 @@ class DetectionCounts:
     ap: dict[str, APAccumulator] = field(default_factory=lambda: {"person": APAccumulator(),
                                                                    "cyclist": APAccumulator()})
 
+    def merge(self, other: "DetectionCounts") -> None:
+        self.tp += other.tp
+        self.fp += other.fp
+        self.fn += other.fn
+        self.gt_frames += other.gt_frames
+        self.missed_frames += other.missed_frames
+        for cls, acc in other.ap.items():
+            self.ap.setdefault(cls, APAccumulator()).merge(acc)
+
     def summary(self) -> dict:
         rec_n, prec_n = self.tp + self.fn, self.tp + self.fp
         recall = self.tp / rec_n if rec_n else float("nan")
         precision = self.tp / prec_n if prec_n else float("nan")
         f1 = 2 * precision * recall / (precision + recall) if rec_n and prec_n and (precision + recall) else float("nan")
-        aps = [a.ap() for a in self.ap.values() if a.npos]
+        ap50 = {k: a.ap() for k, a in self.ap.items()}
+        aps = [ap50[k] for k, a in self.ap.items() if a.npos]
         return {"tp": self.tp, "fp": self.fp, "fn": self.fn,
                 "recall": recall, "recall_ci95": list(wilson(self.tp, rec_n)),
                 "precision": precision, "precision_ci95": list(wilson(self.tp, prec_n)),
@@ -137,7 +163,7 @@ class DetectionCounts:
                 "gt_frames": self.gt_frames,
                 "frame_miss_rate": self.missed_frames / self.gt_frames if self.gt_frames else float("nan"),
                 "map50": sum(aps) / len(aps) if aps else float("nan"),
-                "ap50": {k: a.ap() for k, a in self.ap.items()}}
+                "ap50": ap50}
 
 
 def weighted(values: dict[str, float], shares: dict[str, float]) -> Optional[float]:

@@ -18,7 +18,8 @@ from mcap.reader import NonSeekingReader
 from ..recording import schemas
 from . import records
 from .matching import CLASS_DETS, match_class, match_vru
-from .metrics import DetectionCounts, Histogram, Moments
+from .metrics import DetectionCounts, Histogram
+from .partials import ExactMoments, Segments, Series
 
 TIERS = ("NANO", "SMALL", "MEDIUM")
 DEFAULT_ACCURACY = {"NANO": 0.372, "SMALL": 0.448, "MEDIUM": 0.503}
@@ -41,6 +42,15 @@ class FileReport:
 
 @dataclass
 class RunStats:
+    """One run's statistics as a mergeable partial state (see partials.py).
+
+    Everything is a count, an exact integer sum or an order-free structure, so
+    ``merge`` is associative and commutative: per-file partials merged in any
+    grouping give exactly what one pass over all files gives. SWAS sums are
+    kept as frame counts per (tier, VRU) and weighted by the tier's accuracy
+    only in :meth:`summary`.
+    """
+
     policy: str
     source: str
     accuracy: dict[str, float]
@@ -50,28 +60,21 @@ class RunStats:
     label: str = ""  # what tells this run from the others in the report (see label_runs)
     n: int = 0
     tiers: Counter = field(default_factory=Counter)
-    latency: Moments = field(default_factory=Moments)
+    latency: ExactMoments = field(default_factory=ExactMoments)
     latency_hist: Histogram = field(default_factory=Histogram)
-    tier_latency: dict[str, Moments] = field(default_factory=dict)
-    switches: int = 0
+    tier_latency: dict[str, ExactMoments] = field(default_factory=dict)
     stalls: int = 0
     dropped: int = 0
-    _last_tier: Optional[str] = None
-    # SWAS sums
-    acc_sum: float = 0.0
-    swas_num: float = 0.0
-    swas_den_norm: float = 0.0
-    oracle_num: float = 0.0
-    oracle_den_norm: float = 0.0
+    segments: Segments = field(default_factory=Segments)  # tier switches, also across pieces
+    by_vru: Counter = field(default_factory=Counter)  # (tier, detected VRU) -> frames
+    by_gt_vru: Counter = field(default_factory=Counter)  # (tier, ground-truth VRU) -> frames with labels
     gt_n: int = 0  # inference frames that carry ground truth
     all_det: DetectionCounts = field(default_factory=DetectionCounts)
     per_tier: dict[str, DetectionCounts] = field(default_factory=dict)
-    series: list[tuple[float, Optional[float], str]] = field(default_factory=list)
-    _stride: int = 1
+    plot: Series = field(default_factory=lambda: Series(SERIES_POINTS))
 
     def add(self, msg: dict, gt: Optional[list[dict]]) -> None:
         tier = msg["tier"]
-        a = self.accuracy.get(tier, DEFAULT_ACCURACY.get(tier, 0.0))
         v = bool(msg.get("vru"))
         self.n += 1
         self.tiers[tier] += 1
@@ -79,25 +82,19 @@ class RunStats:
         total = float(lat.get("pre", 0.0)) + float(lat.get("infer", 0.0)) + float(lat.get("post", 0.0))
         self.latency.add(total)
         self.latency_hist.add(total)
-        self.tier_latency.setdefault(tier, Moments()).add(total)
-        if self._last_tier is not None and tier != self._last_tier:
-            self.switches += 1
-        self._last_tier = tier
+        tl = self.tier_latency.get(tier)
+        if tl is None:
+            tl = self.tier_latency[tier] = ExactMoments()
+        tl.add(total)
+        self.segments.add(tier)
         self.stalls += bool(msg.get("stalled"))
-        self.acc_sum += a
-        self.swas_num += a * (1 + self.beta * v)
-        self.swas_den_norm += 1 + self.beta * v
-        if self.n % self._stride == 0:
-            self.series.append((msg.get("capture_ns", 0) / 1e9, msg.get("R"), tier))
-            if len(self.series) >= SERIES_POINTS:
-                self.series = self.series[::2]
-                self._stride *= 2
+        self.by_vru[tier, v] += 1
+        self.plot.add(int(msg.get("capture_ns", 0)), msg.get("R"), tier)
         if gt is None:
             return
         self.gt_n += 1
         v_star = any(o["label"] in ("person", "cyclist") and not o.get("ignore") for o in gt)
-        self.oracle_num += a * (1 + self.beta * v_star)
-        self.oracle_den_norm += 1 + self.beta * v_star
+        self.by_gt_vru[tier, v_star] += 1
         dets = msg.get("detections", [])
         m = match_vru(gt, dets, self.vru_conf)
         for counts in (self.all_det, self.per_tier.setdefault(tier, DetectionCounts())):
@@ -111,10 +108,61 @@ class RunStats:
                 cm = match_class(cls, gt, dets)
                 counts.ap[cls].add(cm.scored, cm.tp + cm.fn)
 
+    def merge(self, other: "RunStats") -> "RunStats":
+        """Add ``other``'s partial state (another piece of the same run) into this one."""
+        if (self.policy, self.source, self.beta, self.vru_conf, self.accuracy) != \
+                (other.policy, other.source, other.beta, other.vru_conf, other.accuracy):
+            raise ValueError(f"cannot merge runs {self.policy}@{self.source} and {other.policy}@{other.source}")
+        if other.segments.pieces and (not self.segments.pieces
+                                      or min(other.segments.pieces) < min(self.segments.pieces)):
+            self.run = other.run  # the earliest piece's header describes the run
+        self.n += other.n
+        self.tiers.update(other.tiers)
+        self.latency.merge(other.latency)
+        self.latency_hist.merge(other.latency_hist)
+        for tier, m in other.tier_latency.items():
+            self.tier_latency.setdefault(tier, ExactMoments()).merge(m)
+        self.stalls += other.stalls
+        self.dropped += other.dropped
+        self.segments.merge(other.segments)
+        self.by_vru.update(other.by_vru)
+        self.by_gt_vru.update(other.by_gt_vru)
+        self.gt_n += other.gt_n
+        self.all_det.merge(other.all_det)
+        for tier, c in other.per_tier.items():
+            self.per_tier.setdefault(tier, DetectionCounts()).merge(c)
+        self.plot.merge(other.plot)
+        return self
+
+    @property
+    def switches(self) -> int:
+        return self.segments.switches
+
+    @property
+    def series(self) -> list[tuple[float, Optional[float], str]]:
+        """(capture s, R, tier), at most SERIES_POINTS of them, for the R(t)/tier plots."""
+        return self.plot.points()
+
+    def _acc(self, tier: str) -> float:
+        return self.accuracy.get(tier, DEFAULT_ACCURACY.get(tier, 0.0))
+
+    def _weighted(self, counts: Counter) -> tuple[float, float]:
+        """(sum a_i (1 + beta v_i), sum (1 + beta v_i)) over the frames counted by (tier, v)."""
+        num = den = 0.0
+        for (tier, v), c in sorted(counts.items()):
+            w = c * (1 + self.beta * v)
+            num += self._acc(tier) * w
+            den += w
+        return num, den
+
     def summary(self) -> dict:
         n = self.n
         nan = float("nan")
         shares = {t: self.tiers.get(t, 0) / n for t in TIERS} if n else {}
+        swas_num, swas_den = self._weighted(self.by_vru)
+        oracle_num, oracle_den = self._weighted(self.by_gt_vru)
+        acc_sum = sum(self._acc(t) * c for t, c in sorted(self.tiers.items()))
+        switches = self.switches
         return {
             "policy": self.policy, "source": self.source, "N": n,
             "run_id": self.run.get("id"), "pressure": self.run.get("pressure"),
@@ -125,17 +173,21 @@ class RunStats:
                            "p95": self.latency_hist.percentile(0.95),
                            "p99": self.latency_hist.percentile(0.99)},
             "tier_latency_ms": {t: m.mean for t, m in self.tier_latency.items()},
-            "switches": self.switches, "switches_per_inference": self.switches / n if n else nan,
+            "switches": switches, "switches_per_inference": switches / n if n else nan,
             "stalls": self.stalls, "dropped": self.dropped, "beta": self.beta,
-            "a_bar": self.acc_sum / n if n else nan,
-            "swas": self.swas_num / (n * (1 + self.beta)) if n else nan,
-            "swas_normalised": self.swas_num / self.swas_den_norm if n else nan,
+            "a_bar": acc_sum / n if n else nan,
+            "swas": swas_num / (n * (1 + self.beta)) if n else nan,
+            "swas_normalised": swas_num / swas_den if n else nan,
             "gt_frames": self.gt_n,
-            "swas_oracle": self.oracle_num / (self.gt_n * (1 + self.beta)) if self.gt_n else nan,
-            "swas_oracle_normalised": self.oracle_num / self.oracle_den_norm if self.gt_n else nan,
+            "swas_oracle": oracle_num / (self.gt_n * (1 + self.beta)) if self.gt_n else nan,
+            "swas_oracle_normalised": oracle_num / oracle_den if self.gt_n else nan,
             "vru": self.all_det.summary() if self.gt_n else None,
-            "per_tier": {t: c.summary() for t, c in sorted(self.per_tier.items(), key=lambda kv: TIERS.index(kv[0]))},
+            "per_tier": {t: c.summary() for t, c in sorted(self.per_tier.items(), key=lambda kv: _tier_rank(kv[0]))},
         }
+
+
+def _tier_rank(tier: str) -> tuple:
+    return (TIERS.index(tier), "") if tier in TIERS else (len(TIERS), tier)
 
 
 def _accuracies(config: dict) -> dict[str, float]:
