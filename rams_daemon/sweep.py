@@ -28,7 +28,7 @@ from .errors import ConfigError
 from .pipeline import build_controller
 from .replay.pressure import TracePressure, make_pressure
 from .report.render import _clean
-from .report.runs import TIERS, RunStats
+from .report.runs import TIERS, RunStats, frame_matches
 
 EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
 
@@ -66,19 +66,38 @@ def points(policies: Sequence[str], grid: Sequence[tuple[str, ...]],
     return [SweepPoint(pol, params, pres) for pol in policies for params in grid for pres in pressures]
 
 
-class PressureSources:
-    """Builds a fresh pressure source per configuration; a ``trace:`` file is read only once."""
+class SweepMemo:
+    """What configurations of one sweep share, built once: configs per parameter set, a
+    ``trace:`` file's samples, and each frame's ground-truth matching per tier and VRU floor."""
 
     def __init__(self, r_idle: float):
         self.r_idle = r_idle
         self._traces: dict[str, TracePressure] = {}
+        self._configs: dict[tuple, Config] = {}
+        self._matches: dict[tuple, tuple] = {}
 
-    def make(self, spec: str, w_c: float):
+    def pressure(self, spec: str, w_c: float):
+        """A fresh pressure source for one configuration."""
         if spec.startswith("trace:"):
             if spec not in self._traces:
                 self._traces[spec] = make_pressure(spec, self.r_idle, w_c)
             return copy.copy(self._traces[spec])  # its only state is the current time
         return make_pressure(spec, self.r_idle, w_c)
+
+    def config(self, path: Optional[str], overrides: tuple[str, ...]) -> Config:
+        key = (path, overrides)
+        if key not in self._configs:
+            self._configs[key] = load_config(path or EMPTY_CONFIG, overrides)
+        return self._configs[key]
+
+    def matches(self, i: int, frame, tier, vru_conf: float) -> Optional[tuple]:
+        if frame.gt is None:
+            return None
+        key = (i, tier, vru_conf)
+        m = self._matches.get(key)
+        if m is None:
+            m = self._matches[key] = frame_matches(frame.gt, frame.detections[tier], vru_conf)
+        return m
 
 
 def calibration_for(source, r_idle: float, cfg: Config) -> calib.Calibration:
@@ -100,40 +119,43 @@ class PointResult:
 
 def run_point(cache: DetectionCache, point: SweepPoint, *, config: Optional[str] = None,
               overrides: Sequence[str] = (), r_idle: float = 0.05, beta: float = 2.0,
-              sources: Optional[PressureSources] = None) -> PointResult:
+              memo: Optional[SweepMemo] = None) -> PointResult:
     """Replay the controller over the cache for one configuration and score it."""
     t0 = time.perf_counter()
-    cfg = load_config(config or EMPTY_CONFIG, [*overrides, *point.params])
-    source = (sources or PressureSources(r_idle)).make(point.pressure, cfg.monitor.w_c)
+    memo = memo or SweepMemo(r_idle)
+    cfg = memo.config(config, (*overrides, *point.params))
+    source = memo.pressure(point.pressure, cfg.monitor.w_c)
     cal = calibration_for(source, r_idle, cfg)
     frames = cache.frames
     now = [0.0]
     ctl = build_controller(cfg, cal, lambda tier, i: frames[i].results[tier], source,
                            clock=lambda: now[0], policy=point.policy)
     accuracy = {t: getattr(cfg.models, t.lower()).accuracy for t in TIERS}
-    stats = RunStats(ctl.policy.name, cache.header.get("input", ""), accuracy, beta, cfg.policy.vru_conf,
+    vru_conf = cfg.policy.vru_conf
+    stats = RunStats(ctl.policy.name, cache.header.get("input", ""), accuracy, beta, vru_conf,
                      run={"pressure": point.pressure, "params": list(point.params)})
     letters = []
-    add = stats.add
+    add, step_at, matches = stats.add, ctl.step, memo.matches
     for i, f in enumerate(frames):
-        now[0] = f.t
-        source.at(f.t)
-        step = ctl.step(i, t=f.t, frame_seq=f.seq, frame_size=f.frame_size)
+        now[0] = t = f.t
+        source.at(t)
+        step = step_at(i, t=t, frame_seq=f.seq, frame_size=f.frame_size)
+        tier = step.tier
         lat = step.result.latency_ms
-        add({"tier": step.tier.name, "vru": step.vru, "stalled": step.stalled,
+        add({"tier": tier.name, "vru": step.vru, "stalled": step.stalled,
              "R": None if step.stalled or step.pressure is None else step.pressure.r,
-             "capture_ns": int(f.t * 1e9), "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-             "detections": f.detections[step.tier]}, f.gt)
-        letters.append(step.tier.name[0])
+             "capture_ns": int(t * 1e9), "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
+             "detections": f.detections[tier]}, f.gt, matches(i, f, tier, vru_conf))
+        letters.append(tier.name[0])
     stats.label = f"{ctl.policy.name} {point.params_text} @ {point.pressure}"
     return PointResult(point, stats, "".join(letters), time.perf_counter() - t0)
 
 
 def run_sweep(cache: DetectionCache, pts: Iterable[SweepPoint], **kw) -> Iterator[PointResult]:
     """Every point in-process, in order (the Dask path in fleet.py runs the same run_point)."""
-    sources = kw.pop("sources", None) or PressureSources(kw.get("r_idle", 0.05))
+    memo = kw.pop("memo", None) or SweepMemo(kw.get("r_idle", 0.05))
     for p in pts:
-        yield run_point(cache, p, sources=sources, **kw)
+        yield run_point(cache, p, memo=memo, **kw)
 
 
 # ---------------------------------------------------------------- output

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Iterable, Optional, Sequence
@@ -73,12 +75,8 @@ class Histogram:
         if self.n == 0:
             return float("nan")
         rank = max(1, math.ceil(q * self.n))
-        seen = 0
-        for i, c in enumerate(self.bins):
-            seen += c
-            if seen >= rank:
-                return self.lo if i == 0 else self.lo * math.exp((i - 0.5) * self.log_r)
-        return float("nan")  # pragma: no cover
+        i = bisect.bisect_left(list(itertools.accumulate(self.bins)), rank)  # first bin reaching the rank
+        return self.lo if i == 0 else self.lo * math.exp((i - 0.5) * self.log_r)
 
 
 class APAccumulator:
@@ -112,10 +110,10 @@ class APAccumulator:
             return float("nan")
         precisions, recalls = [], []
         tp = fp = 0
-        for i in range(len(self.tp) - 1, -1, -1):
-            if self.tp[i] or self.fp[i]:
-                tp += self.tp[i]
-                fp += self.fp[i]
+        for t, f in zip(reversed(self.tp), reversed(self.fp)):
+            if t or f:
+                tp += t
+                fp += f
                 precisions.append(tp / (tp + fp))
                 recalls.append(tp / self.npos)
         best = precisions[:]  # best[k] = max(precisions[k:]), the interpolated precision

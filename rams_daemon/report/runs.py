@@ -17,7 +17,7 @@ from mcap.reader import NonSeekingReader
 
 from ..recording import schemas
 from . import records
-from .matching import CLASS_DETS, match_class, match_vru
+from .matching import CLASS_DETS, FrameMatch, match_class, match_vru
 from .metrics import DetectionCounts, Histogram
 from .partials import ExactMoments, Segments, Series
 
@@ -38,6 +38,11 @@ class FileReport:
         self.skipped += 1
         if self.skipped_first is None:
             self.skipped_first = str(exc)
+
+
+def frame_matches(gt: list[dict], dets: list[dict], vru_conf: float) -> tuple[FrameMatch, dict[str, FrameMatch]]:
+    """A frame's VRU match and per-class matches (for AP): what RunStats adds per labelled frame."""
+    return match_vru(gt, dets, vru_conf), {cls: match_class(cls, gt, dets) for cls in CLASS_DETS}
 
 
 @dataclass
@@ -73,7 +78,10 @@ class RunStats:
     per_tier: dict[str, DetectionCounts] = field(default_factory=dict)
     plot: Series = field(default_factory=lambda: Series(SERIES_POINTS))
 
-    def add(self, msg: dict, gt: Optional[list[dict]]) -> None:
+    def add(self, msg: dict, gt: Optional[list[dict]],
+            matches: Optional[tuple[FrameMatch, dict[str, FrameMatch]]] = None) -> None:
+        """One /rams/inference message and its ground truth; ``matches``: the frame's
+        :func:`frame_matches` when the caller has them already (a sweep reuses them)."""
         tier = msg["tier"]
         v = bool(msg.get("vru"))
         self.n += 1
@@ -95,8 +103,9 @@ class RunStats:
         self.gt_n += 1
         v_star = any(o["label"] in ("person", "cyclist") and not o.get("ignore") for o in gt)
         self.by_gt_vru[tier, v_star] += 1
-        dets = msg.get("detections", [])
-        m = match_vru(gt, dets, self.vru_conf)
+        self.add_matches(tier, v_star, *(matches or frame_matches(gt, msg.get("detections", []), self.vru_conf)))
+
+    def add_matches(self, tier: str, v_star: bool, m: FrameMatch, by_class: dict[str, FrameMatch]) -> None:
         for counts in (self.all_det, self.per_tier.setdefault(tier, DetectionCounts())):
             counts.tp += m.tp
             counts.fp += m.fp
@@ -104,8 +113,7 @@ class RunStats:
             if v_star:
                 counts.gt_frames += 1
                 counts.missed_frames += m.tp == 0
-            for cls in CLASS_DETS:
-                cm = match_class(cls, gt, dets)
+            for cls, cm in by_class.items():
                 counts.ap[cls].add(cm.scored, cm.tp + cm.fn)
 
     def merge(self, other: "RunStats") -> "RunStats":
