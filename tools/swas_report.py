@@ -65,9 +65,16 @@ def main(argv: list[str] | None = None) -> int:
     fmt.add_argument("--csv", action="store_true")
     fmt.add_argument("--latex", action="store_true")
     p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG plots (needs matplotlib)")
+    p.add_argument("--scheduler", metavar="local:N|ADDRESS",
+                   help="read files as Dask tasks (pip install 'rams-daemon[fleet]'); default in-process")
+    p.add_argument("--fleet", action="store_true", help="per-device and per-day fleet tables instead of runs")
     args = p.parse_args(argv)
     try:
-        summaries, files, runs = build_report(expand(args.paths), args.beta)
+        if args.fleet:
+            from rams_daemon.fleet import fleet_command
+
+            return fleet_command(expand(args.paths), args.beta, args.scheduler, args.json)
+        summaries, files, runs = build_report(expand(args.paths), args.beta, scheduler=args.scheduler)
         if args.json:
             print(to_json(summaries, files))
         elif args.csv:

@@ -77,6 +77,8 @@ class RunStats:
     all_det: DetectionCounts = field(default_factory=DetectionCounts)
     per_tier: dict[str, DetectionCounts] = field(default_factory=dict)
     plot: Series = field(default_factory=lambda: Series(SERIES_POINTS))
+    first_ns: Optional[int] = None  # earliest and latest capture time seen (min/max merge)
+    last_ns: Optional[int] = None
 
     def add(self, msg: dict, gt: Optional[list[dict]],
             matches: Optional[tuple[FrameMatch, dict[str, FrameMatch]]] = None) -> None:
@@ -97,7 +99,12 @@ class RunStats:
         self.segments.add(tier)
         self.stalls += bool(msg.get("stalled"))
         self.by_vru[tier, v] += 1
-        self.plot.add(int(msg.get("capture_ns", 0)), msg.get("R"), tier)
+        ns = int(msg.get("capture_ns", 0))
+        self.plot.add(ns, msg.get("R"), tier)
+        if self.first_ns is None or ns < self.first_ns:
+            self.first_ns = ns
+        if self.last_ns is None or ns > self.last_ns:
+            self.last_ns = ns
         if gt is None:
             return
         self.gt_n += 1
@@ -140,6 +147,9 @@ class RunStats:
         for tier, c in other.per_tier.items():
             self.per_tier.setdefault(tier, DetectionCounts()).merge(c)
         self.plot.merge(other.plot)
+        if other.first_ns is not None:
+            self.first_ns = other.first_ns if self.first_ns is None else min(self.first_ns, other.first_ns)
+            self.last_ns = other.last_ns if self.last_ns is None else max(self.last_ns, other.last_ns)
         return self
 
     @property
