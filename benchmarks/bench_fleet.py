@@ -1,7 +1,7 @@
 """Fleet report throughput: in-process vs a Dask LocalCluster of 1 and 2 workers, and the decode floor.
 
     .venv/bin/python benchmarks/bench_fleet.py [--dir /tmp/rams-fleet] [--files 100] [--messages 5e6]
-                                               [--templates 4] [--skip-floor]
+                                               [--templates 4] [--skip-floor] [--limit N]
 
 Generates the fleet once into --dir (outside the repo): --templates distinct
 recordings written by the real Recorder (tests/fleet_data.py), each copied
@@ -103,9 +103,10 @@ def main() -> None:
     ap.add_argument("--messages", type=float, default=5e6)
     ap.add_argument("--templates", type=int, default=4)
     ap.add_argument("--skip-floor", action="store_true")
+    ap.add_argument("--limit", type=int, help="measure on the first N files only (a quick side-by-side run)")
     args = ap.parse_args()
     configure("error")
-    paths = generate(args.dir, args.files, args.messages, args.templates)
+    paths = generate(args.dir, args.files, args.messages, args.templates)[: args.limit]
     size = sum(p.stat().st_size for p in paths)
     print(f"fleet: {len(paths)} files, {size / 2**20:.0f} MiB in {args.dir}")
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start "
