@@ -221,7 +221,7 @@ def test_version_1_files_are_read_in_the_current_layout(tmp_path, metadata):
     assert files[0]["skipped"] == 0 and summaries[0]["N"] == 2 and summaries[0]["policy"] == "safety2"
     (run,) = read_runs([path])[0].values()
     assert [t for t, _, _ in run.series] == pytest.approx([CAPTURE_NS / 1e9, CAPTURE_NS / 1e9 + 0.1])
-    trace = TracePressure(path)
+    trace = TracePressure(path, clock=lambda: 0.0)
     assert trace.skipped == 0 and [s.r for s in trace.samples] == [0.4]
     assert trace.calibration["theta_high"] == 0.3
     assert [f.image.shape for f in RamsFrames([path])] == [(8, 8, 3)]

@@ -167,6 +167,7 @@ class RunInfo(TypedDict):
     pressure: str
     source: NotRequired[str]
     policy: dict[str, Any]
+    host: NotRequired[str]  # the device (fleet reports group by it; also in the file name)
 
 
 class Config(TypedDict):
