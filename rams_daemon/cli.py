@@ -6,12 +6,27 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 from . import __version__
 from .config import POLICY_NAMES, load_config
 from .errors import RamsError
 from .exitcodes import EX_DATAERR, EX_TEMPFAIL
+
+
+# Commands with their own parser (also run as tools/replay.py and tools/swas_report.py).
+DELEGATED_HELP = {"replay": "replay KITTI, a rosbag or a recording through the controller (rams replay -h)",
+                  "report": "SWAS report over recordings (rams report -h)"}
+
+
+def _delegated(name: str) -> Callable[[list[str]], int]:
+    if name == "replay":
+        from .replay.cli import main as replay_main
+
+        return replay_main
+    from .report.cli import main as report_main
+
+    return report_main
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -23,6 +38,7 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rams", description="RAMS perception appliance")
+    parser.add_argument("--version", action="version", version=f"rams {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run the daemon")
@@ -71,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--force", action="store_true", help="replace OUT if it exists")
 
     sub.add_parser("version", help="print the version")
+    for name, text in DELEGATED_HELP.items():  # listed here; main() hands their argv over whole
+        sub.add_parser(name, help=text, add_help=False)
     return parser
 
 
@@ -196,6 +214,9 @@ COMMANDS = {"run": cmd_run, "calibrate": cmd_calibrate, "check-config": cmd_chec
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED_HELP:
+        return _delegated(argv[0])(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)

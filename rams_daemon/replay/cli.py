@@ -1,0 +1,150 @@
+"""``rams replay``: the offline replay tool's command line (tools/replay.py wraps it).
+
+    rams replay INPUT --out PATH [--format F] [--topic T] [--policy NAME]
+                [--pressure live|const:R|profile:NAME|trace:FILE.mcap]
+                [--r-idle X] [--fps F] [--max-frames N] [--config PATH] [--set k=v ...]
+    rams replay trace TRACE.jsonl --policy NAME --r-idle X [--frame-size WxH]
+                      [--config PATH] [--set policy.x.y=v ...]
+
+INPUT: a KITTI object split (image_2 + label_2), a KITTI tracking root
+(image_02/<seq> + label_02), a KITTI raw drive (image_02/data), a ROS 1 .bag,
+a ROS 2 bag folder (sqlite3 or mcap storage), or a RAMS recording with
+/camera/image/compressed frames. ``trace`` runs a policy over a JSONL
+pressure/detection trace without models and prints one JSON object per step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from ..calibration import thresholds
+from ..config import POLICY_NAMES, load_config
+from ..errors import RamsError
+from ..exitcodes import EX_DATAERR, EX_NOINPUT
+from ..guards import guards_from_config
+from ..logsetup import configure as configure_logging
+from ..policies import policy_from_config
+from ..trace import run_trace_file
+
+EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
+
+
+def _frame_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+        if w <= 0 or h <= 0:
+            raise ValueError
+        return w, h
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH, e.g. 1242x375, got {text!r}") from None
+
+
+def _number(lo: float, hi: float = math.inf, *, lo_open: bool = False):
+    """An argparse type: a finite number in [lo, hi] (or (lo, hi]); NaN and inf are refused."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
+            interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+            raise argparse.ArgumentTypeError(f"expected a finite number in {interval}, got {text!r}")
+        return v
+    return parse
+
+
+def _count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return n
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="PATH", help="configuration (default: built-in defaults)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+
+
+def trace_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="rams replay trace")
+    p.add_argument("trace", help="JSONL trace file ('-' for stdin)")
+    p.add_argument("--policy", required=True, choices=POLICY_NAMES)
+    p.add_argument("--r-idle", type=_number(0.0, 1.0), required=True, help="idle pressure; thresholds = X + deltas")
+    p.add_argument("--frame-size", type=_frame_size, default=(1242, 375), metavar="WxH")
+    _common(p)
+    args = p.parse_args(argv)
+    configure_logging("warning", "console", sys.stderr)
+    try:
+        cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
+        lo, hi = thresholds(args.r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
+        policy = policy_from_config(cfg.policy, lo, hi, name=args.policy)
+        probe, deadline = guards_from_config(cfg.policy, hi)
+        fh = sys.stdin if args.trace == "-" else open(args.trace, encoding="utf-8")
+        with fh:
+            for out in run_trace_file(fh, policy, args.trace, args.frame_size, probe, deadline):
+                print(json.dumps(out))
+    except RamsError as exc:  # each error type carries its sysexits code (errors.py)
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except UnicodeDecodeError as exc:
+        print(f"error: {args.trace}: not UTF-8 text (byte offset {exc.start})", file=sys.stderr)
+        return EX_DATAERR
+    except OSError as exc:
+        print(f"error: {args.trace}: {exc.strerror}", file=sys.stderr)
+        return EX_NOINPUT
+    return 0
+
+
+def replay_main(argv: list[str]) -> int:
+    from . import FORMATS, format_summary, open_input, replay
+
+    p = argparse.ArgumentParser(prog="rams replay", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("input", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="an .mcap file, or a directory for rotated files")
+    p.add_argument("--format", choices=FORMATS)
+    p.add_argument("--topic", help="image topic of a bag")
+    p.add_argument("--sequence", help="KITTI tracking sequence (default: the first)")
+    p.add_argument("--policy", choices=POLICY_NAMES, help="default: policy.name of the config")
+    p.add_argument("--pressure", default="profile:moderate",
+                   help="live, const:R, profile:idle|light|moderate|heavy|burst|steps:0:0,5:0.8, "
+                        "or trace:RECORDING.mcap (default profile:moderate)")
+    p.add_argument("--r-idle", type=_number(0.0, 1.0), default=0.05,
+                   help="idle R for synthetic pressure (default 0.05)")
+    p.add_argument("--fps", type=_number(0.0, 1e6, lo_open=True), default=10.0,
+                   help="frame rate when the input has no timestamps")
+    p.add_argument("--max-frames", type=_count)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
+    _common(p)
+    args = p.parse_args(argv)
+    configure_logging("warning", "console", sys.stderr)
+    try:
+        cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
+        frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence)
+        summary = replay(frames, cfg, out=args.out, policy=args.policy, pressure=args.pressure,
+                         r_idle=args.r_idle, max_frames=args.max_frames, progress=args.progress,
+                         overwrite=args.overwrite)
+    except RamsError as exc:  # config 78, missing input 66, --out 73, malformed input 65 (errors.py)
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except OSError as exc:  # an input file that exists but cannot be read
+        print(f"error: {exc.filename or args.input}: cannot read: {exc.strerror or exc}", file=sys.stderr)
+        return EX_NOINPUT
+    print(format_summary(summary))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "trace":
+        return trace_main(argv[1:])
+    return replay_main(argv)
+
