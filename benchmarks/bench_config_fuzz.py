@@ -50,8 +50,10 @@ def float_keys(tree: Path) -> list[str]:
 
 def outcome(tree: Path, path: Path) -> str:
     env = {**os.environ, "PYTHONPATH": str(tree)}
+    # the configuration alone: trees that load the models in check-config skip that here
+    skip = ["--no-models"] if "--no-models" in (tree / "rams_daemon" / "cli.py").read_text() else []
     try:
-        res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(path)],
+        res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(path), *skip],
                              capture_output=True, text=True, timeout=10, env=env, cwd=tree)
     except subprocess.TimeoutExpired:
         return "hang"

@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check-config", help="validate a configuration file (exit 78 if invalid)")
     p.add_argument("path", nargs="?", help="file to check (default: $RAMS_CONFIG, else /etc/rams.toml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    p.add_argument("--no-models", action="store_true",
+                   help="skip loading the tier models (a staged install, a machine without them)")
 
     p = sub.add_parser("recover", help="turn leftover *.mcap.active files into valid MCAP")
     p.add_argument("paths", nargs="+", metavar="PATH", help="files or recording directories")
@@ -143,8 +145,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_check_config(args: argparse.Namespace) -> int:
-    load_config(args.path, args.overrides)
-    print(f"{args.path or 'configuration'}: OK")
+    """Exit 0 valid, 78 invalid or a tier model missing or not loading (ModelError)."""
+    from . import config as config_module
+
+    cfg = load_config(args.path, args.overrides)
+    resolved = config_module.resolve_config_path(args.path)
+    extra = " with --set overrides" if args.overrides else ""
+    if resolved is None:  # nothing on disk: say so, "OK" would suggest a file was checked
+        print(f"no {config_module.DEFAULT_CONFIG_PATH}; built-in defaults{extra}")
+    else:
+        print(f"{resolved}{extra}: OK")
+    if not args.no_models:
+        from .models import check_models
+
+        _setup_logging("warning")
+        for line in check_models(cfg):
+            print(line)
     return 0
 
 

@@ -208,3 +208,23 @@ class ModelLibrary:
         t3 = time.perf_counter()
         return InferenceResult(tier, dets, Latency((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3),
                                (lb.width, lb.height))
+
+
+def check_models(config: Config) -> list[str]:
+    """Load and warm every tier as ``rams run`` would (one at a time, then freed).
+
+    For ``rams check-config``: a missing or broken model is found before the
+    service starts. Returns one line per tier; raises the first ModelError.
+    """
+    available = ort.get_available_providers()
+    lines = []
+    for tier in Tier:
+        cfg = getattr(config.models, tier.key)
+        try:
+            model = TierModel(tier, cfg, config.inference, available)
+            model.warm()
+        except ModelError as exc:
+            raise ModelError(f"models.{tier.key}.path: {exc}") from None
+        lines.append(f"models.{tier.key}: {cfg.path} loads ({', '.join(model.providers)})")
+        del model
+    return lines

@@ -41,7 +41,8 @@ def test_installed_replay_trace_and_errors(tmp_path):
     trace.write_text('{"t": 0.0, "pressure": 0.9}\n{"t": 0.1, "pressure": null}\n')
     res = rams("replay", "trace", trace, "--policy", "threshold", "--r-idle", "0.05")
     assert res.returncode == 0, res.stderr
-    assert [json.loads(line)["tier"] for line in res.stdout.splitlines()] == ["SMALL", "MEDIUM"]  # starts SMALL; a stall is MEDIUM
+    tiers = [json.loads(line)["tier"] for line in res.stdout.splitlines()]
+    assert tiers == ["SMALL", "MEDIUM"]  # starts SMALL; a stall is MEDIUM
     missing = rams("report", tmp_path / "none.mcap")
     assert missing.returncode == 66 and "no such file or directory" in missing.stderr
     assert rams("replay", "--help").stdout.startswith("usage: rams replay")

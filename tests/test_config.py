@@ -151,11 +151,11 @@ def test_override_errors_are_validated(tmp_path):
 
 
 def test_check_config_exit_codes(tmp_path):
-    ok = subprocess.run(RAMS + ["check-config", str(REPO / "etc" / "rams.toml")],
+    ok = subprocess.run(RAMS + ["check-config", str(REPO / "etc" / "rams.toml"), "--no-models"],
                         capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
     bad = write(tmp_path, "[policy.safety2]\nwindow_s = \"x\"\nbogus = 1\n[monitor]\nhz = 0\n")
-    res = subprocess.run(RAMS + ["check-config", str(bad)], capture_output=True, text=True)
+    res = subprocess.run(RAMS + ["check-config", str(bad), "--no-models"], capture_output=True, text=True)
     assert res.returncode == 78
     for key in ("policy.safety2.window_s", "policy.safety2.bogus", "monitor.hz"):
         assert key in res.stderr

@@ -23,7 +23,7 @@ def test_the_corpus_is_large_and_varied():
 def test_check_config_never_raises(tmp_path, capsys, name, data, must_fail):
     path = tmp_path / "rams.toml"
     path.write_bytes(data)
-    rc = main(["check-config", str(path)])  # an exception escaping main() fails the test
+    rc = main(["check-config", str(path), "--no-models"])  # an exception escaping main() fails the test
     out, err = capsys.readouterr()
     assert rc in (0, 78), (name, rc, err)
     if must_fail:
@@ -51,8 +51,8 @@ def test_as_real_subprocesses(tmp_path):
         paths[-1].write_bytes(data)
     paths += _special_files(tmp_path)
     for path in paths:
-        res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(path)],
-                             capture_output=True, text=True, timeout=60)
+        res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(path),
+                              "--no-models"], capture_output=True, text=True, timeout=60)
         assert res.returncode in (0, 78), (path, res.stderr)
         assert "Traceback" not in res.stderr, res.stderr
     assert len(paths) >= 40

@@ -19,8 +19,8 @@ STAND_INS = {"libcamerasrc": "videotestsrc", "nvarguscamerasrc": "videotestsrc",
 
 @pytest.mark.parametrize("name", list(OVERLAYS))
 def test_overlays_check_config(name):
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(OVERLAYS[name])],
-                         capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(OVERLAYS[name]),
+                          "--no-models"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
 
 

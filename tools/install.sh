@@ -126,7 +126,8 @@ fi
 if [ -n "$models" ]; then
   install -m 644 "$models"/*.onnx "$D$statedir/models/"
 fi
-"$D$prefix/venv/bin/rams" check-config "$D$sysconfdir/rams.toml" >/dev/null
+# the models may come later (and under DESTDIR the configured paths are not there yet)
+"$D$prefix/venv/bin/rams" check-config --no-models "$D$sysconfdir/rams.toml" >/dev/null
 
 cat <<TXT
 RAMS installed for $platform.
