@@ -33,6 +33,7 @@ from .recording import Recorder, prepare_dir, schemas
 from .recording.run import new_run
 from .sensors import describe_throttle
 from .sources import Capture, open_source
+from .sources.outcome import check_inputs, exit_code
 from .status import write_status
 from .systemd import Notifier
 
@@ -176,7 +177,6 @@ class Daemon:
         """The main loop until stopped, the source ends, or a limit is reached; exit code."""
         opts, ctl = self.opts, self.controller
         deadline = None if opts.duration_s is None else self.started + opts.duration_s
-        code = 0
         while not self.stop_event.is_set():
             if self.reload_event.is_set():
                 self.reload_event.clear()
@@ -190,12 +190,6 @@ class Daemon:
             frame = self.capture.get(timeout=0.25)
             if frame is None:
                 if self.capture.ended.is_set():
-                    if self.capture.state == "ended":
-                        log.info("source ended", uri=self.cfg.source.uri)
-                    else:  # failed for good: non-zero, so Restart=on-failure restarts us
-                        log.error("source failed for good", uri=self.cfg.source.uri,
-                                  state=self.capture.state)
-                        code = 1
                     break
                 if self.capture.state != "connected":
                     self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera
@@ -204,7 +198,7 @@ class Daemon:
             self._process(frame)
             self.notifier.watchdog()
             self._periodic()
-        return code
+        return exit_code(self.capture, ctl.frames, stopped=self.stop_event.is_set())  # sources/outcome.py
 
     def _process(self, frame: Any) -> Optional[StepResult]:
         try:
@@ -252,6 +246,7 @@ class Daemon:
                           "messages": rec.stats.messages if rec else 0,
                           "dropped": rec.stats.dropped if rec else 0},
             "source": self.cfg.source.uri, "source_state": self.capture.state,
+            "source_waiting": self.capture.waiting(),
             "source_errors": self.capture.read_errors,
             "status_interval_s": self.cfg.daemon.status_interval_s,
         }
@@ -264,8 +259,8 @@ class Daemon:
         st = self.status()
         rec_state = "off" if not self.recorder else ("degraded" if st["recording"]["degraded"] else "ok")
         r = "-" if st["R"] is None else f"{st['R']:.2f}"
-        self.notifier.status(f"tier={st['tier']} fps={st['fps']:.1f} R={r} rec={rec_state} "
-                             f"src={st['source_state']}")
+        self.notifier.status(st["source_waiting"] or f"tier={st['tier']} fps={st['fps']:.1f} R={r} "
+                             f"rec={rec_state} src={st['source_state']}")
         try:
             write_status(self.cfg.daemon.runtime_dir, st)
         except OSError as exc:
@@ -371,6 +366,7 @@ def run(opts: RunOptions, notifier: Optional[Notifier] = None) -> int:
     """Run the daemon; returns the process exit code."""
     cfg = effective_config(opts)
     check_record_dir(cfg.recording.dir)
+    check_inputs(cfg.source)  # a missing file:/dir: input is exit 66 now, not after start-up
     daemon = Daemon(opts, cfg, notifier)
     daemon.install_signals()
     try:

@@ -70,6 +70,7 @@ def format_status(status: dict[str, Any], now: float | None = None) -> str:
         f"{'  DEGRADED: ' + rec['degraded'] if rec.get('degraded') else ''}",
         f"source:     {status.get('source_state')}  {status.get('source')}"
         f"   errors {status.get('source_errors', 0)}",
+        *([f"            {status['source_waiting']}"] if status.get("source_waiting") else []),
     ]
     rejected = status.get("calibration_rejected")
     if isinstance(rejected, dict):

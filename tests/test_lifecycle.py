@@ -48,12 +48,22 @@ def test_oversized_png_in_a_folder_is_skipped_and_the_rest_is_processed(tmp_path
 
 
 def test_source_that_fails_for_good_exits_non_zero(tmp_path):
-    folder = image_dir(tmp_path / "img", ["huge"])
-    proc = start(tmp_path, f"dir:{folder}", "--set", "source.realtime=false",
+    proc = start(tmp_path, "gst:no_such_element_rams ! appsink",
                  "--set", "source.reconnect_attempts=2", "--set", "source.reconnect_initial_s=0.1")
     out, err = proc.communicate(timeout=180)
     assert proc.returncode == 1, err[-3000:]  # before: 0 ("source ended"), so no restart
     assert any(e.get("event") == "source failed for good" for e in log_events(err))
+
+
+def test_folder_without_a_readable_image_is_exit_65_after_a_few_tries(tmp_path):
+    folder = image_dir(tmp_path / "img", ["huge"])
+    proc = start(tmp_path, f"dir:{folder}", "--set", "source.realtime=false",
+                 "--set", "source.reconnect_initial_s=0.1")
+    out, err = proc.communicate(timeout=180)  # reconnect_attempts 0 (forever) is for live sources
+    assert proc.returncode == 65, err[-3000:]  # before: retried forever
+    events = log_events(err)
+    assert len([e for e in events if e.get("event") == "source failed, retrying"]) == 2
+    assert any(e.get("event") == "source yielded no frame" for e in events)
 
 
 # ------------------------------------------------------------ item 9: no busy loop on unreadable images
@@ -67,7 +77,7 @@ def test_looping_folder_of_unreadable_images_backs_off_and_stops_on_time(tmp_pat
     assert wait_for(lambda: (status.exists() and '"source_state": "reconnecting"' in status.read_text())
                     or proc.poll() is not None, 120)
     out, err = proc.communicate(timeout=180)
-    assert proc.returncode == 0, err[-3000:]  # before: rc 134 (terminate called ...)
+    assert proc.returncode == 75, err[-3000:]  # no frame in 4 s: EX_TEMPFAIL (earlier: rc 134, then 0)
     events = log_events(err)
     skipped = [e for e in events if e.get("event") == "unreadable image skipped"]
     retries = [e for e in events if e.get("event") == "source failed, retrying"]
@@ -314,11 +324,17 @@ def systemd_outcome(tmp_path, unit):
 
 
 def test_systemd_restarts_a_daemon_whose_source_failed_for_good(tmp_path):
-    folder = image_dir(tmp_path / "img", ["huge"])
-    unit = unit_with(tmp_path, f"--source dir:{folder}", "--set source.realtime=false",
-                     "--set source.reconnect_attempts=1")
+    unit = unit_with(tmp_path, "--source 'gst:no_such_element_rams ! appsink'", "--set source.reconnect_attempts=1")
     restarts, _, _ = systemd_outcome(tmp_path, unit)
     assert restarts >= 1  # before: exit 0 "source ended", Restart=on-failure never fired
+
+
+@pytest.mark.parametrize("kind, status", [("missing", 66), ("unreadable", 65)])
+def test_systemd_does_not_restart_a_finite_input_that_cannot_work(tmp_path, kind, status):
+    folder = tmp_path / "img" if kind == "missing" else image_dir(tmp_path / "img", ["junk"])
+    unit = unit_with(tmp_path, f"--source dir:{folder}", "--set source.realtime=false",
+                     "--set source.loop=false", "--set source.reconnect_initial_s=0.1")
+    assert systemd_outcome(tmp_path, unit) == (0, "exit-code", status)
 
 
 def test_systemd_does_not_restart_loop_on_a_bad_record_dir(tmp_path):

@@ -52,11 +52,14 @@ class Capture:
     backoff (``initial_backoff_s`` doubling up to ``max_backoff_s``). The
     backoff and the attempt count reset only once frames have flowed for
     ``healthy_after_s``, so a pipeline that opens and dies at once cannot spin.
-    ``max_attempts`` 0 = retry forever, else ``failed`` after that many failed
-    attempts in a row. Only a finite source that ends cleanly is ``ended``.
+    ``max_attempts`` 0 = retry forever (a camera may come late), else ``failed``
+    after that many failed attempts in a row; a finite source (a file, a folder
+    without loop) gets ``FINITE_ATTEMPTS`` when it is 0: a file that failed that
+    often will not heal. Only a finite source that ends cleanly is ``ended``.
     """
 
     SKIPS_BEFORE_RECONNECT = 10
+    FINITE_ATTEMPTS = 3
 
     def __init__(self, source: FrameSource, *, lossless: bool = False,
                  initial_backoff_s: float = 0.5, max_backoff_s: float = 30.0,
@@ -81,6 +84,8 @@ class Capture:
         self._delay = initial_backoff_s
         self._failures = 0
         self._skip_log = LogThrottle()
+        self.last_error: Optional[str] = None
+        self._retry_at: Optional[float] = None  # monotonic time of the next attempt while backing off
 
     def start(self) -> "Capture":
         self._thread = threading.Thread(target=self._run, name="rams-capture", daemon=True)
@@ -153,7 +158,9 @@ class Capture:
                 return
             self._failures += 1
             self.reconnects += 1
-            if self.max_attempts and self._failures >= self.max_attempts:
+            self.last_error = error
+            limit = self.max_attempts or (self.FINITE_ATTEMPTS if self.source.finite else 0)
+            if limit and self._failures >= limit:
                 log.error("source failed for good", uri=self.source.uri, error=error,
                           attempts=self._failures)
                 self._set_state("failed", error=error, attempts=self._failures)
@@ -161,8 +168,21 @@ class Capture:
             self._set_state("reconnecting", error=error)
             log.warning("source failed, retrying", uri=self.source.uri, error=error,
                         attempt=self._failures, retry_in_s=round(self._delay, 3))
+            self._retry_at = time.monotonic() + self._delay
             self._stop.wait(self._delay)
+            self._retry_at = None
             self._delay = min(self._delay * 2, self.max_backoff_s)
+
+    def waiting(self) -> Optional[str]:
+        """``waiting for source ...`` (for STATUS= and ``rams status``) while none is delivering, else None."""
+        if self.state not in ("connecting", "reconnecting"):
+            return None
+        text = f"waiting for source {self.source.uri}"
+        if self.last_error is not None:
+            retry_at = self._retry_at
+            retry = "" if retry_at is None else f", next try in {max(0.0, retry_at - time.monotonic()):.0f} s"
+            text += f" ({self.last_error}; attempt {self._failures}{retry})"
+        return text
 
     def _open(self) -> Optional[str]:
         """Open the source; the error text when it cannot be opened."""
