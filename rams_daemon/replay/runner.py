@@ -27,6 +27,7 @@ from .bags import BagFrames, RamsFrames
 from .frames import ReplayFrame
 from .kitti import detect_kitti, kitti_object, kitti_raw, kitti_tracking
 from .pressure import TracePressure, make_pressure
+from .scratch import discard_scratch
 
 log = structlog.get_logger(__name__)
 
@@ -175,10 +176,11 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
     last_seq = None
     rec.open()
     if rec.degraded:
-        rec.close()
+        discard_scratch(scratch, rec.close(), 0, out)
         raise OutputError(f"{out}: cannot write the recording: {rec.degraded}")
     if monitor is not None:
         monitor.start()
+    finished = False
     try:
         for frame in frames:
             if max_frames is not None and n >= max_frames:
@@ -205,12 +207,15 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
                 el = time.monotonic() - start
                 print(f"\r{n} frames  {n / el:5.1f} frames/s  tier {step.tier.name:<6}",
                       end="", file=sys.stderr, flush=True)
+        finished = True
     finally:
         if monitor is not None:
             monitor.stop()
         if show:
             print(file=sys.stderr)
         final = rec.close()
+        if not finished:
+            discard_scratch(scratch, final, n, out)
     outputs = sorted(Path(rec.dir).glob("rams-*.mcap"))
     if scratch is not None:
         if final is not None:

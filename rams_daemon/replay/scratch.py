@@ -1,0 +1,43 @@
+"""What a failed single-file replay leaves: nothing hidden, and nothing worth keeping deleted.
+
+``rams replay --out RUN.mcap`` writes into a hidden ``.rams-replay-*`` folder
+next to RUN.mcap and renames the closed file into place at the end. When the
+replay fails (bad input mid-way, Ctrl-C) the folder goes; the frames replayed
+so far, a valid closed MCAP, are moved to ``RUN.partial.mcap`` (never over an
+existing file: then the folder is kept and its path logged).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+from typing import Optional
+
+import structlog
+
+log = structlog.get_logger(__name__)
+
+
+def partial_path(out: Path) -> Path:
+    return out.with_name(f"{out.stem}.partial{out.suffix}")
+
+
+def discard_scratch(scratch: Optional[Path], final: Optional[Path], frames: int, out: Path) -> None:
+    """After a failed replay: remove ``scratch``, first moving a recording of ``frames`` > 0 out."""
+    if scratch is None:
+        return
+    if frames > 0:
+        kept = final if final is not None and final.is_file() else None
+        target = partial_path(out)
+        if kept is None or target.exists() or target.is_symlink():
+            log.warning("replay failed; what was replayed is kept", frames=frames, path=str(scratch))
+            return
+        try:
+            os.rename(kept, target)
+        except OSError as exc:
+            log.warning("replay failed; what was replayed is kept", frames=frames, path=str(kept),
+                        error=exc.strerror or str(exc))
+            return
+        log.warning("replay failed; the frames replayed so far are in", frames=frames, path=str(target))
+    shutil.rmtree(scratch, ignore_errors=True)
