@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
-import onnxruntime as ort
 import structlog
 
 from .config import Config, InferenceConfig, ModelConfig
 from .errors import ModelError
+from .onnx_runtime import onnxruntime as ort
 from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
 from .yolo import Detection, letterbox, parse_names, postprocess, preprocess

@@ -17,9 +17,9 @@ from pathlib import Path
 from typing import Iterator, Optional, Sequence
 
 import cv2
-import onnxruntime as ort
 
 from .errors import ModelError
+from .onnx_runtime import onnxruntime as ort
 from .yolo import preprocess
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")

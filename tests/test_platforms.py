@@ -1,5 +1,6 @@
 """raspi/ and jetson/ overlays, their camera pipelines, and the install script."""
 
+import json
 import re
 import shutil
 import subprocess
@@ -115,14 +116,67 @@ def test_install_into_scratch_paths_and_verify_unit(tmp_path):
     assert not (t / "var/lib/rams").exists() and not (t / "etc" / "rams.toml").exists()
 
 
+def fake_gpu_wheel(folder: Path) -> Path:
+    """A tiny wheel named as the Jetson Zoo's: distribution onnxruntime-gpu, module onnxruntime."""
+    import base64
+    import hashlib
+    import zipfile
+
+    files = {"onnxruntime/__init__.py": '__version__ = "1.99.0"\n'
+                                        'def get_available_providers():\n'
+                                        '    return ["CUDAExecutionProvider", "CPUExecutionProvider"]\n',
+             "onnxruntime_gpu-1.99.0.dist-info/METADATA": "Metadata-Version: 2.1\nName: onnxruntime-gpu\n"
+                                                          "Version: 1.99.0\n",
+             "onnxruntime_gpu-1.99.0.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: rams-test\n"
+                                                       "Root-Is-Purelib: true\nTag: py3-none-any\n"}
+    def digest(text):
+        return base64.urlsafe_b64encode(hashlib.sha256(text.encode()).digest()).rstrip(b"=").decode()
+
+    record = [f"{name},sha256={digest(text)},{len(text.encode())}" for name, text in files.items()]
+    record.append("onnxruntime_gpu-1.99.0.dist-info/RECORD,,")
+    files["onnxruntime_gpu-1.99.0.dist-info/RECORD"] = "\n".join(record) + "\n"
+    wheel = folder / "onnxruntime_gpu-1.99.0-py3-none-any.whl"
+    with zipfile.ZipFile(wheel, "w") as zf:
+        for name, text in files.items():
+            zf.writestr(name, text)
+    return wheel
+
+
+def staged_packages(root: Path) -> dict:
+    res = subprocess.run([str(root / "opt/rams/venv/bin/python"), "-m", "pip", "list", "--format=json"],
+                         capture_output=True, text=True, check=True)
+    return {p["name"].lower(): p["version"] for p in json.loads(res.stdout)}
+
+
+def files_naming(root: Path, text: str) -> list[Path]:
+    needle = text.encode()
+    return [p for p in root.rglob("*") if p.is_file() and not p.is_symlink() and needle in p.read_bytes()]
+
+
 @pytest.mark.slow
 def test_install_with_destdir(tmp_path):
     import os
 
-    res = install("--platform", "jetson", env={**os.environ, "DESTDIR": str(tmp_path / "root")})
+    env = {**os.environ, "DESTDIR": str(tmp_path / "root")}
+    res = install("--platform", "jetson", env=env)
     assert res.returncode == 0, res.stderr[-3000:]
+    assert "no --ort-wheel given: CPU-only onnxruntime" in res.stderr
     root = tmp_path / "root"
     unit = (root / "etc/systemd/system/rams.service").read_text()
     assert "ExecStart=/opt/rams/venv/bin/rams run --config /etc/rams.toml" in unit  # final paths inside
     assert (root / "etc/rams.toml").read_text() == OVERLAYS["jetson"].read_text()
     assert (root / "opt/rams/venv/bin/rams").exists() and (root / "var/lib/rams/models").is_dir()
+    # the scripts run from /opt/rams once the staged tree is in place: no file names the staging root
+    assert (root / "opt/rams/venv/bin/rams").read_text().splitlines()[0] == "#!/opt/rams/venv/bin/python"
+    assert files_naming(root, str(root)) == []  # before: every script's shebang, pyvenv.cfg, each .pyc
+    assert "onnxruntime" in staged_packages(root)
+
+    # the GPU wheel replaces the CPU one (both installed lose the CUDA provider)
+    wheel = fake_gpu_wheel(tmp_path)
+    res = install("--platform", "jetson", "--ort-wheel", str(wheel), env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
+    packages = staged_packages(root)
+    assert packages.get("onnxruntime-gpu") == "1.99.0" and "onnxruntime" not in packages
+    assert files_naming(root, str(root)) == []
+    bad = install("--platform", "jetson", "--ort-wheel", str(tmp_path / "onnxruntime-1.0-py3-none-any.whl"), env=env)
+    assert bad.returncode == 2 and "expected an onnxruntime_gpu-*.whl file" in bad.stderr

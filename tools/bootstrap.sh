@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Set up this checkout: system packages (GStreamer, python3-gi, systemd tools),
 # then .venv from Debian's python3 with --system-site-packages (so `gi` is
-# importable), then RAMS itself with its test extra. Safe to re-run.
+# importable), then RAMS itself with its cpu and test extras. Safe to re-run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -28,5 +28,5 @@ if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import sys; sys.exit(0 if
   rm -rf .venv
   "$PY" -m venv --system-site-packages .venv
 fi
-.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]"
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".[cpu,test]"
 echo "bootstrap: ready ($(.venv/bin/rams version))" >&2

@@ -4,17 +4,21 @@
 #   sudo tools/install.sh [--platform generic|raspi|jetson] [--prefix /opt/rams]
 #                         [--sysconfdir /etc] [--unitdir /etc/systemd/system]
 #                         [--statedir /var/lib/rams] [--models DIR] [--system-packages]
+#                         [--ort-wheel onnxruntime_gpu-*.whl]
 #   sudo tools/install.sh --uninstall [--purge]        (recordings are kept unless --purge)
 #
 # DESTDIR=/scratch/root installs into a staging root (paths inside files stay
-# the final ones). The service runs as a DynamicUser: no account is created.
+# the final ones: unit, scripts' shebangs, compiled modules). The service runs
+# as a DynamicUser: no account is created. ONNX Runtime: the CPU wheel
+# (onnxruntime), or with --ort-wheel the GPU wheel given (Jetson Zoo) instead:
+# never both, which loses the CUDA provider.
 # --prefix and --statedir must be absolute, dedicated directories whose last
 # component is "rams"; --uninstall refuses any path that is not (or that leaves
 # DESTDIR, or that holds the recordings it promises to keep).
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 platform=generic prefix=/opt/rams sysconfdir=/etc unitdir=/etc/systemd/system statedir=/var/lib/rams
-models="" system_packages=0 uninstall=0 purge=0
+models="" system_packages=0 uninstall=0 purge=0 ort_wheel=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --platform) platform=$2; shift 2 ;;
@@ -23,10 +27,11 @@ while [ $# -gt 0 ]; do
     --unitdir) unitdir=$2; shift 2 ;;
     --statedir) statedir=$2; shift 2 ;;
     --models) models=$2; shift 2 ;;
+    --ort-wheel) ort_wheel=$2; shift 2 ;;
     --system-packages) system_packages=1; shift ;;
     --uninstall) uninstall=1; shift ;;
     --purge) purge=1; shift ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
     *) echo "install.sh: unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -88,6 +93,11 @@ dedicated --prefix "$prefix" >/dev/null || exit  # what --uninstall would refuse
 dedicated --statedir "$statedir" >/dev/null || exit
 staged --sysconfdir "$sysconfdir" >/dev/null || exit
 staged --unitdir "$unitdir" >/dev/null || exit
+if [ -n "$ort_wheel" ]; then
+  case $(basename -- "$ort_wheel") in onnxruntime_gpu-*.whl) ;; *) die "--ort-wheel $ort_wheel: expected an onnxruntime_gpu-*.whl file" ;; esac
+  [ -f "$ort_wheel" ] || die "--ort-wheel $ort_wheel: no such file"
+  ort_wheel=$(realpath -- "$ort_wheel")
+fi
 
 case "$platform" in
   generic) overlay=$repo/etc/rams.toml; site="--system-site-packages"
@@ -107,7 +117,43 @@ fi
 echo "creating $prefix/venv ($platform)"
 mkdir -p "$D$prefix"
 /usr/bin/python3 -m venv $site "$D$prefix/venv"
-"$D$prefix/venv/bin/python" -m pip install -q --disable-pip-version-check ${RAMS_PIP_ARGS:-} "$repo"
+py=$D$prefix/venv/bin/python
+pip_install() { "$py" -m pip install -q --disable-pip-version-check ${D:+--no-compile} ${RAMS_PIP_ARGS:-} "$@"; }
+if [ -n "$ort_wheel" ]; then  # the GPU wheel instead of the CPU one: both installed lose the CUDA provider
+  "$py" -m pip uninstall -y -q onnxruntime 2>/dev/null || true
+  pip_install "$ort_wheel" "$repo"
+elif [ "$platform" = jetson ] && "$py" -c "import onnxruntime" 2>/dev/null; then
+  echo "using the onnxruntime already there (JetPack's, or an earlier --ort-wheel)"
+  pip_install "$repo"
+else
+  [ "$platform" != jetson ] || echo "install.sh: warning: no --ort-wheel given: CPU-only onnxruntime (see jetson/README.md)" >&2
+  pip_install "$repo[cpu]"
+fi
+if "$py" -m pip show -q onnxruntime >/dev/null 2>&1 && "$py" -m pip show -q onnxruntime-gpu >/dev/null 2>&1; then
+  die "both onnxruntime and onnxruntime-gpu are in $prefix/venv; pip uninstall onnxruntime there, then reinstall the GPU wheel"
+fi
+if [ -n "$D" ]; then  # scripts and compiled modules name the final prefix, not the staging root
+  "$py" - "$D$prefix/venv" "$D" <<'PY'
+import compileall, os, sys
+venv, root = sys.argv[1], sys.argv[2].rstrip("/")
+bindir = os.path.join(venv, "bin")
+for name in os.listdir(bindir):
+    path = os.path.join(bindir, name)
+    if os.path.islink(path) or not os.path.isfile(path):
+        continue
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if b"\0" not in data[:4096] and venv.encode() in data:
+        with open(path, "wb") as fh:
+            fh.write(data.replace(venv.encode(), venv[len(root):].encode()))
+with open(os.path.join(venv, "pyvenv.cfg")) as fh:
+    cfg = fh.read()
+with open(os.path.join(venv, "pyvenv.cfg"), "w") as fh:
+    fh.write(cfg.replace(venv, venv[len(root):]))
+# as pip does, a module that does not compile is left to compile at import
+compileall.compile_dir(os.path.join(venv, "lib"), quiet=2, stripdir=root, workers=0, force=True)
+PY
+fi
 
 install -d "$D$unitdir" "$D$sysconfdir" "$D$prefix/share/rams" "$D$prefix/share/doc/rams" "$D$statedir/models"
 sed -e "s#/opt/rams/venv/bin/rams#$prefix/venv/bin/rams#g" \
@@ -127,7 +173,7 @@ if [ -n "$models" ]; then
   install -m 644 "$models"/*.onnx "$D$statedir/models/"
 fi
 # the models may come later (and under DESTDIR the configured paths are not there yet)
-"$D$prefix/venv/bin/rams" check-config --no-models "$D$sysconfdir/rams.toml" >/dev/null
+"$py" -m rams_daemon check-config --no-models "$D$sysconfdir/rams.toml" >/dev/null
 
 cat <<TXT
 RAMS installed for $platform.

@@ -99,7 +99,8 @@ def pyproject_dependencies() -> str:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib
-    return "\n".join(tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"])
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    return "\n".join(project["dependencies"] + project["optional-dependencies"]["cpu"])
 
 
 def report(capsys, title: str, rows: dict) -> None:
@@ -127,8 +128,8 @@ def test_cli_runs_and_pi_overlay_loads(arm_env, tmp_path):
     out = check(emulate("rams", "version"), "rams version")
     assert out.startswith("rams ")
     sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
-    out = check(emulate("rams", "check-config", "raspi/rams.toml", *sets), "rams check-config")
-    assert out.strip() == "raspi/rams.toml: OK"
+    out = check(emulate("rams", "check-config", "raspi/rams.toml", *sets, "--no-models"), "rams check-config")
+    assert out.strip() == "raspi/rams.toml with --set overrides: OK"
     bad = emulate("rams", "check-config", "raspi/rams.toml", "--set", "inference.intra_op_threads=-1")
     assert bad.returncode == 78 and "intra_op_threads" in bad.stderr, bad.stderr
 
