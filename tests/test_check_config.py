@@ -51,3 +51,17 @@ def test_a_missing_or_broken_model_is_exit_78_naming_it(tmp_path, capsys, no_def
     assert f"models.medium.path: tier MEDIUM: cannot load model {junk}" in capsys.readouterr().err
     # --no-models skips the check: the file is still valid configuration
     assert main(["check-config", *sets, "--set", f'models.small.path="{gone}"', "--no-models"]) == 0
+
+
+def test_without_any_onnx_runtime_the_error_says_which_to_install(tmp_path):
+    import subprocess
+    import sys
+
+    # onnxruntime is an extra (cpu or gpu wheel): a bare install must say so, not raise deep inside
+    code = ("import sys; sys.modules['onnxruntime'] = None\n"
+            "from rams_daemon.cli import main\n"
+            f"sys.exit(main(['check-config', '/dev/null']))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 69, res.stderr
+    assert "ONNX Runtime is not installed: pip install 'rams-daemon[cpu]'" in res.stderr
+    assert "--ort-wheel" in res.stderr and "Traceback" not in res.stderr
