@@ -230,6 +230,8 @@ class RecordingConfig:
     compression: Literal["zstd", "lz4", "none"] = _f("zstd")
     budget_bytes: int = _f(8 * 1024**3, lo=0)
     min_free_bytes: int = _f(512 * 1024**2, lo=0)
+    max_age_days: float = _f(0.0, lo=0.0, hi=36500.0)
+    keep_vru_days: float = _f(0.0, lo=0.0, hi=36500.0)
     retry_s: float = _f(5.0, lo=0.0, lo_open=True)
     images: ImagesConfig = _sub(ImagesConfig)
 
@@ -409,6 +411,13 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
     if pr.adaptive and pr.max_interval_s < pr.interval_s:
         problems.append(f"policy.probe.max_interval_s: must be at least policy.probe.interval_s "
                         f"({pr.interval_s:g}), got {pr.max_interval_s:g}")
+    rec = cfg.recording
+    if rec.keep_vru_days and not rec.max_age_days:
+        problems.append("recording.keep_vru_days: needs recording.max_age_days > 0 (without an age limit "
+                        "every file is kept until the byte budget needs its space)")
+    elif rec.keep_vru_days and rec.keep_vru_days < rec.max_age_days:
+        problems.append(f"recording.keep_vru_days: must be 0 or at least recording.max_age_days "
+                        f"({rec.max_age_days:g}): VRU files are kept longer, got {rec.keep_vru_days:g}")
     src = cfg.source
     if src.reconnect_initial_s > src.reconnect_max_s:
         problems.append("source.reconnect_max_s: must be at least source.reconnect_initial_s")

@@ -440,7 +440,8 @@ def test_replay_never_runs_retention_on_its_out_directory(tmp_path, library):
     mine = [rams_file(out / f"rams-h-2026010{i}T000000000Z-0001.mcap", age_s=DAY * (5 - i)) for i in range(2)]
     # a floor no filesystem meets and a 1-byte budget: before, both files and the output were deleted
     cfg = load_config("/dev/null", dev_overrides(tmp_path) + ["recording.min_free_bytes=4611686018427387904",
-                                                              "recording.budget_bytes=1"])
+                                                              "recording.budget_bytes=1",
+                                                              "recording.max_age_days=0.5"])
     frames = open_input(asset("data", "kitti_object", "training"))
     summary = replay(frames, cfg, out=out, library=library, progress=False, max_frames=3)
     assert all(p.exists() for p in mine)

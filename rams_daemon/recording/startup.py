@@ -16,7 +16,7 @@ from ..config import RecordingConfig
 from ..errors import RecordingError
 from .dirlock import DirectoryLock
 from .recover import RecoveryReport, _recover, leftovers
-from .retention import enforce_retention
+from .retention import age_limits, enforce_retention
 
 log = structlog.get_logger(__name__)
 
@@ -33,7 +33,8 @@ def prepare_dir(cfg: RecordingConfig) -> list[RecoveryReport]:
         return []
     try:
         try:
-            result = enforce_retention(directory, cfg.budget_bytes, cfg.min_free_bytes, protect_s=cfg.max_file_s)
+            result = enforce_retention(directory, cfg.budget_bytes, cfg.min_free_bytes, protect_s=cfg.max_file_s,
+                                       **age_limits(cfg))
             for path, size in result.deleted:
                 log.info("retention deleted recording", path=str(path), bytes=size)
         except OSError as exc:

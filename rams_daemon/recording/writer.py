@@ -39,7 +39,7 @@ from ..config import RecordingConfig
 from ..logsetup import json_default
 from . import schemas
 from .dirlock import DirectoryLock
-from .retention import enforce_retention
+from .retention import VRU_METADATA, age_limits, enforce_retention
 
 log = structlog.get_logger(__name__)
 
@@ -146,6 +146,7 @@ class _OpenFile:
         self.opened = time.monotonic()
         self.synced = False  # the directory entry is fsynced with the file's first fsync
         self.synced_bytes = 0
+        self.vru_frames = 0  # marked at close: retention keeps files with VRU frames longer
 
     @property
     def size(self) -> int:
@@ -156,6 +157,7 @@ class _OpenFile:
 
     def finish(self) -> Path:
         """Footer, fsync, rename from ``.active``; returns the final path."""
+        self.writer.add_metadata(VRU_METADATA, {"vru_frames": str(self.vru_frames)})
         self.writer.finish()
         self.fh.flush()
         os.fsync(self.fh.fileno())
@@ -324,7 +326,8 @@ class Recorder:
     def _retention(self) -> None:
         try:
             result = enforce_retention(self.dir, self.cfg.budget_bytes, self.cfg.min_free_bytes,
-                                       protect_s=self.cfg.max_file_s, protect=self.active_path)
+                                       protect_s=self.cfg.max_file_s, protect=self.active_path,
+                                       **age_limits(self.cfg))
         except OSError as exc:
             log.warning("retention failed", error=str(exc))
             return
@@ -346,6 +349,8 @@ class Recorder:
         assert self._file is not None
         now = self.clock_ns() if log_time_ns is None else log_time_ns
         payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
+        if topic == schemas.INFERENCE and payload.get("vru"):
+            self._file.vru_frames += 1
         self._file.writer.add_message(self._file.channels[topic], log_time=now, data=encode(payload),
                                       publish_time=now)
         self.stats.messages += 1

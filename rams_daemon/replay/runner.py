@@ -127,10 +127,10 @@ def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Optional
     if _writes_one_file(out):
         scratch = Path(tempfile.mkdtemp(prefix=".rams-replay-", dir=out.parent))
         rcfg = replace(cfg.recording, dir=str(scratch), max_file_bytes=2**62, max_file_s=1e12,
-                       budget_bytes=0, min_free_bytes=0)
+                       budget_bytes=0, min_free_bytes=0, max_age_days=0.0, keep_vru_days=0.0)
         return Recorder(rcfg, header=header), scratch
     # --out is not the appliance's directory: retention never deletes anything there
-    rcfg = replace(cfg.recording, dir=str(out), budget_bytes=0, min_free_bytes=0)
+    rcfg = replace(cfg.recording, dir=str(out), budget_bytes=0, min_free_bytes=0, max_age_days=0.0, keep_vru_days=0.0)
     return Recorder(rcfg, header=header), None
 
 
