@@ -103,9 +103,11 @@ def thresholds(r_idle: float, delta_low: float, delta_high: float) -> tuple[floa
 
 def sample_idle(sample: Callable[[], PressureSample], n: int, hz: float,
                 sleep: Callable[[float], None] = time.sleep,
-                should_stop: Callable[[], bool] = lambda: False) -> list[PressureSample]:
+                should_stop: Callable[[], bool] = lambda: False,
+                on_sample: Optional[Callable[[PressureSample], None]] = None) -> list[PressureSample]:
     """One discarded warm-up sample, then ``n`` samples at ``hz``; StopRequested as soon as
-    ``should_stop()`` (checked between samples: a SIGTERM must not wait for calibration)."""
+    ``should_stop()`` (checked between samples: a SIGTERM must not wait for calibration).
+    ``on_sample`` sees each kept sample (a progress bar)."""
     period = 1.0 / hz
     sample()
     out = []
@@ -114,19 +116,24 @@ def sample_idle(sample: Callable[[], PressureSample], n: int, hz: float,
             raise StopRequested("calibration interrupted by a stop request")
         sleep(period)
         out.append(sample())
+        if on_sample:
+            on_sample(out[-1])
     return out
 
 
 def calibrate(sample: Callable[[], PressureSample], cfg: CalibrationConfig, hz: float, *,
               sleep: Callable[[float], None] = time.sleep, host: Optional[str] = None,
               progress: Optional[Callable[[int], None]] = None,
-              should_stop: Callable[[], bool] = lambda: False) -> Calibration:
-    """Sample idle pressure and derive thresholds, retrying while the device is not idle."""
+              should_stop: Callable[[], bool] = lambda: False,
+              on_sample: Optional[Callable[[PressureSample], None]] = None) -> Calibration:
+    """Sample idle pressure and derive thresholds, retrying while the device is not idle.
+
+    ``progress(attempt)`` is called as each attempt starts, ``on_sample`` with each sample."""
     attempts = cfg.retries + 1
     for attempt in range(1, attempts + 1):
         if progress:
             progress(attempt)
-        samples = sample_idle(sample, cfg.n_idle, hz, sleep, should_stop)
+        samples = sample_idle(sample, cfg.n_idle, hz, sleep, should_stop, on_sample)
         values = [s.r for s in samples]
         std = statistics.stdev(values) if len(values) > 1 else 0.0
         if std <= cfg.max_std or attempt == attempts:

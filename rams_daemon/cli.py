@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="save the result even if it shows a busy device (theta_high >= "
                         "calibration.max_theta_high or R_idle >= calibration.max_r_idle)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
 
     p = sub.add_parser("check-config", help="validate a configuration file (exit 78 if invalid)")
     p.add_argument("path", nargs="?", help="file to check (default: $RAMS_CONFIG, else /etc/rams.toml)")
@@ -124,7 +126,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     ccfg = cfg.calibration
     if ccfg.mode == "fixed":
         ccfg = replace(ccfg, mode="boot")
-    cal = calibration.calibrate(sampler.sample, ccfg, cfg.monitor.hz)
+    cal = _calibrate_with_progress(sampler.sample, ccfg, cfg.monitor.hz, args.progress)
     busy = calibration.busy_reason(cal, ccfg)
     if busy and not args.force:
         print(json.dumps(cal.to_dict(), indent=2))
@@ -142,6 +144,27 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             print(f"warning: not saved to {ccfg.state_file}: {exc.strerror}", file=sys.stderr)
     print(json.dumps(cal.to_dict(), indent=2))
     return 0
+
+
+def _calibrate_with_progress(sample, ccfg, hz: float, show: Optional[bool]):
+    """calibration.calibrate with a tqdm bar over its n_idle samples (about 6 s), one per attempt."""
+    from tqdm import tqdm
+
+    from . import calibration
+
+    attempts = ccfg.retries + 1
+    with tqdm(total=ccfg.n_idle, desc="calibrating", unit="sample", file=sys.stderr,
+              disable=None if show is None else not show, leave=True) as bar:
+        def attempt(n: int) -> None:
+            if n > 1:
+                bar.reset(total=ccfg.n_idle)
+                bar.set_description(f"calibrating (attempt {n}/{attempts})")
+
+        def tick(s) -> None:
+            bar.set_postfix_str(f"R={s.r:.3f}", refresh=False)
+            bar.update(1)
+
+        return calibration.calibrate(sample, ccfg, hz, progress=attempt, on_sample=tick)
 
 
 def cmd_check_config(args: argparse.Namespace) -> int:

@@ -452,3 +452,19 @@ def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
     for spec in ("const:nan", "const:inf", "const:-0.1", "const:1.5"):
         with pytest.raises(PressureSpecError, match="expected const:<R in"):
             make_pressure(spec, 0.0, 0.5)
+
+
+def test_rams_calibrate_shows_progress_per_sample_and_attempt(tmp_path):
+    import subprocess
+    import sys
+
+    args = [sys.executable, "-m", "rams_daemon", "calibrate", "--config", "/dev/null", "--no-save",
+            "--set", "calibration.n_idle=5", "--set", "calibration.retries=1",
+            "--set", "calibration.max_std=0.0",  # every attempt counts as noisy: both are shown
+            "--set", "calibration.max_theta_high=2.0", "--set", "calibration.max_r_idle=1.0"]
+    res = subprocess.run(args + ["--progress"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "calibrating: 100%" in res.stderr and "5/5" in res.stderr and "R=0." in res.stderr
+    assert "calibrating (attempt 2/2): 100%" in res.stderr  # before: nothing for the whole 6 s
+    quiet = subprocess.run(args, capture_output=True, text=True)  # not a terminal: no bar by default
+    assert quiet.returncode == 0 and "calibrating" not in quiet.stderr
