@@ -1,11 +1,21 @@
 """`rams check-config`: says which file it checked, and proves the tier models load."""
 
+import sys
+
 import pytest
 
 from assets import dev_overrides
 
 from rams_daemon import config as config_module
 from rams_daemon.cli import main
+from rams_daemon.logsetup import configure
+
+
+@pytest.fixture(autouse=True)
+def _logs_back_to_the_real_stderr():
+    """main() configures logging to the stderr of the moment (capsys's): point it back afterwards."""
+    yield
+    configure("warning", "console", sys.__stderr__)
 
 
 @pytest.fixture
@@ -55,7 +65,6 @@ def test_a_missing_or_broken_model_is_exit_78_naming_it(tmp_path, capsys, no_def
 
 def test_without_any_onnx_runtime_the_error_says_which_to_install(tmp_path):
     import subprocess
-    import sys
 
     # onnxruntime is an extra (cpu or gpu wheel): a bare install must say so, not raise deep inside
     code = ("import sys; sys.modules['onnxruntime'] = None\n"
