@@ -170,7 +170,7 @@ def test_bad_config_exits_78(tmp_path):
 def test_missing_model_exits_78(tmp_path):
     res = subprocess.run(RAMS + ["run", "--config", "/dev/null", "--set", "calibration.mode=\"fixed\"",
                                  "--set", f'recording.dir="{tmp_path}"', "--set", 'models.nano.path="/nope.onnx"',
-                                 "--source", "dir:/nonexistent"], capture_output=True, text=True)
+                                 "--source", f"dir:{tmp_path}"], capture_output=True, text=True)  # exists: 66 otherwise
     assert res.returncode == 78 and "tier NANO: model file not found: /nope.onnx" in res.stderr
 
 
