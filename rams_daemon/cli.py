@@ -7,13 +7,28 @@ import json
 import sys
 import traceback
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 from . import __version__
 from .config import POLICY_NAMES, load_config
 from .errors import RamsError
 from .exitcodes import EX_DATAERR, EX_INTERRUPTED, EX_NOT_RUNNING, EX_SOFTWARE, EX_TEMPFAIL
 from .sweep_cli import add_commands as add_sweep_commands
+
+
+# Commands with their own parser (also run as tools/replay.py and tools/swas_report.py).
+DELEGATED_HELP = {"replay": "replay KITTI, a rosbag or a recording through the controller (rams replay -h)",
+                  "report": "SWAS report over recordings (rams report -h)"}
+
+
+def _delegated(name: str) -> Callable[[list[str]], int]:
+    if name == "replay":
+        from .replay.cli import main as replay_main
+
+        return replay_main
+    from .report.cli import main as report_main
+
+    return report_main
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -25,6 +40,7 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rams", description="RAMS perception appliance")
+    parser.add_argument("--version", action="version", version=f"rams {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run the daemon")
@@ -41,10 +57,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="save the result even if it shows a busy device (theta_high >= "
                         "calibration.max_theta_high or R_idle >= calibration.max_r_idle)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
 
     p = sub.add_parser("check-config", help="validate a configuration file (exit 78 if invalid)")
     p.add_argument("path", nargs="?", help="file to check (default: $RAMS_CONFIG, else /etc/rams.toml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    p.add_argument("--no-models", action="store_true",
+                   help="skip loading the tier models (a staged install, a machine without them)")
 
     p = sub.add_parser("recover", help="turn leftover *.mcap.active files into valid MCAP")
     p.add_argument("paths", nargs="+", metavar="PATH", help="files or recording directories")
@@ -85,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("version", help="print the version")
     COMMANDS.update(add_sweep_commands(sub))
+    for name, text in DELEGATED_HELP.items():  # listed here; main() hands their argv over whole
+        sub.add_parser(name, help=text, add_help=False)
     return parser
 
 
@@ -118,7 +140,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     ccfg = cfg.calibration
     if ccfg.mode == "fixed":
         ccfg = replace(ccfg, mode="boot")
-    cal = calibration.calibrate(sampler.sample, ccfg, cfg.monitor.hz)
+    cal = _calibrate_with_progress(sampler.sample, ccfg, cfg.monitor.hz, args.progress)
     busy = calibration.busy_reason(cal, ccfg)
     if busy and not args.force:
         print(json.dumps(cal.to_dict(), indent=2))
@@ -138,9 +160,44 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate_with_progress(sample, ccfg, hz: float, show: Optional[bool]):
+    """calibration.calibrate with a tqdm bar over its n_idle samples (about 6 s), one per attempt."""
+    from tqdm import tqdm
+
+    from . import calibration
+
+    attempts = ccfg.retries + 1
+    with tqdm(total=ccfg.n_idle, desc="calibrating", unit="sample", file=sys.stderr,
+              disable=None if show is None else not show, leave=True) as bar:
+        def attempt(n: int) -> None:
+            if n > 1:
+                bar.reset(total=ccfg.n_idle)
+                bar.set_description(f"calibrating (attempt {n}/{attempts})")
+
+        def tick(s) -> None:
+            bar.set_postfix_str(f"R={s.r:.3f}", refresh=False)
+            bar.update(1)
+
+        return calibration.calibrate(sample, ccfg, hz, progress=attempt, on_sample=tick)
+
+
 def cmd_check_config(args: argparse.Namespace) -> int:
-    load_config(args.path, args.overrides)
-    print(f"{args.path or 'configuration'}: OK")
+    """Exit 0 valid, 78 invalid or a tier model missing or not loading (ModelError)."""
+    from . import config as config_module
+
+    cfg = load_config(args.path, args.overrides)
+    resolved = config_module.resolve_config_path(args.path)
+    extra = " with --set overrides" if args.overrides else ""
+    if resolved is None:  # nothing on disk: say so, "OK" would suggest a file was checked
+        print(f"no {config_module.DEFAULT_CONFIG_PATH}; built-in defaults{extra}")
+    else:
+        print(f"{resolved}{extra}: OK")
+    if not args.no_models:
+        from .models import check_models
+
+        _setup_logging("warning")
+        for line in check_models(cfg):
+            print(line)
     return 0
 
 
@@ -231,6 +288,9 @@ COMMANDS = {"run": cmd_run, "calibrate": cmd_calibrate, "check-config": cmd_chec
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED_HELP:
+        return _delegated(argv[0])(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)

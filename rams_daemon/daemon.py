@@ -26,7 +26,6 @@ from . import live, metrics
 from .config import Config, load_config
 from .controller import Controller, StepResult
 from .errors import ConfigError, RecordDirError, StopRequested
-from .exitcodes import EX_UNAVAILABLE
 from .logsetup import LogThrottle
 from .models import ModelLibrary
 from .pipeline import (BaseSink, PipelineFrame, RecorderSink, Sinks, build_controller, policy_and_guards,
@@ -36,6 +35,7 @@ from .recording import Recorder, prepare_dir, schemas
 from .recording.run import new_run
 from .sensors import describe_throttle
 from .sources import Capture, open_source
+from .sources.outcome import check_inputs, exit_code
 from .status import write_status
 from .systemd import Notifier
 
@@ -117,7 +117,6 @@ class Daemon:
         self.recorder: Optional[Recorder] = None  # None: recording off (or not yet open)
         self.running: Optional[Running] = None  # set once start() has built everything
         self.final_recording: Optional[Path] = None
-        self.exit_code = 0
         self._last_status = 0.0
 
     # The parts of a started daemon (start() builds them together).
@@ -214,7 +213,7 @@ class Daemon:
     # ------------------------------------------------------------ loop
     def frames(self) -> Iterator[PipelineFrame]:
         """The daemon's frame source: the newest captured frame, until stopped, the
-        duration is up or the source ends (``exit_code`` 1 when it failed for good).
+        duration is up or the source ends.
         Between frames it applies a pending reload and keeps the watchdog and status going."""
         run, opts = self.running, self.opts
         assert run is not None
@@ -231,12 +230,7 @@ class Daemon:
             if frame is not None:
                 yield PipelineFrame(frame.image, frame.t, frame.seq, frame.capture_ns, source=uri)
                 continue
-            if run.capture.ended.is_set():
-                if run.capture.state == "ended":
-                    log.info("source ended", uri=uri)
-                else:  # failed for good: non-zero, so Restart=on-failure restarts us
-                    log.error("source failed for good", uri=uri, state=run.capture.state)
-                    self.exit_code = EX_UNAVAILABLE
+            if run.capture.ended.is_set():  # ended or failed for good: exit_code() says which
                 return
             if run.capture.state != "connected":
                 self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera
@@ -249,7 +243,8 @@ class Daemon:
                           should_stop=self.stop_event.is_set, on_frame_error=self._frame_failed)
         if loop.limit_reached:
             log.info("frame limit reached", frames=loop.frames)
-        return self.exit_code
+        run = self.running
+        return exit_code(run.capture, run.controller.frames, stopped=self.stop_event.is_set())  # sources/outcome.py
 
     def _frame_failed(self, frame: PipelineFrame, exc: Exception) -> None:
         """One bad frame never kills the daemon: count, log (throttled), record, carry on."""
@@ -287,6 +282,7 @@ class Daemon:
                           "messages": rec.stats.messages if rec else 0,
                           "dropped": rec.stats.dropped if rec else 0},
             "source": self.cfg.source.uri, "source_state": run.capture.state,
+            "source_waiting": run.capture.waiting(),
             "source_errors": run.capture.read_errors,
             "status_interval_s": self.cfg.daemon.status_interval_s,
         }
@@ -299,8 +295,8 @@ class Daemon:
         st = self.status()
         rec_state = "off" if not self.recorder else ("degraded" if st["recording"]["degraded"] else "ok")
         r = "-" if st["R"] is None else f"{st['R']:.2f}"
-        self.notifier.status(f"tier={st['tier']} fps={st['fps']:.1f} R={r} rec={rec_state} "
-                             f"src={st['source_state']}")
+        self.notifier.status(st["source_waiting"] or f"tier={st['tier']} fps={st['fps']:.1f} R={r} "
+                             f"rec={rec_state} src={st['source_state']}")
         try:
             write_status(self.cfg.daemon.runtime_dir, st)
         except OSError as exc:
@@ -415,6 +411,7 @@ def run(opts: RunOptions, notifier: Optional[Notifier] = None) -> int:
     """Run the daemon; returns the process exit code."""
     cfg = effective_config(opts)
     check_record_dir(cfg.recording.dir)
+    check_inputs(cfg.source)  # a missing file:/dir: input is exit 66 now, not after start-up
     daemon = Daemon(opts, cfg, notifier)
     daemon.install_signals()
     try:

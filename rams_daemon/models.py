@@ -9,11 +9,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import onnxruntime as ort
 import structlog
 
 from .config import Config, InferenceConfig, ModelConfig
 from .errors import ModelError
+from .onnx_runtime import onnxruntime as ort
 from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
 from .yolo import Detection, letterbox, parse_names, postprocess, preprocess
@@ -210,3 +210,23 @@ class ModelLibrary:
         t3 = time.perf_counter()
         return InferenceResult(tier, dets, Latency((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3),
                                (lb.width, lb.height))
+
+
+def check_models(config: Config) -> list[str]:
+    """Load and warm every tier as ``rams run`` would (one at a time, then freed).
+
+    For ``rams check-config``: a missing or broken model is found before the
+    service starts. Returns one line per tier; raises the first ModelError.
+    """
+    available = ort.get_available_providers()
+    lines = []
+    for tier in Tier:
+        cfg = getattr(config.models, tier.key)
+        try:
+            model = TierModel(tier, cfg, config.inference, available)
+            model.warm()
+        except ModelError as exc:
+            raise ModelError(f"models.{tier.key}.path: {exc}") from None
+        lines.append(f"models.{tier.key}: {cfg.path} loads ({', '.join(model.providers)})")
+        del model
+    return lines

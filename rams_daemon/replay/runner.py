@@ -27,6 +27,7 @@ from .bags import BagFrames, RamsFrames
 from .frames import ReplayFrame
 from .kitti import detect_kitti, kitti_object, kitti_raw, kitti_tracking
 from .pressure import TracePressure, make_pressure
+from .scratch import discard_scratch
 
 log = structlog.get_logger(__name__)
 
@@ -155,10 +156,10 @@ def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Optional
     if _writes_one_file(out):
         scratch = Path(tempfile.mkdtemp(prefix=".rams-replay-", dir=out.parent))
         rcfg = replace(cfg.recording, dir=str(scratch), max_file_bytes=2**62, max_file_s=1e12,
-                       budget_bytes=0, min_free_bytes=0)
+                       budget_bytes=0, min_free_bytes=0, max_age_days=0.0, keep_vru_days=0.0)
         return Recorder(rcfg, header=header), scratch
     # --out is not the appliance's directory: retention never deletes anything there
-    rcfg = replace(cfg.recording, dir=str(out), budget_bytes=0, min_free_bytes=0)
+    rcfg = replace(cfg.recording, dir=str(out), budget_bytes=0, min_free_bytes=0, max_age_days=0.0, keep_vru_days=0.0)
     return Recorder(rcfg, header=header), None
 
 
@@ -210,15 +211,19 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
     start = time.monotonic()
     rec.open()
     if rec.degraded:
-        rec.close()
+        discard_scratch(scratch, rec.close(), 0, out)
         raise OutputError(f"{out}: cannot write the recording: {rec.degraded}")
+    finished = False
     try:
         with monitor if monitor is not None else nullcontext():
             feed = _pipeline_frames(frames, live)
             loop = run_frames(feed if live else frame_clock.follow(feed), ctl, sinks, max_frames=max_frames)
+        finished = True
     finally:
         sinks.close()
         final = rec.close()
+        if not finished:
+            discard_scratch(scratch, final, ctl.frames, out)
     outputs = sorted(Path(rec.dir).glob("rams-*.mcap"))
     if scratch is not None:
         if final is not None:
