@@ -43,8 +43,14 @@ print("\\n".join(walk(Config)))
 
 def float_keys(tree: Path) -> list[str]:
     """The float keys of the tree's own Config."""
-    out = subprocess.run([sys.executable, "-c", FLOAT_KEYS], capture_output=True, text=True, check=True,
-                         env={**os.environ, "PYTHONPATH": str(tree)}, cwd=tree).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", FLOAT_KEYS],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**os.environ, "PYTHONPATH": str(tree)},
+        cwd=tree,
+    ).stdout
     return out.split()
 
 
@@ -53,8 +59,14 @@ def outcome(tree: Path, path: Path) -> str:
     # the configuration alone: trees that load the models in check-config skip that here
     skip = ["--no-models"] if "--no-models" in (tree / "rams_daemon" / "cli.py").read_text() else []
     try:
-        res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(path), *skip],
-                             capture_output=True, text=True, timeout=10, env=env, cwd=tree)
+        res = subprocess.run(
+            [sys.executable, "-m", "rams_daemon", "check-config", str(path), *skip],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            env=env,
+            cwd=tree,
+        )
     except subprocess.TimeoutExpired:
         return "hang"
     if "Traceback" in res.stderr:
@@ -71,8 +83,12 @@ def build(d: Path, tree: Path) -> tuple[list[tuple[str, Path]], list[Path]]:
     fifo = d / "fifo.toml"
     os.mkfifo(fifo)
     (d / "dir.toml").mkdir()
-    corpus += [("FIFO", fifo), ("/dev/zero", Path("/dev/zero")),
-               ("/dev/urandom", Path("/dev/urandom")), ("directory", d / "dir.toml")]
+    corpus += [
+        ("FIFO", fifo),
+        ("/dev/zero", Path("/dev/zero")),
+        ("/dev/urandom", Path("/dev/urandom")),
+        ("directory", d / "dir.toml"),
+    ]
     nan_files = []
     for key in float_keys(tree):
         table, _, name = key.rpartition(".")

@@ -60,8 +60,10 @@ def main() -> None:
     mon.stop()
     cpu, wall = time.process_time() - c0, time.monotonic() - w0
     n = mon.latest().seq if mon.latest() else 0
-    print(f"monitor at 10 Hz: {n} samples in {wall:.1f} s, {100 * cpu / wall:.2f} % of one core "
-          f"({1e3 * cpu / max(1, n):.2f} ms CPU per sample)")
+    print(
+        f"monitor at 10 Hz: {n} samples in {wall:.1f} s, {100 * cpu / wall:.2f} % of one core "
+        f"({1e3 * cpu / max(1, n):.2f} ms CPU per sample)"
+    )
 
 
 if __name__ == "__main__":

@@ -29,9 +29,13 @@ from rams_daemon.yolo import preprocess  # noqa: E402
 
 
 def daemon_fps(tier: Tier, frames: int, tmp: Path) -> tuple[float, Daemon]:
-    opts = RunOptions("/dev/null", dev_overrides(tmp) + ["source.realtime=false", "calibration.mode=\"fixed\""],
-                      source=f"file:{asset('media', 'vtest.avi')}", policy=f"fixed-{tier.key}",
-                      max_frames=frames)
+    opts = RunOptions(
+        "/dev/null",
+        dev_overrides(tmp) + ["source.realtime=false", 'calibration.mode="fixed"'],
+        source=f"file:{asset('media', 'vtest.avi')}",
+        policy=f"fixed-{tier.key}",
+        max_frames=frames,
+    )
     d = Daemon(opts, effective_config(opts), Notifier(environ={}))
     d.start()
     t0 = time.perf_counter()
@@ -49,8 +53,10 @@ def main() -> None:
     configure("error")
     cap = cv2.VideoCapture(str(asset("media", "vtest.avi")))
     raw = [cap.read()[1] for _ in range(args.frames)]
-    print(f"demo clip 768x576, {args.rounds} alternating rounds of {args.frames} frames per tier, "
-          "recording on (zstd); medians over rounds")
+    print(
+        f"demo clip 768x576, {args.rounds} alternating rounds of {args.frames} frames per tier, "
+        "recording on (zstd); medians over rounds"
+    )
     print("tier    daemon_fps  bare_fps  ratio (median of per-round ratios)")
     for tier in Tier:
         fps_d, fps_b, ratios = [], [], []
@@ -66,8 +72,10 @@ def main() -> None:
             fps_d.append(fps)
             fps_b.append(bare)
             ratios.append(fps / bare)
-        print(f"{tier.name:<7} {statistics.median(fps_d):10.2f}  {statistics.median(fps_b):8.2f}  "
-              f"{statistics.median(ratios):5.2f}")
+        print(
+            f"{tier.name:<7} {statistics.median(fps_d):10.2f}  {statistics.median(fps_b):8.2f}  "
+            f"{statistics.median(ratios):5.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -38,12 +38,25 @@ def make_leftover(directory: Path, n: int) -> bytes:
     header = {schemas.CONFIG: {"config": {"policy": {"name": "safety2"}}}}
     rec = Recorder(RecordingConfig(dir=str(directory)), header=lambda: dict(header), chunk_size=2048).open()
     for i in range(1, n + 1):
-        rec.write(schemas.EVENTS, {"kind": "tick", "t": i * 0.1, "detail": {"i": i, "pad": "x" * (i % 97)}},
-                  log_time_ns=i)
+        rec.write(
+            schemas.EVENTS, {"kind": "tick", "t": i * 0.1, "detail": {"i": i, "pad": "x" * (i % 97)}}, log_time_ns=i
+        )
         if i % 3 == 0:
-            rec.write(schemas.PRESSURE, {"seq": i, "t": i * 0.1, "R": 0.3, "c": 0.4, "m": 0.3, "T": None,
-                                         "b": None, "available": ["cpu"], "cpu_source": "system"},
-                      log_time_ns=i)
+            rec.write(
+                schemas.PRESSURE,
+                {
+                    "seq": i,
+                    "t": i * 0.1,
+                    "R": 0.3,
+                    "c": 0.4,
+                    "m": 0.3,
+                    "T": None,
+                    "b": None,
+                    "available": ["cpu"],
+                    "cpu_source": "system",
+                },
+                log_time_ns=i,
+            )
     data = rec.close().read_bytes()
     summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20 + 9)[0]
     return data[: summary_start - 13]  # DataEnd: opcode, length, crc
@@ -58,7 +71,7 @@ def chunk_map(data: bytes) -> list[tuple[int, int, set]]:
         op, length = struct.unpack_from("<BQ", data, pos)
         end = pos + 9 + length
         if op == _CHUNK:
-            chunk = Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9: end])))
+            chunk = Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9 : end])))
             keys = set()
             for r in breakup_chunk(chunk):
                 if isinstance(r, Channel):
@@ -106,10 +119,14 @@ def main() -> None:
             lost_pct.append(100.0 * len(lost) / len(every))
             for p in tmp.glob("rams-flip-*"):
                 p.unlink()
-    print(f"{len(every)} messages in {len(chunks)} chunks, {len(good)} bytes; {args.flips} single-bit flips "
-          f"(seed {args.seed})")
-    print(f"messages lost: mean {statistics.mean(lost_pct):.1f} %, median {statistics.median(lost_pct):.1f} %, "
-          f"max {max(lost_pct):.1f} %; loss beyond the chunk hit in {over_bound} of {args.flips} flips")
+    print(
+        f"{len(every)} messages in {len(chunks)} chunks, {len(good)} bytes; {args.flips} single-bit flips "
+        f"(seed {args.seed})"
+    )
+    print(
+        f"messages lost: mean {statistics.mean(lost_pct):.1f} %, median {statistics.median(lost_pct):.1f} %, "
+        f"max {max(lost_pct):.1f} %; loss beyond the chunk hit in {over_bound} of {args.flips} flips"
+    )
 
 
 if __name__ == "__main__":

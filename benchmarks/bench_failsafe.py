@@ -39,14 +39,36 @@ def main() -> int:
     args = ap.parse_args()
     configure("error")
     with tempfile.TemporaryDirectory() as tmp:
-        opts = RunOptions("/dev/null", dev_overrides(Path(tmp)) + [
-            "calibration.mode=\"fixed\"", "source.loop=true", "source.realtime=true",
-            f"source.fps={args.fps}", "recording.enabled=false"],
-            source=f"file:{asset('media', 'vtest.avi')}", policy=args.policy, duration_s=args.seconds)
+        opts = RunOptions(
+            "/dev/null",
+            dev_overrides(Path(tmp))
+            + [
+                'calibration.mode="fixed"',
+                "source.loop=true",
+                "source.realtime=true",
+                f"source.fps={args.fps}",
+                "recording.enabled=false",
+            ],
+            source=f"file:{asset('media', 'vtest.avi')}",
+            policy=args.policy,
+            duration_s=args.seconds,
+        )
         cfg = effective_config(opts)
-        load = subprocess.Popen([sys.executable, "-m", "rams_daemon", "loadgen", "--level", args.level,
-                                 "--duration", str(args.seconds + 30)],
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        load = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "rams_daemon",
+                "loadgen",
+                "--level",
+                args.level,
+                "--duration",
+                str(args.seconds + 30),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         try:
             time.sleep(2.0)  # let the load settle
             d = Daemon(opts, cfg, Notifier(environ={}))
@@ -71,8 +93,10 @@ def main() -> int:
     ages.sort()
     p99 = ages[int(0.99 * (len(ages) - 1))] if ages else float("nan")
     old = sum(a > period for a in ages)
-    print(f"demo clip at {args.fps:g} fps, {elapsed:.0f} s, policy {args.policy}, monitor {cfg.monitor.hz:g} Hz, "
-          f"rams loadgen --level {args.level} beside it (load average {load_avg[0]:.1f} / {os.cpu_count()} cores)")
+    print(
+        f"demo clip at {args.fps:g} fps, {elapsed:.0f} s, policy {args.policy}, monitor {cfg.monitor.hz:g} Hz, "
+        f"rams loadgen --level {args.level} beside it (load average {load_avg[0]:.1f} / {os.cpu_count()} cores)"
+    )
     print(f"frames {ctl.frames}; sample age P99 {p99 * 1000:.0f} ms, max {ages[-1] * 1000:.0f} ms")
     print("rule                         fail-safe frames")
     print(f"age > 1/hz (old default 1.0)  {old}")

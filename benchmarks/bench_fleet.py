@@ -55,8 +55,11 @@ def generate(root: Path, files: int, messages: float, templates: int) -> list[Pa
     for k in range(templates):
         made += write_host_day(root / "templates" / f"t{k}", f"pi5-{k:02d}", k % 3, 1, frames, seed=k)
     counts = {p: count(p) for p in made}
-    print(f"generated {templates} template files ({sum(counts.values())} msgs) with the Recorder "
-          f"in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    print(
+        f"generated {templates} template files ({sum(counts.values())} msgs) with the Recorder "
+        f"in {time.perf_counter() - t0:.0f} s",
+        file=sys.stderr,
+    )
     paths = []
     for i in range(files):
         src = made[i % templates]
@@ -64,8 +67,9 @@ def generate(root: Path, files: int, messages: float, templates: int) -> list[Pa
         shutil.copyfile(src, dst)
         paths.append(dst)
     total = sum(counts[made[i % templates]] for i in range(files))
-    done.write_text(json.dumps({"files": files, "messages_wanted": messages, "messages": total,
-                                "paths": [p.name for p in paths]}))
+    done.write_text(
+        json.dumps({"files": files, "messages_wanted": messages, "messages": total, "paths": [p.name for p in paths]})
+    )
     return paths
 
 
@@ -109,18 +113,19 @@ def main() -> None:
     paths = generate(args.dir, args.files, args.messages, args.templates)[: args.limit]
     size = sum(p.stat().st_size for p in paths)
     print(f"fleet: {len(paths)} files, {size / 2**20:.0f} MiB in {args.dir}")
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start "
-          "(shared with other agents)")
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start (shared with other agents)")
     rows = []
     if not args.skip_floor:
         decoders = [("floor: mcap + json.loads", json.loads)]
         try:
             import orjson
+
             decoders.append(("floor: mcap + orjson.loads", orjson.loads))
         except ImportError:
             pass
         try:
             import msgspec
+
             decoders.append(("floor: mcap + msgspec.json", msgspec.json.Decoder().decode))
         except ImportError:
             pass
@@ -134,14 +139,19 @@ def main() -> None:
     for w in (1, 2):
         n, s, start = on_cluster(paths, w)
         rows.append((f"report LocalCluster {w} worker(s)", n, s, start))
-        print(f"{'report LocalCluster ' + str(w) + ' worker(s)':34}{n / s:12.0f} msgs/s  ({s:.0f} s, "
-              f"cluster start {start:.1f} s, load {os.getloadavg()[0]:.1f})", flush=True)
+        print(
+            f"{'report LocalCluster ' + str(w) + ' worker(s)':34}{n / s:12.0f} msgs/s  ({s:.0f} s, "
+            f"cluster start {start:.1f} s, load {os.getloadavg()[0]:.1f})",
+            flush=True,
+        )
     rate = {name: n / s for name, n, s, _ in rows}
     one, two = rate["report LocalCluster 1 worker(s)"], rate["report LocalCluster 2 worker(s)"]
     print(f"2 workers / 1 worker: {two / one:.2f}x (target >= 1.8x)")
     if not args.skip_floor:
-        print(f"1 worker / json floor: {one / rate['floor: mcap + json.loads']:.2f} (target >= 0.9); "
-              f"in-process / json floor: {rate['report in-process'] / rate['floor: mcap + json.loads']:.2f}")
+        print(
+            f"1 worker / json floor: {one / rate['floor: mcap + json.loads']:.2f} (target >= 0.9); "
+            f"in-process / json floor: {rate['report in-process'] / rate['floor: mcap + json.loads']:.2f}"
+        )
 
 
 if __name__ == "__main__":

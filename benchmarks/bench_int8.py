@@ -66,12 +66,13 @@ def main() -> None:
             if not q.exists():
                 quantize(Path(path), image_dir, q, max_frames=args.calib_frames, method=args.method)
             q_s = time.perf_counter() - t0
-            lib = ModelLibrary.from_paths({Tier.NANO: (str(path), size), Tier.MEDIUM: (str(q), size)},
-                                          InferenceConfig())
-            blobs = [preprocess(f, size)[0].copy() for f in frames[:args.frames]]
+            lib = ModelLibrary.from_paths(
+                {Tier.NANO: (str(path), size), Tier.MEDIUM: (str(q), size)}, InferenceConfig()
+            )
+            blobs = [preprocess(f, size)[0].copy() for f in frames[: args.frames]]
             lat: dict[Tier, list[float]] = {Tier.NANO: [], Tier.MEDIUM: []}
             for r in range(args.rounds):
-                for t in ((Tier.NANO, Tier.MEDIUM) if r % 2 == 0 else (Tier.MEDIUM, Tier.NANO)):
+                for t in (Tier.NANO, Tier.MEDIUM) if r % 2 == 0 else (Tier.MEDIUM, Tier.NANO):
                     one = []
                     for b in blobs:
                         s = time.perf_counter()
@@ -80,16 +81,33 @@ def main() -> None:
                     lat[t].append(statistics.median(one))
             ratio = [i / f for f, i in zip(lat[Tier.NANO], lat[Tier.MEDIUM])]
             rec_f, rec_i = recall(lib, Tier.NANO, frames, labels), recall(lib, Tier.MEDIUM, frames, labels)
-            rows.append((size, lat[Tier.NANO], lat[Tier.MEDIUM], ratio, rec_f, rec_i, q_s,
-                         Path(path).stat().st_size, q.stat().st_size))
+            rows.append(
+                (
+                    size,
+                    lat[Tier.NANO],
+                    lat[Tier.MEDIUM],
+                    ratio,
+                    rec_f,
+                    rec_i,
+                    q_s,
+                    Path(path).stat().st_size,
+                    q.stat().st_size,
+                )
+            )
     fmt = lambda v, f=".1f": f"{format(statistics.median(v), f)} [{format(min(v), f)}-{format(max(v), f)}]"  # noqa: E731
-    print(f"{args.rounds} alternating rounds x {args.frames} KITTI frames; calibration: {args.calib_frames} "
-          f"KITTI frames, {args.method}; median [min-max] over rounds")
-    print("size  fp32 ms              int8 ms              int8/fp32          VRU recall fp32   int8     "
-          "quantise s  MB fp32/int8")
+    print(
+        f"{args.rounds} alternating rounds x {args.frames} KITTI frames; calibration: {args.calib_frames} "
+        f"KITTI frames, {args.method}; median [min-max] over rounds"
+    )
+    print(
+        "size  fp32 ms              int8 ms              int8/fp32          VRU recall fp32   int8     "
+        "quantise s  MB fp32/int8"
+    )
     for size, f, i, ratio, (tf, nf), (ti, ni), q_s, bf, bi in rows:
-        print(f"{size:<5} {fmt(f):<20} {fmt(i):<20} {fmt(ratio, '.2f'):<18} {tf}/{nf} = {tf / nf:.3f}  "
-              f"{ti}/{ni} = {ti / ni:.3f}  {q_s:8.1f}  {bf / 2**20:.1f}/{bi / 2**20:.1f}")
+        print(
+            f"{size:<5} {fmt(f):<20} {fmt(i):<20} {fmt(ratio, '.2f'):<18} {tf}/{nf} = {tf / nf:.3f}  "
+            f"{ti}/{ni} = {ti / ni:.3f}  {q_s:8.1f}  {bf / 2**20:.1f}/{bi / 2**20:.1f}"
+        )
 
 
 if __name__ == "__main__":

@@ -62,6 +62,7 @@ class LiveCpu:
             finally:
                 with self._lock:
                     self.hooks_s += time.thread_time() - c0
+
         return timed
 
     def seconds(self) -> float:
@@ -69,8 +70,8 @@ class LiveCpu:
         for tid in os.listdir("/proc/self/task"):
             with open(f"/proc/self/task/{tid}/stat") as fh:
                 stat = fh.read()
-            if stat[stat.index("(") + 1:stat.rindex(")")].startswith("tokio-rt"):
-                fields = stat[stat.rindex(")") + 2:].split()
+            if stat[stat.index("(") + 1 : stat.rindex(")")].startswith("tokio-rt"):
+                fields = stat[stat.rindex(")") + 2 :].split()
                 server += int(fields[11]) + int(fields[12])  # utime, stime
         return self.hooks_s + server / os.sysconf("SC_CLK_TCK")
 
@@ -86,11 +87,14 @@ def round_fps(d: Daemon, frames: int, cpu: LiveCpu) -> tuple[float, float, float
     return n / wall, n / used, live_s / used, 1000 * live_s / wall
 
 
-def subscribed_round(d: Daemon, sink: live.LiveSink, frames: int,
-                     cpu: LiveCpu) -> tuple[tuple[float, float, float, float], dict]:
-    client = subprocess.Popen([sys.executable, str(TESTS / "foxglove_client.py"),
-                               f"ws://127.0.0.1:{sink.port}", "--seconds", "3600"],
-                              stdout=subprocess.PIPE, text=True)
+def subscribed_round(
+    d: Daemon, sink: live.LiveSink, frames: int, cpu: LiveCpu
+) -> tuple[tuple[float, float, float, float], dict]:
+    client = subprocess.Popen(
+        [sys.executable, str(TESTS / "foxglove_client.py"), f"ws://127.0.0.1:{sink.port}", "--seconds", "3600"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     end = time.monotonic() + 30
     while not all(sink.channels[t].has_sinks() for t in (schemas.INFERENCE, schemas.IMAGE)):
         if time.monotonic() > end or client.poll() is not None:
@@ -113,21 +117,34 @@ def main() -> None:
     args = ap.parse_args()
     configure("error")
     with tempfile.TemporaryDirectory() as tmp:
-        opts = RunOptions("/dev/null", dev_overrides(Path(tmp)) + [
-            "source.realtime=false", "source.loop=true", 'calibration.mode="fixed"',
-            "live.enabled=true", "live.port=0"]
-            + ([] if args.image_rate_hz is None else [f"live.image_rate_hz={args.image_rate_hz}"]), source=f"file:{asset('media', 'vtest.avi')}",
-            policy=args.policy)
+        opts = RunOptions(
+            "/dev/null",
+            dev_overrides(Path(tmp))
+            + [
+                "source.realtime=false",
+                "source.loop=true",
+                'calibration.mode="fixed"',
+                "live.enabled=true",
+                "live.port=0",
+            ]
+            + ([] if args.image_rate_hz is None else [f"live.image_rate_hz={args.image_rate_hz}"]),
+            source=f"file:{asset('media', 'vtest.avi')}",
+            policy=args.policy,
+        )
         d = Daemon(opts, effective_config(opts), Notifier(environ={}))
         d.start()
         try:
             (sink,) = [s for s in d.sinks if isinstance(s, live.LiveSink)]
             cpu = LiveCpu(sink)
             round_fps(d, args.frames, cpu)  # warm-up: caches, the first file
-            print(f"demo clip 768x576 looped, policy {args.policy}, recording on, live view at "
-                  f"{d.cfg.live.image_rate_hz:g} Hz images; {args.rounds} ABBA pairs of {args.frames} frames")
-            print("pair  none_fps  subscribed_fps  ratio | none_cpu_fps  subscribed_cpu_fps  ratio | "
-                  "live CPU share none/subscribed, ms/s | client received")
+            print(
+                f"demo clip 768x576 looped, policy {args.policy}, recording on, live view at "
+                f"{d.cfg.live.image_rate_hz:g} Hz images; {args.rounds} ABBA pairs of {args.frames} frames"
+            )
+            print(
+                "pair  none_fps  subscribed_fps  ratio | none_cpu_fps  subscribed_cpu_fps  ratio | "
+                "live CPU share none/subscribed, ms/s | client received"
+            )
             ratios: dict[str, list[float]] = {"wall": [], "cpu": [], "1 - live CPU share": []}
             live_ms: list[float] = []
             for i in range(args.rounds):
@@ -142,16 +159,22 @@ def main() -> None:
                 ratios["1 - live CPU share"].append(1 - sub[2])
                 live_ms.append(sub[3])
                 got = ", ".join(f"{t.rsplit('/', 1)[-1]} {n}" for t, n in sorted(counts.items()))
-                print(f"{i + 1:>4}  {none[0]:8.2f}  {sub[0]:14.2f}  {sub[0] / none[0]:5.3f} | {none[1]:12.2f}  "
-                      f"{sub[1]:18.2f}  {sub[1] / none[1]:5.3f} | {none[2]:.4f} / {sub[2]:.4f}, {sub[3]:4.1f} | {got}")
+                print(
+                    f"{i + 1:>4}  {none[0]:8.2f}  {sub[0]:14.2f}  {sub[0] / none[0]:5.3f} | {none[1]:12.2f}  "
+                    f"{sub[1]:18.2f}  {sub[1] / none[1]:5.3f} | {none[2]:.4f} / {sub[2]:.4f}, {sub[3]:4.1f} | {got}"
+                )
             for kind, r in ratios.items():
                 q = statistics.quantiles(r, n=4) if len(r) > 1 else r * 3
-                print(f"ratio subscribed/none, {kind}: median {statistics.median(r):.3f}, "
-                      f"IQR {q[0]:.3f}-{q[2]:.3f}, min {min(r):.3f}, max {max(r):.3f} (target >= 0.98)")
+                print(
+                    f"ratio subscribed/none, {kind}: median {statistics.median(r):.3f}, "
+                    f"IQR {q[0]:.3f}-{q[2]:.3f}, min {min(r):.3f}, max {max(r):.3f} (target >= 0.98)"
+                )
             ms = statistics.median(live_ms)
-            print(f"live view with one subscriber: median {ms:.1f} CPU ms per second (min {min(live_ms):.1f}, "
-                  f"max {max(live_ms):.1f}): the ratio of a CPU-bound daemon owning one core is "
-                  f"{1 - ms / 1000:.3f}, four cores {1 - ms / 4000:.3f}")
+            print(
+                f"live view with one subscriber: median {ms:.1f} CPU ms per second (min {min(live_ms):.1f}, "
+                f"max {max(live_ms):.1f}): the ratio of a CPU-bound daemon owning one core is "
+                f"{1 - ms / 1000:.3f}, four cores {1 - ms / 4000:.3f}"
+            )
         finally:
             d.shutdown()
 

@@ -65,8 +65,12 @@ def main() -> None:
     proc = psutil.Process()
     base = proc.memory_info().rss
     with tempfile.TemporaryDirectory() as tmp:
-        opts = RunOptions("/dev/null", dev_overrides(Path(tmp)) + ["source.loop=true"],
-                          source=f"file:{asset('media', 'vtest.avi')}", duration_s=args.minutes * 60)
+        opts = RunOptions(
+            "/dev/null",
+            dev_overrides(Path(tmp)) + ["source.loop=true"],
+            source=f"file:{asset('media', 'vtest.avi')}",
+            duration_s=args.minutes * 60,
+        )
         d = Daemon(opts, effective_config(opts), Notifier(environ={}))
         d.start()
         loaded = proc.memory_info().rss
@@ -86,12 +90,18 @@ def main() -> None:
     slope, intercept, resid = fit(warm)
     if args.csv:
         args.csv.write_text("seconds,rss_mib\n" + "".join(f"{t:.1f},{v:.2f}\n" for t, v in samples))
-    print(f"RSS before loading: {base / MIB:.0f} MiB; all three tiers resident and warm, source and "
-          f"recorder open: {loaded / MIB:.0f} MiB")
-    print(f"daemon run: {args.minutes:g} min, {frames} frames; RSS {samples[0][1]:.0f} -> {samples[-1][1]:.0f} MiB, "
-          f"peak {peak_mib:.0f} MiB; malloc pin {'off' if args.no_malloc_pin else 'on'}")
-    print(f"fit over t >= {args.fit_after:g} min ({len(warm)} samples): RSS = {intercept:.1f} MiB "
-          f"{slope:+.2f} MiB/hour x t, residual sd {resid:.2f} MiB; mean {sum(v for _, v in warm) / len(warm):.1f} MiB")
+    print(
+        f"RSS before loading: {base / MIB:.0f} MiB; all three tiers resident and warm, source and "
+        f"recorder open: {loaded / MIB:.0f} MiB"
+    )
+    print(
+        f"daemon run: {args.minutes:g} min, {frames} frames; RSS {samples[0][1]:.0f} -> {samples[-1][1]:.0f} MiB, "
+        f"peak {peak_mib:.0f} MiB; malloc pin {'off' if args.no_malloc_pin else 'on'}"
+    )
+    print(
+        f"fit over t >= {args.fit_after:g} min ({len(warm)} samples): RSS = {intercept:.1f} MiB "
+        f"{slope:+.2f} MiB/hour x t, residual sd {resid:.2f} MiB; mean {sum(v for _, v in warm) / len(warm):.1f} MiB"
+    )
 
 
 if __name__ == "__main__":

@@ -25,8 +25,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from assets import asset, dev_models  # noqa: E402
 from test_recording import header  # noqa: E402
+
+from assets import asset, dev_models  # noqa: E402
 
 from rams_daemon import ModelLibrary, Tier  # noqa: E402
 from rams_daemon.config import RecordingConfig  # noqa: E402
@@ -62,8 +63,15 @@ def clip_detections(tier: Tier, frames: int) -> tuple[list[list[Detection]], tup
     return out, geometry
 
 
-def one_round(seconds: float, fsync_interval_s: float, parent: str | None, clip: list[list[Detection]],
-              geometry: tuple[int, int], tier: Tier, fps: float) -> dict:
+def one_round(
+    seconds: float,
+    fsync_interval_s: float,
+    parent: str | None,
+    clip: list[list[Detection]],
+    geometry: tuple[int, int],
+    tier: Tier,
+    fps: float,
+) -> dict:
     with tempfile.TemporaryDirectory(dir=parent) as d:
         cfg = RecordingConfig(dir=d)
         if "fsync_interval_s" in RecordingConfig.__dataclass_fields__:
@@ -77,8 +85,17 @@ def one_round(seconds: float, fsync_interval_s: float, parent: str | None, clip:
             dets = clip[(i - 1) % len(clip)]
             sample = PressureSample(i, time.monotonic(), 0.3, 0.4, 0.3, None, None, ("cpu", "mem"), "external")
             vru = any(det.label == "person" for det in dets)
-            step = StepResult(i, time.monotonic(), tier, "safety2", sample, False,
-                              InferenceResult(tier, dets, Latency(1.0, 40.0, 0.8), geometry), None, vru)
+            step = StepResult(
+                i,
+                time.monotonic(),
+                tier,
+                "safety2",
+                sample,
+                False,
+                InferenceResult(tier, dets, Latency(1.0, 40.0, 0.8), geometry),
+                None,
+                vru,
+            )
             t0 = time.perf_counter()
             rec.inference(step, source="file:vtest.avi", capture_ns=time.time_ns())
             if i % every == 0:
@@ -91,9 +108,14 @@ def one_round(seconds: float, fsync_interval_s: float, parent: str | None, clip:
     costs.sort()
     stats = rec.stats
     fsyncs = getattr(stats, "fsyncs", 0)
-    return {"median": statistics.median(costs), "p99": costs[int(len(costs) * 0.99)],
-            "mib_h": size / elapsed * 3600 / 2**20, "mb_h": size / elapsed * 3600 / 1e6, "fsyncs": fsyncs,
-            "fsync_ms": 1e3 * getattr(stats, "fsync_seconds", 0.0) / fsyncs if fsyncs else 0.0}
+    return {
+        "median": statistics.median(costs),
+        "p99": costs[int(len(costs) * 0.99)],
+        "mib_h": size / elapsed * 3600 / 2**20,
+        "mb_h": size / elapsed * 3600 / 1e6,
+        "fsyncs": fsyncs,
+        "fsync_ms": 1e3 * getattr(stats, "fsync_seconds", 0.0) / fsyncs if fsyncs else 0.0,
+    }
 
 
 def main() -> None:
@@ -114,20 +136,26 @@ def main() -> None:
     for _ in range(args.rounds):
         for mode, interval in MODES.items():
             results[mode].append(one_round(args.seconds, interval, args.dir, clip, geometry, tier, args.fps))
-    print(f"{args.rounds} rounds x {args.seconds:.0f} s per mode, {args.fps:g} fps, real {tier.name} detections "
-          f"of vtest.avi ({len(clip)} frames {geometry[0]}x{geometry[1]}: {statistics.mean(counts):.1f} "
-          f"per frame, {min(counts)}-{max(counts)}, {people / max(1, sum(counts)):.0%} person), "
-          f"10 Hz pressure, zstd, flush 1 s; dir {args.dir or tempfile.gettempdir()}")
-    print(f"{'mode':<10} {'median us/frame (min-max over rounds)':<40} {'p99 us':>8} {'MiB/h':>6} {'MB/h':>6} "
-          f"{'fsyncs/round':>12} {'ms/fsync':>9}")
+    print(
+        f"{args.rounds} rounds x {args.seconds:.0f} s per mode, {args.fps:g} fps, real {tier.name} detections "
+        f"of vtest.avi ({len(clip)} frames {geometry[0]}x{geometry[1]}: {statistics.mean(counts):.1f} "
+        f"per frame, {min(counts)}-{max(counts)}, {people / max(1, sum(counts)):.0%} person), "
+        f"10 Hz pressure, zstd, flush 1 s; dir {args.dir or tempfile.gettempdir()}"
+    )
+    print(
+        f"{'mode':<10} {'median us/frame (min-max over rounds)':<40} {'p99 us':>8} {'MiB/h':>6} {'MB/h':>6} "
+        f"{'fsyncs/round':>12} {'ms/fsync':>9}"
+    )
     base = statistics.median(r["median"] for r in results["fsync off"])
     for mode, rs in results.items():
         med = [r["median"] for r in rs]
-        print(f"{mode:<10} {statistics.median(med):6.0f} ({min(med):.0f}-{max(med):.0f}) "
-              f"= {statistics.median(med) / base:4.2f}x off{'':<14} {statistics.median(r['p99'] for r in rs):8.0f} "
-              f"{statistics.median(r['mib_h'] for r in rs):6.1f} {statistics.median(r['mb_h'] for r in rs):6.1f} "
-              f"{statistics.median(r['fsyncs'] for r in rs):12.0f} "
-              f"{statistics.median(r['fsync_ms'] for r in rs):9.2f}")
+        print(
+            f"{mode:<10} {statistics.median(med):6.0f} ({min(med):.0f}-{max(med):.0f}) "
+            f"= {statistics.median(med) / base:4.2f}x off{'':<14} {statistics.median(r['p99'] for r in rs):8.0f} "
+            f"{statistics.median(r['mib_h'] for r in rs):6.1f} {statistics.median(r['mb_h'] for r in rs):6.1f} "
+            f"{statistics.median(r['fsyncs'] for r in rs):12.0f} "
+            f"{statistics.median(r['fsync_ms'] for r in rs):9.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -37,9 +37,11 @@ def main() -> None:
             rec.write(schemas.EVENTS, {"kind": "tick", "t": float(i), "detail": {"i": i, "pad": str(i) * 40}})
         last = rec.close()
         left = sorted(p.name for p in mnt.glob("rams-*.mcap"))
-        print(f"tmpfs {args.size_mib} MiB, min_free_bytes {cfg.min_free_bytes}, budget {cfg.budget_bytes}: "
-              f"{rec.stats.files_closed} files closed, {rec.stats.deleted_files} deleted by retention, "
-              f"{len(left)} left; last file {'kept' if last is not None and last.exists() else 'DELETED'}")
+        print(
+            f"tmpfs {args.size_mib} MiB, min_free_bytes {cfg.min_free_bytes}, budget {cfg.budget_bytes}: "
+            f"{rec.stats.files_closed} files closed, {rec.stats.deleted_files} deleted by retention, "
+            f"{len(left)} left; last file {'kept' if last is not None and last.exists() else 'DELETED'}"
+        )
     finally:
         subprocess.run(["umount", str(mnt)], check=False)
         mnt.rmdir()

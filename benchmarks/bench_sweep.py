@@ -61,8 +61,16 @@ def main() -> None:
         out = tmp / f"replay-{len(replay_fps)}.mcap"
         c = load_config("/dev/null", [*overrides, *p.params])
         t0 = time.perf_counter()
-        replay(open_input(kitti), c, out=out, policy=p.policy, pressure=p.pressure, library=library,
-               progress=False, max_frames=args.frames)
+        replay(
+            open_input(kitti),
+            c,
+            out=out,
+            policy=p.policy,
+            pressure=p.pressure,
+            library=library,
+            progress=False,
+            max_frames=args.frames,
+        )
         build_report([out])
         replay_fps.append(n / (time.perf_counter() - t0))
         out.unlink()
@@ -80,15 +88,21 @@ def main() -> None:
     rep = statistics.median(replay_fps)
     swp = statistics.median(per_point)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (shared with other agents)")
-    print(f"cache: {n} frames x {len(cache.tiers)} tiers in {cache_s:.1f} s "
-          f"({n / cache_s:.1f} frames/s), {cache_path.stat().st_size / 1024:.0f} KiB")
-    print(f"grid: {len(POLICY_NAMES)} policies x {len(grid)} points x {len(PRESSURES)} pressures "
-          f"= {len(pts)} configurations")
+    print(
+        f"cache: {n} frames x {len(cache.tiers)} tiers in {cache_s:.1f} s "
+        f"({n / cache_s:.1f} frames/s), {cache_path.stat().st_size / 1024:.0f} KiB"
+    )
+    print(
+        f"grid: {len(POLICY_NAMES)} policies x {len(grid)} points x {len(PRESSURES)} pressures "
+        f"= {len(pts)} configurations"
+    )
     print(f"{'':28}{'frames/s per config':>22}{'configs x frames/s':>22}")
     print(f"{'full replay (' + str(len(replay_fps)) + ' configs)':28}{rep:22.1f}{rep:22.1f}")
     print(f"{'sweep over cache':28}{swp:22.0f}{sweep_fps:22.0f}")
-    print(f"speed-up per configuration: {swp / rep:.0f}x (target >= 1000x); "
-          f"whole grid of {len(pts)} in {sweep_s:.2f} s vs ~{len(pts) * n / rep:.0f} s by full replay")
+    print(
+        f"speed-up per configuration: {swp / rep:.0f}x (target >= 1000x); "
+        f"whole grid of {len(pts)} in {sweep_s:.2f} s vs ~{len(pts) * n / rep:.0f} s by full replay"
+    )
 
 
 if __name__ == "__main__":

@@ -32,18 +32,22 @@ from rams_daemon.config import InferenceConfig  # noqa: E402
 from rams_daemon.logsetup import configure  # noqa: E402
 from rams_daemon.yolo import preprocess  # noqa: E402
 
-MODES = {"per-session, spinning on": ("per-session", True),
-         "per-session, spinning off": ("per-session", False),
-         "global pool (spins)": ("global", True)}
+MODES = {
+    "per-session, spinning on": ("per-session", True),
+    "per-session, spinning off": ("per-session", False),
+    "global pool (spins)": ("global", True),
+}
 
 
 def child(mode: str, spinning: bool, intra: int, frames: int) -> dict:
     configure("error")
-    images = [cv2.imread(str(p)) for p in
-              sorted(asset("data", "kitti_object", "training", "image_2").glob("*.png"))[:frames]]
-    lib = ModelLibrary.from_paths({t: (str(p), s) for t, (p, s) in dev_models().items()},
-                                  InferenceConfig(thread_pool=mode, allow_spinning=spinning,
-                                                  intra_op_threads=intra))
+    images = [
+        cv2.imread(str(p)) for p in sorted(asset("data", "kitti_object", "training", "image_2").glob("*.png"))[:frames]
+    ]
+    lib = ModelLibrary.from_paths(
+        {t: (str(p), s) for t, (p, s) in dev_models().items()},
+        InferenceConfig(thread_pool=mode, allow_spinning=spinning, intra_op_threads=intra),
+    )
     blobs = {t: [preprocess(f, lib.models[t].input_size)[0].copy() for f in images] for t in Tier}
 
     def run(t: Tier, i: int) -> float:
@@ -88,22 +92,41 @@ def main() -> None:
     results: dict[str, list[dict]] = {name: [] for name in MODES}
     for _ in range(args.rounds):
         for name, (mode, spin) in MODES.items():
-            out = subprocess.run([sys.executable, __file__, "--child", mode, "1" if spin else "0",
-                                  "--intra", str(args.intra), "--frames", str(args.frames)],
-                                 capture_output=True, text=True, check=True).stdout
+            out = subprocess.run(
+                [
+                    sys.executable,
+                    __file__,
+                    "--child",
+                    mode,
+                    "1" if spin else "0",
+                    "--intra",
+                    str(args.intra),
+                    "--frames",
+                    str(args.frames),
+                ],
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout
             results[name].append(json.loads(out.strip().splitlines()[-1]))
-    print(f"{args.rounds} alternating rounds, {args.frames} KITTI frames per tier and measurement, "
-          f"intra_op_threads={args.intra or 'default'}; median [min-max] over rounds")
-    print(f"{'mode':<27} {'tier':<7} {'alone ms':>18} {'interleaved ms':>18} {'inter/alone':>18} "
-          f"{'CPU s/frame @10fps':>20}")
+    print(
+        f"{args.rounds} alternating rounds, {args.frames} KITTI frames per tier and measurement, "
+        f"intra_op_threads={args.intra or 'default'}; median [min-max] over rounds"
+    )
+    print(
+        f"{'mode':<27} {'tier':<7} {'alone ms':>18} {'interleaved ms':>18} {'inter/alone':>18} "
+        f"{'CPU s/frame @10fps':>20}"
+    )
     for name, rounds in results.items():
         for t in Tier:
             a = [r["alone"][t.name] for r in rounds]
             i = [r["inter"][t.name] for r in rounds]
             ratio = [r["inter"][t.name] / r["alone"][t.name] for r in rounds]
             c = [r["cpu"][t.name] for r in rounds]
-            print(f"{name:<27} {t.name:<7} {spread(a, '.1f'):>18} {spread(i, '.1f'):>18} "
-                  f"{spread(ratio, '.2f'):>18} {spread(c, '.3f'):>20}")
+            print(
+                f"{name:<27} {t.name:<7} {spread(a, '.1f'):>18} {spread(i, '.1f'):>18} "
+                f"{spread(ratio, '.2f'):>18} {spread(c, '.3f'):>20}"
+            )
 
 
 if __name__ == "__main__":

@@ -39,10 +39,13 @@ def main() -> None:
     ap.add_argument("--spinning", action="store_true", help="allow_spinning=1 (the ORT default)")
     args = ap.parse_args()
     configure("warning")
-    frames = [cv2.imread(str(p)) for p in sorted(asset("data", "kitti_object", "training", "image_2").glob("*.png"))[:10]]
+    frames = [
+        cv2.imread(str(p)) for p in sorted(asset("data", "kitti_object", "training", "image_2").glob("*.png"))[:10]
+    ]
     t0 = time.perf_counter()
-    lib = ModelLibrary.from_paths({t: (str(p), s) for t, (p, s) in dev_models().items()},
-                                  InferenceConfig(allow_spinning=args.spinning))
+    lib = ModelLibrary.from_paths(
+        {t: (str(p), s) for t, (p, s) in dev_models().items()}, InferenceConfig(allow_spinning=args.spinning)
+    )
     load_ms = (time.perf_counter() - t0) * 1e3
     n = args.frames
     for t in Tier:  # settle caches and clocks before anything is timed

@@ -13,12 +13,20 @@ from typing import Any
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "Config": "config", "load_config": "config",
-    "Controller": "controller", "StepResult": "controller", "TierSwitch": "controller",
-    "ConfigError": "errors", "ModelError": "errors", "RamsError": "errors",
-    "InferenceResult": "models", "Latency": "models", "ModelLibrary": "models",
+    "Config": "config",
+    "load_config": "config",
+    "Controller": "controller",
+    "StepResult": "controller",
+    "TierSwitch": "controller",
+    "ConfigError": "errors",
+    "ModelError": "errors",
+    "RamsError": "errors",
+    "InferenceResult": "models",
+    "Latency": "models",
+    "ModelLibrary": "models",
     "make_policy": "policies",
-    "PressureSample": "pressure", "pressure_index": "pressure",
+    "PressureSample": "pressure",
+    "pressure_index": "pressure",
     "Tier": "tiers",
     "Detection": "yolo",
 }

@@ -16,9 +16,10 @@ import os
 import socket
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 import structlog
 
@@ -53,7 +54,7 @@ class Calibration:
     signals: tuple[str, ...]
     mode: str
     attempts: int = 1
-    rejected: Optional[dict] = field(default=None, compare=False)
+    rejected: dict | None = field(default=None, compare=False)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -62,7 +63,7 @@ class Calibration:
         return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in d.items()}
 
     @classmethod
-    def from_dict(cls, data: Any, source: str = "calibration") -> "Calibration":
+    def from_dict(cls, data: Any, source: str = "calibration") -> Calibration:
         """Validate data read back from a file; unknown keys (schema_version, newer fields) are
         ignored, a missing, mistyped or out-of-range value raises CalibrationError naming it."""
         if not isinstance(data, dict):
@@ -77,8 +78,9 @@ class Calibration:
             else:
                 values[key] = check_value(data[key], tp, key, problems, lo=lo, hi=hi)
         if not problems and not values["theta_low"] < values["theta_high"]:
-            problems.append(f"theta_high: must be above theta_low ({values['theta_low']:g}), "
-                            f"got {values['theta_high']:g}")
+            problems.append(
+                f"theta_high: must be above theta_low ({values['theta_low']:g}), got {values['theta_high']:g}"
+            )
         if problems:
             raise CalibrationError(f"{source}: invalid calibration: {'; '.join(problems)}")
         values["signals"] = tuple(values["signals"])
@@ -86,12 +88,18 @@ class Calibration:
 
 
 # name: (type, lo, hi, nullable); theta = R_idle + delta with R_idle and delta in [0, 1]
-_FIELDS: dict[str, tuple[Any, Optional[float], Optional[float], bool]] = {
-    "r_idle": (float, 0.0, 1.0, True), "theta_low": (float, 0.0, 2.0, False),
-    "theta_high": (float, 0.0, 2.0, False), "n": (int, 0, None, False),
-    "std": (float, 0.0, 1.0, False), "min": (float, 0.0, 1.0, True), "max": (float, 0.0, 1.0, True),
-    "host": (str, None, None, False), "time_unix": (float, None, None, False),
-    "signals": (list[str], None, None, False), "mode": (str, None, None, False),
+_FIELDS: dict[str, tuple[Any, float | None, float | None, bool]] = {
+    "r_idle": (float, 0.0, 1.0, True),
+    "theta_low": (float, 0.0, 2.0, False),
+    "theta_high": (float, 0.0, 2.0, False),
+    "n": (int, 0, None, False),
+    "std": (float, 0.0, 1.0, False),
+    "min": (float, 0.0, 1.0, True),
+    "max": (float, 0.0, 1.0, True),
+    "host": (str, None, None, False),
+    "time_unix": (float, None, None, False),
+    "signals": (list[str], None, None, False),
+    "mode": (str, None, None, False),
     "attempts": (int, 0, None, False),
 }
 
@@ -101,10 +109,14 @@ def thresholds(r_idle: float, delta_low: float, delta_high: float) -> tuple[floa
     return r_idle + delta_low, r_idle + delta_high
 
 
-def sample_idle(sample: Callable[[], PressureSample], n: int, hz: float,
-                sleep: Callable[[float], None] = time.sleep,
-                should_stop: Callable[[], bool] = lambda: False,
-                on_sample: Optional[Callable[[PressureSample], None]] = None) -> list[PressureSample]:
+def sample_idle(
+    sample: Callable[[], PressureSample],
+    n: int,
+    hz: float,
+    sleep: Callable[[float], None] = time.sleep,
+    should_stop: Callable[[], bool] = lambda: False,
+    on_sample: Callable[[PressureSample], None] | None = None,
+) -> list[PressureSample]:
     """One discarded warm-up sample, then ``n`` samples at ``hz``; StopRequested as soon as
     ``should_stop()`` (checked between samples: a SIGTERM must not wait for calibration).
     ``on_sample`` sees each kept sample (a progress bar)."""
@@ -121,11 +133,17 @@ def sample_idle(sample: Callable[[], PressureSample], n: int, hz: float,
     return out
 
 
-def calibrate(sample: Callable[[], PressureSample], cfg: CalibrationConfig, hz: float, *,
-              sleep: Callable[[float], None] = time.sleep, host: Optional[str] = None,
-              progress: Optional[Callable[[int], None]] = None,
-              should_stop: Callable[[], bool] = lambda: False,
-              on_sample: Optional[Callable[[PressureSample], None]] = None) -> Calibration:
+def calibrate(
+    sample: Callable[[], PressureSample],
+    cfg: CalibrationConfig,
+    hz: float,
+    *,
+    sleep: Callable[[float], None] = time.sleep,
+    host: str | None = None,
+    progress: Callable[[int], None] | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+    on_sample: Callable[[PressureSample], None] | None = None,
+) -> Calibration:
     """Sample idle pressure and derive thresholds, retrying while the device is not idle.
 
     ``progress(attempt)`` is called as each attempt starts, ``on_sample`` with each sample."""
@@ -138,28 +156,48 @@ def calibrate(sample: Callable[[], PressureSample], cfg: CalibrationConfig, hz: 
         std = statistics.stdev(values) if len(values) > 1 else 0.0
         if std <= cfg.max_std or attempt == attempts:
             break
-        log.warning("calibration: device not idle, retrying", std=std, max_std=cfg.max_std,
-                    attempt=attempt, of=attempts)
+        log.warning(
+            "calibration: device not idle, retrying", std=std, max_std=cfg.max_std, attempt=attempt, of=attempts
+        )
     if std > cfg.max_std:
         log.warning("calibration: accepting a noisy idle sample", std=std, max_std=cfg.max_std)
     r_idle = statistics.fmean(values)
     lo, hi = thresholds(r_idle, cfg.delta_low, cfg.delta_high)
-    return Calibration(r_idle=r_idle, theta_low=lo, theta_high=hi, n=len(values), std=std,
-                       min=min(values), max=max(values), host=host or socket.gethostname(),
-                       time_unix=time.time(), signals=samples[-1].available, mode="measured",
-                       attempts=attempt)
+    return Calibration(
+        r_idle=r_idle,
+        theta_low=lo,
+        theta_high=hi,
+        n=len(values),
+        std=std,
+        min=min(values),
+        max=max(values),
+        host=host or socket.gethostname(),
+        time_unix=time.time(),
+        signals=samples[-1].available,
+        mode="measured",
+        attempts=attempt,
+    )
 
 
-def fixed_calibration(cfg: CalibrationConfig, host: Optional[str] = None,
-                      mode: str = "fixed") -> Calibration:
+def fixed_calibration(cfg: CalibrationConfig, host: str | None = None, mode: str = "fixed") -> Calibration:
     """Thresholds straight from the config (``mode = "fixed"``, and the fallback)."""
-    return Calibration(r_idle=float("nan"), theta_low=cfg.theta_low, theta_high=cfg.theta_high,
-                       n=0, std=0.0, min=float("nan"), max=float("nan"),
-                       host=host or socket.gethostname(), time_unix=time.time(), signals=(),
-                       mode=mode, attempts=0)
+    return Calibration(
+        r_idle=float("nan"),
+        theta_low=cfg.theta_low,
+        theta_high=cfg.theta_high,
+        n=0,
+        std=0.0,
+        min=float("nan"),
+        max=float("nan"),
+        host=host or socket.gethostname(),
+        time_unix=time.time(),
+        signals=(),
+        mode=mode,
+        attempts=0,
+    )
 
 
-def busy_reason(cal: Calibration, cfg: CalibrationConfig) -> Optional[str]:
+def busy_reason(cal: Calibration, cfg: CalibrationConfig) -> str | None:
     """Why a measurement shows a busy device (None when it is usable)."""
     if not cal.theta_high < cfg.max_theta_high:  # `not <` so that NaN is refused too
         return f"theta_high {cal.theta_high:.3f} >= max_theta_high {cfg.max_theta_high:g}"
@@ -186,7 +224,7 @@ def load(path: str | os.PathLike[str]) -> Calibration:
     return Calibration.from_dict(data, str(path))
 
 
-def previous_result(cfg: CalibrationConfig, host: str) -> Optional[Calibration]:
+def previous_result(cfg: CalibrationConfig, host: str) -> Calibration | None:
     """The saved result if it is valid for this host and was not taken on a busy device."""
     if not os.path.lexists(cfg.state_file):
         return None
@@ -200,36 +238,48 @@ def previous_result(cfg: CalibrationConfig, host: str) -> Optional[Calibration]:
         return None
     reason = busy_reason(cal, cfg)
     if reason and cal.mode != "forced":
-        log.warning("calibration: ignoring a saved result taken on a busy device",
-                    path=cfg.state_file, reason=reason)
+        log.warning("calibration: ignoring a saved result taken on a busy device", path=cfg.state_file, reason=reason)
         return None
     return cal
 
 
-def accept(measured: Calibration, cfg: CalibrationConfig,
-           previous: Optional[Calibration]) -> Calibration:
+def accept(measured: Calibration, cfg: CalibrationConfig, previous: Calibration | None) -> Calibration:
     """The measurement if the device was idle; else the previous result (or the fallback
     thresholds), carrying the refused numbers in ``rejected``."""
     reason = busy_reason(measured, cfg)
     if reason is None:
         return measured
-    kept = replace(previous, mode="cached") if previous else \
-        fixed_calibration(cfg, measured.host, mode="fallback")
-    rejected = {"reason": reason, "r_idle": measured.r_idle, "theta_low": measured.theta_low,
-                "theta_high": measured.theta_high, "std": measured.std, "n": measured.n,
-                "max_theta_high": cfg.max_theta_high, "max_r_idle": cfg.max_r_idle,
-                "kept": "previous" if previous else "fallback",
-                "theta_low_in_force": kept.theta_low, "theta_high_in_force": kept.theta_high}
+    kept = replace(previous, mode="cached") if previous else fixed_calibration(cfg, measured.host, mode="fallback")
+    rejected = {
+        "reason": reason,
+        "r_idle": measured.r_idle,
+        "theta_low": measured.theta_low,
+        "theta_high": measured.theta_high,
+        "std": measured.std,
+        "n": measured.n,
+        "max_theta_high": cfg.max_theta_high,
+        "max_r_idle": cfg.max_r_idle,
+        "kept": "previous" if previous else "fallback",
+        "theta_low_in_force": kept.theta_low,
+        "theta_high_in_force": kept.theta_high,
+    }
     rejected = {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in rejected.items()}
-    log.warning("calibration rejected: the device was busy (NANO would be unreachable); "
-                "keeping earlier thresholds", **rejected)
+    log.warning(
+        "calibration rejected: the device was busy (NANO would be unreachable); keeping earlier thresholds", **rejected
+    )
     return replace(kept, rejected=rejected)
 
 
-def resolve(cfg: CalibrationConfig, sample: Callable[[], PressureSample], hz: float, *,
-            host: Optional[str] = None, now: Optional[float] = None,
-            sleep: Callable[[float], None] = time.sleep,
-            should_stop: Callable[[], bool] = lambda: False) -> Calibration:
+def resolve(
+    cfg: CalibrationConfig,
+    sample: Callable[[], PressureSample],
+    hz: float,
+    *,
+    host: str | None = None,
+    now: float | None = None,
+    sleep: Callable[[float], None] = time.sleep,
+    should_stop: Callable[[], bool] = lambda: False,
+) -> Calibration:
     """The calibration in force for ``calibration.mode`` (cached, boot or fixed)."""
     host = host or socket.gethostname()
     if cfg.mode == "fixed":

@@ -6,8 +6,8 @@ import argparse
 import json
 import sys
 import traceback
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Optional, Sequence
 
 from . import __version__
 from .config import POLICY_NAMES, load_config
@@ -15,10 +15,11 @@ from .errors import RamsError
 from .exitcodes import EX_DATAERR, EX_INTERRUPTED, EX_NOT_RUNNING, EX_SOFTWARE, EX_TEMPFAIL
 from .sweep_cli import add_commands as add_sweep_commands
 
-
 # Commands with their own parser (also run as tools/replay.py and tools/swas_report.py).
-DELEGATED_HELP = {"replay": "replay KITTI, a rosbag or a recording through the controller (rams replay -h)",
-                  "report": "SWAS report over recordings (rams report -h)"}
+DELEGATED_HELP = {
+    "replay": "replay KITTI, a rosbag or a recording through the controller (rams replay -h)",
+    "report": "SWAS report over recordings (rams report -h)",
+}
 
 
 def _delegated(name: str) -> Callable[[list[str]], int]:
@@ -32,10 +33,15 @@ def _delegated(name: str) -> Callable[[list[str]], int]:
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="PATH",
-                   help="configuration file (default: $RAMS_CONFIG, else /etc/rams.toml)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
-                   help="override one key (TOML value), e.g. --set policy.safety2.window_s=0.8")
+    p.add_argument("--config", metavar="PATH", help="configuration file (default: $RAMS_CONFIG, else /etc/rams.toml)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override one key (TOML value), e.g. --set policy.safety2.window_s=0.8",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,17 +60,27 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("calibrate", help="re-measure idle pressure, print and save the thresholds")
     _config_args(p)
     p.add_argument("--no-save", action="store_true", help="do not persist the result")
-    p.add_argument("--force", action="store_true",
-                   help="save the result even if it shows a busy device (theta_high >= "
-                        "calibration.max_theta_high or R_idle >= calibration.max_r_idle)")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="save the result even if it shows a busy device (theta_high >= "
+        "calibration.max_theta_high or R_idle >= calibration.max_r_idle)",
+    )
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
 
     p = sub.add_parser("check-config", help="validate a configuration file (exit 78 if invalid)")
     p.add_argument("path", nargs="?", help="file to check (default: $RAMS_CONFIG, else /etc/rams.toml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
-    p.add_argument("--no-models", action="store_true",
-                   help="skip loading the tier models (a staged install, a machine without them)")
+    p.add_argument(
+        "--no-models",
+        action="store_true",
+        help="skip loading the tier models (a staged install, a machine without them)",
+    )
 
     p = sub.add_parser("recover", help="turn leftover *.mcap.active files into valid MCAP")
     p.add_argument("paths", nargs="+", metavar="PATH", help="files or recording directories")
@@ -77,8 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("paths", nargs="+", type=Path, metavar="RECORDING", help="files or recording directories")
     p.add_argument("--ros2", required=True, type=Path, metavar="OUT", help="the bag directory to create")
     p.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap", help="bag storage (default mcap)")
-    p.add_argument("--ros-distro", choices=["humble", "jazzy"], default="humble",
-                   help="whose standard message definitions to use (default humble)")
+    p.add_argument(
+        "--ros-distro",
+        choices=["humble", "jazzy"],
+        default="humble",
+        help="whose standard message definitions to use (default humble)",
+    )
 
     p = sub.add_parser("status", help="print the running daemon's state")
     _config_args(p)
@@ -87,8 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("loadgen", help="occupy a fraction of the CPU (one process per core)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--level", default="moderate",
-                   help="0..1 or idle|light|moderate|heavy|burst (default moderate)")
+    g.add_argument("--level", default="moderate", help="0..1 or idle|light|moderate|heavy|burst (default moderate)")
     g.add_argument("--steps", help="seconds:level,... e.g. 0:0,5:0.8,15:0")
     p.add_argument("--duration", type=float, default=10.0, metavar="S", help="total seconds (default 10)")
 
@@ -99,8 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--calib", required=True, metavar="DIR", help="calibration images (png/jpg), real frames")
     q.add_argument("--out", required=True, metavar="OUT.onnx")
     q.add_argument("--frames", type=int, metavar="N", help="use at most N images (default all)")
-    q.add_argument("--method", default="minmax", choices=["minmax", "entropy", "percentile"],
-                   help="activation range calibration (default minmax)")
+    q.add_argument(
+        "--method",
+        default="minmax",
+        choices=["minmax", "entropy", "percentile"],
+        help="activation range calibration (default minmax)",
+    )
     q.add_argument("--force", action="store_true", help="replace OUT if it exists")
 
     sub.add_parser("version", help="print the version")
@@ -121,8 +144,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .memory import pin_malloc_mmap_threshold
 
     pin_malloc_mmap_threshold()  # before the first frame: RSS stays flat over months
-    opts = RunOptions(args.config, args.overrides, args.source, args.record_dir, args.policy,
-                      args.duration, args.max_frames)
+    opts = RunOptions(
+        args.config, args.overrides, args.source, args.record_dir, args.policy, args.duration, args.max_frames
+    )
     cfg = effective_config(opts)
     _setup_logging(cfg.logging.level, cfg.logging.format)
     return run(opts)
@@ -144,9 +168,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     busy = calibration.busy_reason(cal, ccfg)
     if busy and not args.force:
         print(json.dumps(cal.to_dict(), indent=2))
-        print(f"error: result refused, the device is busy ({busy}); {ccfg.state_file} is unchanged. "
-              "Stop the load and retry, or use --force if this device's idle really is that high.",
-              file=sys.stderr)
+        print(
+            f"error: result refused, the device is busy ({busy}); {ccfg.state_file} is unchanged. "
+            "Stop the load and retry, or use --force if this device's idle really is that high.",
+            file=sys.stderr,
+        )
         return EX_TEMPFAIL
     if busy:
         cal = replace(cal, mode="forced")
@@ -160,15 +186,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _calibrate_with_progress(sample, ccfg, hz: float, show: Optional[bool]):
+def _calibrate_with_progress(sample, ccfg, hz: float, show: bool | None):
     """calibration.calibrate with a tqdm bar over its n_idle samples (about 6 s), one per attempt."""
     from tqdm import tqdm
 
     from . import calibration
 
     attempts = ccfg.retries + 1
-    with tqdm(total=ccfg.n_idle, desc="calibrating", unit="sample", file=sys.stderr,
-              disable=None if show is None else not show, leave=True) as bar:
+    with tqdm(
+        total=ccfg.n_idle,
+        desc="calibrating",
+        unit="sample",
+        file=sys.stderr,
+        disable=None if show is None else not show,
+        leave=True,
+    ) as bar:
+
         def attempt(n: int) -> None:
             if n > 1:
                 bar.reset(total=ccfg.n_idle)
@@ -265,8 +298,11 @@ def cmd_loadgen(args: argparse.Namespace) -> int:
 
     steps = parse_steps(args.steps) if args.steps else [(0.0, parse_level(args.level))]
     print("requested  achieved  seconds")
-    reports = run_schedule(steps, args.duration, echo=lambda r: print(
-        f"{r.requested:9.2f}  {r.achieved:8.3f}  {r.seconds:7.1f}", flush=True))
+    reports = run_schedule(
+        steps,
+        args.duration,
+        echo=lambda r: print(f"{r.requested:9.2f}  {r.achieved:8.3f}  {r.seconds:7.1f}", flush=True),
+    )
     worst = max((abs(r.achieved - r.requested) for r in reports), default=0.0)
     print(f"largest deviation: {worst * 100:.1f} points")
     return 0
@@ -276,18 +312,28 @@ def cmd_models(args: argparse.Namespace) -> int:
     from .quantize import quantize
 
     _setup_logging("warning")
-    summary = quantize(Path(args.model), Path(args.calib), Path(args.out), max_frames=args.frames,
-                       method=args.method, force=args.force)
+    summary = quantize(
+        Path(args.model), Path(args.calib), Path(args.out), max_frames=args.frames, method=args.method, force=args.force
+    )
     print(json.dumps(summary, indent=2))
     return 0
 
 
-COMMANDS = {"run": cmd_run, "calibrate": cmd_calibrate, "check-config": cmd_check_config,
-            "recover": cmd_recover, "info": cmd_info, "export": cmd_export, "status": cmd_status, "loadgen": cmd_loadgen, "models": cmd_models,
-            "version": lambda _a: print(f"rams {__version__}") or 0}
+COMMANDS = {
+    "run": cmd_run,
+    "calibrate": cmd_calibrate,
+    "check-config": cmd_check_config,
+    "recover": cmd_recover,
+    "info": cmd_info,
+    "export": cmd_export,
+    "status": cmd_status,
+    "loadgen": cmd_loadgen,
+    "models": cmd_models,
+    "version": lambda _a: print(f"rams {__version__}") or 0,
+}
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in DELEGATED_HELP:
         return _delegated(argv[0])(argv[1:])

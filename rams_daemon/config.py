@@ -35,8 +35,9 @@ INT64 = (-(2**63), 2**63 - 1)  # TOML integers are 64-bit; larger ones must be r
 SOURCE_SCHEMES = ("v4l2://", "gst:", "rtsp://", "rtsps://", "file:", "dir:")
 
 
-def _f(default: Any, *, lo: float | None = None, hi: float | None = None,
-       lo_open: bool = False, path: bool = False) -> Any:
+def _f(
+    default: Any, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False, path: bool = False
+) -> Any:
     """A field with a default, an optional range and a 'resolve as path' flag."""
     meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "path": path}
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
@@ -94,8 +95,10 @@ class ModelConfig:
 
 
 def _model(name: str, size: int, acc: float) -> Any:
-    return field(default_factory=lambda: ModelConfig(
-        path=f"/var/lib/rams/models/{name}", input_size=size, accuracy=acc), metadata={})
+    return field(
+        default_factory=lambda: ModelConfig(path=f"/var/lib/rams/models/{name}", input_size=size, accuracy=acc),
+        metadata={},
+    )
 
 
 @dataclass(frozen=True)
@@ -179,14 +182,14 @@ class DeadlineParams:
     retry_s: float = _f(5.0, lo=0.0, lo_open=True, hi=3600.0)
 
 
-POLICY_NAMES = ("threshold", "predictive", "adaptive", "safety", "safety2",
-                "fixed-nano", "fixed-small", "fixed-medium")
+POLICY_NAMES = ("threshold", "predictive", "adaptive", "safety", "safety2", "fixed-nano", "fixed-small", "fixed-medium")
 
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    name: Literal["threshold", "predictive", "adaptive", "safety", "safety2",
-                  "fixed-nano", "fixed-small", "fixed-medium"] = _f("safety2")
+    name: Literal[
+        "threshold", "predictive", "adaptive", "safety", "safety2", "fixed-nano", "fixed-small", "fixed-medium"
+    ] = _f("safety2")
     vru_conf: float = _f(0.25, lo=0.0, hi=1.0)
     threshold: ThresholdParams = _sub(ThresholdParams)
     predictive: PredictiveParams = _sub(PredictiveParams)
@@ -289,8 +292,8 @@ class Config:
 # Keys that existed once: check-config says what replaced them instead of "unknown key".
 _REMOVED_KEYS = {
     "policy.safety2.s_ref": "removed: the area is now in the frame's own pixels, as in the paper; "
-                            "to carry a threshold tuned on another camera set policy.safety2.area_ref_width "
-                            "to that camera's frame width (1242 for KITTI), see docs/policies.md",
+    "to carry a threshold tuned on another camera set policy.safety2.area_ref_width "
+    "to that camera's frame width (1242 for KITTI), see docs/policies.md",
 }
 
 _TYPE_NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
@@ -302,7 +305,7 @@ def show(value: Any, limit: int = 60) -> str:
     if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
         return f"<an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
     text = repr(value)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _check_scalar(value: Any, tp: Any, key: str, problems: list[str]) -> Any:
@@ -360,8 +363,9 @@ def _check_range(value: Any, meta: Mapping[str, Any], key: str, problems: list[s
     return True
 
 
-def check_value(value: Any, tp: Any, key: str, problems: list[str], *, lo: float | None = None,
-                hi: float | None = None) -> Any:
+def check_value(
+    value: Any, tp: Any, key: str, problems: list[str], *, lo: float | None = None, hi: float | None = None
+) -> Any:
     """Validate one value read back from a file (state file, recording) by the config's rules.
 
     Returns the checked value, or None after appending the problem to ``problems``.
@@ -372,8 +376,7 @@ def check_value(value: Any, tp: Any, key: str, problems: list[str], *, lo: float
     return checked
 
 
-def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: list[str],
-           base: Any = None) -> Any:
+def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: list[str], base: Any = None) -> Any:
     """Validate ``data`` into ``cls``; keys it lacks keep their values from ``base``.
 
     ``base`` is the parent's default for this table (so ``[models.nano]`` with
@@ -402,8 +405,11 @@ def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: l
         if checked is None or not _check_range(checked, fld.metadata, key, problems):
             continue
         if fld.metadata.get("path") and checked and base_dir is not None:
-            checked = str((base_dir / os.path.expanduser(checked)).resolve()) \
-                if not os.path.isabs(os.path.expanduser(checked)) else os.path.expanduser(checked)
+            checked = (
+                str((base_dir / os.path.expanduser(checked)).resolve())
+                if not os.path.isabs(os.path.expanduser(checked))
+                else os.path.expanduser(checked)
+            )
         kwargs[name] = checked
     return dataclasses.replace(base, **kwargs)
 
@@ -417,31 +423,41 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
         problems.append(f"monitor.T_max: must be above monitor.T_min ({mon.T_min:g}), got {mon.T_max:g}")
     cal = cfg.calibration
     if cal.delta_low >= cal.delta_high:
-        problems.append(f"calibration.delta_high: must be above calibration.delta_low "
-                        f"({cal.delta_low:g}), got {cal.delta_high:g}")
+        problems.append(
+            f"calibration.delta_high: must be above calibration.delta_low ({cal.delta_low:g}), got {cal.delta_high:g}"
+        )
     if cal.theta_low >= cal.theta_high:
-        problems.append(f"calibration.theta_high: must be above calibration.theta_low "
-                        f"({cal.theta_low:g}), got {cal.theta_high:g}")
+        problems.append(
+            f"calibration.theta_high: must be above calibration.theta_low ({cal.theta_low:g}), got {cal.theta_high:g}"
+        )
     ad = cfg.policy.adaptive
     if ad.alpha_min > ad.alpha_max:
-        problems.append(f"policy.adaptive.alpha_max: must be at least alpha_min "
-                        f"({ad.alpha_min:g}), got {ad.alpha_max:g}")
+        problems.append(
+            f"policy.adaptive.alpha_max: must be at least alpha_min ({ad.alpha_min:g}), got {ad.alpha_max:g}"
+        )
     pr = cfg.policy.probe
     if pr.adaptive and pr.max_interval_s < pr.interval_s:
-        problems.append(f"policy.probe.max_interval_s: must be at least policy.probe.interval_s "
-                        f"({pr.interval_s:g}), got {pr.max_interval_s:g}")
+        problems.append(
+            f"policy.probe.max_interval_s: must be at least policy.probe.interval_s "
+            f"({pr.interval_s:g}), got {pr.max_interval_s:g}"
+        )
     rec = cfg.recording
     if rec.keep_vru_days and not rec.max_age_days:
-        problems.append("recording.keep_vru_days: needs recording.max_age_days > 0 (without an age limit "
-                        "every file is kept until the byte budget needs its space)")
+        problems.append(
+            "recording.keep_vru_days: needs recording.max_age_days > 0 (without an age limit "
+            "every file is kept until the byte budget needs its space)"
+        )
     elif rec.keep_vru_days and rec.keep_vru_days < rec.max_age_days:
-        problems.append(f"recording.keep_vru_days: must be 0 or at least recording.max_age_days "
-                        f"({rec.max_age_days:g}): VRU files are kept longer, got {rec.keep_vru_days:g}")
+        problems.append(
+            f"recording.keep_vru_days: must be 0 or at least recording.max_age_days "
+            f"({rec.max_age_days:g}): VRU files are kept longer, got {rec.keep_vru_days:g}"
+        )
     src = cfg.source
     if src.reconnect_initial_s > src.reconnect_max_s:
         problems.append("source.reconnect_max_s: must be at least source.reconnect_initial_s")
-    for key, uri in [("source.uri", src.uri)] + [(f"source.fallback_uris[{i}]", u)
-                                                 for i, u in enumerate(src.fallback_uris)]:
+    for key, uri in [("source.uri", src.uri)] + [
+        (f"source.fallback_uris[{i}]", u) for i, u in enumerate(src.fallback_uris)
+    ]:
         problem = source_uri_problem(uri)
         if problem:
             problems.append(f"{key}: {problem}")
@@ -465,17 +481,23 @@ def _sink_checks(cfg: Config, problems: list[str]) -> None:
         ipaddress.ip_address(live.bind)
     except ValueError:
         if live.bind != "localhost":
-            problems.append(f"live.bind: expected an IP address (127.0.0.1, ::1, or 0.0.0.0 for every "
-                            f"interface) or localhost, got {show(live.bind)}")
+            problems.append(
+                f"live.bind: expected an IP address (127.0.0.1, ::1, or 0.0.0.0 for every "
+                f"interface) or localhost, got {show(live.bind)}"
+            )
     if live.enabled:
         try:
             import foxglove  # noqa: F401  (the live view's WebSocket server)
         except ImportError:
-            problems.append("live.enabled: the live view needs the foxglove-sdk package, which is not "
-                            "installed: pip install 'rams-daemon[live]' (or set live.enabled = false)")
+            problems.append(
+                "live.enabled: the live view needs the foxglove-sdk package, which is not "
+                "installed: pip install 'rams-daemon[live]' (or set live.enabled = false)"
+            )
     if cfg.metrics.textfile and not cfg.metrics.textfile.endswith(".prom"):
-        problems.append(f"metrics.textfile: node_exporter's textfile collector reads only *.prom files, "
-                        f"got {show(cfg.metrics.textfile)}")
+        problems.append(
+            f"metrics.textfile: node_exporter's textfile collector reads only *.prom files, "
+            f"got {show(cfg.metrics.textfile)}"
+        )
 
 
 def source_uri_problem(uri: str) -> str | None:
@@ -483,9 +505,8 @@ def source_uri_problem(uri: str) -> str | None:
     is a configuration error, found by check-config rather than at start-up."""
     scheme = next((s for s in SOURCE_SCHEMES if uri.startswith(s)), None)
     if scheme is None:
-        return (f"unsupported source {show(uri)} "
-                f"(expected {', '.join(s + '...' for s in SOURCE_SCHEMES)})")
-    if not uri[len(scheme):].strip():
+        return f"unsupported source {show(uri)} (expected {', '.join(s + '...' for s in SOURCE_SCHEMES)})"
+    if not uri[len(scheme) :].strip():
         return f"{show(uri)} names no device, pipeline, file or directory after {scheme!r}"
     return None
 
@@ -504,6 +525,7 @@ def _depth(data: Any) -> int:
 
 
 # ---------------------------------------------------------------- overrides
+
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``key.path=value``; the value is read as TOML, else taken as a string."""
@@ -535,6 +557,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
 
 # ---------------------------------------------------------------- loading
 
+
 def resolve_config_path(path: str | os.PathLike[str] | None) -> Path | None:
     """Explicit path, else ``$RAMS_CONFIG``, else ``/etc/rams.toml`` if it exists."""
     if path is not None:
@@ -545,8 +568,7 @@ def resolve_config_path(path: str | os.PathLike[str] | None) -> Path | None:
     return DEFAULT_CONFIG_PATH if DEFAULT_CONFIG_PATH.exists() else None
 
 
-def config_from_dict(data: dict[str, Any], source: str = "<dict>",
-                     base_dir: Path | None = None) -> Config:
+def config_from_dict(data: dict[str, Any], source: str = "<dict>", base_dir: Path | None = None) -> Config:
     """Validate plain data into a :class:`Config`; raise ConfigError listing every problem."""
     problems: list[str] = []
     if _depth(data) > MAX_DEPTH:
@@ -559,8 +581,7 @@ def config_from_dict(data: dict[str, Any], source: str = "<dict>",
     return cfg
 
 
-def load_config(path: str | os.PathLike[str] | None = None,
-                overrides: Sequence[str] = ()) -> Config:
+def load_config(path: str | os.PathLike[str] | None = None, overrides: Sequence[str] = ()) -> Config:
     """Load, override and validate the configuration.
 
     ``path`` None means ``$RAMS_CONFIG`` or ``/etc/rams.toml`` (defaults when
@@ -597,13 +618,18 @@ def read_small_file(path: str | os.PathLike[str]) -> bytes:
         raise ConfigError(source, [f"cannot read: {getattr(exc, 'strerror', None) or exc}"]) from None
     try:
         st = os.fstat(fd)
-        if stat.S_ISCHR(st.st_mode) and os.path.exists(os.devnull) \
-                and st.st_rdev == os.stat(os.devnull).st_rdev:
+        if stat.S_ISCHR(st.st_mode) and os.path.exists(os.devnull) and st.st_rdev == os.stat(os.devnull).st_rdev:
             return b""
         if not stat.S_ISREG(st.st_mode):
-            kind = ("a directory" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
-                    else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
-                    else "a special file")
+            kind = (
+                "a directory"
+                if stat.S_ISDIR(st.st_mode)
+                else "a FIFO"
+                if stat.S_ISFIFO(st.st_mode)
+                else "a device"
+                if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                else "a special file"
+            )
             raise ConfigError(source, [f"is {kind}, not a regular file"])
         with os.fdopen(os.dup(fd), "rb") as fh:
             raw = fh.read(MAX_FILE_BYTES + 1)
@@ -612,8 +638,7 @@ def read_small_file(path: str | os.PathLike[str]) -> bytes:
     finally:
         os.close(fd)
     if len(raw) > MAX_FILE_BYTES:
-        raise ConfigError(source, [f"larger than {MAX_FILE_BYTES // 1024} KiB; "
-                                   "a configuration file is a few KiB"])
+        raise ConfigError(source, [f"larger than {MAX_FILE_BYTES // 1024} KiB; a configuration file is a few KiB"])
     return raw
 
 

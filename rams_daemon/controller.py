@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Optional
+from typing import Any
 
 import numpy as np
 import structlog
@@ -26,9 +27,9 @@ InferFn = Callable[[Tier, Any], InferenceResult]
 @dataclass(frozen=True, slots=True)
 class TierSwitch:
     t: float
-    from_tier: Optional[Tier]
+    from_tier: Tier | None
     to_tier: Tier
-    r: Optional[float]
+    r: float | None
     reason: str  # pressure | vru-lock | stall | stall-recovered | start | probe | deadline | deadline-retry
 
 
@@ -37,7 +38,7 @@ class Decision:
     """What :meth:`Controller.select` chose for one step, and why."""
 
     tier: Tier
-    sample: Optional[PressureSample]
+    sample: PressureSample | None
     stalled: bool
     reason: str  # pressure | vru-lock | stall | stall-recovered | probe | deadline | deadline-retry
     probe: bool = False
@@ -51,10 +52,10 @@ class StepResult:
     t: float
     tier: Tier
     policy: str
-    pressure: Optional[PressureSample]
+    pressure: PressureSample | None
     stalled: bool
     result: InferenceResult
-    switch: Optional[TierSwitch]
+    switch: TierSwitch | None
     vru: bool
     probe: bool = False
 
@@ -66,10 +67,18 @@ class Controller:
     the step a stall: MEDIUM for that step only, no sample fed to the policy.
     """
 
-    def __init__(self, infer: InferFn, policy: Policy, pressure: PressureSource, *,
-                 stall_after_s: float, clock: Callable[[], float] = time.monotonic,
-                 on_switch: Optional[Callable[[TierSwitch], None]] = None,
-                 probe: Optional[ProbeSchedule] = None, deadline: Optional[LatencyDeadline] = None):
+    def __init__(
+        self,
+        infer: InferFn,
+        policy: Policy,
+        pressure: PressureSource,
+        *,
+        stall_after_s: float,
+        clock: Callable[[], float] = time.monotonic,
+        on_switch: Callable[[TierSwitch], None] | None = None,
+        probe: ProbeSchedule | None = None,
+        deadline: LatencyDeadline | None = None,
+    ):
         self.infer = infer
         self.policy = policy
         self.pressure = pressure
@@ -78,28 +87,31 @@ class Controller:
         self.on_switch = on_switch
         self.probe = probe
         self.deadline = deadline
-        self.tier: Optional[Tier] = None
+        self.tier: Tier | None = None
         self.frames = 0
         self.stalls = 0
         self.switches = 0
         self.tier_counts: Counter[Tier] = Counter()
         self._was_stalled = False
 
-    def use(self, policy: Policy, probe: Optional[ProbeSchedule], deadline: Optional[LatencyDeadline]) -> None:
+    def use(self, policy: Policy, probe: ProbeSchedule | None, deadline: LatencyDeadline | None) -> None:
         """Switch to another policy and guards (a reload); the current tier and counts stay."""
         self.policy, self.probe, self.deadline = policy, probe, deadline
 
-    def is_stalled(self, sample: Optional[PressureSample], now: float) -> bool:
+    def is_stalled(self, sample: PressureSample | None, now: float) -> bool:
         return sample is None or now - sample.t > self.stall_after_s
 
-    def select(self, now: float, t: float, frame_size: Optional[tuple[int, int]]) -> Decision:
+    def select(self, now: float, t: float, frame_size: tuple[int, int] | None) -> Decision:
         """Choose this step's tier."""
         sample = self.pressure.latest()
         if self.is_stalled(sample, now):
             self.stalls += 1
-            log.warning("pressure monitor stalled, using fail-safe tier", tier=FAILSAFE_TIER.name,
-                        sample_age_s=None if sample is None else round(now - sample.t, 3),
-                        stalls=self.stalls)
+            log.warning(
+                "pressure monitor stalled, using fail-safe tier",
+                tier=FAILSAFE_TIER.name,
+                sample_age_s=None if sample is None else round(now - sample.t, 3),
+                stalls=self.stalls,
+            )
             return Decision(FAILSAFE_TIER, sample, True, "stall")
         assert sample is not None  # no sample is a stall
         tier, reason = self.policy.decide(sample, now=t, frame_size=frame_size)
@@ -120,8 +132,14 @@ class Controller:
             reason = "stall-recovered"
         return Decision(tier, sample, False, reason, probe)
 
-    def step(self, frame: Any, *, t: Optional[float] = None, frame_seq: Optional[int] = None,
-             frame_size: Optional[tuple[int, int]] = None) -> StepResult:
+    def step(
+        self,
+        frame: Any,
+        *,
+        t: float | None = None,
+        frame_seq: int | None = None,
+        frame_size: tuple[int, int] | None = None,
+    ) -> StepResult:
         """Run one frame through the controller. ``t`` is the frame time (monotonic s)."""
         now = self.clock()
         t = now if t is None else t
@@ -131,12 +149,23 @@ class Controller:
         tier, sample, stalled = d.tier, d.sample, d.stalled
         switch = None
         if tier != self.tier:
-            switch = TierSwitch(t, self.tier, tier, None if stalled or sample is None else sample.r,
-                                d.reason if self.tier is not None else "start")
+            switch = TierSwitch(
+                t,
+                self.tier,
+                tier,
+                None if stalled or sample is None else sample.r,
+                d.reason if self.tier is not None else "start",
+            )
             if self.tier is not None:
                 self.switches += 1
-            log.info("tier switch", from_tier=self.tier.name if self.tier is not None else None,
-                     to_tier=tier.name, R=switch.r, reason=switch.reason, t=t)
+            log.info(
+                "tier switch",
+                from_tier=self.tier.name if self.tier is not None else None,
+                to_tier=tier.name,
+                R=switch.r,
+                reason=switch.reason,
+                t=t,
+            )
             if self.on_switch:
                 self.on_switch(switch)
         self.tier = tier
@@ -151,5 +180,15 @@ class Controller:
         self.frames += 1
         self.tier_counts[tier] += 1
         vru = bool(vru_events(result.detections, self.policy.vru_conf))
-        return StepResult(self.frames if frame_seq is None else frame_seq, t, tier, self.policy.name,
-                          sample, stalled, result, switch, vru, d.probe)
+        return StepResult(
+            self.frames if frame_seq is None else frame_seq,
+            t,
+            tier,
+            self.policy.name,
+            sample,
+            stalled,
+            result,
+            switch,
+            vru,
+            d.probe,
+        )

@@ -14,10 +14,11 @@ import tempfile
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable, Iterator, Optional, Sequence
+from typing import Any
 
 import structlog
 
@@ -28,8 +29,7 @@ from .controller import Controller, StepResult
 from .errors import ConfigError, RecordDirError, StopRequested
 from .logsetup import LogThrottle
 from .models import ModelLibrary
-from .pipeline import (BaseSink, PipelineFrame, RecorderSink, Sinks, build_controller, policy_and_guards,
-                       run_frames)
+from .pipeline import BaseSink, PipelineFrame, RecorderSink, Sinks, build_controller, policy_and_guards, run_frames
 from .pressure import PressureMonitor, PressureSampler
 from .recording import Recorder, prepare_dir, schemas
 from .recording.run import new_run
@@ -49,13 +49,13 @@ LIVE_SECTIONS = ("policy", "recording")
 class RunOptions:
     """Command-line overrides for one run (each overrides the config)."""
 
-    config_path: Optional[str] = None
+    config_path: str | None = None
     overrides: Sequence[str] = ()
-    source: Optional[str] = None
-    record_dir: Optional[str] = None
-    policy: Optional[str] = None
-    duration_s: Optional[float] = None
-    max_frames: Optional[int] = None
+    source: str | None = None
+    record_dir: str | None = None
+    policy: str | None = None
+    duration_s: float | None = None
+    max_frames: int | None = None
 
 
 def effective_config(opts: RunOptions) -> Config:
@@ -77,7 +77,7 @@ class DaemonStats(BaseSink):
     def __init__(self, heartbeat: Callable[[], None]):
         self.heartbeat = heartbeat
         self.times: deque[float] = deque(maxlen=64)
-        self.last_r: Optional[float] = None
+        self.last_r: float | None = None
 
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
         self.times.append(time.monotonic())
@@ -100,7 +100,7 @@ class Daemon:
     metrics) before :meth:`start`, or after it for steps from then on.
     """
 
-    def __init__(self, opts: RunOptions, cfg: Config, notifier: Optional[Notifier] = None):
+    def __init__(self, opts: RunOptions, cfg: Config, notifier: Notifier | None = None):
         self.opts, self.cfg = opts, cfg
         self.notifier = notifier or Notifier()
         self.stop_event = threading.Event()
@@ -108,19 +108,19 @@ class Daemon:
         self.frame_errors = 0
         self._frame_error_log = LogThrottle()
         self._dropped_reported = 0
-        self._throttled: Optional[int] = None
+        self._throttled: int | None = None
         self.state = "starting"
         self.stats = DaemonStats(self._heartbeat)
         self.sinks = Sinks()
         self._parts = ExitStack()  # what start() opened that shutdown() stops: monitor, capture
-        self.calibration: Optional[calib.Calibration] = None
-        self.recorder: Optional[Recorder] = None  # None: recording off (or not yet open)
-        self.running: Optional[Running] = None  # set once start() has built everything
-        self.final_recording: Optional[Path] = None
+        self.calibration: calib.Calibration | None = None
+        self.recorder: Recorder | None = None  # None: recording off (or not yet open)
+        self.running: Running | None = None  # set once start() has built everything
+        self.final_recording: Path | None = None
         self._last_status = 0.0
 
     # The parts of a started daemon (start() builds them together).
-    def _started(self) -> "Running":
+    def _started(self) -> Running:
         assert self.running is not None, "the daemon has not started"
         return self.running
 
@@ -143,8 +143,13 @@ class Daemon:
         nt.status("calibrating")
         sampler = PressureSampler(cfg.monitor)
         nt.extend_timeout(cfg.calibration.n_idle / cfg.monitor.hz * (cfg.calibration.retries + 1) + 30)
-        cal = self.calibration = calib.resolve(cfg.calibration, sampler.sample, cfg.monitor.hz,
-                                               sleep=self.stop_event.wait, should_stop=self.stop_event.is_set)
+        cal = self.calibration = calib.resolve(
+            cfg.calibration,
+            sampler.sample,
+            cfg.monitor.hz,
+            sleep=self.stop_event.wait,
+            should_stop=self.stop_event.is_set,
+        )
         log.info("calibration in force", **cal.to_dict())
         self._check_stop()
         nt.status("loading models")
@@ -152,18 +157,21 @@ class Daemon:
         library = ModelLibrary.from_config(cfg)
         self._check_stop()
         nt.status("opening source")
-        capture = Capture(open_source(cfg.source.uri, cfg.source),
-                          initial_backoff_s=cfg.source.reconnect_initial_s,
-                          max_backoff_s=cfg.source.reconnect_max_s,
-                          max_attempts=cfg.source.reconnect_attempts,
-                          on_state=self._on_source_state)
+        capture = Capture(
+            open_source(cfg.source.uri, cfg.source),
+            initial_backoff_s=cfg.source.reconnect_initial_s,
+            max_backoff_s=cfg.source.reconnect_max_s,
+            max_attempts=cfg.source.reconnect_attempts,
+            on_state=self._on_source_state,
+        )
         self._check_stop()
         self.run_info = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri)
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
             self.sinks.insert(0, RecorderSink(self.recorder))
-        self.sinks.extend(s for s in (live.from_config(cfg.live, source=cfg.source.uri), metrics.from_config(cfg))
-                          if s is not None)
+        self.sinks.extend(
+            s for s in (live.from_config(cfg.live, source=cfg.source.uri), metrics.from_config(cfg)) if s is not None
+        )
         self.event("start", policy=cfg.policy.name, source=cfg.source.uri)
         if cal.rejected:
             self.event("calibration-rejected", **cal.rejected)
@@ -174,8 +182,13 @@ class Daemon:
         self.running = Running(library, monitor, capture, controller, time.monotonic())
         self.state = "running"
         nt.ready()
-        log.info("ready", policy=controller.policy.name, source=cfg.source.uri,
-                 theta_low=cal.theta_low, theta_high=cal.theta_high)
+        log.info(
+            "ready",
+            policy=controller.policy.name,
+            source=cfg.source.uri,
+            theta_low=cal.theta_low,
+            theta_high=cal.theta_high,
+        )
 
     def _check_stop(self) -> None:
         """Between start-up phases: after SIGTERM nothing more is loaded or opened."""
@@ -184,8 +197,10 @@ class Daemon:
 
     def _header(self) -> dict[str, dict]:
         assert self.calibration is not None
-        return {schemas.CALIBRATION: self.calibration.to_dict(),
-                schemas.CONFIG: {"config": self.cfg.to_dict(), "run": self.run_info}}
+        return {
+            schemas.CALIBRATION: self.calibration.to_dict(),
+            schemas.CONFIG: {"config": self.cfg.to_dict(), "run": self.run_info},
+        }
 
     # ------------------------------------------------------------ callbacks
     def event(self, kind: str, **detail: Any) -> None:
@@ -239,8 +254,14 @@ class Daemon:
     def run(self) -> int:
         """The main loop until stopped, the source ends, or a limit is reached; exit code."""
         assert self.running is not None, "start() first"
-        loop = run_frames(self.frames(), self.running.controller, self.sinks, max_frames=self.opts.max_frames,
-                          should_stop=self.stop_event.is_set, on_frame_error=self._frame_failed)
+        loop = run_frames(
+            self.frames(),
+            self.running.controller,
+            self.sinks,
+            max_frames=self.opts.max_frames,
+            should_stop=self.stop_event.is_set,
+            on_frame_error=self._frame_failed,
+        )
         if loop.limit_reached:
             log.info("frame limit reached", frames=loop.frames)
         run = self.running
@@ -267,21 +288,31 @@ class Daemon:
         assert run is not None
         ctl = run.controller
         return {
-            "state": self.state, "pid": os.getpid(),
-            "tier": ctl.tier.name if ctl.tier is not None else None, "policy": ctl.policy.name,
-            "fps": self.fps(), "frames": ctl.frames, "R": self.stats.last_r,
-            "theta_low": cal.theta_low if cal else None, "theta_high": cal.theta_high if cal else None,
+            "state": self.state,
+            "pid": os.getpid(),
+            "tier": ctl.tier.name if ctl.tier is not None else None,
+            "policy": ctl.policy.name,
+            "fps": self.fps(),
+            "frames": ctl.frames,
+            "R": self.stats.last_r,
+            "theta_low": cal.theta_low if cal else None,
+            "theta_high": cal.theta_high if cal else None,
             "calibration_rejected": cal.rejected if cal else None,
             "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
-            "switches": ctl.switches, "stalls": ctl.stalls, "dropped": run.capture.dropped,
+            "switches": ctl.switches,
+            "stalls": ctl.stalls,
+            "dropped": run.capture.dropped,
             "probes": ctl.probe.probes if ctl.probe else 0,
             "frame_errors": self.frame_errors,
-            "recording": {"file": str(rec.active_path) if rec and rec.active_path else None,
-                          "bytes": rec.active_bytes if rec else 0,
-                          "degraded": rec.degraded if rec else None,
-                          "messages": rec.stats.messages if rec else 0,
-                          "dropped": rec.stats.dropped if rec else 0},
-            "source": self.cfg.source.uri, "source_state": run.capture.state,
+            "recording": {
+                "file": str(rec.active_path) if rec and rec.active_path else None,
+                "bytes": rec.active_bytes if rec else 0,
+                "degraded": rec.degraded if rec else None,
+                "messages": rec.stats.messages if rec else 0,
+                "dropped": rec.stats.dropped if rec else 0,
+            },
+            "source": self.cfg.source.uri,
+            "source_state": run.capture.state,
             "source_waiting": run.capture.waiting(),
             "source_errors": run.capture.read_errors,
             "status_interval_s": self.cfg.daemon.status_interval_s,
@@ -295,8 +326,10 @@ class Daemon:
         st = self.status()
         rec_state = "off" if not self.recorder else ("degraded" if st["recording"]["degraded"] else "ok")
         r = "-" if st["R"] is None else f"{st['R']:.2f}"
-        self.notifier.status(st["source_waiting"] or f"tier={st['tier']} fps={st['fps']:.1f} R={r} "
-                             f"rec={rec_state} src={st['source_state']}")
+        self.notifier.status(
+            st["source_waiting"]
+            or f"tier={st['tier']} fps={st['fps']:.1f} R={r} rec={rec_state} src={st['source_state']}"
+        )
         try:
             write_status(self.cfg.daemon.runtime_dir, st)
         except OSError as exc:
@@ -328,9 +361,11 @@ class Daemon:
     def _reload(self) -> None:
         new = effective_config(self.opts)
         old = self.cfg
-        restart = [s for s in ("monitor", "calibration", "models", "inference", "source", "logging", "daemon",
-                               "live", "metrics")
-                   if getattr(old, s) != getattr(new, s)]
+        restart = [
+            s
+            for s in ("monitor", "calibration", "models", "inference", "source", "logging", "daemon", "live", "metrics")
+            if getattr(old, s) != getattr(new, s)
+        ]
         if new.recording.dir != old.recording.dir:
             restart.append("recording.dir")
             new = replace(new, recording=replace(new.recording, dir=old.recording.dir))
@@ -371,8 +406,14 @@ class Daemon:
             pass
         self.sinks.on_status(st)  # the metrics' last word: the final counts
         self.sinks.close()
-        log.info("stopped", frames=run.controller.frames, tier_counts=st["tier_counts"],
-                 stalls=run.controller.stalls, dropped=run.capture.dropped, recording=str(self.final_recording))
+        log.info(
+            "stopped",
+            frames=run.controller.frames,
+            tier_counts=st["tier_counts"],
+            stalls=run.controller.stalls,
+            dropped=run.capture.dropped,
+            recording=str(self.final_recording),
+        )
 
 
 @dataclass(frozen=True)
@@ -403,11 +444,10 @@ def check_record_dir(path: str) -> None:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise RecordDirError(f"recording.dir {path}: cannot create files there: "
-                             f"{exc.strerror or exc}") from None
+        raise RecordDirError(f"recording.dir {path}: cannot create files there: {exc.strerror or exc}") from None
 
 
-def run(opts: RunOptions, notifier: Optional[Notifier] = None) -> int:
+def run(opts: RunOptions, notifier: Notifier | None = None) -> int:
     """Run the daemon; returns the process exit code."""
     cfg = effective_config(opts)
     check_record_dir(cfg.recording.dir)
@@ -436,14 +476,18 @@ def summary(daemon: Daemon) -> str:
     span = time.monotonic() - run.started
     mix = ", ".join(f"{t.name} {n}" for t, n in sorted(ctl.tier_counts.items()))
     rec = daemon.recorder
-    lines = [f"frames:    {ctl.frames} in {span:.1f} s ({ctl.frames / span if span else 0:.1f} fps), "
-             f"policy {ctl.policy.name}",
-             f"tiers:     {mix or '-'}; switches {ctl.switches}, stalls {ctl.stalls}, "
-             f"dropped {run.capture.dropped}, frame errors {daemon.frame_errors}"]
+    lines = [
+        f"frames:    {ctl.frames} in {span:.1f} s ({ctl.frames / span if span else 0:.1f} fps), "
+        f"policy {ctl.policy.name}",
+        f"tiers:     {mix or '-'}; switches {ctl.switches}, stalls {ctl.stalls}, "
+        f"dropped {run.capture.dropped}, frame errors {daemon.frame_errors}",
+    ]
     if daemon.calibration:
         c = daemon.calibration
         lines.append(f"pressure:  R_idle {c.r_idle:.3f}, thresholds {c.theta_low:.3f} / {c.theta_high:.3f}")
     if rec is not None:
-        lines.append(f"recording: {daemon.final_recording} "
-                     f"({rec.stats.messages} messages, {rec.stats.files_closed} file(s) in {rec.dir})")
+        lines.append(
+            f"recording: {daemon.final_recording} "
+            f"({rec.stats.messages} messages, {rec.stats.files_closed} file(s) in {rec.dir})"
+        )
     return "\n".join(lines)

@@ -16,9 +16,9 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Optional
 
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
@@ -46,7 +46,7 @@ class CachedFrame:
     source: str
     name: str
     frame_size: tuple[int, int]
-    gt: Optional[list[dict]]  # ground-truth objects as the recording stores them; None: no labels
+    gt: list[dict] | None  # ground-truth objects as the recording stores them; None: no labels
     results: dict[Tier, InferenceResult]
     detections: dict[Tier, list[dict]]  # the same detections as the recording stores them
 
@@ -63,13 +63,23 @@ class DetectionCache:
 
 def _result_dict(res: InferenceResult) -> dict:
     lat = res.latency_ms
-    return {"latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-            "frame_size": list(res.frame_size), "detections": [d.to_dict() for d in res.detections]}
+    return {
+        "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
+        "frame_size": list(res.frame_size),
+        "detections": [d.to_dict() for d in res.detections],
+    }
 
 
-def build_cache(frames: Iterable, library: ModelLibrary, out: Path, *, input_name: str = "",
-                overwrite: bool = False, max_frames: Optional[int] = None,
-                progress: bool = False) -> int:
+def build_cache(
+    frames: Iterable,
+    library: ModelLibrary,
+    out: Path,
+    *,
+    input_name: str = "",
+    overwrite: bool = False,
+    max_frames: int | None = None,
+    progress: bool = False,
+) -> int:
     """Run every frame through every tier of ``library`` into ``out``; returns the frame count.
 
     Written to a scratch file renamed over ``out`` at the end: an interrupted
@@ -91,26 +101,42 @@ def build_cache(frames: Iterable, library: ModelLibrary, out: Path, *, input_nam
             writer.start(profile="rams-cache", library="rams")
             schema = writer.register_schema("rams.cache", "jsonschema", b"{}")
             channels = {topic: writer.register_channel(topic, "json", schema) for topic in (HEADER, FRAME)}
-            header = {"schema_version": SCHEMA_VERSION, "input": input_name,
-                      "tiers": {t.name: {"path": library.models[t].cfg.path,
-                                         "input_size": library.models[t].input_size} for t in tiers},
-                      "inference": {"conf_threshold": library.inference.conf_threshold,
-                                    "iou_threshold": library.inference.iou_threshold,
-                                    "max_detections": library.inference.max_detections}}
+            header = {
+                "schema_version": SCHEMA_VERSION,
+                "input": input_name,
+                "tiers": {
+                    t.name: {"path": library.models[t].cfg.path, "input_size": library.models[t].input_size}
+                    for t in tiers
+                },
+                "inference": {
+                    "conf_threshold": library.inference.conf_threshold,
+                    "iou_threshold": library.inference.iou_threshold,
+                    "max_detections": library.inference.max_detections,
+                },
+            }
             writer.add_message(channels[HEADER], 0, json.dumps(header).encode(), 0)
             for frame in frames:
                 if max_frames is not None and n >= max_frames:
                     break
                 n += 1
-                rec = {"seq": n, "t": frame.t, "source": frame.source, "name": frame.name,
-                       "frame_size": [frame.image.shape[1], frame.image.shape[0]],
-                       "gt": None if frame.gt is None else [o.to_dict() for o in frame.gt],
-                       "tiers": {t.name: _result_dict(library.infer(t, frame.image)) for t in tiers}}
+                rec = {
+                    "seq": n,
+                    "t": frame.t,
+                    "source": frame.source,
+                    "name": frame.name,
+                    "frame_size": [frame.image.shape[1], frame.image.shape[0]],
+                    "gt": None if frame.gt is None else [o.to_dict() for o in frame.gt],
+                    "tiers": {t.name: _result_dict(library.infer(t, frame.image)) for t in tiers},
+                }
                 stamp = int(frame.t * 1e9)
                 writer.add_message(channels[FRAME], stamp, json.dumps(rec).encode(), stamp)
                 if progress and n % 5 == 0:
-                    print(f"\r{n} frames  {n / (time.monotonic() - start):5.1f} frames/s",
-                          end="", file=sys.stderr, flush=True)
+                    print(
+                        f"\r{n} frames  {n / (time.monotonic() - start):5.1f} frames/s",
+                        end="",
+                        file=sys.stderr,
+                        flush=True,
+                    )
             writer.finish()
         if n == 0:
             raise NoInputError(f"{input_name or out}: no readable frames to cache")
@@ -132,8 +158,11 @@ def _frame(d: dict, tiers: list[Tier]) -> CachedFrame:
         lat = r["latency_ms"]
         dets = r["detections"]
         results[tier] = InferenceResult(
-            tier, [Detection(x["label"], x["class_id"], x["conf"], tuple(x["box"])) for x in dets],
-            Latency(lat["pre"], lat["infer"], lat["post"]), tuple(r["frame_size"]))
+            tier,
+            [Detection(x["label"], x["class_id"], x["conf"], tuple(x["box"])) for x in dets],
+            Latency(lat["pre"], lat["infer"], lat["post"]),
+            tuple(r["frame_size"]),
+        )
         detections[tier] = dets
     return CachedFrame(d["seq"], d["t"], d["source"], d["name"], size, d["gt"], results, detections)
 
@@ -142,7 +171,7 @@ def load_cache(path: Path) -> DetectionCache:
     """Read a whole cache; a file that is not one, or is damaged, is a :class:`CacheError`."""
     if not path.is_file():
         raise NoInputError(f"{path}: no such file")
-    header: Optional[dict] = None
+    header: dict | None = None
     frames: list[CachedFrame] = []
     try:
         with open(path, "rb") as fh:
@@ -150,8 +179,10 @@ def load_cache(path: Path) -> DetectionCache:
                 if channel.topic == HEADER:
                     header = json.loads(msg.data)
                     if header.get("schema_version") != SCHEMA_VERSION:
-                        raise CacheError(f"{path}: cache schema {header.get('schema_version')}, "
-                                         f"this rams reads {SCHEMA_VERSION}; rebuild it with `rams cache`")
+                        raise CacheError(
+                            f"{path}: cache schema {header.get('schema_version')}, "
+                            f"this rams reads {SCHEMA_VERSION}; rebuild it with `rams cache`"
+                        )
                     tiers = [Tier[name] for name in header["tiers"]]
                 elif channel.topic == FRAME:
                     if header is None:

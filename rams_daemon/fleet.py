@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import contextlib
 import re
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Iterator, Optional, Sequence
 
 from .errors import UnavailableError
-from .report.runs import FileReport, RunStats, label_runs, read_runs
+from .report.runs import FileReport, label_runs, read_runs
 
 HOURS_NS = 3600 * 10**9
 FILE_NAME = re.compile(r"^rams-(?P<host>.+)-(?P<stamp>\d{8}T\d{6}\d{3}Z)-(?P<seq>\d+)\.mcap$")
@@ -38,8 +38,10 @@ def dask_client(scheduler: str) -> Iterator:
             n = 0
         if n < 1:
             raise UnavailableError(f"--scheduler {scheduler}: expected local:N with N >= 1 workers")
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-                Client(cluster) as client:
+        with (
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+            Client(cluster) as client,
+        ):
             yield client
     else:
         with Client(scheduler) as client:
@@ -47,6 +49,7 @@ def dask_client(scheduler: str) -> Iterator:
 
 
 # ---------------------------------------------------------------- report
+
 
 def host_of(path: Path, run: dict) -> str:
     """The device: the header's run.host, else the host part of the writer's file name."""
@@ -72,7 +75,7 @@ class DeviceDay:
     skipped_records: int = 0
     vru_frames: int = 0
 
-    def merge(self, other: "DeviceDay") -> "DeviceDay":
+    def merge(self, other: DeviceDay) -> DeviceDay:
         self.files += other.files
         self.hours += other.hours
         self.frames += other.frames
@@ -96,8 +99,7 @@ class FilePartial:
     device: DeviceDay
 
 
-def file_partial(path: str, index: int, beta: float = 2.0,
-                 accuracy: Optional[dict[str, float]] = None) -> FilePartial:
+def file_partial(path: str, index: int, beta: float = 2.0, accuracy: dict[str, float] | None = None) -> FilePartial:
     """Read one file (a Dask task): its partials, placed at ``index`` in the input order."""
     p = Path(path)
     runs, files = read_runs([p], beta, accuracy)
@@ -107,8 +109,7 @@ def file_partial(path: str, index: int, beta: float = 2.0,
     first = min((r.first_ns for r in runs_list if r.first_ns is not None), default=None)
     host = host_of(p, runs_list[0].run if runs_list else {})
     day = datetime.fromtimestamp(first / 1e9, timezone.utc).strftime("%Y-%m-%d") if first is not None else "?"
-    dev = DeviceDay(host, day, files=1, truncated_files=int(bool(files[0].truncated)),
-                    skipped_records=files[0].skipped)
+    dev = DeviceDay(host, day, files=1, truncated_files=int(bool(files[0].truncated)), skipped_records=files[0].skipped)
     for r in runs_list:
         dev.hours += ((r.last_ns - r.first_ns) / HOURS_NS) if r.first_ns is not None else 0.0
         dev.frames += r.n
@@ -141,8 +142,9 @@ class FleetReport:
             self.devices[key] = part.device
 
 
-def fleet_report(paths: Sequence[Path], beta: float = 2.0, accuracy: Optional[dict[str, float]] = None,
-                 scheduler: Optional[str] = None) -> FleetReport:
+def fleet_report(
+    paths: Sequence[Path], beta: float = 2.0, accuracy: dict[str, float] | None = None, scheduler: str | None = None
+) -> FleetReport:
     """Every file read once (in-process, or one Dask task per file), partials merged as they arrive.
 
     The result does not depend on where or in which order files were read:
@@ -159,8 +161,9 @@ def fleet_report(paths: Sequence[Path], beta: float = 2.0, accuracy: Optional[di
         from dask.distributed import as_completed
 
         with dask_client(scheduler) as client:
-            futures = client.map(file_partial, [str(p) for p in paths], range(len(paths)),
-                                 beta=beta, accuracy=accuracy, pure=False)
+            futures = client.map(
+                file_partial, [str(p) for p in paths], range(len(paths)), beta=beta, accuracy=accuracy, pure=False
+            )
             for fut in as_completed(futures):
                 part = fut.result()
                 fut.release()
@@ -182,40 +185,77 @@ def fleet_rows(devices: dict[tuple[str, str], DeviceDay], by_day: bool = False) 
     return list(per.values())
 
 
-FLEET_COLUMNS = ["device", "day", "files", "hours", "frames", "N/S/M %", "stalls", "dropped frames",
-                 "truncated files", "skipped records", "VRU frames"]
+FLEET_COLUMNS = [
+    "device",
+    "day",
+    "files",
+    "hours",
+    "frames",
+    "N/S/M %",
+    "stalls",
+    "dropped frames",
+    "truncated files",
+    "skipped records",
+    "VRU frames",
+]
 
 
 def _row(d: DeviceDay) -> list[str]:
-    mix = " / ".join(f"{100 * d.tiers.get(t, 0) / d.frames:.0f}" if d.frames else "-"
-                     for t in ("NANO", "SMALL", "MEDIUM"))
-    return [d.host, d.day, str(d.files), f"{d.hours:.2f}", str(d.frames), mix, str(d.stalls), str(d.dropped),
-            str(d.truncated_files), str(d.skipped_records), str(d.vru_frames)]
+    mix = " / ".join(
+        f"{100 * d.tiers.get(t, 0) / d.frames:.0f}" if d.frames else "-" for t in ("NANO", "SMALL", "MEDIUM")
+    )
+    return [
+        d.host,
+        d.day,
+        str(d.files),
+        f"{d.hours:.2f}",
+        str(d.frames),
+        mix,
+        str(d.stalls),
+        str(d.dropped),
+        str(d.truncated_files),
+        str(d.skipped_records),
+        str(d.vru_frames),
+    ]
 
 
 def fleet_markdown(report: FleetReport) -> str:
     """The fleet table per device, per device and day, and the cross-device summary."""
+
     def table(rows: list[DeviceDay]) -> list[str]:
-        return ["| " + " | ".join(FLEET_COLUMNS) + " |", "|" + "---|" * len(FLEET_COLUMNS)] + \
-            ["| " + " | ".join(_row(r)) + " |" for r in rows]
+        return ["| " + " | ".join(FLEET_COLUMNS) + " |", "|" + "---|" * len(FLEET_COLUMNS)] + [
+            "| " + " | ".join(_row(r)) + " |" for r in rows
+        ]
 
     total = DeviceDay(f"{len({h for h, _ in report.devices})} devices", "all")
     for d in report.devices.values():
         total.merge(d)
-    parts = ["## Fleet: per device", "", *table(fleet_rows(report.devices)), "",
-             "## Fleet: per device and day (UTC day of each file's first frame)", "",
-             *table(fleet_rows(report.devices, by_day=True)), "", "## Fleet: all devices", "", *table([total])]
+    parts = [
+        "## Fleet: per device",
+        "",
+        *table(fleet_rows(report.devices)),
+        "",
+        "## Fleet: per device and day (UTC day of each file's first frame)",
+        "",
+        *table(fleet_rows(report.devices, by_day=True)),
+        "",
+        "## Fleet: all devices",
+        "",
+        *table([total]),
+    ]
     return "\n".join(parts) + "\n"
 
 
 def fleet_json(report: FleetReport) -> dict:
     from dataclasses import asdict
 
-    return {"devices": [asdict(d) for d in fleet_rows(report.devices)],
-            "device_days": [asdict(d) for d in fleet_rows(report.devices, by_day=True)]}
+    return {
+        "devices": [asdict(d) for d in fleet_rows(report.devices)],
+        "device_days": [asdict(d) for d in fleet_rows(report.devices, by_day=True)],
+    }
 
 
-def fleet_command(paths: Sequence[Path], beta: float, scheduler: Optional[str], as_json: bool) -> int:
+def fleet_command(paths: Sequence[Path], beta: float, scheduler: str | None, as_json: bool) -> int:
     """``--fleet``: print the fleet tables (Markdown, or JSON with the runs' summaries)."""
     import json
 

@@ -8,7 +8,6 @@ probe tier. Locks and probes win over the deadline.
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 from .config import DeadlineParams, PolicyConfig, ProbeParams
 from .tiers import Tier
@@ -26,14 +25,14 @@ class ProbeSchedule:
         self.last_at: float = -math.inf  # last inference at or above the probe tier
         self.probes = 0
 
-    def interval(self, r: Optional[float]) -> float:
+    def interval(self, r: float | None) -> float:
         """The interval in force: longer above theta_high when adaptive, never beyond the maximum."""
         if not self.adaptive or r is None or r <= self.theta_high:
             return self.interval_s
         frac = min(1.0, (r - self.theta_high) / max(1e-9, 1.0 - self.theta_high))
         return self.interval_s + (self.max_interval_s - self.interval_s) * frac
 
-    def due(self, tier: Tier, now: float, r: Optional[float]) -> bool:
+    def due(self, tier: Tier, now: float, r: float | None) -> bool:
         return tier < self.tier and now - self.last_at >= self.interval(r) - 1e-9
 
     def ran(self, tier: Tier, now: float, probe: bool) -> None:
@@ -61,7 +60,7 @@ class LatencyDeadline:
         self.retry_at: dict[Tier, float] = {}  # when each tier over the deadline is retried
         self.step_downs = 0  # counted by the controller when the deadline changed the tier
         self.retries = 0
-        self.retrying: Optional[Tier] = None  # the tier the last limit() let through as a retry
+        self.retrying: Tier | None = None  # the tier the last limit() let through as a retry
 
     def over(self, tier: Tier) -> bool:
         return self.predicted.get(tier, 0.0) > self.deadline_ms
@@ -98,7 +97,7 @@ class LatencyDeadline:
         return out
 
 
-def guards_from_config(cfg: PolicyConfig, theta_high: float) -> tuple[Optional[ProbeSchedule], Optional[LatencyDeadline]]:
+def guards_from_config(cfg: PolicyConfig, theta_high: float) -> tuple[ProbeSchedule | None, LatencyDeadline | None]:
     probe = ProbeSchedule(cfg.probe, theta_high) if cfg.probe.enabled else None
     deadline = LatencyDeadline(cfg.deadline) if cfg.deadline.deadline_ms > 0 else None
     return probe, deadline

@@ -12,10 +12,10 @@ from __future__ import annotations
 import json
 import math
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Iterable, Optional
 
 from .errors import DataError, NoInputError, RamsError, RecordingLocked
 from .recording import schemas
@@ -46,7 +46,7 @@ class Range:
         self.total += o.total
         self.lo, self.hi = min(self.lo, o.lo), max(self.hi, o.hi)
 
-    def to_dict(self) -> Optional[dict]:
+    def to_dict(self) -> dict | None:
         return {"n": self.n, "min": self.lo, "mean": self.total / self.n, "max": self.hi} if self.n else None
 
 
@@ -56,8 +56,8 @@ class RecordingInfo:
     bytes: int = 0
     health: str = CLOSED
     note: str = ""  # what the health means for the user (the damage, the command to run)
-    start_ns: Optional[int] = None
-    end_ns: Optional[int] = None
+    start_ns: int | None = None
+    end_ns: int | None = None
     messages: int = 0
     topics: Counter = field(default_factory=Counter)
     tiers: Counter = field(default_factory=Counter)
@@ -72,7 +72,7 @@ class RecordingInfo:
     events: Counter = field(default_factory=Counter)
     runs: list = field(default_factory=list)  # distinct run descriptions (/rams/config "run")
     bad_records: int = 0
-    bad_first: Optional[str] = None
+    bad_first: str | None = None
     files: int = 1
     recorded_s: float = 0.0  # seconds covered by the files themselves (totals leave out the gaps)
 
@@ -101,19 +101,34 @@ class RecordingInfo:
 
     def to_dict(self) -> dict:
         return {
-            "path": str(self.path), "files": self.files, "bytes": self.bytes, "health": self.health,
-            "note": self.note, "start": _iso(self.start_ns), "end": _iso(self.end_ns),
-            "duration_s": self.recorded_s, "messages": self.messages, "topics": dict(sorted(self.topics.items())),
-            "frames": self.frames, "tiers": {t: self.tiers.get(t, 0) for t in TIERS},
-            "switches": self.switches, "stalled_frames": self.stalled_frames,
-            "stall_episodes": self.stall_episodes, "probes": self.probes, "vru_frames": self.vru_frames,
-            "R": self.r.to_dict(), "R_frames": self.r_frames.to_dict(), "calibration": self.calibrations,
-            "events": dict(sorted(self.events.items())), "runs": self.runs,
-            "bad_records": self.bad_records, "bad_first": self.bad_first,
+            "path": str(self.path),
+            "files": self.files,
+            "bytes": self.bytes,
+            "health": self.health,
+            "note": self.note,
+            "start": _iso(self.start_ns),
+            "end": _iso(self.end_ns),
+            "duration_s": self.recorded_s,
+            "messages": self.messages,
+            "topics": dict(sorted(self.topics.items())),
+            "frames": self.frames,
+            "tiers": {t: self.tiers.get(t, 0) for t in TIERS},
+            "switches": self.switches,
+            "stalled_frames": self.stalled_frames,
+            "stall_episodes": self.stall_episodes,
+            "probes": self.probes,
+            "vru_frames": self.vru_frames,
+            "R": self.r.to_dict(),
+            "R_frames": self.r_frames.to_dict(),
+            "calibration": self.calibrations,
+            "events": dict(sorted(self.events.items())),
+            "runs": self.runs,
+            "bad_records": self.bad_records,
+            "bad_first": self.bad_first,
         }
 
 
-def _iso(ns: Optional[int]) -> Optional[str]:
+def _iso(ns: int | None) -> str | None:
     if ns is None:
         return None
     return datetime.fromtimestamp(ns / 1e9, timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
@@ -195,8 +210,9 @@ def read_info(path: Path) -> RecordingInfo:
         info.recorded_s = (info.end_ns - info.start_ns) / 1e9
     if name.endswith(ACTIVE_SUFFIX + DAMAGED_SUFFIX):
         info.health = DAMAGED
-        info.note = ("the original of a partial recovery, kept by rams recover; its readable messages "
-                     "are in the .mcap beside it")
+        info.note = (
+            "the original of a partial recovery, kept by rams recover; its readable messages are in the .mcap beside it"
+        )
     elif name.endswith(ACTIVE_SUFFIX):
         if _writer_alive(path.parent):
             info.health, info.note = RECORDING, "being written by a running recorder"
@@ -209,8 +225,12 @@ def read_info(path: Path) -> RecordingInfo:
 def recordings_in(directory: Path) -> list[Path]:
     """The recording files of a directory: closed, active and kept-damaged ones, by name."""
     try:
-        names = sorted(p for p in directory.iterdir() if p.is_file() and (
-            p.name.endswith((".mcap", ".mcap" + ACTIVE_SUFFIX, ".mcap" + ACTIVE_SUFFIX + DAMAGED_SUFFIX))))
+        names = sorted(
+            p
+            for p in directory.iterdir()
+            if p.is_file()
+            and (p.name.endswith((".mcap", ".mcap" + ACTIVE_SUFFIX, ".mcap" + ACTIVE_SUFFIX + DAMAGED_SUFFIX)))
+        )
     except OSError as exc:
         raise NoInputError(f"{directory}: cannot read: {exc.strerror or exc}") from None
     return names
@@ -270,19 +290,24 @@ def _r(r: Range) -> str:
     return f"min {r.lo:.3f}  mean {r.total / r.n:.3f}  max {r.hi:.3f}" if r.n else "-"
 
 
-def describe(info: RecordingInfo, title: Optional[str] = None) -> str:
+def describe(info: RecordingInfo, title: str | None = None) -> str:
     """The detail block of one file (or a directory's totals)."""
     lines = [title or str(info.path)]
     row = lambda k, v: lines.append(f"  {k + ':':<13}{v}")
     row("health", info.health + (f" ({info.note})" if info.note else ""))
-    row("files" if info.files > 1 else "size", f"{info.files}, {_mib(info.bytes)}" if info.files > 1
-        else _mib(info.bytes))
+    row(
+        "files" if info.files > 1 else "size",
+        f"{info.files}, {_mib(info.bytes)}" if info.files > 1 else _mib(info.bytes),
+    )
     if info.start_ns is not None:
         row("duration", f"{info.recorded_s:.1f} s ({_iso(info.start_ns)} .. {_iso(info.end_ns)})")
     for run in info.runs:
         row("run", ", ".join(f"{k} {v}" for k, v in run.items()))
-    row("messages", str(info.messages) + (f" ({info.bad_records} not matching the layout, first: "
-                                          f"{info.bad_first})" if info.bad_records else ""))
+    row(
+        "messages",
+        str(info.messages)
+        + (f" ({info.bad_records} not matching the layout, first: {info.bad_first})" if info.bad_records else ""),
+    )
     width = max((len(t) for t in info.topics), default=0)
     for topic, n in sorted(info.topics.items()):
         lines.append(f"    {topic:<{width}}  {n:>8}")
@@ -290,12 +315,20 @@ def describe(info: RecordingInfo, title: Optional[str] = None) -> str:
     row("switches", str(info.switches))
     row("stalls", f"{info.stall_episodes} ({info.stalled_frames} frames on the fail-safe tier)")
     row("probes", str(info.probes))
-    row("R", (_r(info.r) + f" ({info.r.n} pressure samples)") if info.r.n else
-        (_r(info.r_frames) + " (per frame)" if info.r_frames.n else "-"))
+    row(
+        "R",
+        (_r(info.r) + f" ({info.r.n} pressure samples)")
+        if info.r.n
+        else (_r(info.r_frames) + " (per frame)" if info.r_frames.n else "-"),
+    )
     for cal in info.calibrations or [None]:
-        row("calibration", "-" if cal is None else
-            f"R_idle {_num(cal['r_idle'])}, theta {_num(cal['theta_low'])} / {_num(cal['theta_high'])} "
-            f"({cal['mode']}, {cal['host']}, {_when(cal['time_unix'])})")
+        row(
+            "calibration",
+            "-"
+            if cal is None
+            else f"R_idle {_num(cal['r_idle'])}, theta {_num(cal['theta_low'])} / {_num(cal['theta_high'])} "
+            f"({cal['mode']}, {cal['host']}, {_when(cal['time_unix'])})",
+        )
     row("events", ", ".join(f"{k} {n}" for k, n in sorted(info.events.items())) or "-")
     return "\n".join(lines)
 
@@ -303,13 +336,16 @@ def describe(info: RecordingInfo, title: Optional[str] = None) -> str:
 def table(files: list[RecordingInfo]) -> str:
     """One line per file: name, health, size, duration, frames, tier mix, switches, stalls."""
     w = max([len("file")] + [len(f.path.name) for f in files])
-    head = (f"  {'file':<{w}} {'health':<10} {'size':>10} {'seconds':>8} {'frames':>7}  {'N/S/M':<14} "
-            f"{'sw':>4} {'st':>4}")
+    head = (
+        f"  {'file':<{w}} {'health':<10} {'size':>10} {'seconds':>8} {'frames':>7}  {'N/S/M':<14} {'sw':>4} {'st':>4}"
+    )
     lines = [head]
     for f in files:
         mix = "/".join(str(f.tiers.get(t, 0)) for t in TIERS)
-        lines.append(f"  {f.path.name:<{w}} {f.health:<10} {_mib(f.bytes):>10} {f.recorded_s:>8.1f} "
-                     f"{f.frames:>7}  {mix:<14} {f.switches:>4} {f.stall_episodes:>4}")
+        lines.append(
+            f"  {f.path.name:<{w}} {f.health:<10} {_mib(f.bytes):>10} {f.recorded_s:>8.1f} "
+            f"{f.frames:>7}  {mix:<14} {f.switches:>4} {f.stall_episodes:>4}"
+        )
     return "\n".join(lines)
 
 
@@ -320,8 +356,11 @@ def report(paths: list[Path], as_json: bool = False) -> tuple[str, int]:
         if path.is_dir():
             files, total = read_directory(path)
             out.append({"path": str(path), "files": [f.to_dict() for f in files], "total": total.to_dict()})
-            blocks.append(f"{path}: {len(files)} file(s)\n{table(files)}\n" + describe(total, "total")
-                          if files else f"{path}: no recordings")
+            blocks.append(
+                f"{path}: {len(files)} file(s)\n{table(files)}\n" + describe(total, "total")
+                if files
+                else f"{path}: no recordings"
+            )
             code = code or (65 if any(f.health in (DAMAGED, FOREIGN) for f in files) else 0)
         elif path.exists():
             info = read_info(path)  # a file that is not a RAMS recording is an error (DataError)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import ipaddress
 import threading
 import time
-from typing import Any, Optional
+from typing import Any
 
 import cv2
 import structlog
@@ -23,14 +23,12 @@ from .controller import StepResult, TierSwitch
 from .errors import UnavailableError
 from .pipeline import BaseSink, PipelineFrame
 from .pressure import PressureSample
-from .recording import schemas
-from .recording import messages
+from .recording import messages, schemas
 from .recording.messages import encode
 
 log = structlog.get_logger(__name__)
 
-TOPICS = (schemas.IMAGE, schemas.ANNOTATIONS, schemas.INFERENCE, schemas.PRESSURE,
-          schemas.TIER_SWITCH, schemas.EVENTS)
+TOPICS = (schemas.IMAGE, schemas.ANNOTATIONS, schemas.INFERENCE, schemas.PRESSURE, schemas.TIER_SWITCH, schemas.EVENTS)
 
 
 def is_loopback(host: str) -> bool:
@@ -41,8 +39,7 @@ def _sdk() -> Any:
     try:
         import foxglove
     except ImportError:
-        raise UnavailableError("live.enabled needs the foxglove-sdk package: "
-                               "pip install 'rams-daemon[live]'") from None
+        raise UnavailableError("live.enabled needs the foxglove-sdk package: pip install 'rams-daemon[live]'") from None
     return foxglove
 
 
@@ -57,25 +54,35 @@ class LiveSink(BaseSink):
         for topic in TOPICS:
             name, data = schemas.schema_data(topic)
             self.channels[topic] = foxglove.Channel(
-                topic, schema=foxglove.Schema(name=name, encoding="jsonschema", data=data),
-                message_encoding="json", context=self.context)
+                topic,
+                schema=foxglove.Schema(name=name, encoding="jsonschema", data=data),
+                message_encoding="json",
+                context=self.context,
+            )
         self.server = foxglove.start_server(name="rams", host=cfg.bind, port=cfg.port, context=self.context)
         self.port = self.server.port
         if is_loopback(cfg.bind):
-            log.info("live view listening", bind=cfg.bind, port=self.port,
-                     hint=f"ssh -L {self.port}:localhost:{self.port} DEVICE, then ws://localhost:{self.port}")
+            log.info(
+                "live view listening",
+                bind=cfg.bind,
+                port=self.port,
+                hint=f"ssh -L {self.port}:localhost:{self.port} DEVICE, then ws://localhost:{self.port}",
+            )
         else:
-            log.warning("live view listening on a non-loopback address: anyone who can reach it sees "
-                        "the camera", bind=cfg.bind, port=self.port)
+            log.warning(
+                "live view listening on a non-loopback address: anyone who can reach it sees the camera",
+                bind=cfg.bind,
+                port=self.port,
+            )
         self._last_image = -1e18
-        self._slot: Optional[tuple[Any, int, Any]] = None
+        self._slot: tuple[Any, int, Any] | None = None
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._closing = False
         self._worker = threading.Thread(target=self._image_loop, name="rams-live-images", daemon=True)
         self._worker.start()
 
-    def _publish(self, topic: str, payload: dict, log_time_ns: Optional[int] = None) -> None:
+    def _publish(self, topic: str, payload: dict, log_time_ns: int | None = None) -> None:
         channel = self.channels[topic]
         if channel.has_sinks():
             if not schemas.TOPICS[topic].foxglove:  # as the recorder writes it
@@ -85,9 +92,15 @@ class LiveSink(BaseSink):
     # ------------------------------------------------------------ sink
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
         if self.channels[schemas.INFERENCE].has_sinks():
-            self._publish(schemas.INFERENCE, dict(messages.inference(
-                step, source=self.source, capture_ns=frame.capture_ns, inference_ns=time.time_ns())),
-                frame.capture_ns)
+            self._publish(
+                schemas.INFERENCE,
+                dict(
+                    messages.inference(
+                        step, source=self.source, capture_ns=frame.capture_ns, inference_ns=time.time_ns()
+                    )
+                ),
+                frame.capture_ns,
+            )
         rate = self.cfg.image_rate_hz
         if rate <= 0 or frame.t - self._last_image < 1.0 / rate:
             return
@@ -99,9 +112,16 @@ class LiveSink(BaseSink):
         self._wake.set()
 
     def on_switch(self, switch: TierSwitch) -> None:
-        self._publish(schemas.TIER_SWITCH, {
-            "t": switch.t, "from": switch.from_tier.name if switch.from_tier is not None else None,
-            "to": switch.to_tier.name, "R": switch.r, "reason": switch.reason})
+        self._publish(
+            schemas.TIER_SWITCH,
+            {
+                "t": switch.t,
+                "from": switch.from_tier.name if switch.from_tier is not None else None,
+                "to": switch.to_tier.name,
+                "R": switch.r,
+                "reason": switch.reason,
+            },
+        )
 
     def on_pressure(self, sample: PressureSample) -> None:
         if self.channels[schemas.PRESSURE].has_sinks():
@@ -137,19 +157,22 @@ class LiveSink(BaseSink):
         if self.channels[schemas.IMAGE].has_sinks():
             ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.cfg.image_quality])
             if ok:
-                image: messages.CompressedImage = {"timestamp": stamp, "frame_id": "camera",
-                                                   "data": jpg.tobytes(), "format": "jpeg"}
+                image: messages.CompressedImage = {
+                    "timestamp": stamp,
+                    "frame_id": "camera",
+                    "data": jpg.tobytes(),
+                    "format": "jpeg",
+                }
                 self._publish(schemas.IMAGE, dict(image), capture_ns)
         self._publish(schemas.ANNOTATIONS, dict(messages.image_annotations(detections, stamp)), capture_ns)
 
 
-def from_config(cfg: LiveConfig, *, source: str) -> Optional[LiveSink]:
+def from_config(cfg: LiveConfig, *, source: str) -> LiveSink | None:
     """The live sink, or None when it is off or its address cannot be bound (recording goes on)."""
     if not cfg.enabled:
         return None
     try:
         return LiveSink(cfg, source=source)
     except RuntimeError as exc:  # the SDK's FoxgloveError: address in use, not an address of this host
-        log.error("live view not started, recording goes on without it", bind=cfg.bind, port=cfg.port,
-                  error=str(exc))
+        log.error("live view not started, recording goes on without it", bind=cfg.bind, port=cfg.port, error=str(exc))
         return None

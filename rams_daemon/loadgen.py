@@ -10,8 +10,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence
 
 import psutil
 
@@ -71,7 +71,7 @@ def _worker(level, stop, period: float, parent: int) -> None:  # pragma: no cove
 class LoadGenerator:
     """``with LoadGenerator(0.45): ...`` or ``gen.start(); gen.set_level(x); gen.stop()``."""
 
-    def __init__(self, level: float = 0.0, workers: Optional[int] = None, period_s: float = 0.010):
+    def __init__(self, level: float = 0.0, workers: int | None = None, period_s: float = 0.010):
         self._ctx = mp.get_context("spawn")
         self.level = self._ctx.Value("d", level, lock=False)
         self.stop_event = self._ctx.Event()
@@ -82,11 +82,17 @@ class LoadGenerator:
     def set_level(self, level: float) -> None:
         self.level.value = level
 
-    def start(self) -> "LoadGenerator":
+    def start(self) -> LoadGenerator:
         self.stop_event.clear()
-        self._procs = [self._ctx.Process(target=_worker, args=(self.level, self.stop_event, self.period_s,
-                                                               os.getpid()),
-                                         daemon=True, name=f"rams-load-{i}") for i in range(self.workers)]
+        self._procs = [
+            self._ctx.Process(
+                target=_worker,
+                args=(self.level, self.stop_event, self.period_s, os.getpid()),
+                daemon=True,
+                name=f"rams-load-{i}",
+            )
+            for i in range(self.workers)
+        ]
         for p in self._procs:
             p.start()
         return self
@@ -111,7 +117,7 @@ class LoadGenerator:
         time.sleep(seconds)
         return (used() - c0) / ((time.monotonic() - t0) * max(1, len(procs)))
 
-    def __enter__(self) -> "LoadGenerator":
+    def __enter__(self) -> LoadGenerator:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -135,8 +141,13 @@ def measure_cpu(seconds: float, interval: float = 0.5) -> float:
     return sum(values) / len(values) if values else 0.0
 
 
-def run_schedule(steps: Sequence[tuple[float, float]], duration: float, *, settle_s: float = 1.0,
-                 echo: Callable[[LoadReport], None] = lambda r: None) -> list[LoadReport]:
+def run_schedule(
+    steps: Sequence[tuple[float, float]],
+    duration: float,
+    *,
+    settle_s: float = 1.0,
+    echo: Callable[[LoadReport], None] = lambda r: None,
+) -> list[LoadReport]:
     """Hold each step's level until the next (the last until ``duration``), measuring the achieved CPU."""
     reports = []
     with LoadGenerator(steps[0][1]) as gen:

@@ -12,12 +12,18 @@ redirect (``write_to_textfile``'s temporary has a predictable name).
 
 from __future__ import annotations
 
-from typing import Any, Iterator, Optional
+from collections.abc import Iterator
+from typing import Any
 
 import structlog
 from prometheus_client import CollectorRegistry, Histogram, generate_latest
-from prometheus_client.core import (CounterMetricFamily, GaugeMetricFamily, InfoMetricFamily, Metric,
-                                    StateSetMetricFamily)
+from prometheus_client.core import (
+    CounterMetricFamily,
+    GaugeMetricFamily,
+    InfoMetricFamily,
+    Metric,
+    StateSetMetricFamily,
+)
 
 from . import __version__
 from .atomicfile import write_atomic
@@ -35,7 +41,7 @@ SOURCE_STATES = ("connecting", "connected", "reconnecting", "ended", "failed")
 DAEMON_STATES = ("starting", "running", "stopping", "stopped")
 
 
-def _states(current: Optional[str], known: tuple[str, ...]) -> dict[str, bool]:
+def _states(current: str | None, known: tuple[str, ...]) -> dict[str, bool]:
     names = known if current is None or current in known else known + (current,)
     return {name: name == current for name in names}
 
@@ -44,53 +50,64 @@ class StatusCollector:
     """Turns the newest ``Daemon.status()`` into metric families."""
 
     def __init__(self) -> None:
-        self.status: Optional[dict[str, Any]] = None
+        self.status: dict[str, Any] | None = None
 
     def collect(self) -> Iterator[Metric]:
         st = self.status
         if st is None:
             return
-        frames = CounterMetricFamily("rams_frames", "Frames processed, by the tier that ran them",
-                                     labels=["tier"])
+        frames = CounterMetricFamily("rams_frames", "Frames processed, by the tier that ran them", labels=["tier"])
         counts = st["tier_counts"]
         for tier in Tier:
             frames.add_metric([tier.name], counts.get(tier.name, 0))
         yield frames
-        for name, key, doc in (("rams_stalls", "stalls", "Frames run on the fail-safe tier because the "
-                                "pressure monitor stalled"),
-                               ("rams_tier_switches", "switches", "Tier switches (the first choice excluded)"),
-                               ("rams_probes", "probes", "Probe frames run on a higher tier"),
-                               ("rams_dropped_frames", "dropped", "Camera frames dropped before inference "
-                                "(the loop was busy)"),
-                               ("rams_frame_errors", "frame_errors", "Frames that failed and were skipped"),
-                               ("rams_source_errors", "source_errors", "Frame source read errors")):
+        for name, key, doc in (
+            ("rams_stalls", "stalls", "Frames run on the fail-safe tier because the pressure monitor stalled"),
+            ("rams_tier_switches", "switches", "Tier switches (the first choice excluded)"),
+            ("rams_probes", "probes", "Probe frames run on a higher tier"),
+            ("rams_dropped_frames", "dropped", "Camera frames dropped before inference (the loop was busy)"),
+            ("rams_frame_errors", "frame_errors", "Frames that failed and were skipped"),
+            ("rams_source_errors", "source_errors", "Frame source read errors"),
+        ):
             yield CounterMetricFamily(name, doc, value=st.get(key) or 0)
         rec = st["recording"]
         yield CounterMetricFamily("rams_recording_messages", "Messages recorded", value=rec["messages"])
-        yield CounterMetricFamily("rams_recording_dropped_messages", "Messages not recorded (write errors)",
-                                  value=rec["dropped"])
-        yield GaugeMetricFamily("rams_recording_bytes", "Size of the recording file being written (bytes)",
-                                value=rec["bytes"] or 0)
-        yield GaugeMetricFamily("rams_recording_degraded", "1 while recording is degraded (write errors, "
-                                "disk full), 0 when healthy or off", value=1 if rec["degraded"] else 0)
+        yield CounterMetricFamily(
+            "rams_recording_dropped_messages", "Messages not recorded (write errors)", value=rec["dropped"]
+        )
+        yield GaugeMetricFamily(
+            "rams_recording_bytes", "Size of the recording file being written (bytes)", value=rec["bytes"] or 0
+        )
+        yield GaugeMetricFamily(
+            "rams_recording_degraded",
+            "1 while recording is degraded (write errors, disk full), 0 when healthy or off",
+            value=1 if rec["degraded"] else 0,
+        )
         if st["R"] is not None:
-            yield GaugeMetricFamily("rams_pressure", "Resource-pressure index R(t) of the last step "
-                                    "(0 idle .. 1 saturated)", value=st["R"])
+            yield GaugeMetricFamily(
+                "rams_pressure", "Resource-pressure index R(t) of the last step (0 idle .. 1 saturated)", value=st["R"]
+            )
         yield GaugeMetricFamily("rams_fps", "Frames per second over the last 64 frames", value=st["fps"])
         for key in ("theta_low", "theta_high"):
             if st.get(key) is not None:
-                yield GaugeMetricFamily(f"rams_calibration_{key}", f"Calibrated threshold {key} on R",
-                                        value=st[key])
-        yield GaugeMetricFamily("rams_calibration_rejected", "1 when the last calibration was refused and "
-                                "fallback or previous thresholds are in force",
-                                value=1 if st.get("calibration_rejected") else 0)
-        yield StateSetMetricFamily("rams_source_state", "State of the frame source",
-                                   value=_states(st["source_state"], SOURCE_STATES))
+                yield GaugeMetricFamily(f"rams_calibration_{key}", f"Calibrated threshold {key} on R", value=st[key])
+        yield GaugeMetricFamily(
+            "rams_calibration_rejected",
+            "1 when the last calibration was refused and fallback or previous thresholds are in force",
+            value=1 if st.get("calibration_rejected") else 0,
+        )
+        yield StateSetMetricFamily(
+            "rams_source_state", "State of the frame source", value=_states(st["source_state"], SOURCE_STATES)
+        )
         yield StateSetMetricFamily("rams_state", "State of the daemon", value=_states(st["state"], DAEMON_STATES))
-        yield StateSetMetricFamily("rams_tier", "Tier of the last step",
-                                   value=_states(st["tier"], tuple(t.name for t in Tier)))
-        yield InfoMetricFamily("rams", "The running daemon", value={
-            "version": __version__, "policy": str(st["policy"]), "source": str(st["source"])})
+        yield StateSetMetricFamily(
+            "rams_tier", "Tier of the last step", value=_states(st["tier"], tuple(t.name for t in Tier))
+        )
+        yield InfoMetricFamily(
+            "rams",
+            "The running daemon",
+            value={"version": __version__, "policy": str(st["policy"]), "source": str(st["source"])},
+        )
 
 
 class MetricsSink(BaseSink):
@@ -99,8 +116,13 @@ class MetricsSink(BaseSink):
     def __init__(self, path: str):
         self.path = path
         self.registry = CollectorRegistry(auto_describe=True)
-        self.latency = Histogram("rams_inference_latency_seconds", "Inference wall time (pre + infer + "
-                                 "post), by tier", ["tier"], buckets=LATENCY_BUCKETS, registry=self.registry)
+        self.latency = Histogram(
+            "rams_inference_latency_seconds",
+            "Inference wall time (pre + infer + post), by tier",
+            ["tier"],
+            buckets=LATENCY_BUCKETS,
+            registry=self.registry,
+        )
         for tier in Tier:  # every tier present from the first file on, so rate() has a start
             self.latency.labels(tier.name)
         self.collector = StatusCollector()
@@ -124,5 +146,5 @@ class MetricsSink(BaseSink):
                 log.warning("cannot write metrics file", path=self.path, error=str(exc), not_logged=held)
 
 
-def from_config(cfg: Config) -> Optional[MetricsSink]:
+def from_config(cfg: Config) -> MetricsSink | None:
     return MetricsSink(cfg.metrics.textfile) if cfg.metrics.textfile else None

@@ -35,10 +35,14 @@ try:
 except ModuleNotFoundError:  # installed without the cpu or gpu extra
     raise UnavailableError(
         "ONNX Runtime is not installed: pip install 'rams-daemon[cpu]', or on a Jetson the "
-        "onnxruntime-gpu wheel for your JetPack (tools/install.sh --platform jetson --ort-wheel PATH)") from None
+        "onnxruntime-gpu wheel for your JetPack (tools/install.sh --platform jetson --ort-wheel PATH)"
+    ) from None
 
 if len(installed()) > 1:
-    log.warning("onnxruntime and onnxruntime-gpu are both installed: the GPU providers may be missing; "
-                "pip uninstall onnxruntime, then reinstall the GPU wheel", installed=installed())
+    log.warning(
+        "onnxruntime and onnxruntime-gpu are both installed: the GPU providers may be missing; "
+        "pip uninstall onnxruntime, then reinstall the GPU wheel",
+        installed=installed(),
+    )
 
 __all__ = ["DISTRIBUTIONS", "installed", "onnxruntime"]

@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import IO, Any, Callable, Iterable, Iterator, Optional, Protocol, Sequence, Union
+from typing import IO, Any, Protocol
 
 import structlog
 
@@ -21,7 +22,6 @@ from .controller import Controller, InferFn, StepResult, TierSwitch
 from .guards import LatencyDeadline, ProbeSchedule, guards_from_config
 from .policies import Policy, policy_from_config
 from .pressure import PressureSample, PressureSource
-from .recording import schemas
 
 log = structlog.get_logger(__name__)
 
@@ -42,8 +42,8 @@ class PipelineFrame:
     capture_ns: int
     source: str = ""
     name: str = ""
-    gt: Optional[list[Any]] = None
-    frame_size: Optional[tuple[int, int]] = None
+    gt: list[Any] | None = None
+    frame_size: tuple[int, int] | None = None
 
 
 class Sink(Protocol):
@@ -120,12 +120,12 @@ class Sinks(list):  # type: ignore[type-arg]
 
 # ------------------------------------------------------------------ the controller
 
-Guards = tuple[Optional[ProbeSchedule], Optional[LatencyDeadline]]
+Guards = tuple[ProbeSchedule | None, LatencyDeadline | None]
 
 
-def policy_and_guards(cfg: Config, calibration: Optional[Calibration], policy: Union[str, Policy, None] = None,
-                      guards: Optional[Guards] = None) -> tuple[Policy, Optional[ProbeSchedule],
-                                                                Optional[LatencyDeadline]]:
+def policy_and_guards(
+    cfg: Config, calibration: Calibration | None, policy: str | Policy | None = None, guards: Guards | None = None
+) -> tuple[Policy, ProbeSchedule | None, LatencyDeadline | None]:
     """The policy and its guards (probe, deadline) from ``[policy]`` and the thresholds.
 
     ``policy`` names another policy than ``cfg.policy.name``, or is one already
@@ -143,19 +143,35 @@ def policy_and_guards(cfg: Config, calibration: Optional[Calibration], policy: U
     return pol, guards[0], guards[1]
 
 
-def build_controller(cfg: Config, calibration: Optional[Calibration], infer: InferFn, pressure: PressureSource,
-                     clock: Callable[[], float] = time.monotonic, *, policy: Union[str, Policy, None] = None,
-                     guards: Optional[Guards] = None,
-                     on_switch: Optional[Callable[[TierSwitch], None]] = None) -> Controller:
+def build_controller(
+    cfg: Config,
+    calibration: Calibration | None,
+    infer: InferFn,
+    pressure: PressureSource,
+    clock: Callable[[], float] = time.monotonic,
+    *,
+    policy: str | Policy | None = None,
+    guards: Guards | None = None,
+    on_switch: Callable[[TierSwitch], None] | None = None,
+) -> Controller:
     """The one place configuration becomes a Controller with its guards (see
     :func:`policy_and_guards` for ``policy`` and ``guards``)."""
     pol, probe, deadline = policy_and_guards(cfg, calibration, policy, guards)
-    return Controller(infer, pol, pressure, stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
-                      clock=clock, on_switch=on_switch, probe=probe, deadline=deadline)
+    return Controller(
+        infer,
+        pol,
+        pressure,
+        stall_after_s=cfg.monitor.stall_tolerance / cfg.monitor.hz,
+        clock=clock,
+        on_switch=on_switch,
+        probe=probe,
+        deadline=deadline,
+    )
 
 
-def fixed_calibration(theta_low: float, theta_high: float, r_idle: float = math.nan,
-                      mode: str = "replay") -> Calibration:
+def fixed_calibration(
+    theta_low: float, theta_high: float, r_idle: float = math.nan, mode: str = "replay"
+) -> Calibration:
     """Thresholds given rather than measured (replay, experiments, traces)."""
     return Calibration(r_idle, theta_low, theta_high, 0, 0.0, r_idle, r_idle, mode, time.time(), (), mode)
 
@@ -181,6 +197,7 @@ class FrameClock:
 
 # ------------------------------------------------------------------ the loop
 
+
 @dataclass
 class LoopStats:
     frames: int = 0
@@ -189,9 +206,15 @@ class LoopStats:
     limit_reached: bool = False
 
 
-def run_frames(frames: Iterable[PipelineFrame], controller: Controller, sinks: Sequence[Sink], *,
-               max_frames: Optional[int] = None, should_stop: Callable[[], bool] = lambda: False,
-               on_frame_error: Optional[Callable[[PipelineFrame, Exception], None]] = None) -> LoopStats:
+def run_frames(
+    frames: Iterable[PipelineFrame],
+    controller: Controller,
+    sinks: Sequence[Sink],
+    *,
+    max_frames: int | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+    on_frame_error: Callable[[PipelineFrame, Exception], None] | None = None,
+) -> LoopStats:
     """The one frame loop: each frame -> ``controller.step`` -> every sink.
 
     ``max_frames`` and ``should_stop`` are checked before the next frame is
@@ -228,6 +251,7 @@ def run_frames(frames: Iterable[PipelineFrame], controller: Controller, sinks: S
 
 # ------------------------------------------------------------------ sinks
 
+
 class RecorderSink(BaseSink):
     """The RAMS recording layout of a step, the same for the daemon and replay:
     ground truth (when the frame has it), the stall event, /rams/inference, the
@@ -240,7 +264,7 @@ class RecorderSink(BaseSink):
         self.pressure_from_steps = pressure_from_steps
         self.stalls = 0
         self.gt_frames = 0
-        self._last_seq: Optional[int] = None
+        self._last_seq: int | None = None
 
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
         rec = self.recorder
@@ -250,8 +274,7 @@ class RecorderSink(BaseSink):
             rec.pressure(sample)
         if frame.gt is not None:
             self.gt_frames += 1
-            rec.ground_truth(frame.seq, frame.gt, source=frame.source, name=frame.name,
-                             capture_ns=frame.capture_ns)
+            rec.ground_truth(frame.seq, frame.gt, source=frame.source, name=frame.name, capture_ns=frame.capture_ns)
         if step.stalled:
             self.stalls += 1
             if step.switch is not None:
@@ -273,14 +296,12 @@ class RecorderSink(BaseSink):
 class ProgressSink(BaseSink):
     """A progress bar on stderr: count, rate, tier, and ETA when ``total`` is known."""
 
-    def __init__(self, total: Optional[int] = None, *, enabled: Optional[bool] = None,
-                 file: Optional[IO[str]] = None):
+    def __init__(self, total: int | None = None, *, enabled: bool | None = None, file: IO[str] | None = None):
         from tqdm import tqdm
 
         file = file or sys.stderr
         enabled = file.isatty() if enabled is None else enabled
-        self.bar = tqdm(total=total, unit="frame", file=file, disable=not enabled, mininterval=0.5,
-                        dynamic_ncols=True)
+        self.bar = tqdm(total=total, unit="frame", file=file, disable=not enabled, mininterval=0.5, dynamic_ncols=True)
 
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
         self.bar.set_postfix_str(f"tier {step.tier.name}", refresh=False)

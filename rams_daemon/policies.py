@@ -74,8 +74,14 @@ class Policy:
         self._auto_seq -= 1  # negative, so never equal to a monitor seq
         return self._auto_seq, time.monotonic(), float(pressure)
 
-    def decide(self, pressure: Pressure, recent_detections: Sequence[Detection] = (), *,
-               now: float | None = None, frame_size: tuple[int, int] | None = None) -> tuple[Tier, str]:
+    def decide(
+        self,
+        pressure: Pressure,
+        recent_detections: Sequence[Detection] = (),
+        *,
+        now: float | None = None,
+        frame_size: tuple[int, int] | None = None,
+    ) -> tuple[Tier, str]:
         """Tier for the next inference and why: ``pressure`` or ``vru-lock``.
 
         ``recent_detections`` are observed first (for callers that do not call
@@ -92,13 +98,20 @@ class Policy:
         out = self._override(self._tier, now)
         return out, "pressure" if out == self._tier else "vru-lock"
 
-    def select_tier(self, pressure: Pressure, recent_detections: Sequence[Detection] = (), *,
-                    now: float | None = None, frame_size: tuple[int, int] | None = None) -> Tier:
+    def select_tier(
+        self,
+        pressure: Pressure,
+        recent_detections: Sequence[Detection] = (),
+        *,
+        now: float | None = None,
+        frame_size: tuple[int, int] | None = None,
+    ) -> Tier:
         """The tier of :meth:`decide` alone."""
         return self.decide(pressure, recent_detections, now=now, frame_size=frame_size)[0]
 
-    def observe(self, detections: Sequence[Detection], *, t: float | None = None,
-                frame_size: tuple[int, int] | None = None) -> None:
+    def observe(
+        self, detections: Sequence[Detection], *, t: float | None = None, frame_size: tuple[int, int] | None = None
+    ) -> None:
         """Learn from one inference's detections (only the VRU policies use them)."""
 
     def lock(self, now: float) -> Tier | None:
@@ -173,8 +186,17 @@ class AdaptivePolicy(PredictivePolicy):
 
     name = "adaptive"
 
-    def __init__(self, theta_low: float, theta_high: float, *, alpha_min: float = 0.10,
-                 alpha_max: float = 0.70, sigma_0: float = 0.30, k: int = 15, **kw: Any):
+    def __init__(
+        self,
+        theta_low: float,
+        theta_high: float,
+        *,
+        alpha_min: float = 0.10,
+        alpha_max: float = 0.70,
+        sigma_0: float = 0.30,
+        k: int = 15,
+        **kw: Any,
+    ):
         super().__init__(theta_low, theta_high, alpha=alpha_min, **kw)
         self.alpha_min, self.alpha_max, self.sigma_0 = alpha_min, alpha_max, sigma_0
         self.window: deque[float] = deque(maxlen=k)
@@ -200,8 +222,7 @@ class SafetyPolicy(ThresholdPolicy):
 
     name = "safety"
 
-    def __init__(self, theta_low: float, theta_high: float, *, window_s: float = 0.5,
-                 track: Any = None, **kw: Any):
+    def __init__(self, theta_low: float, theta_high: float, *, window_s: float = 0.5, track: Any = None, **kw: Any):
         super().__init__(theta_low, theta_high, **kw)
         self.window_s = window_s
         self.t_vru = -math.inf
@@ -212,8 +233,9 @@ class SafetyPolicy(ThresholdPolicy):
     def _record_vru(self, vrus: list[Detection], frame_size: tuple[int, int] | None) -> None:
         pass
 
-    def observe(self, detections: Sequence[Detection], *, t: float | None = None,
-                frame_size: tuple[int, int] | None = None) -> None:
+    def observe(
+        self, detections: Sequence[Detection], *, t: float | None = None, frame_size: tuple[int, int] | None = None
+    ) -> None:
         t = time.monotonic() if t is None else t
         vrus = vru_events(detections, self.vru_conf)
         if self.tracker is not None:
@@ -263,8 +285,9 @@ class Safety2Policy(SafetyPolicy):
 
     name = "safety2"
 
-    def __init__(self, theta_low: float, theta_high: float, *, area_threshold: float = 8000.0,
-                 area_ref_width: int = 0, **kw: Any):
+    def __init__(
+        self, theta_low: float, theta_high: float, *, area_threshold: float = 8000.0, area_ref_width: int = 0, **kw: Any
+    ):
         super().__init__(theta_low, theta_high, **kw)
         self.area_threshold, self.area_ref_width = area_threshold, area_ref_width
         self.a_vru = 0.0
@@ -290,15 +313,20 @@ def reference_area(area_px: float, frame_size: tuple[int, int] | None, area_ref_
     return area_px * (area_ref_width / frame_size[0]) ** 2
 
 
-_CLASSES = {"threshold": ThresholdPolicy, "predictive": PredictivePolicy,
-            "adaptive": AdaptivePolicy, "safety": SafetyPolicy, "safety2": Safety2Policy}
+_CLASSES = {
+    "threshold": ThresholdPolicy,
+    "predictive": PredictivePolicy,
+    "adaptive": AdaptivePolicy,
+    "safety": SafetyPolicy,
+    "safety2": Safety2Policy,
+}
 
 
 def make_policy(name: str, theta_low: float, theta_high: float, **params: Any) -> Policy:
     """Build a policy by name; ``params`` are that policy's parameters (see ``[policy.NAME]``)."""
     if name.startswith("fixed-"):
         try:
-            tier = Tier.parse(name[len("fixed-"):])
+            tier = Tier.parse(name[len("fixed-") :])
         except ValueError:
             raise ValueError(f"unknown policy {name!r} (expected one of {', '.join(POLICY_NAMES)})") from None
         return FixedPolicy(tier, theta_low, theta_high, **params)
@@ -309,8 +337,7 @@ def make_policy(name: str, theta_low: float, theta_high: float, **params: Any) -
     return cls(theta_low, theta_high, **params)
 
 
-def policy_from_config(cfg: PolicyConfig, theta_low: float, theta_high: float,
-                       name: str | None = None) -> Policy:
+def policy_from_config(cfg: PolicyConfig, theta_low: float, theta_high: float, name: str | None = None) -> Policy:
     """The configured policy (or ``name``) with its ``[policy.NAME]`` parameters."""
     name = name or cfg.name
     params: dict[str, Any] = {"vru_conf": cfg.vru_conf}

@@ -24,10 +24,16 @@ def _clip01(x: float) -> float:
     return 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
 
 
-def pressure_index(cpu: float, mem: float, temp_c: float | None = None,
-                   battery: float | None = None, *,
-                   weights: tuple[float, float, float, float] = DEFAULT_WEIGHTS,
-                   t_min: float = 70.0, t_max: float = 90.0) -> float:
+def pressure_index(
+    cpu: float,
+    mem: float,
+    temp_c: float | None = None,
+    battery: float | None = None,
+    *,
+    weights: tuple[float, float, float, float] = DEFAULT_WEIGHTS,
+    t_min: float = 70.0,
+    t_max: float = 90.0,
+) -> float:
     """R = w_c*c + w_m*m + w_T*That + w_b*(1-b); an unavailable signal's weight goes to w_c.
 
     ``cpu``, ``mem`` and ``battery`` are in [0, 1], ``temp_c`` in deg C;
@@ -62,9 +68,18 @@ class PressureSample:
     throttled: int | None = None  # Raspberry Pi get_throttled flags, when read
 
     def to_dict(self) -> dict[str, Any]:
-        return {"seq": self.seq, "t": self.t, "R": self.r, "c": self.cpu, "m": self.mem,
-                "T": self.temp_c, "b": self.battery, "available": list(self.available),
-                "cpu_source": self.cpu_source, "throttled": self.throttled}
+        return {
+            "seq": self.seq,
+            "t": self.t,
+            "R": self.r,
+            "c": self.cpu,
+            "m": self.mem,
+            "T": self.temp_c,
+            "b": self.battery,
+            "available": list(self.available),
+            "cpu_source": self.cpu_source,
+            "throttled": self.throttled,
+        }
 
 
 class PressureSource(Protocol):
@@ -113,16 +128,22 @@ class CpuMeter:
 class PressureSampler:
     """Reads every signal once and computes R (no thread, no timing)."""
 
-    def __init__(self, cfg: MonitorConfig, *, cpu: CpuMeter | None = None,
-                 temp: TempReader | None | str = "open",
-                 battery: Callable[[], float | None] | None = None,
-                 throttle: ThrottleReader | None | str = "open",
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        cfg: MonitorConfig,
+        *,
+        cpu: CpuMeter | None = None,
+        temp: TempReader | None | str = "open",
+        battery: Callable[[], float | None] | None = None,
+        throttle: ThrottleReader | None | str = "open",
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self.cfg = cfg
         self.cpu = cpu or CpuMeter(cfg.cpu_source)
         self.temp = open_temp_sensor(cfg.temp_sensor, cfg.thermal_root) if isinstance(temp, str) else temp
         self.battery: Callable[[], float | None] = battery or (
-            (lambda: None) if cfg.battery == "off" else (lambda: read_battery(cfg.battery_on_ac)))
+            (lambda: None) if cfg.battery == "off" else (lambda: read_battery(cfg.battery_on_ac))
+        )
         if isinstance(throttle, str):  # "open"
             throttle = open_throttle(cfg.throttle_source) if cfg.throttle != "off" else None
         self.throttle = throttle
@@ -138,13 +159,12 @@ class PressureSampler:
         flags = self.throttle.read() if self.throttle else None
         if flags is not None and cfg.throttle == "pressure" and flags & THROTTLE_NOW:
             temp = cfg.T_max  # throttled now: the thermal/power limit is reached
-        available = ("cpu", "mem") + (("temp",) if temp is not None else ()) \
-            + (("battery",) if bat is not None else ())
-        r = pressure_index(c, m, temp, bat, weights=(cfg.w_c, cfg.w_m, cfg.w_T, cfg.w_b),
-                           t_min=cfg.T_min, t_max=cfg.T_max)
+        available = ("cpu", "mem") + (("temp",) if temp is not None else ()) + (("battery",) if bat is not None else ())
+        r = pressure_index(
+            c, m, temp, bat, weights=(cfg.w_c, cfg.w_m, cfg.w_T, cfg.w_b), t_min=cfg.T_min, t_max=cfg.T_max
+        )
         self._seq += 1
-        return PressureSample(self._seq, self.clock(), r, c, m, temp, bat, available, self.cpu.source,
-                              flags)
+        return PressureSample(self._seq, self.clock(), r, c, m, temp, bat, available, self.cpu.source, flags)
 
 
 class PressureMonitor:
@@ -154,8 +174,7 @@ class PressureMonitor:
     (the recorder uses it for ``/rams/pressure``).
     """
 
-    def __init__(self, sampler: PressureSampler, hz: float,
-                 on_sample: Callable[[PressureSample], None] | None = None):
+    def __init__(self, sampler: PressureSampler, hz: float, on_sample: Callable[[PressureSample], None] | None = None):
         self.sampler = sampler
         self.period = 1.0 / hz
         self.on_sample = on_sample
@@ -177,7 +196,7 @@ class PressureMonitor:
         if self._thread:
             self._thread.join(timeout=2 * self.period + 1.0)
 
-    def __enter__(self) -> "PressureMonitor":
+    def __enter__(self) -> PressureMonitor:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

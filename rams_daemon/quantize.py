@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Iterator, Optional, Sequence
 
 import cv2
 
@@ -26,7 +26,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 METHODS = ("minmax", "entropy", "percentile")
 
 
-def calibration_images(calib_dir: Path, limit: Optional[int] = None) -> list[Path]:
+def calibration_images(calib_dir: Path, limit: int | None = None) -> list[Path]:
     """The image files of ``calib_dir`` in name order (at most ``limit``); an error if none."""
     if not calib_dir.is_dir():
         raise ModelError(f"calibration directory not found: {calib_dir}")
@@ -78,13 +78,13 @@ class FrameReader:
         self._it = self._feeds()
 
     def _feeds(self) -> Iterator[dict]:
-        for path in self.images[self._range[0]:self._range[1]]:
+        for path in self.images[self._range[0] : self._range[1]]:
             frame = cv2.imread(str(path))
             if frame is None:
                 raise ModelError(f"calibration image cannot be read: {path}")
             yield {self.input_name: preprocess(frame, self.size)[0]}
 
-    def get_next(self) -> Optional[dict]:
+    def get_next(self) -> dict | None:
         return next(self._it, None)
 
     def rewind(self) -> None:
@@ -99,12 +99,23 @@ def _stride(n: int, most: int = 8) -> int:
 def _contract(path: Path) -> tuple[str, list, list, dict[str, str]]:
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     inp = sess.get_inputs()[0]
-    return (inp.name, [i.shape for i in sess.get_inputs()], [o.shape for o in sess.get_outputs()],
-            dict(sess.get_modelmeta().custom_metadata_map))
+    return (
+        inp.name,
+        [i.shape for i in sess.get_inputs()],
+        [o.shape for o in sess.get_outputs()],
+        dict(sess.get_modelmeta().custom_metadata_map),
+    )
 
 
-def quantize(model: Path, calib_dir: Path, out: Path, *, max_frames: Optional[int] = None,
-             method: str = "minmax", force: bool = False) -> dict:
+def quantize(
+    model: Path,
+    calib_dir: Path,
+    out: Path,
+    *,
+    max_frames: int | None = None,
+    method: str = "minmax",
+    force: bool = False,
+) -> dict:
     """Write the INT8 QDQ model of ``model`` to ``out``; returns a summary.
 
     ``out`` is written whole or not at all (temporary file, then rename) and
@@ -115,8 +126,9 @@ def quantize(model: Path, calib_dir: Path, out: Path, *, max_frames: Optional[in
         from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
         from onnxruntime.quantization.shape_inference import quant_pre_process
     except ImportError as exc:
-        raise ModelError(f"quantisation needs the onnx package ({exc}); "
-                         "install it with: pip install 'rams-daemon[quantize]'") from None
+        raise ModelError(
+            f"quantisation needs the onnx package ({exc}); install it with: pip install 'rams-daemon[quantize]'"
+        ) from None
     if method not in METHODS:
         raise ModelError(f"unknown calibration method {method!r} (one of {', '.join(METHODS)})")
     if not model.is_file():
@@ -137,27 +149,45 @@ def quantize(model: Path, calib_dir: Path, out: Path, *, max_frames: Optional[in
         quant_pre_process(str(model), str(pre), skip_symbolic_shape=True)
         tail = decode_tail(onnx.load(str(pre)).graph)
         q = Path(tmp) / "int8.onnx"
-        quantize_static(str(pre), str(q), FrameReader(images, input_name, size),
-                        quant_format=QuantFormat.QDQ, per_channel=True,
-                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        calibrate_method={"minmax": CalibrationMethod.MinMax,
-                                          "entropy": CalibrationMethod.Entropy,
-                                          "percentile": CalibrationMethod.Percentile}[method],
-                        nodes_to_exclude=tail,
-                        extra_options={"CalibStridedMinMax": _stride(len(images))})
+        quantize_static(
+            str(pre),
+            str(q),
+            FrameReader(images, input_name, size),
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            calibrate_method={
+                "minmax": CalibrationMethod.MinMax,
+                "entropy": CalibrationMethod.Entropy,
+                "percentile": CalibrationMethod.Percentile,
+            }[method],
+            nodes_to_exclude=tail,
+            extra_options={"CalibStridedMinMax": _stride(len(images))},
+        )
         m = onnx.load(str(q))
         props = {p.key: p.value for p in m.metadata_props}
         props.update(meta)  # the fp32 model's metadata (names, imgsz, stride) wins
-        props["rams_quantization"] = (f"int8 static QDQ, per-channel weights, {method} calibration on "
-                                      f"{len(images)} frames of {calib_dir.name}; source {model.name}")
+        props["rams_quantization"] = (
+            f"int8 static QDQ, per-channel weights, {method} calibration on "
+            f"{len(images)} frames of {calib_dir.name}; source {model.name}"
+        )
         del m.metadata_props[:]
         for k, v in props.items():
             m.metadata_props.add(key=k, value=v)
         onnx.save(m, str(q))
         _, q_in, q_out, q_meta = _contract(q)
         if (q_in, q_out) != (in_shapes, out_shapes) or q_meta.get("names") != meta.get("names"):
-            raise ModelError(f"quantised model changed the I/O contract: {q_in} -> {q_out} "
-                             f"(fp32: {in_shapes} -> {out_shapes})")
+            raise ModelError(
+                f"quantised model changed the I/O contract: {q_in} -> {q_out} (fp32: {in_shapes} -> {out_shapes})"
+            )
         os.replace(q, out)
-    return {"model": str(model), "out": str(out), "frames": len(images), "method": method,
-            "input_size": size, "float_nodes": len(tail), "bytes": out.stat().st_size}
+    return {
+        "model": str(model),
+        "out": str(out),
+        "frames": len(images),
+        "method": method,
+        "input_size": size,
+        "float_nodes": len(tail),
+        "bytes": out.stat().st_size,
+    }

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
 
 import psutil
 
@@ -19,10 +19,10 @@ class TempReader:
     """Reads one CPU temperature in degrees Celsius; ``read()`` is None when unavailable."""
 
     name: str
-    read: Callable[[], Optional[float]]
+    read: Callable[[], float | None]
 
 
-def _read_zone(path: Path) -> Optional[float]:
+def _read_zone(path: Path) -> float | None:
     try:
         return int(path.read_text().strip()) / 1000.0
     except (OSError, ValueError):
@@ -42,8 +42,8 @@ def thermal_zones(root: Path) -> dict[str, Path]:
     return zones
 
 
-def _psutil_reader(name: str) -> Optional[TempReader]:
-    def read() -> Optional[float]:
+def _psutil_reader(name: str) -> TempReader | None:
+    def read() -> float | None:
         temps = getattr(psutil, "sensors_temperatures", lambda: {})()
         entries = temps.get(name) or []
         return float(entries[0].current) if entries else None
@@ -51,14 +51,14 @@ def _psutil_reader(name: str) -> Optional[TempReader]:
     return TempReader(f"psutil:{name}", read) if read() is not None else None
 
 
-def _zone_reader(root: Path, kind: str) -> Optional[TempReader]:
+def _zone_reader(root: Path, kind: str) -> TempReader | None:
     path = thermal_zones(root).get(kind)
     if path is None or _read_zone(path) is None:
         return None
     return TempReader(f"sysfs:{kind}", lambda: _read_zone(path))
 
 
-def open_temp_sensor(spec: str, thermal_root: str | Path = "/sys/class/thermal") -> Optional[TempReader]:
+def open_temp_sensor(spec: str, thermal_root: str | Path = "/sys/class/thermal") -> TempReader | None:
     """Open the configured temperature sensor.
 
     ``spec`` is ``auto`` (preferred psutil sensors, then preferred sysfs zones,
@@ -84,7 +84,7 @@ def open_temp_sensor(spec: str, thermal_root: str | Path = "/sys/class/thermal")
     return None
 
 
-def read_battery(on_ac: str = "ignore") -> Optional[float]:
+def read_battery(on_ac: str = "ignore") -> float | None:
     """Battery charge in [0, 1], or None (no battery, or on AC with ``on_ac='ignore'``)."""
     battery = getattr(psutil, "sensors_battery", lambda: None)()
     if battery is None:
@@ -97,13 +97,19 @@ def read_battery(on_ac: str = "ignore") -> Optional[float]:
 # Raspberry Pi firmware get_throttled bits (the low nibble is "now", bits 16-19 "since boot").
 UNDER_VOLTAGE, FREQ_CAPPED, THROTTLED, SOFT_TEMP_LIMIT = 0x1, 0x2, 0x4, 0x8
 THROTTLE_NOW = UNDER_VOLTAGE | FREQ_CAPPED | THROTTLED | SOFT_TEMP_LIMIT
-PI_THROTTLE_SYSFS = ("/sys/devices/platform/soc/soc:firmware/get_throttled",
-                     "/sys/devices/platform/soc/soc:firmware/raspberrypi-hwmon/get_throttled")
+PI_THROTTLE_SYSFS = (
+    "/sys/devices/platform/soc/soc:firmware/get_throttled",
+    "/sys/devices/platform/soc/soc:firmware/raspberrypi-hwmon/get_throttled",
+)
 
 
 def describe_throttle(flags: int) -> list[str]:
-    names = {UNDER_VOLTAGE: "under-voltage", FREQ_CAPPED: "arm-frequency-capped",
-             THROTTLED: "throttled", SOFT_TEMP_LIMIT: "soft-temperature-limit"}
+    names = {
+        UNDER_VOLTAGE: "under-voltage",
+        FREQ_CAPPED: "arm-frequency-capped",
+        THROTTLED: "throttled",
+        SOFT_TEMP_LIMIT: "soft-temperature-limit",
+    }
     now = [n for bit, n in names.items() if flags & bit]
     past = [f"{n}-occurred" for bit, n in names.items() if flags & (bit << 16)]
     return now + past
@@ -118,17 +124,18 @@ def parse_throttled(text: str) -> int:
 @dataclass(frozen=True)
 class ThrottleReader:
     name: str
-    read: Callable[[], Optional[int]]
+    read: Callable[[], int | None]
 
 
-def open_throttle(spec: str, sysfs_paths: tuple[str, ...] = PI_THROTTLE_SYSFS,
-                  run: Optional[Callable[[list[str]], str]] = None) -> Optional[ThrottleReader]:
+def open_throttle(
+    spec: str, sysfs_paths: tuple[str, ...] = PI_THROTTLE_SYSFS, run: Callable[[list[str]], str] | None = None
+) -> ThrottleReader | None:
     """The Pi's throttling flags: ``auto`` (sysfs, then vcgencmd), ``vcgencmd``, ``sysfs:PATH``, ``none``."""
     import shutil
     import subprocess
 
-    def sysfs(path: Path) -> Optional[ThrottleReader]:
-        def read() -> Optional[int]:
+    def sysfs(path: Path) -> ThrottleReader | None:
+        def read() -> int | None:
             try:
                 return parse_throttled(path.read_text())
             except (OSError, ValueError):
@@ -136,13 +143,12 @@ def open_throttle(spec: str, sysfs_paths: tuple[str, ...] = PI_THROTTLE_SYSFS,
 
         return ThrottleReader(f"sysfs:{path}", read) if read() is not None else None
 
-    def vcgencmd() -> Optional[ThrottleReader]:
-        runner = run or (lambda cmd: subprocess.run(cmd, capture_output=True, text=True, timeout=2,
-                                                    check=True).stdout)
+    def vcgencmd() -> ThrottleReader | None:
+        runner = run or (lambda cmd: subprocess.run(cmd, capture_output=True, text=True, timeout=2, check=True).stdout)
         if run is None and not shutil.which("vcgencmd"):
             return None
 
-        def read() -> Optional[int]:
+        def read() -> int | None:
             try:
                 return parse_throttled(runner(["vcgencmd", "get_throttled"]))
             except (OSError, ValueError, subprocess.SubprocessError):

@@ -13,8 +13,20 @@ from .errors import StatusError
 
 STATUS_NAME = "status.json"
 # Fields format_status does arithmetic on: each must be a number (or absent / null).
-_NUMBERS = ("pid", "fps", "frames", "R", "theta_low", "theta_high", "dropped", "stalls",
-            "frame_errors", "source_errors", "updated_unix", "status_interval_s")
+_NUMBERS = (
+    "pid",
+    "fps",
+    "frames",
+    "R",
+    "theta_low",
+    "theta_high",
+    "dropped",
+    "stalls",
+    "frame_errors",
+    "source_errors",
+    "updated_unix",
+    "status_interval_s",
+)
 
 
 def write_status(runtime_dir: str | os.PathLike[str], status: dict[str, Any]) -> Path:
@@ -68,14 +80,16 @@ def format_status(status: dict[str, Any], now: float | None = None) -> str:
         f"   frame errors {status.get('frame_errors', 0)}",
         f"recording:  {rec.get('file')} ({rec.get('bytes', 0)} bytes)"
         f"{'  DEGRADED: ' + rec['degraded'] if rec.get('degraded') else ''}",
-        f"source:     {status.get('source_state')}  {status.get('source')}"
-        f"   errors {status.get('source_errors', 0)}",
+        f"source:     {status.get('source_state')}  {status.get('source')}   errors {status.get('source_errors', 0)}",
         *([f"            {status['source_waiting']}"] if status.get("source_waiting") else []),
     ]
     rejected = status.get("calibration_rejected")
     if isinstance(rejected, dict):
-        lines.insert(4, f"CALIBRATION REJECTED: {rejected.get('reason')} (device busy); "
-                        f"using the {rejected.get('kept')} thresholds")
+        lines.insert(
+            4,
+            f"CALIBRATION REJECTED: {rejected.get('reason')} (device busy); "
+            f"using the {rejected.get('kept')} thresholds",
+        )
     return "\n".join(lines)
 
 

@@ -17,9 +17,9 @@ import itertools
 import json
 import math
 import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Optional, Sequence
 
 from . import calibration as calib
 from .config import Config, load_config
@@ -63,8 +63,7 @@ def parse_grid(items: Sequence[str]) -> list[tuple[str, ...]]:
     return [tuple(p) for p in itertools.product(*axes)] if axes else [()]
 
 
-def points(policies: Sequence[str], grid: Sequence[tuple[str, ...]],
-           pressures: Sequence[str]) -> list[SweepPoint]:
+def points(policies: Sequence[str], grid: Sequence[tuple[str, ...]], pressures: Sequence[str]) -> list[SweepPoint]:
     return [SweepPoint(pol, params, pres) for pol in policies for params in grid for pres in pressures]
 
 
@@ -88,13 +87,13 @@ class SweepMemo:
             return trace
         return make_pressure(spec, self.r_idle, w_c, clock=clock)
 
-    def config(self, path: Optional[str], overrides: tuple[str, ...]) -> Config:
+    def config(self, path: str | None, overrides: tuple[str, ...]) -> Config:
         key = (path, overrides)
         if key not in self._configs:
             self._configs[key] = load_config(path or EMPTY_CONFIG, overrides)
         return self._configs[key]
 
-    def matches(self, i: int, frame, tier, vru_conf: float) -> Optional[tuple]:
+    def matches(self, i: int, frame, tier, vru_conf: float) -> tuple | None:
         if frame.gt is None:
             return None
         key = (i, tier, vru_conf)
@@ -121,9 +120,16 @@ class PointResult:
     seconds: float
 
 
-def run_point(cache: DetectionCache, point: SweepPoint, *, config: Optional[str] = None,
-              overrides: Sequence[str] = (), r_idle: float = 0.05, beta: float = 2.0,
-              memo: Optional[SweepMemo] = None) -> PointResult:
+def run_point(
+    cache: DetectionCache,
+    point: SweepPoint,
+    *,
+    config: str | None = None,
+    overrides: Sequence[str] = (),
+    r_idle: float = 0.05,
+    beta: float = 2.0,
+    memo: SweepMemo | None = None,
+) -> PointResult:
     """Replay the controller over the cache for one configuration and score it."""
     t0 = time.perf_counter()
     memo = memo or SweepMemo(r_idle)
@@ -132,12 +138,17 @@ def run_point(cache: DetectionCache, point: SweepPoint, *, config: Optional[str]
     source = memo.pressure(point.pressure, cfg.monitor.w_c, clock)
     cal = calibration_for(source, r_idle, cfg)
     frames = cache.frames
-    ctl = build_controller(cfg, cal, lambda tier, i: frames[i].results[tier], source,
-                           clock=clock, policy=point.policy)
+    ctl = build_controller(cfg, cal, lambda tier, i: frames[i].results[tier], source, clock=clock, policy=point.policy)
     accuracy = {t.name: getattr(cfg.models, t.key).accuracy for t in Tier}
     vru_conf = cfg.policy.vru_conf
-    stats = RunStats(ctl.policy.name, cache.header.get("input", ""), accuracy, beta, vru_conf,
-                     run={"pressure": point.pressure, "params": list(point.params)})
+    stats = RunStats(
+        ctl.policy.name,
+        cache.header.get("input", ""),
+        accuracy,
+        beta,
+        vru_conf,
+        run={"pressure": point.pressure, "params": list(point.params)},
+    )
     letters = []
     add, step_at, matches = stats.add, ctl.step, memo.matches
     for i, f in enumerate(frames):
@@ -145,10 +156,19 @@ def run_point(cache: DetectionCache, point: SweepPoint, *, config: Optional[str]
         step = step_at(i, t=t, frame_seq=f.seq, frame_size=f.frame_size)
         tier = step.tier
         lat = step.result.latency_ms
-        add({"tier": tier.name, "vru": step.vru, "stalled": step.stalled,
-             "R": None if step.stalled or step.pressure is None else step.pressure.r,
-             "capture_time": messages.time_of(int(t * 1e9)), "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-             "detections": f.detections[tier]}, f.gt, matches(i, f, tier, vru_conf))
+        add(
+            {
+                "tier": tier.name,
+                "vru": step.vru,
+                "stalled": step.stalled,
+                "R": None if step.stalled or step.pressure is None else step.pressure.r,
+                "capture_time": messages.time_of(int(t * 1e9)),
+                "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
+                "detections": f.detections[tier],
+            },
+            f.gt,
+            matches(i, f, tier, vru_conf),
+        )
         letters.append(tier.name[0])
     stats.label = f"{ctl.policy.name} {point.params_text} @ {point.pressure}"
     return PointResult(point, stats, "".join(letters), time.perf_counter() - t0)
@@ -163,10 +183,27 @@ def run_sweep(cache: DetectionCache, pts: Iterable[SweepPoint], **kw) -> Iterato
 
 # ---------------------------------------------------------------- output
 
-ROW_COLUMNS = ["policy", "params", "pressure", "N", "swas", "swas_normalised", "swas_star",
-               "swas_star_normalised", "vru_recall", "vru_recall_lo", "vru_recall_hi", "frame_miss",
-               "share_nano", "share_small", "share_medium", "latency_mean_ms", "latency_p95_ms",
-               "switches", "stalls"]
+ROW_COLUMNS = [
+    "policy",
+    "params",
+    "pressure",
+    "N",
+    "swas",
+    "swas_normalised",
+    "swas_star",
+    "swas_star_normalised",
+    "vru_recall",
+    "vru_recall_lo",
+    "vru_recall_hi",
+    "frame_miss",
+    "share_nano",
+    "share_small",
+    "share_medium",
+    "latency_mean_ms",
+    "latency_p95_ms",
+    "switches",
+    "stalls",
+]
 
 
 def row(res: PointResult) -> dict:
@@ -174,14 +211,25 @@ def row(res: PointResult) -> dict:
     s = res.stats.summary()
     vru = s["vru"] or {}
     lo, hi = vru.get("recall_ci95", [math.nan, math.nan])
-    return {"policy": s["policy"], "params": res.point.params_text, "pressure": res.point.pressure,
-            "N": s["N"], "swas": s["swas"], "swas_normalised": s["swas_normalised"],
-            "swas_star": s["swas_oracle"], "swas_star_normalised": s["swas_oracle_normalised"],
-            "vru_recall": vru.get("recall", math.nan), "vru_recall_lo": lo, "vru_recall_hi": hi,
-            "frame_miss": vru.get("frame_miss_rate", math.nan),
-            **{f"share_{t.key}": s["tier_share"].get(t.name, 0.0) for t in Tier},
-            "latency_mean_ms": s["latency_ms"]["mean"], "latency_p95_ms": s["latency_ms"]["p95"],
-            "switches": s["switches"], "stalls": s["stalls"]}
+    return {
+        "policy": s["policy"],
+        "params": res.point.params_text,
+        "pressure": res.point.pressure,
+        "N": s["N"],
+        "swas": s["swas"],
+        "swas_normalised": s["swas_normalised"],
+        "swas_star": s["swas_oracle"],
+        "swas_star_normalised": s["swas_oracle_normalised"],
+        "vru_recall": vru.get("recall", math.nan),
+        "vru_recall_lo": lo,
+        "vru_recall_hi": hi,
+        "frame_miss": vru.get("frame_miss_rate", math.nan),
+        **{f"share_{t.key}": s["tier_share"].get(t.name, 0.0) for t in Tier},
+        "latency_mean_ms": s["latency_ms"]["mean"],
+        "latency_p95_ms": s["latency_ms"]["p95"],
+        "switches": s["switches"],
+        "stalls": s["stalls"],
+    }
 
 
 def _fmt(v) -> str:
@@ -191,16 +239,46 @@ def _fmt(v) -> str:
 
 
 def to_markdown(rows: list[dict]) -> str:
-    cols = ["policy", "params", "pressure", "N", "SWAS", "SWAS*", "VRU recall [95% CI]", "frame miss",
-            "N/S/M %", "lat mean", "lat P95", "switches", "stalls"]
+    cols = [
+        "policy",
+        "params",
+        "pressure",
+        "N",
+        "SWAS",
+        "SWAS*",
+        "VRU recall [95% CI]",
+        "frame miss",
+        "N/S/M %",
+        "lat mean",
+        "lat P95",
+        "switches",
+        "stalls",
+    ]
     out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         ci = f"{_fmt(r['vru_recall'])} [{_fmt(r['vru_recall_lo'])}, {_fmt(r['vru_recall_hi'])}]"
         mix = " / ".join(f"{100 * r[f'share_{t.key}']:.0f}" for t in Tier)
-        out.append("| " + " | ".join([r["policy"], r["params"], r["pressure"], str(r["N"]), _fmt(r["swas"]),
-                                      _fmt(r["swas_star"]), ci, _fmt(r["frame_miss"]), mix,
-                                      f"{r['latency_mean_ms']:.1f}", f"{r['latency_p95_ms']:.1f}",
-                                      str(r["switches"]), str(r["stalls"])]) + " |")
+        out.append(
+            "| "
+            + " | ".join(
+                [
+                    r["policy"],
+                    r["params"],
+                    r["pressure"],
+                    str(r["N"]),
+                    _fmt(r["swas"]),
+                    _fmt(r["swas_star"]),
+                    ci,
+                    _fmt(r["frame_miss"]),
+                    mix,
+                    f"{r['latency_mean_ms']:.1f}",
+                    f"{r['latency_p95_ms']:.1f}",
+                    str(r["switches"]),
+                    str(r["stalls"]),
+                ]
+            )
+            + " |"
+        )
     return "\n".join(out) + "\n"
 
 
@@ -222,8 +300,10 @@ def pareto(rows: list[dict], x: str = "latency_mean_ms", y: str = "swas_star") -
     for i, r in enumerate(rows):
         if math.isnan(r[y]):
             continue
-        if not any(o is not r and not math.isnan(o[y]) and o[x] <= r[x] and o[y] >= r[y]
-                   and (o[x] < r[x] or o[y] > r[y]) for o in rows):
+        if not any(
+            o is not r and not math.isnan(o[y]) and o[x] <= r[x] and o[y] >= r[y] and (o[x] < r[x] or o[y] > r[y])
+            for o in rows
+        ):
             keep.append(i)
     return keep
 
@@ -251,7 +331,7 @@ def write_pareto_plot(rows: list[dict], path: Path, y: str = "swas_star") -> Pat
     return path
 
 
-def sweep_rows(results: Iterable[PointResult], on_row: Optional[Callable[[dict], None]] = None) -> list[dict]:
+def sweep_rows(results: Iterable[PointResult], on_row: Callable[[dict], None] | None = None) -> list[dict]:
     rows = []
     for res in results:
         r = row(res)

@@ -43,20 +43,33 @@ def add_commands(sub) -> dict:
 
     p = sub.add_parser("sweep", help="replay policies x parameters x pressures over a detection cache")
     p.add_argument("cache", type=Path, metavar="CACHE.mcap")
-    p.add_argument("--pressure", action="append", required=True, metavar="SPEC",
-                   help="const:R, profile:NAME|steps:..., trace:RECORDING.mcap (repeatable)")
-    p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
-                   help="a config key and its values (repeatable: the cartesian product)")
-    p.add_argument("--policy", action="append", choices=POLICY_NAMES,
-                   help="repeatable (default: every policy)")
+    p.add_argument(
+        "--pressure",
+        action="append",
+        required=True,
+        metavar="SPEC",
+        help="const:R, profile:NAME|steps:..., trace:RECORDING.mcap (repeatable)",
+    )
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2",
+        help="a config key and its values (repeatable: the cartesian product)",
+    )
+    p.add_argument("--policy", action="append", choices=POLICY_NAMES, help="repeatable (default: every policy)")
     p.add_argument("--r-idle", type=_fraction, default=0.05, help="idle R for synthetic pressure (0.05)")
     p.add_argument("--beta", type=float, default=2.0, help="VRU weight in SWAS (default 2)")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--json", action="store_true")
     fmt.add_argument("--csv", action="store_true")
     p.add_argument("--plot", type=Path, metavar="PNG", help="write the latency/SWAS* Pareto plot (matplotlib)")
-    p.add_argument("--scheduler", default=None, metavar="local:N|ADDRESS",
-                   help="run on Dask (pip install 'rams-daemon[fleet]'); default in-process")
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="local:N|ADDRESS",
+        help="run on Dask (pip install 'rams-daemon[fleet]'); default in-process",
+    )
     _config_args(p)
     return {"cache": cmd_cache, "sweep": cmd_sweep}
 
@@ -77,8 +90,15 @@ def cmd_cache(args: argparse.Namespace) -> int:
     frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence)
     show = sys.stderr.isatty() if args.progress is None else args.progress
     library = ModelLibrary.from_config(cfg)
-    n = build_cache(frames, library, args.out, input_name=str(args.input), overwrite=args.overwrite,
-                    max_frames=args.max_frames, progress=show)
+    n = build_cache(
+        frames,
+        library,
+        args.out,
+        input_name=str(args.input),
+        overwrite=args.overwrite,
+        max_frames=args.max_frames,
+        progress=show,
+    )
     print(f"cached {n} frames x {len(library.tiers)} tiers into {args.out}", file=sys.stderr)
     return 0
 

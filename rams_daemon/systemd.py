@@ -7,15 +7,18 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import sdnotify
 
 
 class Notifier:
-    def __init__(self, environ: Optional[dict[str, str]] = None,
-                 send: Optional[Callable[[str], None]] = None,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        environ: dict[str, str] | None = None,
+        send: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         env = os.environ if environ is None else environ
         self.enabled = bool(env.get("NOTIFY_SOCKET")) or send is not None
         if send is None and self.enabled:
@@ -25,8 +28,9 @@ class Notifier:
         usec = env.get("WATCHDOG_USEC")
         pid = env.get("WATCHDOG_PID")
         wd_for_us = pid is None or pid == str(os.getpid())
-        self.watchdog_interval_s: Optional[float] = (
-            int(usec) / 2e6 if usec and usec.isdigit() and int(usec) > 0 and wd_for_us else None)
+        self.watchdog_interval_s: float | None = (
+            int(usec) / 2e6 if usec and usec.isdigit() and int(usec) > 0 and wd_for_us else None
+        )
         self.clock = clock
         self._last_ping = -1e18
 

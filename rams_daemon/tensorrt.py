@@ -12,8 +12,8 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import shutil
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Optional
 
 import structlog
 
@@ -25,7 +25,7 @@ TRT_PROVIDER = "TensorrtExecutionProvider"
 _LIBS = ("libnvinfer.so.10", "libnvinfer.so.8", "libnvinfer.so")
 
 
-def tensorrt_version(loader: Callable[[str], object] = ctypes.CDLL) -> Optional[str]:
+def tensorrt_version(loader: Callable[[str], object] = ctypes.CDLL) -> str | None:
     """The installed TensorRT version (``tensorrt`` module, else libnvinfer), or None."""
     try:
         import tensorrt  # type: ignore[import-not-found]
@@ -53,13 +53,14 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def engine_cache_key(model_sha256: str, input_size: int, precision: str, trt_version: Optional[str]) -> str:
+def engine_cache_key(model_sha256: str, input_size: int, precision: str, trt_version: str | None) -> str:
     """``<model sha[:16]>-<size>-<precision>-trt<version>``: one engine per combination."""
     return f"{model_sha256[:16]}-{input_size}-{precision}-trt{trt_version or 'unknown'}"
 
 
-def engine_cache_dir(root: str | Path, model_path: str | Path, input_size: int, cfg: TensorRTConfig,
-                     trt_version: Optional[str]) -> Path:
+def engine_cache_dir(
+    root: str | Path, model_path: str | Path, input_size: int, cfg: TensorRTConfig, trt_version: str | None
+) -> Path:
     """Create (and return) the keyed cache directory; remove stale ones of the same model."""
     sha = file_sha256(model_path)
     key = engine_cache_key(sha, input_size, "fp16" if cfg.fp16 else "fp32", trt_version)
@@ -75,9 +76,11 @@ def engine_cache_dir(root: str | Path, model_path: str | Path, input_size: int, 
 
 
 def provider_options(cache: Path, cfg: TensorRTConfig) -> dict[str, str]:
-    return {"trt_fp16_enable": "True" if cfg.fp16 else "False",
-            "trt_engine_cache_enable": "True",
-            "trt_engine_cache_path": str(cache),
-            "trt_timing_cache_enable": "True",
-            "trt_timing_cache_path": str(cache),
-            "trt_max_workspace_size": str(cfg.workspace_mb * 1024 * 1024)}
+    return {
+        "trt_fp16_enable": "True" if cfg.fp16 else "False",
+        "trt_engine_cache_enable": "True",
+        "trt_engine_cache_path": str(cache),
+        "trt_timing_cache_enable": "True",
+        "trt_timing_cache_path": str(cache),
+        "trt_max_workspace_size": str(cfg.workspace_mb * 1024 * 1024),
+    }

@@ -23,5 +23,4 @@ class Tier(enum.IntEnum):
         try:
             return cls[text.strip().upper()]
         except KeyError:
-            raise ValueError(f"unknown tier {text!r} (expected one of "
-                             f"{', '.join(t.name for t in cls)})") from None
+            raise ValueError(f"unknown tier {text!r} (expected one of {', '.join(t.name for t in cls)})") from None

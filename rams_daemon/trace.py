@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import IO, Any, Callable, Iterable, Iterator, Optional, Union
+from typing import IO, Any
 
 from .calibration import Calibration
 from .config import Config
@@ -28,11 +29,12 @@ from .pressure import PressureSample
 from .tiers import Tier
 from .yolo import Detection
 
+
 @dataclass(frozen=True)
 class TraceStep:
     line: int
     t: float
-    pressure: Optional[float]
+    pressure: float | None
     detections: list[Detection]
     latency_ms: float = 0.0  # the step's scripted inference latency (for the deadline)
 
@@ -47,8 +49,7 @@ def _detection(obj: object, where: str) -> Detection:
         conf = float(obj["conf"])
         if not all(math.isfinite(v) for v in (*box, conf)):
             raise ValueError("conf and box must be finite")
-        return Detection(str(obj["label"]), int(obj.get("class_id", -1)), conf,
-                         (box[0], box[1], box[2], box[3]))
+        return Detection(str(obj["label"]), int(obj.get("class_id", -1)), conf, (box[0], box[1], box[2], box[3]))
     except KeyError as exc:
         raise TraceError(f"{where}: detection lacks {exc.args[0]!r}") from None
     except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: int(1e400)
@@ -84,8 +85,7 @@ def parse_trace(lines: Iterable[str], name: str = "<trace>") -> Iterator[TraceSt
         if isinstance(lat, bool) or not isinstance(lat, (int, float)) or not 0 <= lat < math.inf:
             raise TraceError(f"{where}: 'latency_ms' must be a non-negative number, got {lat!r}")
         last_t = float(t)
-        yield TraceStep(no, float(t), None if p is None else float(p),
-                        [_detection(d, where) for d in dets], float(lat))
+        yield TraceStep(no, float(t), None if p is None else float(p), [_detection(d, where) for d in dets], float(lat))
 
 
 class _TracePressure:
@@ -96,10 +96,10 @@ class _TracePressure:
     """
 
     def __init__(self, frame_size: tuple[int, int]) -> None:
-        self.sample: Optional[PressureSample] = None
+        self.sample: PressureSample | None = None
         self.frame_size = frame_size
 
-    def latest(self) -> Optional[PressureSample]:
+    def latest(self) -> PressureSample | None:
         return self.sample
 
     def follow(self, steps: Iterable[TraceStep]) -> Iterator[PipelineFrame]:
@@ -109,15 +109,18 @@ class _TracePressure:
                 self.sample = None
             else:
                 seq += 1
-                self.sample = PressureSample(seq, step.t, step.pressure, step.pressure, 0.0,
-                                             None, None, ("trace",), "trace")
+                self.sample = PressureSample(
+                    seq, step.t, step.pressure, step.pressure, 0.0, None, None, ("trace",), "trace"
+                )
             yield PipelineFrame(step, step.t, step.line, 0, frame_size=self.frame_size)
 
 
 def _scripted_infer(frame_size: tuple[int, int]) -> Callable[[Tier, Any], InferenceResult]:
     """Inference that returns the line's own detections and latency (the frame is the TraceStep)."""
+
     def infer(tier: Tier, step: TraceStep) -> InferenceResult:
         return InferenceResult(tier, step.detections, Latency(0.0, step.latency_ms, 0.0), frame_size)
+
     return infer
 
 
@@ -130,19 +133,35 @@ class TraceRows(BaseSink):
 
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
         line: TraceStep = frame.image
-        self.emit({"t": line.t, "line": line.line, "tier": step.tier.name, "R": line.pressure,
-                   "stalled": step.stalled, "probe": step.probe, "base": self.policy.committed.name,
-                   "switch": step.switch.reason if step.switch else None})
+        self.emit(
+            {
+                "t": line.t,
+                "line": line.line,
+                "tier": step.tier.name,
+                "R": line.pressure,
+                "stalled": step.stalled,
+                "probe": step.probe,
+                "base": self.policy.committed.name,
+                "switch": step.switch.reason if step.switch else None,
+            }
+        )
 
 
 def jsonl_printer(fh: IO[str]) -> Callable[[dict], None]:
     return lambda row: print(json.dumps(row), file=fh, flush=True)
 
 
-def run_trace(steps: Iterable[TraceStep], policy: Union[str, Policy], frame_size: tuple[int, int] = (1242, 375),
-              probe: Optional[ProbeSchedule] = None, deadline: Optional[LatencyDeadline] = None, *,
-              cfg: Optional[Config] = None, calibration: Optional[Calibration] = None,
-              emit: Optional[Callable[[dict], None]] = None) -> list[dict]:
+def run_trace(
+    steps: Iterable[TraceStep],
+    policy: str | Policy,
+    frame_size: tuple[int, int] = (1242, 375),
+    probe: ProbeSchedule | None = None,
+    deadline: LatencyDeadline | None = None,
+    *,
+    cfg: Config | None = None,
+    calibration: Calibration | None = None,
+    emit: Callable[[dict], None] | None = None,
+) -> list[dict]:
     """Run ``policy`` (a name built from ``cfg`` and ``calibration``, or a Policy with
     the given ``probe`` and ``deadline``) over the trace; each output row goes to
     ``emit``, or is returned in a list when there is none."""
@@ -151,13 +170,18 @@ def run_trace(steps: Iterable[TraceStep], policy: Union[str, Policy], frame_size
     rows: list[dict] = []
     guards = (probe, deadline) if isinstance(policy, Policy) else None
     clock = FrameClock()
-    ctl = build_controller(cfg, calibration, _scripted_infer(frame_size), pressure, clock,
-                           policy=policy, guards=guards)
+    ctl = build_controller(cfg, calibration, _scripted_infer(frame_size), pressure, clock, policy=policy, guards=guards)
     run_frames(clock.follow(pressure.follow(steps)), ctl, [TraceRows(ctl.policy, emit or rows.append)])
     return rows
 
 
-def run_trace_file(fh: IO[str], policy: Union[str, Policy], name: str, frame_size: tuple[int, int] = (1242, 375),
-                   probe: Optional[ProbeSchedule] = None, deadline: Optional[LatencyDeadline] = None,
-                   **kw: Any) -> list[dict]:
+def run_trace_file(
+    fh: IO[str],
+    policy: str | Policy,
+    name: str,
+    frame_size: tuple[int, int] = (1242, 375),
+    probe: ProbeSchedule | None = None,
+    deadline: LatencyDeadline | None = None,
+    **kw: Any,
+) -> list[dict]:
     return run_trace(parse_trace(fh, name), policy, frame_size, probe, deadline, **kw)

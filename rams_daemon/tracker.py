@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 from .boxes import area, iou
 
@@ -33,8 +33,9 @@ class VruTracker:
     def update(self, boxes: Sequence[tuple[float, float, float, float]], t: float) -> list[Track]:
         """Associate this frame's VRU boxes; returns each box's track (matched or new), in box order."""
         self.prune(t)
-        pairs = sorted(((iou(b, tr.box), i, j) for i, b in enumerate(boxes) for j, tr in enumerate(self.tracks)),
-                       reverse=True)
+        pairs = sorted(
+            ((iou(b, tr.box), i, j) for i, b in enumerate(boxes) for j, tr in enumerate(self.tracks)), reverse=True
+        )
         assigned: dict[int, Track] = {}
         used_t: set[int] = set()
         for v, i, j in pairs:

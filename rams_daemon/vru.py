@@ -11,8 +11,10 @@ VRU_GT_CLASSES = ("person", "cyclist")
 
 # Which detector labels (COCO names and the KITTI-style names custom models use) stand for
 # each ground-truth VRU class; the report's per-class AP matches by these.
-CLASS_DETS = {"person": frozenset({"person", "pedestrian"}),
-              "cyclist": frozenset({"cyclist", "bicycle", "motorbike", "motorcycle"})}
+CLASS_DETS = {
+    "person": frozenset({"person", "pedestrian"}),
+    "cyclist": frozenset({"cyclist", "bicycle", "motorbike", "motorcycle"}),
+}
 
 # Detector labels that count as a VRU (the policies' lock, the report's class-agnostic recall).
 VRU_LABELS = CLASS_DETS["person"] | CLASS_DETS["cyclist"]

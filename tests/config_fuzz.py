@@ -11,8 +11,9 @@ from __future__ import annotations
 import copy
 import random
 import sys
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -29,16 +30,63 @@ class Raw(str):
 
 # values that make any key invalid
 BAD_VALUES: list[Any] = [
-    float("nan"), float("inf"), float("-inf"), Raw("nan"), Raw("-nan"), Raw("+inf"),
-    Raw("1" * 400 + ".0"), Raw("-" + "9" * 400 + ".5e10"), Raw("9" * 4000), Raw("-" + "9" * 4000),
-    2**63, -(2**63) - 1, 2**64, "a\x00b", "/var/lib/rams/\x00x",
+    float("nan"),
+    float("inf"),
+    float("-inf"),
+    Raw("nan"),
+    Raw("-nan"),
+    Raw("+inf"),
+    Raw("1" * 400 + ".0"),
+    Raw("-" + "9" * 400 + ".5e10"),
+    Raw("9" * 4000),
+    Raw("-" + "9" * 4000),
+    2**63,
+    -(2**63) - 1,
+    2**64,
+    "a\x00b",
+    "/var/lib/rams/\x00x",
 ]
 # values that may or may not be valid depending on the key
 ODD_VALUES: list[Any] = [
-    0, -1, 1, 7, 0.0, -0.0, 1e308, -1e308, 5e-324, 1e-9, 0.5, 1.0, 100000, True, False,
-    "", " ", "x" * 5000, "auto", "none", "http://example.com/cam", "ftp://x", "v4l2://", "file:",
-    "dir:/nonexistent", "gst:", "rtsp://h", "sysfs:", "psutil:", "MEDIUM", "safety2", "\u00e9\u4e2d",
-    [], [1, "a"], ["CPUExecutionProvider"], [[1, 2], [3]], {}, {"a": 1}, {"hz": 10.0},
+    0,
+    -1,
+    1,
+    7,
+    0.0,
+    -0.0,
+    1e308,
+    -1e308,
+    5e-324,
+    1e-9,
+    0.5,
+    1.0,
+    100000,
+    True,
+    False,
+    "",
+    " ",
+    "x" * 5000,
+    "auto",
+    "none",
+    "http://example.com/cam",
+    "ftp://x",
+    "v4l2://",
+    "file:",
+    "dir:/nonexistent",
+    "gst:",
+    "rtsp://h",
+    "sysfs:",
+    "psutil:",
+    "MEDIUM",
+    "safety2",
+    "\u00e9\u4e2d",
+    [],
+    [1, "a"],
+    ["CPUExecutionProvider"],
+    [[1, 2], [3]],
+    {},
+    {"a": 1},
+    {"hz": 10.0},
 ]
 
 
@@ -51,6 +99,7 @@ def default_data(default_file: Path = DEFAULT_FILE) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------- TOML writer
+
 
 def _key(k: str) -> str:
     if k and all(c.isascii() and (c.isalnum() or c in "-_") for c in k):
@@ -99,6 +148,7 @@ def to_toml(data: dict[str, Any]) -> str:
 
 # ---------------------------------------------------------------- mutations
 
+
 def _leaves(data: dict[str, Any], prefix: tuple[str, ...] = ()) -> Iterator[tuple[str, ...]]:
     for k, v in data.items():
         if isinstance(v, dict) and v:
@@ -124,8 +174,9 @@ def _parent(data: dict[str, Any], path: tuple[str, ...]) -> dict[str, Any]:
 def mutate(data: dict[str, Any], rng: random.Random) -> tuple[dict[str, Any], bool, str]:
     """One random mutation; returns (data, must_fail, description)."""
     leaves, tables = list(_leaves(data)), list(_tables(data))
-    kind = rng.choice(["bad", "odd", "odd", "scale", "swap", "delete", "unknown", "retable", "deep",
-                       "as-string", "uri"])
+    kind = rng.choice(
+        ["bad", "odd", "odd", "scale", "swap", "delete", "unknown", "retable", "deep", "as-string", "uri"]
+    )
     if kind in ("bad", "odd", "scale", "swap", "deep", "as-string"):
         path = rng.choice(leaves)
         parent, old = _parent(data, path), _parent(data, path)[path[-1]]
@@ -161,10 +212,25 @@ def mutate(data: dict[str, Any], rng: random.Random) -> tuple[dict[str, Any], bo
         return data, True, f"table {'.'.join(path)} replaced by a scalar"
     # uri
     source = data.setdefault("source", {})
-    source["uri"] = rng.choice(["", "http://cam/stream", "ftp://x", "video0", "file", "gst",
-                                "dir:/tmp", "file:/x.avi", "rtsp://h/s", "v4l2:///dev/video9"])
-    return data, source["uri"] in ("", "http://cam/stream", "ftp://x", "video0", "file", "gst"), \
-        f"source.uri = {source['uri']!r}"
+    source["uri"] = rng.choice(
+        [
+            "",
+            "http://cam/stream",
+            "ftp://x",
+            "video0",
+            "file",
+            "gst",
+            "dir:/tmp",
+            "file:/x.avi",
+            "rtsp://h/s",
+            "v4l2:///dev/video9",
+        ]
+    )
+    return (
+        data,
+        source["uri"] in ("", "http://cam/stream", "ftp://x", "video0", "file", "gst"),
+        f"source.uri = {source['uri']!r}",
+    )
 
 
 def pathological(default_file: Path = DEFAULT_FILE) -> list[tuple[str, bytes, bool]]:
@@ -208,8 +274,7 @@ def pathological(default_file: Path = DEFAULT_FILE) -> list[tuple[str, bytes, bo
     return out
 
 
-def cases(n: int = 240, seed: int = 14,
-          default_file: Path = DEFAULT_FILE) -> list[tuple[str, bytes, bool]]:
+def cases(n: int = 240, seed: int = 14, default_file: Path = DEFAULT_FILE) -> list[tuple[str, bytes, bool]]:
     """``n`` seeded mutations of the default file (1-3 mutations each), then the pathological cases."""
     rng = random.Random(seed)
     base = default_data(default_file)

@@ -38,32 +38,57 @@ def _frame(rng: random.Random, seq: int, tier: Tier, t: float):
             x, y = rng.uniform(0, 1000), rng.uniform(0, 250)
             box = (x, y, x + rng.uniform(20, 80), y + rng.uniform(60, 120))
             label = rng.choice(("person", "person", "cyclist", "other"))
-            gt.append({"label": label, "kitti_type": label.title(), "box": list(box),
-                       "ignore": rng.random() < 0.05})
+            gt.append({"label": label, "kitti_type": label.title(), "box": list(box), "ignore": rng.random() < 0.05})
             if rng.random() < 0.4 + 0.15 * int(tier):  # bigger tiers find more
                 j = rng.uniform(-4, 4)
-                dets.append(Detection("person" if label != "cyclist" else "bicycle", 0,
-                                      round(rng.uniform(0.2, 0.95), 3), (box[0] + j, box[1] + j, box[2], box[3])))
+                dets.append(
+                    Detection(
+                        "person" if label != "cyclist" else "bicycle",
+                        0,
+                        round(rng.uniform(0.2, 0.95), 3),
+                        (box[0] + j, box[1] + j, box[2], box[3]),
+                    )
+                )
     for _ in range(rng.randrange(0, 3)):
         x, y = rng.uniform(0, 1100), rng.uniform(0, 300)
-        dets.append(Detection(rng.choice(("car", "car", "person")), 2, round(rng.uniform(0.1, 0.9), 3),
-                              (x, y, x + 60, y + 40)))
+        dets.append(
+            Detection(rng.choice(("car", "car", "person")), 2, round(rng.uniform(0.1, 0.9), 3), (x, y, x + 60, y + 40))
+        )
     return gt, dets
 
 
-def write_host_day(out: Path, host: str, day: int, files: int, frames_per_file: int, seed: int,
-                   fps: float = 30.0) -> list[Path]:
+def write_host_day(
+    out: Path, host: str, day: int, files: int, frames_per_file: int, seed: int, fps: float = 30.0
+) -> list[Path]:
     """One host's run of one day, rotated into ``files`` files under ``out``; returns them."""
     rng = random.Random(f"{seed}-{host}-{day}")
-    run = {"id": uuid.UUID(int=rng.getrandbits(128)).hex, "kind": "daemon", "started_unix": 0.0,
-           "pressure": "live", "source": "v4l2:///dev/video0", "host": host,
-           "policy": asdict(PolicyConfig(name="safety2"))}
-    config = {"config": {"models": {"nano": {"accuracy": 0.372}, "small": {"accuracy": 0.448},
-                                    "medium": {"accuracy": 0.503}},
-                         "policy": {"name": "safety2", "vru_conf": 0.25}}, "run": run, "host": host}
+    run = {
+        "id": uuid.UUID(int=rng.getrandbits(128)).hex,
+        "kind": "daemon",
+        "started_unix": 0.0,
+        "pressure": "live",
+        "source": "v4l2:///dev/video0",
+        "host": host,
+        "policy": asdict(PolicyConfig(name="safety2")),
+    }
+    config = {
+        "config": {
+            "models": {"nano": {"accuracy": 0.372}, "small": {"accuracy": 0.448}, "medium": {"accuracy": 0.503}},
+            "policy": {"name": "safety2", "vru_conf": 0.25},
+        },
+        "run": run,
+        "host": host,
+    }
     header = lambda: {schemas.CONFIG: config}  # noqa: E731
-    cfg = RecordingConfig(dir=str(out), max_file_bytes=2**40, max_file_s=1e9, budget_bytes=0,
-                          min_free_bytes=0, flush_interval_s=3600.0, fsync_interval_s=3600.0)
+    cfg = RecordingConfig(
+        dir=str(out),
+        max_file_bytes=2**40,
+        max_file_s=1e9,
+        budget_bytes=0,
+        min_free_bytes=0,
+        flush_interval_s=3600.0,
+        fsync_interval_s=3600.0,
+    )
     rec = Recorder(cfg, host=host, header=header).open()
     paths = []
     base = START_NS + day * DAY_NS + rng.randrange(0, 3600) * 10**9
@@ -82,13 +107,19 @@ def write_host_day(out: Path, host: str, day: int, files: int, frames_per_file: 
                 r = rng.uniform(0.05, 0.95)
                 rec.pressure(PressureSample(seq, t, r, r, 0.3, None, None, ("cpu",), "system"))
             if gt is not None:
-                rec.write(schemas.GROUND_TRUTH, {"seq": seq, "source": "cam", "name": f"{seq:06d}",
-                                                 "objects": gt}, log_time_ns=ns)
+                rec.write(
+                    schemas.GROUND_TRUTH,
+                    {"seq": seq, "source": "cam", "name": f"{seq:06d}", "objects": gt},
+                    log_time_ns=ns,
+                )
             used = Tier.MEDIUM if stalled else tier
             lat = LATENCY[used]
-            res = InferenceResult(used, dets, Latency(lat * 0.1 * rng.uniform(0.8, 1.2),
-                                                      lat * rng.uniform(0.8, 1.5), rng.uniform(0.2, 1.0)),
-                                  (1242, 375))
+            res = InferenceResult(
+                used,
+                dets,
+                Latency(lat * 0.1 * rng.uniform(0.8, 1.2), lat * rng.uniform(0.8, 1.5), rng.uniform(0.2, 1.0)),
+                (1242, 375),
+            )
             vru = any(d.label in ("person", "bicycle") and d.conf >= 0.25 for d in dets)
             step = StepResult(seq, t, used, "safety2", None, stalled, res, None, vru)
             rec.inference(step, source="v4l2:///dev/video0", capture_ns=ns)
@@ -100,8 +131,9 @@ def write_host_day(out: Path, host: str, day: int, files: int, frames_per_file: 
     return [p for p in paths if p is not None]
 
 
-def write_fleet(root: Path, hosts: int = 4, days: int = 1, files_per_day: int = 5,
-                frames_per_file: int = 60, seed: int = 0) -> list[Path]:
+def write_fleet(
+    root: Path, hosts: int = 4, days: int = 1, files_per_day: int = 5, frames_per_file: int = 60, seed: int = 0
+) -> list[Path]:
     """``hosts`` x ``days`` runs, each in ``files_per_day`` rotated files; returns every file, sorted."""
     paths = []
     for h in range(hosts):

@@ -17,8 +17,9 @@ import asyncio
 import json
 import struct
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 from websockets.asyncio.client import connect
 
@@ -36,8 +37,9 @@ class Session:
     counts: dict[str, int] = field(default_factory=dict)
 
 
-async def watch(url: str, done: Callable[[Session], bool], timeout_s: float, *, keep: bool = True,
-                session: Session | None = None) -> Session:
+async def watch(
+    url: str, done: Callable[[Session], bool], timeout_s: float, *, keep: bool = True, session: Session | None = None
+) -> Session:
     """Subscribe to every channel and gather messages until ``done(session)`` or the timeout."""
     session = Session() if session is None else session
     subs: dict[int, str] = {}
@@ -68,7 +70,7 @@ async def watch(url: str, done: Callable[[Session], bool], timeout_s: float, *, 
             topic = subs[sub_id]
             session.counts[topic] = session.counts.get(topic, 0) + 1
             if keep:
-                session.messages.setdefault(topic, []).append((log_time, json.loads(raw[_HEADER.size:])))
+                session.messages.setdefault(topic, []).append((log_time, json.loads(raw[_HEADER.size :])))
     return session
 
 

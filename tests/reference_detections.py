@@ -45,7 +45,8 @@ def detect_all(library) -> dict[str, dict[str, list[dict]]]:
         for name, image in images.items():
             out[tier.name][name] = [
                 {"label": d.label, "conf": round(d.conf, 6), "box": [round(v, 3) for v in d.box]}
-                for d in library.infer(tier, image).detections]
+                for d in library.infer(tier, image).detections
+            ]
     return out
 
 
@@ -58,8 +59,9 @@ def box_iou(a, b) -> float:
     return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
 
 
-def differences(expected: list[dict], actual: list[dict], conf_threshold: float, *,
-                min_iou: float = 0.99, max_dconf: float = 0.01) -> list[str]:
+def differences(
+    expected: list[dict], actual: list[dict], conf_threshold: float, *, min_iou: float = 0.99, max_dconf: float = 0.01
+) -> list[str]:
     """What differs between two detection lists; empty when they agree.
 
     Each expected detection must have an actual one of the same label with
@@ -72,8 +74,11 @@ def differences(expected: list[dict], actual: list[dict], conf_threshold: float,
     for e in expected:
         same = [a for a in left if a["label"] == e["label"]]
         best = max(same, key=lambda a: box_iou(a["box"], e["box"]), default=None)
-        if best is not None and box_iou(best["box"], e["box"]) >= min_iou \
-                and abs(best["conf"] - e["conf"]) <= max_dconf:
+        if (
+            best is not None
+            and box_iou(best["box"], e["box"]) >= min_iou
+            and abs(best["conf"] - e["conf"]) <= max_dconf
+        ):
             left.remove(best)
         elif e["conf"] >= conf_threshold + max_dconf:
             problems.append(f"missing or moved: {e}" + (f", nearest {best}" if best else ""))
@@ -91,9 +96,11 @@ def main() -> None:
     doc: dict = {"models": {t.name: Path(p).name for t, (p, _) in paths.items()}, "settings": {}}
     for setting, conf in SETTINGS.items():
         cfg = InferenceConfig(conf_threshold=conf)
-        doc["settings"][setting] = {"conf_threshold": cfg.conf_threshold,
-                                    "iou_threshold": cfg.iou_threshold,
-                                    "detections": detect_all(ModelLibrary.from_paths(paths, cfg))}
+        doc["settings"][setting] = {
+            "conf_threshold": cfg.conf_threshold,
+            "iou_threshold": cfg.iou_threshold,
+            "detections": detect_all(ModelLibrary.from_paths(paths, cfg)),
+        }
     FIXTURE.parent.mkdir(exist_ok=True)
     text = json.dumps(doc, indent=1)
     text = re.sub(r"\{\s+(\"label[^}]*?)\s+\}", lambda m: "{" + re.sub(r"\s+", " ", m.group(1)) + "}", text)

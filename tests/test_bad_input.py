@@ -26,17 +26,31 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def report(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(REPO / "tools" / "swas_report.py"), *map(str, args)],
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, str(REPO / "tools" / "swas_report.py"), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def inference(seq: int = 1, **changes) -> dict:
-    msg = {"seq": seq, "capture_time": {"sec": 0, "nsec": 1_000_000 * seq},
-           "inference_time": {"sec": 0, "nsec": 2_000_000 * seq}, "source": "kitti/x",
-           "frame_w": 1242, "frame_h": 375, "tier": "SMALL", "policy": "safety2", "R": 0.2,
-           "stalled": False, "probe": False, "latency_ms": {"pre": 1.0, "infer": 20.0, "post": 2.0},
-           "detections": [{"label": "person", "class_id": 0, "conf": 0.9, "box": [0, 0, 10, 20]}],
-           "vru": True}
+    msg = {
+        "seq": seq,
+        "capture_time": {"sec": 0, "nsec": 1_000_000 * seq},
+        "inference_time": {"sec": 0, "nsec": 2_000_000 * seq},
+        "source": "kitti/x",
+        "frame_w": 1242,
+        "frame_h": 375,
+        "tier": "SMALL",
+        "policy": "safety2",
+        "R": 0.2,
+        "stalled": False,
+        "probe": False,
+        "latency_ms": {"pre": 1.0, "infer": 20.0, "post": 2.0},
+        "detections": [{"label": "person", "class_id": 0, "conf": 0.9, "box": [0, 0, 10, 20]}],
+        "vru": True,
+    }
     msg.update(changes)
     return msg
 
@@ -85,12 +99,21 @@ BAD_RECORDS = {
     "source-int": (schemas.INFERENCE, inference(2, source=5), "source"),
     "tier-unknown": (schemas.INFERENCE, inference(2, tier="XYZ"), "tier"),
     "policy-int": (schemas.INFERENCE, inference(2, policy=7), "policy"),
-    "latency-string": (schemas.INFERENCE, inference(2, latency_ms={"pre": 1.0, "infer": "20", "post": 2.0}),
-                       "latency_ms.infer"),
-    "latency-nan": (schemas.INFERENCE, inference(2, latency_ms={"pre": NAN, "infer": 20.0, "post": 2.0}),
-                    "latency_ms.pre"),
-    "latency-1e308": (schemas.INFERENCE, inference(2, latency_ms={"pre": BIG, "infer": BIG, "post": BIG}),
-                      "latency_ms.pre"),
+    "latency-string": (
+        schemas.INFERENCE,
+        inference(2, latency_ms={"pre": 1.0, "infer": "20", "post": 2.0}),
+        "latency_ms.infer",
+    ),
+    "latency-nan": (
+        schemas.INFERENCE,
+        inference(2, latency_ms={"pre": NAN, "infer": 20.0, "post": 2.0}),
+        "latency_ms.pre",
+    ),
+    "latency-1e308": (
+        schemas.INFERENCE,
+        inference(2, latency_ms={"pre": BIG, "infer": BIG, "post": BIG}),
+        "latency_ms.pre",
+    ),
     "latency-not-object": (schemas.INFERENCE, inference(2, latency_ms="fast"), "latency_ms"),
     "seq-missing": (schemas.INFERENCE, {k: v for k, v in inference(2).items() if k != "seq"}, "seq"),
     "seq-string": (schemas.INFERENCE, inference("2"), "seq"),
@@ -99,27 +122,51 @@ BAD_RECORDS = {
     "r-nan": (schemas.INFERENCE, inference(2, R=NAN), "R"),
     "vru-string": (schemas.INFERENCE, inference(2, vru="yes"), "vru"),
     "capture-string": (schemas.INFERENCE, inference(2, capture_time="now"), "capture_time"),
-    "capture-nsec-too-big": (schemas.INFERENCE, inference(2, capture_time={"sec": 1, "nsec": 10**9}),
-                             "capture_time.nsec"),
+    "capture-nsec-too-big": (
+        schemas.INFERENCE,
+        inference(2, capture_time={"sec": 1, "nsec": 10**9}),
+        "capture_time.nsec",
+    ),
     "detections-object": (schemas.INFERENCE, inference(2, detections={"label": "person"}), "detections"),
-    "detection-conf-string": (schemas.INFERENCE, inference(2, detections=[
-        {"label": "person", "class_id": 0, "conf": "high", "box": [0, 0, 1, 1]}]), "detections[0].conf"),
-    "detection-box-short": (schemas.INFERENCE, inference(2, detections=[
-        {"label": "person", "class_id": 0, "conf": 0.5, "box": [0, 0, 1]}]), "detections[0].box"),
-    "detection-label-int": (schemas.INFERENCE, inference(2, detections=[
-        {"label": 3, "class_id": 0, "conf": 0.5, "box": [0, 0, 1, 1]}]), "detections[0].label"),
+    "detection-conf-string": (
+        schemas.INFERENCE,
+        inference(2, detections=[{"label": "person", "class_id": 0, "conf": "high", "box": [0, 0, 1, 1]}]),
+        "detections[0].conf",
+    ),
+    "detection-box-short": (
+        schemas.INFERENCE,
+        inference(2, detections=[{"label": "person", "class_id": 0, "conf": 0.5, "box": [0, 0, 1]}]),
+        "detections[0].box",
+    ),
+    "detection-label-int": (
+        schemas.INFERENCE,
+        inference(2, detections=[{"label": 3, "class_id": 0, "conf": 0.5, "box": [0, 0, 1, 1]}]),
+        "detections[0].label",
+    ),
     "gt-objects-string": (schemas.GROUND_TRUTH, {"seq": 1, "source": "kitti/x", "objects": "none"}, "objects"),
-    "gt-box-nan": (schemas.GROUND_TRUTH, {"seq": 1, "source": "kitti/x", "objects": [
-        {"label": "person", "kitti_type": "Pedestrian", "box": [0, 0, NAN, 1], "ignore": False}]},
-        "objects[0].box"),
+    "gt-box-nan": (
+        schemas.GROUND_TRUTH,
+        {
+            "seq": 1,
+            "source": "kitti/x",
+            "objects": [{"label": "person", "kitti_type": "Pedestrian", "box": [0, 0, NAN, 1], "ignore": False}],
+        },
+        "objects[0].box",
+    ),
     "gt-seq-null": (schemas.GROUND_TRUTH, {"seq": None, "source": "kitti/x", "objects": []}, "seq"),
-    "config-accuracy-string": (schemas.CONFIG, {"config": {"models": {"nano": {"accuracy": "high"}}}},
-                               "config.models.nano.accuracy"),
+    "config-accuracy-string": (
+        schemas.CONFIG,
+        {"config": {"models": {"nano": {"accuracy": "high"}}}},
+        "config.models.nano.accuracy",
+    ),
     "config-models-list": (schemas.CONFIG, {"config": {"models": [1, 2]}}, "config.models"),
     "config-vru-conf-nan": (schemas.CONFIG, {"config": {"policy": {"vru_conf": NAN}}}, "config.policy.vru_conf"),
     "config-not-object": (schemas.CONFIG, {"config": 7}, "config"),
-    "event-count-string": (schemas.EVENTS, {"kind": "dropped-frames", "t": 1.0, "detail": {"count": "many"}},
-                           "detail.count"),
+    "event-count-string": (
+        schemas.EVENTS,
+        {"kind": "dropped-frames", "t": 1.0, "detail": {"count": "many"}},
+        "detail.count",
+    ),
     "event-detail-list": (schemas.EVENTS, {"kind": "dropped-frames", "t": 1.0, "detail": [3]}, "detail"),
 }
 
@@ -138,10 +185,16 @@ def test_report_skips_a_bad_record_and_counts_it(tmp_path, case):
 
 
 def test_report_json_and_plots_over_every_bad_record(tmp_path):
-    gt = {"seq": 1, "source": "kitti/x", "objects": [
-        {"label": "person", "kitti_type": "Pedestrian", "box": [0, 0, 10, 20], "ignore": False}]}
-    path = record(tmp_path / "rec", [(schemas.GROUND_TRUTH, gt), (schemas.INFERENCE, inference(1))]
-                  + [(topic, payload) for topic, payload, _ in BAD_RECORDS.values()])
+    gt = {
+        "seq": 1,
+        "source": "kitti/x",
+        "objects": [{"label": "person", "kitti_type": "Pedestrian", "box": [0, 0, 10, 20], "ignore": False}],
+    }
+    path = record(
+        tmp_path / "rec",
+        [(schemas.GROUND_TRUTH, gt), (schemas.INFERENCE, inference(1))]
+        + [(topic, payload) for topic, payload, _ in BAD_RECORDS.values()],
+    )
     res = report(path, "--json", "--plots", tmp_path / "plots")
     no_traceback(res)
     assert res.returncode == 0, res.stderr
@@ -155,8 +208,15 @@ def test_report_json_and_plots_over_every_bad_record(tmp_path):
 
 def test_report_skips_records_that_are_not_json(tmp_path):
     good = json.dumps(inference(1)).encode()
-    path = raw_record(tmp_path / "crafted.mcap", [(schemas.INFERENCE, good), (schemas.INFERENCE, b"\xff\xfe{"),
-                                                  (schemas.INFERENCE, b"[1, 2]"), (schemas.GROUND_TRUTH, b"{")])
+    path = raw_record(
+        tmp_path / "crafted.mcap",
+        [
+            (schemas.INFERENCE, good),
+            (schemas.INFERENCE, b"\xff\xfe{"),
+            (schemas.INFERENCE, b"[1, 2]"),
+            (schemas.GROUND_TRUTH, b"{"),
+        ],
+    )
     res = report(path)
     no_traceback(res)
     assert res.returncode == 0, res.stderr
@@ -169,15 +229,21 @@ def test_report_skips_records_that_are_not_json(tmp_path):
 def test_bad_records_do_not_change_the_figures(tmp_path):
     good = [(schemas.INFERENCE, inference(i)) for i in range(1, 4)]
     clean = record(tmp_path / "clean", good)
-    dirty = record(tmp_path / "dirty", good[:2] + [(schemas.INFERENCE, inference(9, tier="XYZ")),
-                                                   (schemas.INFERENCE, inference(9, latency_ms={"pre": NAN}))]
-                   + good[2:])
+    dirty = record(
+        tmp_path / "dirty",
+        good[:2]
+        + [(schemas.INFERENCE, inference(9, tier="XYZ")), (schemas.INFERENCE, inference(9, latency_ms={"pre": NAN}))]
+        + good[2:],
+    )
     a, b = (json.loads(report(p, "--json").stdout)["runs"] for p in (clean, dirty))
     assert a == b
 
 
-@pytest.mark.parametrize("content", [os.urandom(4096), b"", b"\x89MCAP0\r\n", b"not an mcap at all\n"],
-                         ids=["random", "empty", "magic-only", "text"])
+@pytest.mark.parametrize(
+    "content",
+    [os.urandom(4096), b"", b"\x89MCAP0\r\n", b"not an mcap at all\n"],
+    ids=["random", "empty", "magic-only", "text"],
+)
 def test_report_refuses_a_file_that_is_not_a_rams_recording(tmp_path, content):
     path = tmp_path / "x.mcap"
     path.write_bytes(content)
@@ -265,22 +331,38 @@ def kitti_raw_dir(root: Path, stamps: bytes) -> Path:
 
 GOOD_STAMPS = b"2011-09-26 13:02:25.964389445\n2011-09-26 13:02:26.068543000\n"
 BAD_INPUTS = {
-    "object-label-latin1": (lambda r: kitti_object_dir(r, LABEL + b"Cyclist 0 0 0 1 2 3 4 # caf\xe9\n"),
-                            "label_2/000000.txt:2: not UTF-8 text (byte 0xe9"),
-    "object-label-nan-box": (lambda r: kitti_object_dir(r, b"Pedestrian 0 0 0 nan 5 30 40\n"),
-                             "label_2/000000.txt:1: bad KITTI label line"),
-    "tracking-label-latin1": (lambda r: kitti_tracking_dir(r, label=b"0 1 Pedestrian 0 0 0 1 2 3 4 \xe9\n"),
-                              "label_02/0000.txt:1: not UTF-8 text (byte 0xe9"),
-    "tracking-image-abc": (lambda r: kitti_tracking_dir(r, names=("000000.png", "abc.png")),
-                           "image_02/0000/abc.png: not a KITTI frame name"),
-    "raw-timestamps-garbage": (lambda r: kitti_raw_dir(r, b"yesterday\nlater\n"),
-                               "image_02/timestamps.txt:1: bad timestamp 'yesterday'"),
-    "raw-timestamps-latin1": (lambda r: kitti_raw_dir(r, GOOD_STAMPS + b"\xe9t\xe9\n"),
-                              "image_02/timestamps.txt:3: not UTF-8 text"),
-    "raw-timestamps-backwards": (lambda r: kitti_raw_dir(r, b"2011-09-26 13:02:26.0\n2011-09-26 13:02:25.0\n"),
-                                 "image_02/timestamps.txt:2: timestamp '2011-09-26 13:02:25.0' is earlier"),
-    "raw-timestamps-trailing": (lambda r: kitti_raw_dir(r, b"2011-09-26 13:02:25.964389445 UTC\n" * 2),
-                                "image_02/timestamps.txt:1: bad timestamp"),
+    "object-label-latin1": (
+        lambda r: kitti_object_dir(r, LABEL + b"Cyclist 0 0 0 1 2 3 4 # caf\xe9\n"),
+        "label_2/000000.txt:2: not UTF-8 text (byte 0xe9",
+    ),
+    "object-label-nan-box": (
+        lambda r: kitti_object_dir(r, b"Pedestrian 0 0 0 nan 5 30 40\n"),
+        "label_2/000000.txt:1: bad KITTI label line",
+    ),
+    "tracking-label-latin1": (
+        lambda r: kitti_tracking_dir(r, label=b"0 1 Pedestrian 0 0 0 1 2 3 4 \xe9\n"),
+        "label_02/0000.txt:1: not UTF-8 text (byte 0xe9",
+    ),
+    "tracking-image-abc": (
+        lambda r: kitti_tracking_dir(r, names=("000000.png", "abc.png")),
+        "image_02/0000/abc.png: not a KITTI frame name",
+    ),
+    "raw-timestamps-garbage": (
+        lambda r: kitti_raw_dir(r, b"yesterday\nlater\n"),
+        "image_02/timestamps.txt:1: bad timestamp 'yesterday'",
+    ),
+    "raw-timestamps-latin1": (
+        lambda r: kitti_raw_dir(r, GOOD_STAMPS + b"\xe9t\xe9\n"),
+        "image_02/timestamps.txt:3: not UTF-8 text",
+    ),
+    "raw-timestamps-backwards": (
+        lambda r: kitti_raw_dir(r, b"2011-09-26 13:02:26.0\n2011-09-26 13:02:25.0\n"),
+        "image_02/timestamps.txt:2: timestamp '2011-09-26 13:02:25.0' is earlier",
+    ),
+    "raw-timestamps-trailing": (
+        lambda r: kitti_raw_dir(r, b"2011-09-26 13:02:25.964389445 UTC\n" * 2),
+        "image_02/timestamps.txt:1: bad timestamp",
+    ),
 }
 
 
@@ -320,20 +402,25 @@ def test_replay_skips_an_image_opencv_refuses_and_counts_it(tmp_path):
     image(root / "image_2" / "000000.png")
     huge_png(root / "image_2" / "000001.png")
     image(root / "image_2" / "000002.png")
-    res = replay_tool(root, "--out", tmp_path / "out.mcap", "--pressure", "const:0.1",
-                      overrides=dev_overrides(tmp_path))
+    res = replay_tool(
+        root, "--out", tmp_path / "out.mcap", "--pressure", "const:0.1", overrides=dev_overrides(tmp_path)
+    )
     no_traceback(res)
     assert res.returncode == 0, res.stderr
     assert "replayed:  2 frames" in res.stdout and "1 unreadable skipped" in res.stdout
     assert (tmp_path / "out.mcap").is_file()
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--fps", "0"], "argument --fps: expected a finite number in (0, 1e+06], got '0'"),  # was ZeroDivisionError
-    (["--fps", "nan"], "argument --fps: expected a finite number in (0, 1e+06], got 'nan'"),  # was ValueError
-    (["--r-idle", "nan"], "argument --r-idle: expected a finite number in [0, 1], got 'nan'"),  # was accepted
-    (["--max-frames", "-3"], "argument --max-frames: expected a whole number >= 1, got '-3'"),  # was 0 frames, rc 0
-], ids=["fps-zero", "fps-nan", "r-idle-nan", "max-frames-negative"])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--fps", "0"], "argument --fps: expected a finite number in (0, 1e+06], got '0'"),  # was ZeroDivisionError
+        (["--fps", "nan"], "argument --fps: expected a finite number in (0, 1e+06], got 'nan'"),  # was ValueError
+        (["--r-idle", "nan"], "argument --r-idle: expected a finite number in [0, 1], got 'nan'"),  # was accepted
+        (["--max-frames", "-3"], "argument --max-frames: expected a whole number >= 1, got '-3'"),  # was 0 frames, rc 0
+    ],
+    ids=["fps-zero", "fps-nan", "r-idle-nan", "max-frames-negative"],
+)
 def test_replay_refuses_bad_numbers_on_the_command_line(tmp_path, args, message):
     res = replay_tool(kitti_object_dir(tmp_path / "in", label=None), "--out", tmp_path / "o.mcap", *args)
     no_traceback(res)
@@ -347,10 +434,15 @@ BAD_TRACES = {
     "t-nan": (b'{"t": NaN, "pressure": 0.1}\n', ":2: 't' must be a number, got nan"),  # was accepted
     "pressure-inf": (b'{"t": 1, "pressure": Infinity}\n', ":2: 'pressure' must be a number or null, got inf"),
     "latency-inf": (b'{"t": 1, "pressure": 0.1, "latency_ms": 1e400}\n', ":2: 'latency_ms' must be a non-negative"),
-    "class-id-inf": (b'{"t": 1, "pressure": 0.1, "detections": [{"label": "person", "conf": 0.5, '
-                     b'"box": [0, 0, 1, 1], "class_id": 1e400}]}\n', ":2: bad detection"),  # was OverflowError
-    "conf-nan": (b'{"t": 1, "pressure": 0.1, "detections": [{"label": "person", "conf": NaN, '
-                 b'"box": [0, 0, 1, 1]}]}\n', ":2: bad detection"),
+    "class-id-inf": (
+        b'{"t": 1, "pressure": 0.1, "detections": [{"label": "person", "conf": 0.5, '
+        b'"box": [0, 0, 1, 1], "class_id": 1e400}]}\n',
+        ":2: bad detection",
+    ),  # was OverflowError
+    "conf-nan": (
+        b'{"t": 1, "pressure": 0.1, "detections": [{"label": "person", "conf": NaN, "box": [0, 0, 1, 1]}]}\n',
+        ":2: bad detection",
+    ),
     "latin1": (b'{"t": 1, "pressure": 0.1, "note": "caf\xe9"}\n', ": not UTF-8 text"),
 }
 
@@ -375,15 +467,17 @@ def test_bad_recorded_frames_are_skipped_not_the_rest_of_the_file(tmp_path):
     from rams_daemon.config import ImagesConfig
     from rams_daemon.replay import open_input
 
-    cfg = RecordingConfig(dir=str(tmp_path / "rec"), budget_bytes=0, min_free_bytes=0,
-                          images=ImagesConfig(enabled=True, rate_hz=1000))
+    cfg = RecordingConfig(
+        dir=str(tmp_path / "rec"), budget_bytes=0, min_free_bytes=0, images=ImagesConfig(enabled=True, rate_hz=1000)
+    )
     rec = Recorder(cfg, header=dict).open()
     frame = np.full((48, 64, 3), 90, np.uint8)
     huge = base64.b64encode(huge_png(tmp_path / "huge.png").read_bytes()).decode()
     rec.image(frame, capture_ns=1_000, t=0.0)
     for data in (5, huge, "!!not base64!!"):
-        assert rec.write(schemas.IMAGE, {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "camera",
-                                         "data": data, "format": "jpeg"})
+        assert rec.write(
+            schemas.IMAGE, {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "camera", "data": data, "format": "jpeg"}
+        )
     rec.image(frame, capture_ns=2_000, t=1.0)
     frames = open_input(rec.close())
     assert [f.image.shape for f in frames] == [(48, 64, 3)] * 2

@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from assets import asset, dev_overrides
 
 from rams_daemon import load_config
@@ -30,15 +31,25 @@ def frame():
 def image_msg(store, encoding, pixels, stamp, pad=0, bigendian=False):
     t = store.types
     h, w = pixels.shape[:2]
-    rows = pixels.reshape(h, -1).view(np.uint8) if pixels.dtype == np.uint8 else \
-        pixels.astype(">u2" if bigendian else "<u2").reshape(h, -1).view(np.uint8)
+    rows = (
+        pixels.reshape(h, -1).view(np.uint8)
+        if pixels.dtype == np.uint8
+        else pixels.astype(">u2" if bigendian else "<u2").reshape(h, -1).view(np.uint8)
+    )
     if pad:
         rows = np.hstack([rows, np.full((h, pad), 7, np.uint8)])
-    header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9),
-                                      frame_id="cam")
-    return t["sensor_msgs/msg/Image"](header=header, height=h, width=w, encoding=encoding,
-                                      is_bigendian=int(bigendian), step=rows.shape[1],
-                                      data=np.ascontiguousarray(rows).ravel())
+    header = t["std_msgs/msg/Header"](
+        stamp=t["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="cam"
+    )
+    return t["sensor_msgs/msg/Image"](
+        header=header,
+        height=h,
+        width=w,
+        encoding=encoding,
+        is_bigendian=int(bigendian),
+        step=rows.shape[1],
+        data=np.ascontiguousarray(rows).ravel(),
+    )
 
 
 def write_bag(path, msgs, storage="sqlite3", distro="humble", extra_topic=True):
@@ -101,8 +112,15 @@ def test_bayer_is_debayered_with_the_right_pattern(pattern, depth, frame, tmp_pa
         assert err(img, frame) < err(wrong, frame) / 2
 
 
-@pytest.mark.parametrize("encoding,code", [("yuv422", cv2.COLOR_BGR2YUV_UYVY), ("uyvy", cv2.COLOR_BGR2YUV_UYVY),
-                                           ("yuv422_yuy2", cv2.COLOR_BGR2YUV_YUY2), ("yuyv", cv2.COLOR_BGR2YUV_YUY2)])
+@pytest.mark.parametrize(
+    "encoding,code",
+    [
+        ("yuv422", cv2.COLOR_BGR2YUV_UYVY),
+        ("uyvy", cv2.COLOR_BGR2YUV_UYVY),
+        ("yuv422_yuy2", cv2.COLOR_BGR2YUV_YUY2),
+        ("yuyv", cv2.COLOR_BGR2YUV_YUY2),
+    ],
+)
 def test_yuv422_byte_orders(encoding, code, frame, tmp_path):
     px = cv2.cvtColor(frame, code)  # h x w x 2: the packed 4:2:2 layout
     bag = write_bag(tmp_path / "b", [lambda s, t: image_msg(s, encoding, px, t)])
@@ -114,9 +132,14 @@ def test_yuv422_byte_orders(encoding, code, frame, tmp_path):
 def test_sixteen_bit_mono_and_depth_scaled_to_8_bit(bigendian, frame, tmp_path):
     gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     full = gray.astype(np.uint16) * 257  # mono16 over its full range
-    depth = (gray.astype(np.uint16) * 16)  # 16UC1 depth in mm, 0..4080
-    bag = write_bag(tmp_path / "b", [lambda s, t: image_msg(s, "mono16", full, t, bigendian=bigendian),
-                                     lambda s, t: image_msg(s, "16UC1", depth, t, bigendian=bigendian)])
+    depth = gray.astype(np.uint16) * 16  # 16UC1 depth in mm, 0..4080
+    bag = write_bag(
+        tmp_path / "b",
+        [
+            lambda s, t: image_msg(s, "mono16", full, t, bigendian=bigendian),
+            lambda s, t: image_msg(s, "16UC1", depth, t, bigendian=bigendian),
+        ],
+    )
     a, b = frames_of(bag)
     want = np.round(gray.astype(np.float32) * 255.0 / gray.max()).astype(np.uint8)
     assert np.array_equal(a[:, :, 0], np.round(full * (255.0 / full.max())).astype(np.uint8))
@@ -136,8 +159,14 @@ def test_bag_without_embedded_definitions_uses_the_distro_messages(distro, frame
     px = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
     bag = strip_definitions(write_bag(tmp_path / "b", [lambda s, t: image_msg(s, "rgb8", px, t)] * 3, distro=distro))
     cfg = load_config("/dev/null", dev_overrides(tmp_path))
-    s = replay(open_input(bag, ros_distro=distro), cfg, out=tmp_path / "o.mcap", policy="fixed-nano",
-               library=library, progress=False)
+    s = replay(
+        open_input(bag, ros_distro=distro),
+        cfg,
+        out=tmp_path / "o.mcap",
+        policy="fixed-nano",
+        library=library,
+        progress=False,
+    )
     assert s.frames == 3
 
 
@@ -179,16 +208,24 @@ def test_ros1_bag_given_to_the_report_and_info_is_not_a_rams_recording(frame, tm
         t = store.types
         px = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
         msg = t["sensor_msgs/msg/Image"](
-            header=t["std_msgs/msg/Header"](seq=0, stamp=t["builtin_interfaces/msg/Time"](sec=1, nanosec=0),
-                                            frame_id="c"),
-            height=px.shape[0], width=px.shape[1], encoding="rgb8", is_bigendian=0, step=px.shape[1] * 3,
-            data=px.ravel())
+            header=t["std_msgs/msg/Header"](
+                seq=0, stamp=t["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="c"
+            ),
+            height=px.shape[0],
+            width=px.shape[1],
+            encoding="rgb8",
+            is_bigendian=0,
+            step=px.shape[1] * 3,
+            data=px.ravel(),
+        )
         w.write(conn, 10**9, store.serialize_ros1(msg, "sensor_msgs/msg/Image"))
     assert len(frames_of(bag)) == 1  # a real bag: replay reads it
     with pytest.raises(DataError, match=f"{bag}: not a RAMS recording"):
         build_report([bag])
-    for cmd in ([sys.executable, str(REPO / "tools" / "swas_report.py"), str(bag)],
-                [sys.executable, "-m", "rams_daemon", "info", str(bag)]):
+    for cmd in (
+        [sys.executable, str(REPO / "tools" / "swas_report.py"), str(bag)],
+        [sys.executable, "-m", "rams_daemon", "info", str(bag)],
+    ):
         res = subprocess.run(cmd, capture_output=True, text=True)
         assert res.returncode == 65 and "not a RAMS recording" in res.stderr
         assert "truncated" not in res.stderr + res.stdout

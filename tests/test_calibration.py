@@ -73,14 +73,18 @@ def test_persist_and_modes(tmp_path):
     again = calib.resolve(cfg, scripted([]), 10, host="h", now=first.time_unix + 50)
     assert again.mode == "cached" and again.theta_low == first.theta_low
     # too old, or another host: calibrates again
-    stale = calib.resolve(cfg, scripted([0, 0.3, 0.3]), 10, host="h", now=first.time_unix + 500,
-                          sleep=no_sleep)
+    stale = calib.resolve(cfg, scripted([0, 0.3, 0.3]), 10, host="h", now=first.time_unix + 500, sleep=no_sleep)
     assert stale.r_idle == pytest.approx(0.3)
     other = calib.resolve(cfg, scripted([0, 0.2, 0.2]), 10, host="other", sleep=no_sleep)
     assert other.r_idle == pytest.approx(0.2)
     # boot always calibrates
-    boot = calib.resolve(CalibrationConfig(n_idle=2, retries=0, state_file=str(state)),
-                         scripted([0, 0.05, 0.05]), 10, host="h", sleep=no_sleep)
+    boot = calib.resolve(
+        CalibrationConfig(n_idle=2, retries=0, state_file=str(state)),
+        scripted([0, 0.05, 0.05]),
+        10,
+        host="h",
+        sleep=no_sleep,
+    )
     assert boot.r_idle == pytest.approx(0.05)
     fixed = calib.resolve(CalibrationConfig(mode="fixed", theta_low=0.3, theta_high=0.7), scripted([]), 10)
     assert (fixed.theta_low, fixed.theta_high, fixed.mode) == (0.3, 0.7, "fixed")
@@ -101,12 +105,29 @@ def test_rams_calibrate_prints_and_persists(tmp_path):
     import sys
 
     state = tmp_path / "cal.json"
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "calibrate", "--config", "/dev/null",
-                          "--set", "calibration.n_idle=3", "--set", "calibration.retries=0",
-                          "--set", f'calibration.state_file="{state}"',
-                          # this shared machine may be busy: judge the numbers, not the load
-                          "--set", "calibration.max_theta_high=2.0", "--set", "calibration.max_r_idle=1.0"],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rams_daemon",
+            "calibrate",
+            "--config",
+            "/dev/null",
+            "--set",
+            "calibration.n_idle=3",
+            "--set",
+            "calibration.retries=0",
+            "--set",
+            f'calibration.state_file="{state}"',
+            # this shared machine may be busy: judge the numbers, not the load
+            "--set",
+            "calibration.max_theta_high=2.0",
+            "--set",
+            "calibration.max_r_idle=1.0",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["n"] == 3 and out["theta_high"] - out["theta_low"] == pytest.approx(0.15)
@@ -115,10 +136,23 @@ def test_rams_calibrate_prints_and_persists(tmp_path):
 
 # ---------------------------------------------------------------- issue 12 item 15: values read back
 
+
 def _good(**over):
-    return {"r_idle": 0.1, "theta_low": 0.2, "theta_high": 0.35, "n": 60, "std": 0.01, "min": 0.09,
-            "max": 0.12, "host": "h", "time_unix": 1000.0, "signals": ["cpu", "mem"],
-            "mode": "measured", "attempts": 1, **over}
+    return {
+        "r_idle": 0.1,
+        "theta_low": 0.2,
+        "theta_high": 0.35,
+        "n": 60,
+        "std": 0.01,
+        "min": 0.09,
+        "max": 0.12,
+        "host": "h",
+        "time_unix": 1000.0,
+        "signals": ["cpu", "mem"],
+        "mode": "measured",
+        "attempts": 1,
+        **over,
+    }
 
 
 BAD_STATES = {
@@ -163,8 +197,9 @@ def test_load_names_the_bad_field():
 
 
 def test_extra_keys_are_ignored_and_null_measurements_read_back():
-    cal = calib.Calibration.from_dict({**_good(r_idle=None, min=None, max=None), "schema_version": 1,
-                                       "added_in_a_later_version": {"x": 1}})
+    cal = calib.Calibration.from_dict(
+        {**_good(r_idle=None, min=None, max=None), "schema_version": 1, "added_in_a_later_version": {"x": 1}}
+    )
     assert cal.theta_high == 0.35 and cal.r_idle != cal.r_idle  # NaN in memory, null on disk
 
 
@@ -187,8 +222,9 @@ def _trace(tmp_path, calibration):
     from rams_daemon.config import RecordingConfig
     from rams_daemon.recording import Recorder, schemas
 
-    rec = Recorder(RecordingConfig(dir=str(tmp_path / "d")),
-                   header=lambda: {schemas.CALIBRATION: dict(calibration)}).open()
+    rec = Recorder(
+        RecordingConfig(dir=str(tmp_path / "d")), header=lambda: {schemas.CALIBRATION: dict(calibration)}
+    ).open()
     for i in range(20):
         rec.pressure(PressureSample(i + 1, 100 + i * 0.1, 0.5, 0.5, 0.2, None, None, ("cpu",), "system"))
     return rec.close()
@@ -223,18 +259,30 @@ def test_replay_of_bad_and_extended_traces(tmp_path, library):
 
     cfg = load_config("/dev/null", dev_overrides(tmp_path))
     frames = asset("data", "kitti_object", "training", "image_2")
-    for name, cal, want in [("bad", _good(theta_low=0.9, theta_high=-3), (0.1, 0.25)),  # --r-idle 0 + deltas
-                            ("extra", {**_good(), "gpu_idle": 0.3}, (0.2, 0.35))]:
+    for name, cal, want in [
+        ("bad", _good(theta_low=0.9, theta_high=-3), (0.1, 0.25)),  # --r-idle 0 + deltas
+        ("extra", {**_good(), "gpu_idle": 0.3}, (0.2, 0.35)),
+    ]:
         out = tmp_path / f"{name}.mcap"
-        replay(open_input(frames), cfg, out=out, library=library, pressure=f"trace:{_trace(tmp_path / name, cal)}",
-               r_idle=0.0, max_frames=2, progress=False)
+        replay(
+            open_input(frames),
+            cfg,
+            out=out,
+            library=library,
+            pressure=f"trace:{_trace(tmp_path / name, cal)}",
+            r_idle=0.0,
+            max_frames=2,
+            progress=False,
+        )
         with open(out, "rb") as fh:
-            recorded = [json.loads(m.data) for _s, ch, m in make_reader(fh).iter_messages()
-                        if ch.topic == schemas.CALIBRATION]
+            recorded = [
+                json.loads(m.data) for _s, ch, m in make_reader(fh).iter_messages() if ch.topic == schemas.CALIBRATION
+            ]
         assert (recorded[0]["theta_low"], recorded[0]["theta_high"]) == pytest.approx(want)
 
 
 # ---------------------------------------------------------------- issue 12 item 16: no NaN in JSON
+
 
 def test_fixed_mode_writes_null_not_nan(tmp_path):
     from mcap.reader import make_reader
@@ -258,14 +306,18 @@ def test_fixed_mode_writes_null_not_nan(tmp_path):
 
 
 def test_state_file_never_holds_nan(tmp_path):
-    cal = calib.accept(calib.calibrate(scripted([0.9] * 3), CalibrationConfig(n_idle=2, retries=0), 10,
-                                       sleep=no_sleep, host="h"), CalibrationConfig(), None)
+    cal = calib.accept(
+        calib.calibrate(scripted([0.9] * 3), CalibrationConfig(n_idle=2, retries=0), 10, sleep=no_sleep, host="h"),
+        CalibrationConfig(),
+        None,
+    )
     assert cal.mode == "fallback" and cal.rejected["kept"] == "fallback"
     calib.save(cal, tmp_path / "cal.json")
     assert "NaN" not in (tmp_path / "cal.json").read_text()
 
 
 # ---------------------------------------------------------------- issue 12 item 19: planted temporaries
+
 
 def test_state_writer_does_not_follow_a_planted_tmp_symlink(tmp_path):
     import os
@@ -275,8 +327,7 @@ def test_state_writer_does_not_follow_a_planted_tmp_symlink(tmp_path):
     victim.write_text("precious")
     state = tmp_path / "cal.json"
     (tmp_path / "cal.json.tmp").symlink_to(victim)
-    cal = calib.calibrate(scripted([0, 0.1, 0.1]), CalibrationConfig(n_idle=2, retries=0), 10,
-                          sleep=no_sleep, host="h")
+    cal = calib.calibrate(scripted([0, 0.1, 0.1]), CalibrationConfig(n_idle=2, retries=0), 10, sleep=no_sleep, host="h")
     calib.save(cal, state)
     assert victim.read_text() == "precious"
     assert calib.load(state) == cal and not state.is_symlink()
@@ -371,6 +422,7 @@ def test_a_saved_busy_result_from_older_versions_is_not_reused(tmp_path):
 
 class _FakeSampler:
     """Stands in for PressureSampler in `rams calibrate`: scripted samples, no psutil."""
+
     values: list = []
 
     def __init__(self, _cfg):
@@ -387,9 +439,20 @@ def _calibrate(monkeypatch, capsys, tmp_path, values, *extra):
     monkeypatch.setattr(_FakeSampler, "values", values)
     monkeypatch.setattr(rams_daemon.pressure, "PressureSampler", _FakeSampler)
     monkeypatch.setattr(calib.time, "sleep", no_sleep)
-    rc = main(["calibrate", "--config", "/dev/null", "--set", "calibration.n_idle=3",
-               "--set", "calibration.retries=0", "--set", f'calibration.state_file="{tmp_path / "cal.json"}"',
-               *extra])
+    rc = main(
+        [
+            "calibrate",
+            "--config",
+            "/dev/null",
+            "--set",
+            "calibration.n_idle=3",
+            "--set",
+            "calibration.retries=0",
+            "--set",
+            f'calibration.state_file="{tmp_path / "cal.json"}"',
+            *extra,
+        ]
+    )
     return rc, capsys.readouterr()
 
 
@@ -418,11 +481,27 @@ def test_daemon_records_and_shows_a_rejected_calibration(tmp_path):
 
     from assets import asset, dev_overrides
 
-    args = [sys.executable, "-m", "rams_daemon", "run", "--config", "/dev/null", "--max-frames", "3",
-            "--source", f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}", "--policy", "fixed-nano"]
+    args = [
+        sys.executable,
+        "-m",
+        "rams_daemon",
+        "run",
+        "--config",
+        "/dev/null",
+        "--max-frames",
+        "3",
+        "--source",
+        f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
+        "--policy",
+        "fixed-nano",
+    ]
     # any real measurement is "busy" against max_theta_high 0.01: a first boot on a busy device
-    for o in dev_overrides(tmp_path) + ["calibration.max_theta_high=0.01", "source.realtime=false",
-                                        "calibration.theta_low=0.31", "calibration.theta_high=0.61"]:
+    for o in dev_overrides(tmp_path) + [
+        "calibration.max_theta_high=0.01",
+        "source.realtime=false",
+        "calibration.theta_low=0.31",
+        "calibration.theta_high=0.61",
+    ]:
         args += ["--set", o]
     res = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -441,8 +520,11 @@ def test_daemon_records_and_shows_a_rejected_calibration(tmp_path):
     assert cals[0]["mode"] == "fallback" and cals[0]["r_idle"] is None and cals[0]["theta_high"] == 0.61
     status = json.loads((tmp_path / "run" / "status.json").read_text())
     assert status["calibration_rejected"]["kept"] == "fallback"
-    shown = subprocess.run([sys.executable, "-m", "rams_daemon", "status", "--runtime-dir", str(tmp_path / "run")],
-                           capture_output=True, text=True)
+    shown = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "status", "--runtime-dir", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+    )
     assert "CALIBRATION REJECTED: theta_high" in shown.stdout
 
 
@@ -453,8 +535,9 @@ def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
 
     rec = Recorder(RecordingConfig(dir=str(tmp_path / "d")), header=lambda: {}).open()
     good = PressureSample(1, 100.0, 0.5, 0.5, 0.2, None, None, ("cpu",), "system").to_dict()
-    for i, bad in enumerate([{"t": "x"}, {"R": "0.5"}, {"R": 7.0}, {"c": True}, {"seq": None}, {"T": "hot"},
-                             {"available": "cpu"}]):
+    for i, bad in enumerate(
+        [{"t": "x"}, {"R": "0.5"}, {"R": 7.0}, {"c": True}, {"seq": None}, {"T": "hot"}, {"available": "cpu"}]
+    ):
         rec.write(schemas.PRESSURE, {**good, "seq": i + 1, "t": 100.0 + i, **bad})  # 7 bad samples
     rec.write(schemas.PRESSURE, {k: v for k, v in good.items() if k != "R"})  # a missing key
     for i in range(5):
@@ -466,15 +549,29 @@ def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
             make_pressure(spec, 0.0, 0.5, clock=lambda: 0.0)
 
 
-
 def test_rams_calibrate_shows_progress_per_sample_and_attempt(tmp_path):
     import subprocess
     import sys
 
-    args = [sys.executable, "-m", "rams_daemon", "calibrate", "--config", "/dev/null", "--no-save",
-            "--set", "calibration.n_idle=5", "--set", "calibration.retries=1",
-            "--set", "calibration.max_std=0.0",  # every attempt counts as noisy: both are shown
-            "--set", "calibration.max_theta_high=2.0", "--set", "calibration.max_r_idle=1.0"]
+    args = [
+        sys.executable,
+        "-m",
+        "rams_daemon",
+        "calibrate",
+        "--config",
+        "/dev/null",
+        "--no-save",
+        "--set",
+        "calibration.n_idle=5",
+        "--set",
+        "calibration.retries=1",
+        "--set",
+        "calibration.max_std=0.0",  # every attempt counts as noisy: both are shown
+        "--set",
+        "calibration.max_theta_high=2.0",
+        "--set",
+        "calibration.max_r_idle=1.0",
+    ]
     res = subprocess.run(args + ["--progress"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert "calibrating: 100%" in res.stderr and "5/5" in res.stderr and "R=0." in res.stderr

@@ -67,9 +67,11 @@ def test_without_any_onnx_runtime_the_error_says_which_to_install(tmp_path):
     import subprocess
 
     # onnxruntime is an extra (cpu or gpu wheel): a bare install must say so, not raise deep inside
-    code = ("import sys; sys.modules['onnxruntime'] = None\n"
-            "from rams_daemon.cli import main\n"
-            f"sys.exit(main(['check-config', '/dev/null']))")
+    code = (
+        "import sys; sys.modules['onnxruntime'] = None\n"
+        "from rams_daemon.cli import main\n"
+        "sys.exit(main(['check-config', '/dev/null']))"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 69, res.stderr
     assert "ONNX Runtime is not installed: pip install 'rams-daemon[cpu]'" in res.stderr

@@ -23,8 +23,18 @@ def test_version_flag():
 
 def test_installed_replay_then_report(tmp_path):
     kitti = asset("data", "kitti_object", "training")
-    args = ["replay", kitti, "--out", tmp_path / "o", "--policy", "safety2", "--max-frames", "3",
-            "--pressure", "profile:light"]
+    args = [
+        "replay",
+        kitti,
+        "--out",
+        tmp_path / "o",
+        "--policy",
+        "safety2",
+        "--max-frames",
+        "3",
+        "--pressure",
+        "profile:light",
+    ]
     for o in dev_overrides(tmp_path):
         args += ["--set", o]
     res = rams(*args)

@@ -63,13 +63,16 @@ def test_no_two_configs_or_tables_share_a_default_list(tmp_path):
 
 
 def test_all_three_problem_kinds_reported_with_key_paths(tmp_path):
-    p = write(tmp_path, """
+    p = write(
+        tmp_path,
+        """
 [policy.safety2]
 window_s = "long"
 colour = 3
 [monitor]
 hz = -5
-""")
+""",
+    )
     with pytest.raises(ConfigError) as exc:
         load_config(p)
     problems = exc.value.problems
@@ -82,7 +85,9 @@ hz = -5
 
 
 def test_wrong_choice_and_list_types(tmp_path):
-    p = write(tmp_path, """
+    p = write(
+        tmp_path,
+        """
 [policy]
 name = "fastest"
 [models.nano]
@@ -90,7 +95,8 @@ providers = "CPUExecutionProvider"
 [recording]
 compression = "gzip"
 enabled = 1
-""")
+""",
+    )
     with pytest.raises(ConfigError) as exc:
         load_config(p)
     joined = "\n".join(exc.value.problems)
@@ -116,14 +122,17 @@ def test_open_lower_bound(tmp_path):
 
 
 def test_cross_field_checks(tmp_path):
-    p = write(tmp_path, """
+    p = write(
+        tmp_path,
+        """
 [monitor]
 w_c = 0.9
 T_min = 95.0
 [calibration]
 delta_low = 0.3
 delta_high = 0.2
-""")
+""",
+    )
     with pytest.raises(ConfigError) as exc:
         load_config(p)
     joined = "\n".join(exc.value.problems)
@@ -134,7 +143,7 @@ delta_high = 0.2
 
 def test_section_that_is_not_a_table(tmp_path):
     with pytest.raises(ConfigError, match="monitor: expected a table"):
-        load_config(write(tmp_path, 'monitor = 3\n'))
+        load_config(write(tmp_path, "monitor = 3\n"))
 
 
 def test_bad_toml_names_the_file(tmp_path):
@@ -159,10 +168,11 @@ def test_relative_paths_resolve_against_the_file(tmp_path):
 
 
 def test_overrides_and_env(tmp_path, monkeypatch):
-    p = write(tmp_path, "[policy]\nname = \"threshold\"\n")
+    p = write(tmp_path, '[policy]\nname = "threshold"\n')
     monkeypatch.setenv("RAMS_CONFIG", str(p))
-    cfg = load_config(None, ["policy.safety2.window_s=0.8", "source.uri=file:/x.avi",
-                             'models.nano.providers=["A", "B"]'])
+    cfg = load_config(
+        None, ["policy.safety2.window_s=0.8", "source.uri=file:/x.avi", 'models.nano.providers=["A", "B"]']
+    )
     assert cfg.policy.name == "threshold"
     assert cfg.policy.safety2.window_s == 0.8
     assert cfg.source.uri == "file:/x.avi"  # not TOML: taken as a string
@@ -177,10 +187,11 @@ def test_override_errors_are_validated(tmp_path):
 
 
 def test_check_config_exit_codes(tmp_path):
-    ok = subprocess.run(RAMS + ["check-config", str(REPO / "etc" / "rams.toml"), "--no-models"],
-                        capture_output=True, text=True)
+    ok = subprocess.run(
+        RAMS + ["check-config", str(REPO / "etc" / "rams.toml"), "--no-models"], capture_output=True, text=True
+    )
     assert ok.returncode == 0, ok.stderr
-    bad = write(tmp_path, "[policy.safety2]\nwindow_s = \"x\"\nbogus = 1\n[monitor]\nhz = 0\n")
+    bad = write(tmp_path, '[policy.safety2]\nwindow_s = "x"\nbogus = 1\n[monitor]\nhz = 0\n')
     res = subprocess.run(RAMS + ["check-config", str(bad), "--no-models"], capture_output=True, text=True)
     assert res.returncode == 78
     for key in ("policy.safety2.window_s", "policy.safety2.bogus", "monitor.hz"):
@@ -201,6 +212,7 @@ def test_partial_tier_table_keeps_that_tiers_defaults(tmp_path):
 
 # ---------------------------------------------------------------- issue 12 item 14: bad input
 
+
 def _keys_of(tp_wanted):
     import dataclasses
     import typing
@@ -212,6 +224,7 @@ def _keys_of(tp_wanted):
                 yield from walk(hints[f.name], prefix + f.name + ".")
             elif hints[f.name] is tp_wanted:
                 yield prefix + f.name
+
     return list(walk(Config))
 
 
@@ -250,30 +263,38 @@ def test_nan_in_the_file_is_exit_78(tmp_path):
     assert sorted(exc.value.problems) == [
         "monitor.hz: expected a finite number, got inf",
         "monitor.w_c: expected a finite number, got nan",
-        "recording.flush_interval_s: expected a finite number, got nan"]
+        "recording.flush_interval_s: expected a finite number, got nan",
+    ]
 
 
 def test_integers_beyond_64_bits_are_refused():
-    for key, value in [("source.reconnect_attempts", 2**63), ("recording.budget_bytes", 10**4000),
-                       ("recording.max_file_s", 10**400), ("calibration.max_age_s", -(2**63) - 1)]:
+    for key, value in [
+        ("source.reconnect_attempts", 2**63),
+        ("recording.budget_bytes", 10**4000),
+        ("recording.max_file_s", 10**400),
+        ("calibration.max_age_s", -(2**63) - 1),
+    ]:
         with pytest.raises(ConfigError, match=f"{key}: .* too large") as exc:
             config_from_dict(_nested(key, value))
         assert len(str(exc.value)) < 300  # a one-line message, not the 4000 digits
     assert config_from_dict(_nested("source.reconnect_attempts", 2**63 - 1))
 
 
-@pytest.mark.parametrize("text, problem", [
-    ("[monitor]\nhz = " + "1" * 400 + ".0\n", "monitor.hz: expected a finite number, got inf"),
-    ("[calibration]\nn_idle = " + "1" * 5000 + "\n", "not valid TOML: Exceeds the limit"),
-    ("[monitor]\nhz = " + "[" * 3000 + "]" * 3000 + "\n", "not valid TOML: nested too deeply"),
-    ("x = " + "{a = " * 3000 + "1" + "}" * 3000 + "\n", "not valid TOML: nested too deeply"),
-    ("[" + ".".join(["monitor"] * 3000) + "]\n", "tables or arrays nested more than 16 levels"),
-    ("[monitor]\nhz = " + "[" * 40 + "]" * 40 + "\n", "tables or arrays nested more than 16 levels"),
-    ('[recording]\ndir = "/tmp/\\u0000rams"\n', "recording.dir: contains a NUL character"),
-    ('[models.nano]\nproviders = ["CPU\\u0000"]\n', "models.nano.providers: an item contains a NUL"),
-    ('[monitor]\n"hz\\u0000" = 1.0\n', "monitor.hz\\x00: unknown key"),
-    (b"[monitor]\nhz = 1.0\n\xff\xfe", "not valid UTF-8 (byte 19)"),
-])
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ("[monitor]\nhz = " + "1" * 400 + ".0\n", "monitor.hz: expected a finite number, got inf"),
+        ("[calibration]\nn_idle = " + "1" * 5000 + "\n", "not valid TOML: Exceeds the limit"),
+        ("[monitor]\nhz = " + "[" * 3000 + "]" * 3000 + "\n", "not valid TOML: nested too deeply"),
+        ("x = " + "{a = " * 3000 + "1" + "}" * 3000 + "\n", "not valid TOML: nested too deeply"),
+        ("[" + ".".join(["monitor"] * 3000) + "]\n", "tables or arrays nested more than 16 levels"),
+        ("[monitor]\nhz = " + "[" * 40 + "]" * 40 + "\n", "tables or arrays nested more than 16 levels"),
+        ('[recording]\ndir = "/tmp/\\u0000rams"\n', "recording.dir: contains a NUL character"),
+        ('[models.nano]\nproviders = ["CPU\\u0000"]\n', "models.nano.providers: an item contains a NUL"),
+        ('[monitor]\n"hz\\u0000" = 1.0\n', "monitor.hz\\x00: unknown key"),
+        (b"[monitor]\nhz = 1.0\n\xff\xfe", "not valid UTF-8 (byte 19)"),
+    ],
+)
 def test_pathological_files_are_config_errors(tmp_path, text, problem):
     p = tmp_path / "rams.toml"
     p.write_bytes(text if isinstance(text, bytes) else text.encode())
@@ -290,21 +311,29 @@ def test_fifo_device_directory_and_huge_files_are_refused_not_read(tmp_path):
     os.mkfifo(fifo)  # no writer: a blocking open would hang forever
     big = tmp_path / "big.toml"
     big.write_bytes(b"# padding\n" * 110_000)  # 1.05 MiB of valid TOML
-    for path, what in [(fifo, "is a FIFO"), ("/dev/urandom", "is a device"), ("/dev/zero", "is a device"),
-                       (tmp_path, "is a directory"), (big, "larger than 1024 KiB")]:
+    for path, what in [
+        (fifo, "is a FIFO"),
+        ("/dev/urandom", "is a device"),
+        ("/dev/zero", "is a device"),
+        (tmp_path, "is a directory"),
+        (big, "larger than 1024 KiB"),
+    ]:
         with pytest.raises(ConfigError) as exc:
             load_config(path)
         assert exc.value.problems[0].startswith(what), exc.value.problems
     assert load_config("/dev/null") == Config()  # the usual "empty configuration"
 
 
-@pytest.mark.parametrize("uri, problem", [
-    ("", "unsupported source ''"),
-    ("http://example.com/cam.mjpg", "unsupported source 'http://example.com/cam.mjpg'"),
-    ("/dev/video0", "unsupported source"),
-    ("file:", "'file:' names no device"),
-    ("dir:  ", "'dir:  ' names no device"),
-])
+@pytest.mark.parametrize(
+    "uri, problem",
+    [
+        ("", "unsupported source ''"),
+        ("http://example.com/cam.mjpg", "unsupported source 'http://example.com/cam.mjpg'"),
+        ("/dev/video0", "unsupported source"),
+        ("file:", "'file:' names no device"),
+        ("dir:  ", "'dir:  ' names no device"),
+    ],
+)
 def test_empty_and_unknown_source_uris_are_config_errors(uri, problem):
     with pytest.raises(ConfigError) as exc:
         config_from_dict({"source": {"uri": uri}})
@@ -314,8 +343,14 @@ def test_empty_and_unknown_source_uris_are_config_errors(uri, problem):
 
 
 def test_every_supported_scheme_passes():
-    for uri in ("v4l2:///dev/video0", "gst:videotestsrc ! appsink", "rtsp://cam/s", "rtsps://cam/s",
-                "file:/x.avi", "dir:frames"):
+    for uri in (
+        "v4l2:///dev/video0",
+        "gst:videotestsrc ! appsink",
+        "rtsp://cam/s",
+        "rtsps://cam/s",
+        "file:/x.avi",
+        "dir:frames",
+    ):
         assert config_from_dict({"source": {"uri": uri}}).source.uri == uri
 
 

@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from config_fuzz import cases, pathological
+
 from rams_daemon.cli import main
 
 CASES = cases(n=240, seed=14)
@@ -51,8 +52,12 @@ def test_as_real_subprocesses(tmp_path):
         paths[-1].write_bytes(data)
     paths += _special_files(tmp_path)
     for path in paths:
-        res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(path),
-                              "--no-models"], capture_output=True, text=True, timeout=60)
+        res = subprocess.run(
+            [sys.executable, "-m", "rams_daemon", "check-config", str(path), "--no-models"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert res.returncode in (0, 78), (path, res.stderr)
         assert "Traceback" not in res.stderr, res.stderr
     assert len(paths) >= 40

@@ -30,8 +30,14 @@ def test_tier_sequence_switch_log_and_stall(library, kitti_frames):
     pressure = ScriptedPressure()
     clock = [0.0]
     switches = []
-    ctl = Controller(library.infer, make_policy("threshold", 0.3, 0.5, hysteresis=2), pressure,
-                     stall_after_s=0.1, clock=lambda: clock[0], on_switch=switches.append)
+    ctl = Controller(
+        library.infer,
+        make_policy("threshold", 0.3, 0.5, hysteresis=2),
+        pressure,
+        stall_after_s=0.1,
+        clock=lambda: clock[0],
+        on_switch=switches.append,
+    )
     script = [0.1, 0.1, 0.1, 0.9, 0.9, 0.9, None, None, 0.9, 0.4, 0.4, 0.4]
     tiers, stalled = [], []
     for i, (frame, r) in enumerate(zip(kitti_frames, script)):
@@ -46,16 +52,20 @@ def test_tier_sequence_switch_log_and_stall(library, kitti_frames):
     assert tiers == [S, M, M, M, N, N, M, M, N, N, S, S]
     assert stalled == [False] * 6 + [True, True] + [False] * 4
     assert [(s.from_tier, s.to_tier, s.reason) for s in switches] == [
-        (None, S, "start"), (S, M, "pressure"), (M, N, "pressure"), (N, M, "stall"),
-        (M, N, "stall-recovered"), (N, S, "pressure")]
+        (None, S, "start"),
+        (S, M, "pressure"),
+        (M, N, "pressure"),
+        (N, M, "stall"),
+        (M, N, "stall-recovered"),
+        (N, S, "pressure"),
+    ]
     assert switches[2].r == 0.9 and switches[3].r is None
     assert ctl.stalls == 2 and ctl.frames == 12 and ctl.switches == 5
     assert ctl.tier_counts == {S: 3, M: 5, N: 4}
 
 
 def test_no_sample_yet_is_a_stall(library, kitti_frames):
-    ctl = Controller(library.infer, make_policy("fixed-nano", 0.3, 0.5), ScriptedPressure(),
-                     stall_after_s=0.1)
+    ctl = Controller(library.infer, make_policy("fixed-nano", 0.3, 0.5), ScriptedPressure(), stall_after_s=0.1)
     step = ctl.step(kitti_frames[0])
     assert step.stalled and step.tier == Tier.MEDIUM
 
@@ -87,8 +97,13 @@ def test_default_stall_is_a_missed_sample_not_a_late_frame(library, kitti_frames
 
     cfg = load_config("/dev/null")
     pressure, clock = ScriptedPressure(), [0.0]
-    ctl = Controller(library.infer, make_policy("fixed-nano", 0.3, 0.5), pressure,
-                     stall_after_s=stall_after_s(cfg), clock=lambda: clock[0])
+    ctl = Controller(
+        library.infer,
+        make_policy("fixed-nano", 0.3, 0.5),
+        pressure,
+        stall_after_s=stall_after_s(cfg),
+        clock=lambda: clock[0],
+    )
     pressure.set(1, 0.0, 0.9)
     period = 1.0 / cfg.monitor.hz
     got = []
@@ -105,10 +120,9 @@ def test_really_stopped_monitor_gives_medium_on_the_next_frame(library, kitti_fr
     from rams_daemon.config import load_config
     from rams_daemon.pressure import PressureMonitor, PressureSampler
 
-    cfg = load_config("/dev/null", ["monitor.cpu_source=\"system\""])
+    cfg = load_config("/dev/null", ['monitor.cpu_source="system"'])
     monitor = PressureMonitor(PressureSampler(cfg.monitor), cfg.monitor.hz).start()
-    ctl = Controller(library.infer, make_policy("fixed-nano", 0.3, 0.5), monitor,
-                     stall_after_s=stall_after_s(cfg))
+    ctl = Controller(library.infer, make_policy("fixed-nano", 0.3, 0.5), monitor, stall_after_s=stall_after_s(cfg))
     try:
         while monitor.latest() is None:
             time.sleep(0.01)

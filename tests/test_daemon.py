@@ -21,10 +21,11 @@ RAMS = [sys.executable, "-m", "rams_daemon"]
 
 def start(tmp_path, source, *extra, env=None):
     args = RAMS + ["run", "--config", "/dev/null", "--source", source]
-    for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.5", "logging.format=\"json\""]:
+    for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.5", 'logging.format="json"']:
         args += ["--set", o]
-    return subprocess.Popen(args + list(extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env={**os.environ, **(env or {})})
+    return subprocess.Popen(
+        args + list(extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})}
+    )
 
 
 def wait_for(pred, timeout=60.0):
@@ -99,7 +100,9 @@ def test_demo_clip_sigterm_clean_recording(tmp_path):
 
 def test_videotestsrc_pipeline(tmp_path):
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
-    proc = start(tmp_path, "gst:videotestsrc is-live=true pattern=ball ! video/x-raw,width=320,height=240,framerate=15/1")
+    proc = start(
+        tmp_path, "gst:videotestsrc is-live=true pattern=ball ! video/x-raw,width=320,height=240,framerate=15/1"
+    )
     assert wait_for(lambda: frames_processed(tmp_path) >= 5 or proc.poll() is not None, 120)
     code, out, err = stop(proc)
     assert code == 0, err[-3000:]
@@ -108,8 +111,16 @@ def test_videotestsrc_pipeline(tmp_path):
 
 
 def test_max_frames_on_image_folder(tmp_path):
-    proc = start(tmp_path, f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
-                 "--max-frames", "4", "--policy", "fixed-nano", "--set", "source.realtime=false")
+    proc = start(
+        tmp_path,
+        f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
+        "--max-frames",
+        "4",
+        "--policy",
+        "fixed-nano",
+        "--set",
+        "source.realtime=false",
+    )
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-3000:]
     inference = check_recording(tmp_path, err)
@@ -139,8 +150,18 @@ def test_sigkill_then_restart_recovers_leftover(tmp_path):
 def test_source_disappears_reconnects_while_loop_and_recording_go_on(tmp_path):
     clip = tmp_path / "clip.avi"
     clip.write_bytes(asset("media", "vtest.avi").read_bytes()[:1_500_000])  # a short clip
-    proc = start(tmp_path, f"file:{clip}", "--set", "source.loop=true", "--set", "source.fps=60",
-                 "--set", "source.reconnect_initial_s=0.1", "--set", "source.reconnect_max_s=0.4")
+    proc = start(
+        tmp_path,
+        f"file:{clip}",
+        "--set",
+        "source.loop=true",
+        "--set",
+        "source.fps=60",
+        "--set",
+        "source.reconnect_initial_s=0.1",
+        "--set",
+        "source.reconnect_max_s=0.4",
+    )
     assert wait_for(lambda: frames_processed(tmp_path) >= 3 or proc.poll() is not None, 120)
     clip.unlink()
     assert wait_for(lambda: '"reconnecting"' in (tmp_path / "run" / "status.json").read_text(), 60)
@@ -168,9 +189,24 @@ def test_bad_config_exits_78(tmp_path):
 
 
 def test_missing_model_exits_78(tmp_path):
-    res = subprocess.run(RAMS + ["run", "--config", "/dev/null", "--set", "calibration.mode=\"fixed\"",
-                                 "--set", f'recording.dir="{tmp_path}"', "--set", 'models.nano.path="/nope.onnx"',
-                                 "--source", f"dir:{tmp_path}"], capture_output=True, text=True)  # exists: 66 otherwise
+    res = subprocess.run(
+        RAMS
+        + [
+            "run",
+            "--config",
+            "/dev/null",
+            "--set",
+            'calibration.mode="fixed"',
+            "--set",
+            f'recording.dir="{tmp_path}"',
+            "--set",
+            'models.nano.path="/nope.onnx"',
+            "--source",
+            f"dir:{tmp_path}",
+        ],
+        capture_output=True,
+        text=True,
+    )  # exists: 66 otherwise
     assert res.returncode == 78 and "tier NANO: model file not found: /nope.onnx" in res.stderr
 
 
@@ -180,8 +216,18 @@ def test_status_command(tmp_path):
     assert res.returncode == 3 and "not running" in res.stderr
     from rams_daemon.status import write_status
 
-    write_status(tmp_path / "run", {"state": "running", "tier": "SMALL", "fps": 9.5, "R": 0.2,
-                                    "theta_low": 0.1, "theta_high": 0.3, "recording": {"file": "x.mcap"}})
+    write_status(
+        tmp_path / "run",
+        {
+            "state": "running",
+            "tier": "SMALL",
+            "fps": 9.5,
+            "R": 0.2,
+            "theta_low": 0.1,
+            "theta_high": 0.3,
+            "recording": {"file": "x.mcap"},
+        },
+    )
     res = subprocess.run(RAMS + ["status", "--runtime-dir", str(tmp_path / "run")], capture_output=True, text=True)
     assert res.returncode == 0 and "SMALL" in res.stdout and "x.mcap" in res.stdout
 
@@ -212,8 +258,14 @@ def test_sighup_applies_policy_live_and_logs_restart_needs(tmp_path):
 def test_pipeline_that_ends_reconnects_while_loop_and_recording_go_on(tmp_path):
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
     # A live pipeline that stops after 10 buffers stands in for a camera that drops out.
-    proc = start(tmp_path, "gst:videotestsrc is-live=true num-buffers=10 ! video/x-raw,width=160,height=120,framerate=20/1",
-                 "--set", "source.reconnect_initial_s=0.1", "--set", "source.reconnect_max_s=0.2")
+    proc = start(
+        tmp_path,
+        "gst:videotestsrc is-live=true num-buffers=10 ! video/x-raw,width=160,height=120,framerate=20/1",
+        "--set",
+        "source.reconnect_initial_s=0.1",
+        "--set",
+        "source.reconnect_max_s=0.2",
+    )
     assert wait_for(lambda: frames_processed(tmp_path) >= 25 or proc.poll() is not None, 120)
     assert proc.poll() is None
     code, out, err = stop(proc)

@@ -19,8 +19,9 @@ from rams_daemon.yolo import Detection
 
 
 def rec(i, boxes):
-    return StepRec(i / 10, Tier.NANO, 0.5, False, False, 10.0,
-                   [Detection("person", 0, 0.8, b) for b in boxes], Tier.NANO)
+    return StepRec(
+        i / 10, Tier.NANO, 0.5, False, False, 10.0, [Detection("person", 0, 0.8, b) for b in boxes], Tier.NANO
+    )
 
 
 def test_reference_tracks_and_blind_delays():
@@ -46,10 +47,15 @@ def test_tier_monotonicity_checks_the_whole_mix_not_the_modal_tier():
 def test_template_blocks_fill_with_tables_and_refuse_a_missing_value():
     text = prose.fill("loadgen", cores=2, table=prose.Table(["profile", "requested"], [["idle", "0.00"]]))
     assert text.splitlines() == [
-        "## Load generator: requested vs achieved system CPU", "",
+        "## Load generator: requested vs achieved system CPU",
+        "",
         "`rams loadgen` workers: one process per core (2), 10 ms duty cycle; achieved = psutil system CPU "
-        "while the level was held.", "",
-        "| profile | requested |", "|---|---|", "| idle | 0.00 |"]
+        "while the level was held.",
+        "",
+        "| profile | requested |",
+        "|---|---|",
+        "| idle | 0.00 |",
+    ]
     with pytest.raises(KeyError, match="table"):
         prose.fill("loadgen", cores=2)
 
@@ -82,8 +88,11 @@ def test_render_saves_the_plots_and_links_them(tmp_path):
         return fig
 
     ctx = Context(None, None, None, 0.1, (0.3, 0.5), Sizes.quick(), tmp_path, tmp_path, plt=plt)
-    result = Result("exp6", {"up": "4", "down": "10", "table": prose.Table(["policy"], [["safety"]])},
-                    plots={"plot": ("exp6_step_response.png", draw)})
+    result = Result(
+        "exp6",
+        {"up": "4", "down": "10", "table": prose.Table(["policy"], [["safety"]])},
+        plots={"plot": ("exp6_step_response.png", draw)},
+    )
     text = render(ctx, result)
     assert text.startswith("## Exp. 6 — step load (0 -> 0.9 at 4 s -> 0 at 10 s")
     assert text.endswith("| safety |\n\n![exp6_step_response.png](img/exp6_step_response.png)")
@@ -95,13 +104,26 @@ def test_quick_suite_writes_tables_and_plots(tmp_path):
     asset("models")
     from rams_daemon.experiments.suite import run_all
 
-    out = run_all(tmp_path / "docs" / "results.md", quick=True,
-                  only=["exp2", "exp3", "exp4", "exp5", "exp7", "beyond"], command="test")
+    out = run_all(
+        tmp_path / "docs" / "results.md",
+        quick=True,
+        only=["exp2", "exp3", "exp4", "exp5", "exp7", "beyond"],
+        command="test",
+    )
     text = out.read_text()
     assert "Generated from commit " in text and "not a power measurement" in text
     assert "| paper | here | why different |" in text
-    for heading in ("Exp. 2", "Exp. 3", "Exp. 4", "Exp. 7", "Exp. 8", "Exp. 5 and Exp. 10", "Exp. 9",
-                    "Beyond the paper", "Blind time"):
+    for heading in (
+        "Exp. 2",
+        "Exp. 3",
+        "Exp. 4",
+        "Exp. 7",
+        "Exp. 8",
+        "Exp. 5 and Exp. 10",
+        "Exp. 9",
+        "Beyond the paper",
+        "Blind time",
+    ):
         assert f"## {heading}" in text or f"### {heading}" in text
     pngs = sorted((tmp_path / "docs" / "img").glob("*.png"))
     assert {p.name for p in pngs} >= {"exp3_hysteresis.png", "exp5_exp10_pareto.png", "beyond_pareto.png"}

@@ -8,8 +8,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from assets import asset, dev_overrides
 from mcap.reader import make_reader
+
+from assets import asset, dev_overrides
 
 from rams_daemon.recording import schemas
 
@@ -20,10 +21,20 @@ RAMS = [sys.executable, "-m", "rams_daemon"]
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("export")
-    args = RAMS + ["run", "--config", "/dev/null", "--source", f"file:{asset('media', 'vtest.avi')}",
-                   "--max-frames", "8"]
-    for o in dev_overrides(tmp) + ["recording.images.enabled=true", "recording.images.rate_hz=1000.0",
-                                   "source.realtime=false"]:
+    args = RAMS + [
+        "run",
+        "--config",
+        "/dev/null",
+        "--source",
+        f"file:{asset('media', 'vtest.avi')}",
+        "--max-frames",
+        "8",
+    ]
+    for o in dev_overrides(tmp) + [
+        "recording.images.enabled=true",
+        "recording.images.rate_hz=1000.0",
+        "source.realtime=false",
+    ]:
         args += ["--set", o]
     res = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -54,8 +65,9 @@ def read_bag(bag):
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_exported_bag_reads_back_with_identical_detections_and_images(recording, tmp_path, storage):
     bag = tmp_path / "demo_bag"
-    res = subprocess.run(RAMS + ["export", str(recording), "--ros2", str(bag), "--storage", storage],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        RAMS + ["export", str(recording), "--ros2", str(bag), "--storage", storage], capture_output=True, text=True
+    )
     assert res.returncode == 0, res.stderr
     assert (bag / "metadata.yaml").is_file() and list(bag.glob("*.db3" if storage == "sqlite3" else "*.mcap"))
     rec = recorded(recording)
@@ -72,10 +84,19 @@ def test_exported_bag_reads_back_with_identical_detections_and_images(recording,
         capture_ns = m["capture_time"]["sec"] * 10**9 + m["capture_time"]["nsec"]  # layout v2
         assert stamp == capture_ns
         assert arr.header.stamp.sec * 10**9 + arr.header.stamp.nanosec == capture_ns
-        got = [(d.results[0].hypothesis.class_id, d.results[0].hypothesis.score,
-                [d.bbox.center.position.x - d.bbox.size_x / 2, d.bbox.center.position.y - d.bbox.size_y / 2,
-                 d.bbox.center.position.x + d.bbox.size_x / 2, d.bbox.center.position.y + d.bbox.size_y / 2])
-               for d in arr.detections]
+        got = [
+            (
+                d.results[0].hypothesis.class_id,
+                d.results[0].hypothesis.score,
+                [
+                    d.bbox.center.position.x - d.bbox.size_x / 2,
+                    d.bbox.center.position.y - d.bbox.size_y / 2,
+                    d.bbox.center.position.x + d.bbox.size_x / 2,
+                    d.bbox.center.position.y + d.bbox.size_y / 2,
+                ],
+            )
+            for d in arr.detections
+        ]
         want = [(d["label"], d["conf"], d["box"]) for d in m["detections"]]
         assert [(c, s) for c, s, _b in got] == [(c, s) for c, s, _b in want]  # classes, scores exact
         for (_c, _s, gb), (_c2, _s2, wb) in zip(got, want):  # centre/size in float64: within 1e-9 px
@@ -113,8 +134,9 @@ def test_jazzy_export_and_a_cut_recording_exports_what_it_holds(recording, tmp_p
     data = Path(recording).read_bytes()
     cut.write_bytes(data[: len(data) * 3 // 4])
     bag = tmp_path / "j"
-    res = subprocess.run(RAMS + ["export", str(cut), "--ros2", str(bag), "--ros-distro", "jazzy"],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        RAMS + ["export", str(cut), "--ros2", str(bag), "--ros-distro", "jazzy"], capture_output=True, text=True
+    )
     assert res.returncode == 0, res.stderr
     assert f"warning: {cut}: damaged after" in res.stderr
     _types, msgs = read_bag(bag)
@@ -128,15 +150,27 @@ def test_records_the_bag_cannot_hold_are_skipped_and_counted(tmp_path):
 
     rec = Recorder(RecordingConfig(dir=str(tmp_path / "r")), header=dict).open()
     rec.write(schemas.PRESSURE, {"seq": -1, "R": 0.5})  # uint64 seq in ROS
-    rec.write(schemas.PRESSURE, {"seq": 2, "t": 1.0, "R": 0.5, "c": 0.4, "m": 0.2, "T": None, "b": None,
-                                 "available": ["cpu", "mem"], "cpu_source": "system"})
+    rec.write(
+        schemas.PRESSURE,
+        {
+            "seq": 2,
+            "t": 1.0,
+            "R": 0.5,
+            "c": 0.4,
+            "m": 0.2,
+            "T": None,
+            "b": None,
+            "available": ["cpu", "mem"],
+            "cpu_source": "system",
+        },
+    )
     rec.write(schemas.IMAGE, {"data": "not base64!", "format": "jpeg"})
     rec.write(schemas.TIER_SWITCH, {"t": 1.0, "from": None, "to": "NANO", "R": 0.1, "reason": "start"})
     final = rec.close()
     summary = export_ros2([final], tmp_path / "bag")
     assert summary.skipped == 2 and summary.messages == {schemas.PRESSURE: 1, schemas.TIER_SWITCH: 1}
     _types, msgs = read_bag(tmp_path / "bag")
-    (_t, p), = msgs[schemas.PRESSURE]
+    ((_t, p),) = msgs[schemas.PRESSURE]
     assert p.seq == 2 and p.r == 0.5 and p.temperature_c != p.temperature_c  # NaN: not measured
-    (_t, sw), = msgs[schemas.TIER_SWITCH]
+    ((_t, sw),) = msgs[schemas.TIER_SWITCH]
     assert (sw.from_tier, sw.to_tier, sw.reason) == ("", "NANO", "start")

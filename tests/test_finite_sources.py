@@ -7,9 +7,9 @@ import time
 import cv2
 import numpy as np
 import pytest
+from test_daemon import RAMS, log_events, start, stop, wait_for
 
 from assets import dev_overrides
-from test_daemon import RAMS, log_events, start, stop, wait_for
 
 from rams_daemon.config import SourceConfig
 from rams_daemon.errors import NoInputError
@@ -44,8 +44,12 @@ def test_missing_input_is_exit_66_before_anything_loads(tmp_path, uri):
     uri = uri.format(t=tmp_path)
     sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
     t0 = time.monotonic()
-    res = subprocess.run([*RAMS, "run", "--config", "/dev/null", "--source", uri, *sets,
-                          "--set", 'logging.format="json"'], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [*RAMS, "run", "--config", "/dev/null", "--source", uri, *sets, "--set", 'logging.format="json"'],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 66, res.stderr[-2000:]  # before: READY, then reconnecting forever
     assert f"error: source.uri {uri}: no such file or directory" in res.stderr
     events = [e.get("event") for e in log_events(res.stderr)]
@@ -76,10 +80,10 @@ def test_a_live_source_that_comes_late_is_waited_for_and_said_so(tmp_path):
             return json.loads(status.read_text()).get("source_waiting") or ""
         except (OSError, ValueError):
             return ""
+
     assert wait_for(lambda: waiting().startswith(f"waiting for source {uri}") or proc.poll() is not None, 120)
     assert proc.poll() is None, proc.communicate()[1][-3000:]
-    shown = subprocess.run([*RAMS, "status", "--runtime-dir", str(tmp_path / "run")],
-                           capture_output=True, text=True)
+    shown = subprocess.run([*RAMS, "status", "--runtime-dir", str(tmp_path / "run")], capture_output=True, text=True)
     assert f"waiting for source {uri}" in shown.stdout and "attempt" in shown.stdout
     cv2.imwrite(str(png), np.full((48, 64, 3), 90, np.uint8))  # the camera arrives
     assert wait_for(lambda: json.loads(status.read_text()).get("frames", 0) > 0, 60)
@@ -87,12 +91,13 @@ def test_a_live_source_that_comes_late_is_waited_for_and_said_so(tmp_path):
     code, out, err = stop(proc)
     assert code == 0, err[-3000:]
     delays = [e["retry_in_s"] for e in log_events(err) if e.get("event") == "source failed, retrying"]
-    assert delays[:3] == [0.2, 0.4, 0.8][:len(delays[:3])] and len(delays) >= 1
+    assert delays[:3] == [0.2, 0.4, 0.8][: len(delays[:3])] and len(delays) >= 1
 
 
 @pytest.mark.slow
 def test_a_live_source_that_never_delivers_ends_a_limited_run_non_zero(tmp_path):
-    proc = start(tmp_path, "gst:no_such_element_rams ! appsink", "--duration", "3",
-                 "--set", "source.reconnect_initial_s=0.2")
+    proc = start(
+        tmp_path, "gst:no_such_element_rams ! appsink", "--duration", "3", "--set", "source.reconnect_initial_s=0.2"
+    )
     out, err = proc.communicate(timeout=180)
     assert proc.returncode == 75, err[-3000:]  # EX_TEMPFAIL; before: 0

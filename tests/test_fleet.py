@@ -7,9 +7,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from fleet_data import write_fleet
 
 from assets import asset, dev_overrides
-from fleet_data import write_fleet
 
 from rams_daemon.detcache import build_cache, load_cache
 from rams_daemon.fleet import fleet_report, fleet_rows, host_of
@@ -33,15 +33,15 @@ def same(a, b) -> bool:
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory):
-    return write_fleet(tmp_path_factory.mktemp("fleet"), hosts=HOSTS, days=DAYS, files_per_day=FILES_PER_DAY,
-                       frames_per_file=FRAMES)
+    return write_fleet(
+        tmp_path_factory.mktemp("fleet"), hosts=HOSTS, days=DAYS, files_per_day=FILES_PER_DAY, frames_per_file=FRAMES
+    )
 
 
 @pytest.fixture(scope="module")
 def cluster():
     distributed = pytest.importorskip("dask.distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as c:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c:
         yield c.scheduler_address
 
 
@@ -95,8 +95,11 @@ def test_sweep_on_a_local_cluster_equals_in_process(cache_path, cluster, tmp_pat
     from rams_daemon.fleet import sweep_on_dask
 
     ov = dev_overrides(tmp_path)
-    pts = points(["threshold", "safety2", "fixed-small"], parse_grid(["policy.vru_conf=0.25,0.5"]),
-                 ["const:0.5", "profile:steps:0:0,0.3:0.9"])
+    pts = points(
+        ["threshold", "safety2", "fixed-small"],
+        parse_grid(["policy.vru_conf=0.25,0.5"]),
+        ["const:0.5", "profile:steps:0:0,0.3:0.9"],
+    )
     local = [row(r) for r in run_sweep(load_cache(cache_path), pts, overrides=ov)]
     dask_rows = sweep_on_dask(cluster, cache_path, pts, overrides=ov)
     assert len(local) == 12 and same(dask_rows, local)
@@ -114,19 +117,29 @@ def test_report_cli_with_a_local_cluster(fleet, tmp_path):
 
 
 def test_daemon_and_default_paths_never_import_dask(fleet):
-    code = ("import sys; import rams_daemon.daemon, rams_daemon.cli, rams_daemon.sweep, rams_daemon.fleet;"
-            "from rams_daemon.report import build_report;"
-            f"build_report([{str(fleet[0])!r}]);"
-            f"rams_daemon.fleet.fleet_report([{str(fleet[0])!r}]);"
-            "bad = [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')];"
-            "assert not bad, bad")
+    code = (
+        "import sys; import rams_daemon.daemon, rams_daemon.cli, rams_daemon.sweep, rams_daemon.fleet;"
+        "from rams_daemon.report import build_report;"
+        f"build_report([{str(fleet[0])!r}]);"
+        f"rams_daemon.fleet.fleet_report([{str(fleet[0])!r}]);"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')];"
+        "assert not bad, bad"
+    )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
     assert res.returncode == 0, res.stderr
     # a named scheduler without Dask installed is a clear error, not a traceback
-    res = subprocess.run([sys.executable, "-c", "import sys; sys.modules['dask'] = None;"
-                          "sys.modules['dask.distributed'] = None;"
-                          "from rams_daemon.fleet import dask_client\n"
-                          "try:\n  dask_client('local:1').__enter__()\n"
-                          "except Exception as e: print(type(e).__name__, e)"],
-                         capture_output=True, text=True, cwd=REPO)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; sys.modules['dask'] = None;"
+            "sys.modules['dask.distributed'] = None;"
+            "from rams_daemon.fleet import dask_client\n"
+            "try:\n  dask_client('local:1').__enter__()\n"
+            "except Exception as e: print(type(e).__name__, e)",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert "UnavailableError" in res.stdout and "rams-daemon[fleet]" in res.stdout

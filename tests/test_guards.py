@@ -12,8 +12,7 @@ from rams_daemon.yolo import Detection
 
 
 def steps(n, r=0.9, dt=0.1, dets=None, lat=None):
-    return [TraceStep(i + 1, round(i * dt, 6), r, (dets or {}).get(i, []), (lat or {}).get(i, 0.0))
-            for i in range(n)]
+    return [TraceStep(i + 1, round(i * dt, 6), r, (dets or {}).get(i, []), (lat or {}).get(i, 0.0)) for i in range(n)]
 
 
 def person(box=(0, 0, 400, 370), conf=0.7):
@@ -47,8 +46,9 @@ def test_adaptive_interval_stretches_with_pressure_up_to_max():
 def test_probe_that_finds_a_vru_starts_the_lock():
     pol = make_policy("safety2", 0.3, 0.5, hysteresis=1)
     # the cheap tier sees nothing; the probe at t=1.0 sees a near pedestrian
-    out = list(run_trace(steps(20, dets={10: [person()]}), pol,
-                         probe=ProbeSchedule(ProbeParams(enabled=True, interval_s=1.0))))
+    out = list(
+        run_trace(steps(20, dets={10: [person()]}), pol, probe=ProbeSchedule(ProbeParams(enabled=True, interval_s=1.0)))
+    )
     by_t = {o["t"]: o for o in out}
     assert by_t[1.0]["probe"] and by_t[1.1]["tier"] == "MEDIUM" and by_t[1.1]["switch"] is None
     assert by_t[1.5]["tier"] == "MEDIUM" and by_t[1.6]["tier"] == "NANO"
@@ -87,8 +87,9 @@ def test_track_lock_never_shortens_the_window():
 
 def test_near_person_on_every_frame_holds_medium_past_max_hold():
     """The issue's trace: with the track lock on, the lock used to end at max_hold_s (5.1 s) and drop to NANO."""
-    pol = make_policy("safety2", 0.3, 0.5, hysteresis=1, window_s=0.5,
-                      track=TrackParams(enabled=True, iou=0.3, max_hold_s=5.0))
+    pol = make_policy(
+        "safety2", 0.3, 0.5, hysteresis=1, window_s=0.5, track=TrackParams(enabled=True, iou=0.3, max_hold_s=5.0)
+    )
     near = [person((500, 100, 600, 300))]  # 20,000 frame px^2
     out = list(run_trace(steps(100, r=0.9, dets={i: near for i in range(100)}), pol))
     assert [o["tier"] for o in out[1:]] == ["MEDIUM"] * 99  # t = 0.1 .. 9.9, far past max_hold_s
@@ -97,8 +98,9 @@ def test_near_person_on_every_frame_holds_medium_past_max_hold():
 
 def test_max_hold_bounds_only_the_track_extension():
     # MEDIUM saw the person large once, the cheap tier keeps seeing a smaller box of the same track
-    pol = make_policy("safety2", 0.3, 0.5, hysteresis=1, window_s=0.5,
-                      track=TrackParams(enabled=True, iou=0.3, max_hold_s=0.3))
+    pol = make_policy(
+        "safety2", 0.3, 0.5, hysteresis=1, window_s=0.5, track=TrackParams(enabled=True, iou=0.3, max_hold_s=0.3)
+    )
     big, small = person((100, 100, 190, 200)), person((110, 120, 160, 180))  # 9000 and 3000 px^2, IoU 1/3
     dets = {0: [big], **{i: [small] for i in range(1, 20)}}
     out = list(run_trace(steps(20, r=0.9, dets=dets), pol))
@@ -152,8 +154,14 @@ def test_vru_lock_and_probe_win_over_the_deadline():
     assert out[6]["tier"] == "SMALL"  # lock over (t=0.6): the deadline steps down
     dl2 = LatencyDeadline(DeadlineParams(deadline_ms=100.0, alpha=1.0))
     pol2 = make_policy("threshold", 0.3, 0.5, hysteresis=1)
-    out = list(run_trace(steps(15, r=0.9, lat=lat), pol2, deadline=dl2,
-                         probe=ProbeSchedule(ProbeParams(enabled=True, interval_s=1.0))))
+    out = list(
+        run_trace(
+            steps(15, r=0.9, lat=lat),
+            pol2,
+            deadline=dl2,
+            probe=ProbeSchedule(ProbeParams(enabled=True, interval_s=1.0)),
+        )
+    )
     assert [o["tier"] for o in out if o["probe"]] == ["MEDIUM", "MEDIUM"]
 
 

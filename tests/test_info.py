@@ -9,8 +9,9 @@ from collections import Counter
 from dataclasses import replace
 
 import pytest
-from assets import asset, dev_overrides
 from mcap.reader import make_reader
+
+from assets import asset, dev_overrides
 
 from rams_daemon import load_config
 from rams_daemon.config import RecordingConfig
@@ -35,8 +36,16 @@ def replayed(tmp_path_factory, library):
     cfg = replace(cfg, policy=replace(cfg.policy, probe=replace(cfg.policy.probe, enabled=True)))
     out = tmp / "replay.mcap"
     kitti = asset("data", "kitti_object", "training")
-    summary = replay(open_input(kitti), cfg, out=out, policy="threshold", pressure=f"trace:{trace_file}",
-                     library=library, progress=False, max_frames=25)
+    summary = replay(
+        open_input(kitti),
+        cfg,
+        out=out,
+        policy="threshold",
+        pressure=f"trace:{trace_file}",
+        library=library,
+        progress=False,
+        max_frames=25,
+    )
     return out, summary
 
 
@@ -54,8 +63,7 @@ def test_info_agrees_with_the_controller_and_the_file(replayed):
         names = {c.id: c.topic for c in summary.channels.values()}
         per_topic = {names[i]: n for i, n in summary.statistics.channel_message_counts.items() if n}
         fh.seek(0)
-        inference = [json.loads(m.data) for _s, c, m in make_reader(fh).iter_messages()
-                     if c.topic == schemas.INFERENCE]
+        inference = [json.loads(m.data) for _s, c, m in make_reader(fh).iter_messages() if c.topic == schemas.INFERENCE]
     assert info["topics"] == per_topic and info["messages"] == summary.statistics.message_count
     assert info["probes"] == sum(m["probe"] for m in inference) > 0
     assert info["R"]["n"] == per_topic[schemas.PRESSURE] and 0.1 <= info["R"]["min"] < info["R"]["max"] <= 0.9

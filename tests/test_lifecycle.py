@@ -14,10 +14,10 @@ import time
 import cv2
 import numpy as np
 import pytest
-
-from assets import dev_overrides
 from test_daemon import RAMS, frames_processed, log_events, read_recordings, start, wait_for
 from test_sources import huge_png
+
+from assets import dev_overrides
 
 pytestmark = pytest.mark.slow
 
@@ -36,6 +36,7 @@ def image_dir(path, names):
 
 # ------------------------------------------------------------ item 8: exceptions inside a source
 
+
 def test_oversized_png_in_a_folder_is_skipped_and_the_rest_is_processed(tmp_path):
     folder = image_dir(tmp_path / "img", ["ok", "huge", "ok"])
     proc = start(tmp_path, f"dir:{folder}", "--set", "source.realtime=false")
@@ -43,13 +44,20 @@ def test_oversized_png_in_a_folder_is_skipped_and_the_rest_is_processed(tmp_path
     assert proc.returncode == 0, err[-3000:]
     _, inference = read_recordings(tmp_path / "rec")
     assert len(inference) == 2  # before: the capture thread died on the second file
-    assert any(e.get("event") == "unreadable image skipped" and "CV_IO_MAX_IMAGE_PIXELS" in e["error"]
-               for e in log_events(err))
+    assert any(
+        e.get("event") == "unreadable image skipped" and "CV_IO_MAX_IMAGE_PIXELS" in e["error"] for e in log_events(err)
+    )
 
 
 def test_source_that_fails_for_good_exits_non_zero(tmp_path):
-    proc = start(tmp_path, "gst:no_such_element_rams ! appsink",
-                 "--set", "source.reconnect_attempts=2", "--set", "source.reconnect_initial_s=0.1")
+    proc = start(
+        tmp_path,
+        "gst:no_such_element_rams ! appsink",
+        "--set",
+        "source.reconnect_attempts=2",
+        "--set",
+        "source.reconnect_initial_s=0.1",
+    )
     out, err = proc.communicate(timeout=180)
     assert proc.returncode == 69, err[-3000:]  # EX_UNAVAILABLE; before: 0 ("source ended"), so no restart
     assert any(e.get("event") == "source failed for good" for e in log_events(err))
@@ -57,8 +65,7 @@ def test_source_that_fails_for_good_exits_non_zero(tmp_path):
 
 def test_folder_without_a_readable_image_is_exit_65_after_a_few_tries(tmp_path):
     folder = image_dir(tmp_path / "img", ["huge"])
-    proc = start(tmp_path, f"dir:{folder}", "--set", "source.realtime=false",
-                 "--set", "source.reconnect_initial_s=0.1")
+    proc = start(tmp_path, f"dir:{folder}", "--set", "source.realtime=false", "--set", "source.reconnect_initial_s=0.1")
     out, err = proc.communicate(timeout=180)  # reconnect_attempts 0 (forever) is for live sources
     assert proc.returncode == 65, err[-3000:]  # before: retried forever
     events = log_events(err)
@@ -68,21 +75,34 @@ def test_folder_without_a_readable_image_is_exit_65_after_a_few_tries(tmp_path):
 
 # ------------------------------------------------------------ item 9: no busy loop on unreadable images
 
+
 def test_looping_folder_of_unreadable_images_backs_off_and_stops_on_time(tmp_path):
     folder = image_dir(tmp_path / "img", ["junk", "junk", "junk"])
-    proc = start(tmp_path, f"dir:{folder}", "--set", "source.loop=true", "--duration", "4",
-                 "--set", "source.reconnect_initial_s=0.2", "--set", "source.reconnect_max_s=1.0")
+    proc = start(
+        tmp_path,
+        f"dir:{folder}",
+        "--set",
+        "source.loop=true",
+        "--duration",
+        "4",
+        "--set",
+        "source.reconnect_initial_s=0.2",
+        "--set",
+        "source.reconnect_max_s=1.0",
+    )
     status = tmp_path / "run" / "status.json"
     # before: "connected" while spinning over the same three files
-    assert wait_for(lambda: (status.exists() and '"source_state": "reconnecting"' in status.read_text())
-                    or proc.poll() is not None, 120)
+    assert wait_for(
+        lambda: (status.exists() and '"source_state": "reconnecting"' in status.read_text()) or proc.poll() is not None,
+        120,
+    )
     out, err = proc.communicate(timeout=180)
     assert proc.returncode == 75, err[-3000:]  # no frame in 4 s: EX_TEMPFAIL (earlier: rc 134, then 0)
     events = log_events(err)
     skipped = [e for e in events if e.get("event") == "unreadable image skipped"]
     retries = [e for e in events if e.get("event") == "source failed, retrying"]
     assert 1 <= len(skipped) <= 3 and 1 <= len(retries) <= 6  # before: 685,670 lines in 13 s
-    assert [e["retry_in_s"] for e in retries[:3]] == [0.2, 0.4, 0.8][:len(retries[:3])]
+    assert [e["retry_in_s"] for e in retries[:3]] == [0.2, 0.4, 0.8][: len(retries[:3])]
 
 
 # ------------------------------------------------------------ item 11: SIGHUP never kills the daemon
@@ -98,8 +118,13 @@ BAD_RELOADS = {
 def test_sighup_with_files_that_break_the_parser_or_loader_keeps_the_old_config(tmp_path):
     cfg = tmp_path / "rams.toml"
     cfg.write_text('[policy]\nname = "safety2"\n')
-    args = RAMS + ["run", "--config", str(cfg), "--source", "gst:videotestsrc is-live=true "
-                   "! video/x-raw,width=160,height=120,framerate=20/1"]
+    args = RAMS + [
+        "run",
+        "--config",
+        str(cfg),
+        "--source",
+        "gst:videotestsrc is-live=true ! video/x-raw,width=160,height=120,framerate=20/1",
+    ]
     for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.3", 'logging.format="json"']:
         args += ["--set", o]
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
@@ -129,6 +154,7 @@ def test_sighup_with_files_that_break_the_parser_or_loader_keeps_the_old_config(
 
 # ------------------------------------------------------------ item 12: a bad recording directory
 
+
 def run_with_record_dir(tmp_path, record_dir, as_user=None):
     args = RAMS + ["run", "--config", "/dev/null", "--source", "dir:/nonexistent", "--record-dir", str(record_dir)]
     for o in dev_overrides(tmp_path):
@@ -136,10 +162,12 @@ def run_with_record_dir(tmp_path, record_dir, as_user=None):
             args += ["--set", o]
     preexec = None
     if as_user is not None:
+
         def preexec():
             os.setgroups([])
             os.setgid(as_user)
             os.setuid(as_user)
+
     return subprocess.run(args, capture_output=True, text=True, timeout=120, preexec_fn=preexec)
 
 
@@ -168,8 +196,13 @@ def test_record_dir_whose_parent_is_a_regular_file(tmp_path):
 def test_record_dir_on_a_read_only_filesystem(tmp_path):
     mnt = tmp_path / "ro"
     mnt.mkdir()
-    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mnt)],
-                                           capture_output=True).returncode != 0:
+    if (
+        os.geteuid() != 0
+        or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(mnt)], capture_output=True
+        ).returncode
+        != 0
+    ):
         pytest.skip("mounting a read-only tmpfs needs root")
     try:
         assert_cantcreat(run_with_record_dir(tmp_path, mnt), mnt, "Read-only file system")
@@ -204,8 +237,14 @@ def test_record_dir_without_permission(tmp_path):
 
 def test_record_dir_that_goes_bad_later_degrades_recording_and_recovers(tmp_path):
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
-    proc = start(tmp_path, "gst:videotestsrc is-live=true ! video/x-raw,width=160,height=120,framerate=20/1",
-                 "--set", "recording.max_file_s=1", "--set", "recording.retry_s=0.5")
+    proc = start(
+        tmp_path,
+        "gst:videotestsrc is-live=true ! video/x-raw,width=160,height=120,framerate=20/1",
+        "--set",
+        "recording.max_file_s=1",
+        "--set",
+        "recording.retry_s=0.5",
+    )
     rec, moved = tmp_path / "rec", tmp_path / "rec.moved"
     status = lambda: json.loads((tmp_path / "run" / "status.json").read_text())  # noqa: E731
     try:
@@ -229,6 +268,7 @@ def test_record_dir_that_goes_bad_later_degrades_recording_and_recovers(tmp_path
 
 
 # ------------------------------------------------------------ item 13: SIGTERM during calibration
+
 
 def test_calibration_stops_between_samples_when_asked():
     from rams_daemon import calibration as calib
@@ -269,8 +309,15 @@ class NotifySocket:
 def test_sigterm_during_calibration_stops_promptly_without_a_recording(tmp_path):
     notify = NotifySocket(tmp_path / "notify.sock")
     # 250 samples at 10 Hz: calibration alone would take 25 s, over TimeoutStopSec = 20 s
-    proc = start(tmp_path, f"dir:{tmp_path}", "--set", "calibration.n_idle=250", "--set", "monitor.hz=10",
-                 env={"NOTIFY_SOCKET": notify.path})
+    proc = start(
+        tmp_path,
+        f"dir:{tmp_path}",
+        "--set",
+        "calibration.n_idle=250",
+        "--set",
+        "monitor.hz=10",
+        env={"NOTIFY_SOCKET": notify.path},
+    )
     assert wait_for(lambda: "STATUS=calibrating" in notify.poll() or proc.poll() is not None, 120)
     time.sleep(0.5)
     t0 = time.monotonic()
@@ -307,8 +354,7 @@ def unit_with(tmp_path, *args):
     from test_systemd_unit import dev_unit
 
     unit = dev_unit(tmp_path)
-    lines = [l + " " + " ".join(args) if l.startswith("ExecStart=") else l
-             for l in unit.read_text().splitlines()]
+    lines = [l + " " + " ".join(args) if l.startswith("ExecStart=") else l for l in unit.read_text().splitlines()]
     unit.write_text("\n".join(lines) + "\n")
     return unit
 
@@ -332,8 +378,13 @@ def test_systemd_restarts_a_daemon_whose_source_failed_for_good(tmp_path):
 @pytest.mark.parametrize("kind, status", [("missing", 66), ("unreadable", 65)])
 def test_systemd_does_not_restart_a_finite_input_that_cannot_work(tmp_path, kind, status):
     folder = tmp_path / "img" if kind == "missing" else image_dir(tmp_path / "img", ["junk"])
-    unit = unit_with(tmp_path, f"--source dir:{folder}", "--set source.realtime=false",
-                     "--set source.loop=false", "--set source.reconnect_initial_s=0.1")
+    unit = unit_with(
+        tmp_path,
+        f"--source dir:{folder}",
+        "--set source.realtime=false",
+        "--set source.loop=false",
+        "--set source.reconnect_initial_s=0.1",
+    )
     assert systemd_outcome(tmp_path, unit) == (0, "exit-code", status)
 
 
@@ -348,9 +399,12 @@ def test_systemd_does_not_restart_loop_on_a_bad_record_dir(tmp_path):
 @pytest.mark.parametrize("uri", ["http://camera.local/stream", ""])
 def test_a_bad_source_on_the_command_line_is_a_config_error(tmp_path, uri):
     sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
-    res = subprocess.run([*RAMS, "run", "--config", "/dev/null", "--source", uri,
-                          "--record-dir", str(tmp_path / "rec"), *sets], capture_output=True, text=True,
-                         timeout=120)
+    res = subprocess.run(
+        [*RAMS, "run", "--config", "/dev/null", "--source", uri, "--record-dir", str(tmp_path / "rec"), *sets],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 78, res.stderr[-2000:]  # before: validated too late, then a source failure
     assert "source.uri" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "rec").exists() or not list((tmp_path / "rec").glob("*.mcap*"))

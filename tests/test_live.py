@@ -9,11 +9,11 @@ import threading
 from pathlib import Path
 
 import pytest
+from foxglove_client import SUBPROTOCOLS, watch
 from mcap.reader import make_reader
 from structlog.testing import capture_logs
 
 from assets import asset, dev_overrides
-from foxglove_client import SUBPROTOCOLS, watch
 
 from rams_daemon import live
 from rams_daemon.config import LiveConfig, config_from_dict
@@ -22,8 +22,9 @@ from rams_daemon.errors import ConfigError, UnavailableError
 from rams_daemon.recording import schemas
 from rams_daemon.systemd import Notifier
 
-needs_sdk = pytest.mark.skipif(importlib.util.find_spec("foxglove") is None,
-                               reason="the live view needs the `live` extra (foxglove-sdk)")
+needs_sdk = pytest.mark.skipif(
+    importlib.util.find_spec("foxglove") is None, reason="the live view needs the `live` extra (foxglove-sdk)"
+)
 
 
 def recorded(directory: Path, topic: str) -> list[dict]:
@@ -37,9 +38,19 @@ def recorded(directory: Path, topic: str) -> list[dict]:
 @pytest.mark.slow
 @needs_sdk
 def test_client_receives_advertised_channels_and_live_inference_of_a_real_run(tmp_path):
-    opts = RunOptions("/dev/null", dev_overrides(tmp_path) + [
-        "live.enabled=true", "live.port=0", "live.image_rate_hz=5", 'calibration.mode="fixed"',
-        "source.loop=true", "daemon.status_interval_s=0.5"], source=f"file:{asset('media', 'vtest.avi')}")
+    opts = RunOptions(
+        "/dev/null",
+        dev_overrides(tmp_path)
+        + [
+            "live.enabled=true",
+            "live.port=0",
+            "live.image_rate_hz=5",
+            'calibration.mode="fixed"',
+            "source.loop=true",
+            "daemon.status_interval_s=0.5",
+        ],
+        source=f"file:{asset('media', 'vtest.avi')}",
+    )
     daemon = Daemon(opts, effective_config(opts), Notifier(environ={}))
     daemon.start()
     (sink,) = [s for s in daemon.sinks if isinstance(s, live.LiveSink)]
@@ -48,8 +59,11 @@ def test_client_receives_advertised_channels_and_live_inference_of_a_real_run(tm
 
     def done(s):
         infer = s.messages.get(schemas.INFERENCE, [])
-        return (any(m["detections"] for _, m in infer) and len(infer) >= 5
-                and all(s.messages.get(t) for t in (schemas.IMAGE, schemas.ANNOTATIONS, schemas.PRESSURE)))
+        return (
+            any(m["detections"] for _, m in infer)
+            and len(infer) >= 5
+            and all(s.messages.get(t) for t in (schemas.IMAGE, schemas.ANNOTATIONS, schemas.PRESSURE))
+        )
 
     try:
         session = asyncio.run(watch(f"ws://127.0.0.1:{sink.port}", done, timeout_s=120))
@@ -69,7 +83,11 @@ def test_client_receives_advertised_channels_and_live_inference_of_a_real_run(tm
 
     live_infer = session.messages[schemas.INFERENCE]
     log_time, first = next((lt, m) for lt, m in live_infer if m["detections"])
-    assert log_time == first["capture_time"]["sec"] * 10**9 + first["capture_time"]["nsec"] and first["frame_w"] == 768 and first["frame_h"] == 576
+    assert (
+        log_time == first["capture_time"]["sec"] * 10**9 + first["capture_time"]["nsec"]
+        and first["frame_w"] == 768
+        and first["frame_h"] == 576
+    )
     assert first["tier"] in ("NANO", "SMALL", "MEDIUM") and first["latency_ms"]["infer"] > 0
     assert any(d["label"] == "person" for _, m in live_infer for d in m["detections"])
     # the same step as the recording wrote it (only the publication stamp differs)

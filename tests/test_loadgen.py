@@ -33,8 +33,9 @@ def _levels_that_fit(high):
     """
     free = _free_cpu()
     if free < 0.2:
-        pytest.skip(f"the machine is saturated: a busy worker gets {free:.2f} of a core "
-                    f"(load average {os.getloadavg()[0]:.1f})")
+        pytest.skip(
+            f"the machine is saturated: a busy worker gets {free:.2f} of a core (load average {os.getloadavg()[0]:.1f})"
+        )
     return min(high, 0.6 * free)
 
 
@@ -50,8 +51,12 @@ def test_achieved_cpu_follows_the_level_not_the_machines_load():
         gen.cpu_share(0.5)
         got_low = gen.cpu_share(2.0)
     tol = 0.25 * high  # system CPU would read about high + other and low + other: outside it
-    assert got_high == pytest.approx(high, abs=tol) and got_low == pytest.approx(low, abs=tol), \
-        (high, got_high, low, got_low)
+    assert got_high == pytest.approx(high, abs=tol) and got_low == pytest.approx(low, abs=tol), (
+        high,
+        got_high,
+        low,
+        got_low,
+    )
     assert gen._procs == []
 
 
@@ -61,11 +66,15 @@ def test_schedule_and_cli():
     reports = run_schedule([(0.0, 0.0), (2.0, level)], 4.0, settle_s=0.5)
     assert [r.requested for r in reports] == [0.0, level]
     assert reports[0].achieved < 0.05 and reports[1].achieved == pytest.approx(level, abs=0.25 * level)
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "light", "--duration", "2"],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "loadgen", "--level", "light", "--duration", "2"],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0 and "largest deviation" in res.stdout
-    bad = subprocess.run([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "2"],
-                         capture_output=True, text=True)
+    bad = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "loadgen", "--level", "2"], capture_output=True, text=True
+    )
     assert bad.returncode == 64 and "within [0, 1]" in bad.stderr  # EX_USAGE
 
 
@@ -77,8 +86,11 @@ def test_workers_leave_when_the_loadgen_is_killed():
 
     import psutil
 
-    proc = subprocess.Popen([sys.executable, "-m", "rams_daemon", "loadgen", "--level", "0.2", "--duration", "120"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rams_daemon", "loadgen", "--level", "0.2", "--duration", "120"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     parent = psutil.Process(proc.pid)
     end = time.monotonic() + 60
     workers = []

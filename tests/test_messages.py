@@ -39,8 +39,9 @@ CAPTURE_NS = 1_765_000_000_123_456_789  # beyond 2**53: a JavaScript number woul
 
 def real_header() -> dict:
     cfg = load_config("/dev/null")
-    cal = calibration.Calibration(0.05, 0.15, 0.30, 60, 0.01, 0.04, 0.06, "pi5", time.time(), ("cpu", "mem"),
-                                  "measured")
+    cal = calibration.Calibration(
+        0.05, 0.15, 0.30, 60, 0.01, 0.04, 0.06, "pi5", time.time(), ("cpu", "mem"), "measured"
+    )
     run = new_run("daemon", pressure="live", policy=cfg.policy, source="v4l2:///dev/video0")
     return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": cfg.to_dict(), "run": run}}
 
@@ -52,16 +53,24 @@ def write_every_channel(path: Path) -> Path:
     dets = [Detection("person", 0, 0.8, (1.0, 2.0, 30.0, 40.0)), Detection("car", 2, 0.5, (5.0, 6.0, 60.0, 47.0))]
     assert rec.inference(step(1), source="v4l2:///dev/video0", capture_ns=CAPTURE_NS)
     assert rec.inference(step(2, Tier.MEDIUM, stalled=True), source="v4l2:///dev/video0", capture_ns=CAPTURE_NS + 1)
-    assert rec.pressure(PressureSample(1, 0.1, 0.2, 0.3, 0.1, 45.0, None, ("cpu", "mem", "temp"), "external",
-                                       throttled=0x50005))
+    assert rec.pressure(
+        PressureSample(1, 0.1, 0.2, 0.3, 0.1, 45.0, None, ("cpu", "mem", "temp"), "external", throttled=0x50005)
+    )
     assert rec.pressure(PressureSample(2, 0.2, 0.2, 0.3, 0.1, float("nan"), None, ("cpu",), "system"))
     assert rec.tier_switch(TierSwitch(0.3, None, Tier.SMALL, 0.2, "start"))
     assert rec.tier_switch(TierSwitch(0.4, Tier.SMALL, Tier.MEDIUM, None, "stall"))
     assert rec.event("throttle", flags="0x50005", state="under-voltage now")
     assert rec.event("dropped-frames", count=3, total=7)
-    assert rec.ground_truth(1, [GTObject("person", "Pedestrian", (1.0, 2.0, 30.0, 40.0)),
-                                GTObject("other", "DontCare", (50.0, 5.0, 60.0, 20.0), ignore=True)],
-                            source="kitti/training", name="000042", capture_ns=CAPTURE_NS)
+    assert rec.ground_truth(
+        1,
+        [
+            GTObject("person", "Pedestrian", (1.0, 2.0, 30.0, 40.0)),
+            GTObject("other", "DontCare", (50.0, 5.0, 60.0, 20.0), ignore=True),
+        ],
+        source="kitti/training",
+        name="000042",
+        capture_ns=CAPTURE_NS,
+    )
     assert rec.image(frame, capture_ns=CAPTURE_NS, t=0.0, detections=dets)
     return rec.close()
 
@@ -89,23 +98,32 @@ def test_every_channel_round_trips_through_the_codec_and_validates(tmp_path):
         for schema, channel, msg, decoded in reader.iter_decoded_messages():
             embedded = json.loads(schema.data)
             raw = json.loads(msg.data)
-            jsonschema.validators.validator_for(embedded, default=jsonschema.Draft202012Validator)(
-                embedded).validate(raw)  # raises, naming the field, when a payload breaks its schema
+            jsonschema.validators.validator_for(embedded, default=jsonschema.Draft202012Validator)(embedded).validate(
+                raw
+            )  # raises, naming the field, when a payload breaks its schema
             assert undeclared(raw, embedded) == [], channel.topic
             assert channel.metadata["schema_version"] == str(messages.SCHEMA_VERSION)
             seen.setdefault(channel.topic, []).append(decoded)
     assert set(seen) == set(messages.TOPICS)  # every channel was written and read back
     inf = seen[schemas.INFERENCE][0]
-    assert inf == {**messages.inference(step(1), source="v4l2:///dev/video0", capture_ns=CAPTURE_NS,
-                                        inference_ns=CAPTURE_NS + 5_000_000), "schema_version": 2}
+    assert inf == {
+        **messages.inference(
+            step(1), source="v4l2:///dev/video0", capture_ns=CAPTURE_NS, inference_ns=CAPTURE_NS + 5_000_000
+        ),
+        "schema_version": 2,
+    }
     assert messages.ns_of(inf["capture_time"]) == CAPTURE_NS  # exact, where a float would not be
     assert seen[schemas.INFERENCE][1]["R"] is None and seen[schemas.INFERENCE][1]["stalled"] is True
     assert [p["throttled"] for p in seen[schemas.PRESSURE]] == [0x50005, None]
     assert seen[schemas.PRESSURE][1]["T"] is None  # a NaN reading is written as null
     assert seen[schemas.TIER_SWITCH][0]["from"] is None and seen[schemas.TIER_SWITCH][1]["reason"] == "stall"
     assert seen[schemas.GROUND_TRUTH][0]["name"] == "000042"
-    assert seen[schemas.GROUND_TRUTH][0]["objects"][1] == {"label": "other", "kitti_type": "DontCare",
-                                                          "box": [50.0, 5.0, 60.0, 20.0], "ignore": True}
+    assert seen[schemas.GROUND_TRUTH][0]["objects"][1] == {
+        "label": "other",
+        "kitti_type": "DontCare",
+        "box": [50.0, 5.0, 60.0, 20.0],
+        "ignore": True,
+    }
     img = seen[schemas.IMAGE][0]
     assert img["timestamp"] == {"sec": CAPTURE_NS // 10**9, "nsec": CAPTURE_NS % 10**9}
     assert cv2.imdecode(np.frombuffer(img["data"], np.uint8), cv2.IMREAD_COLOR).shape == (48, 64, 3)
@@ -170,11 +188,23 @@ def test_rams_schemas_are_generated_from_the_typed_definitions(tmp_path):
 
 
 # ----------------------------------------------------------------- version 1 files
-V1_INFERENCE = {"schema_version": 1, "seq": 1, "capture_ns": CAPTURE_NS, "inference_ns": CAPTURE_NS + 9,
-                "source": "kitti/x", "frame_w": 1242, "frame_h": 375, "tier": "SMALL", "policy": "safety2",
-                "R": 0.2, "stalled": False, "probe": False, "latency_ms": {"pre": 1.0, "infer": 20.0, "post": 2.0},
-                "detections": [{"label": "person", "class_id": 0, "conf": 0.9, "box": [0, 0, 10, 20]}],
-                "vru": True}
+V1_INFERENCE = {
+    "schema_version": 1,
+    "seq": 1,
+    "capture_ns": CAPTURE_NS,
+    "inference_ns": CAPTURE_NS + 9,
+    "source": "kitti/x",
+    "frame_w": 1242,
+    "frame_h": 375,
+    "tier": "SMALL",
+    "policy": "safety2",
+    "R": 0.2,
+    "stalled": False,
+    "probe": False,
+    "latency_ms": {"pre": 1.0, "infer": 20.0, "post": 2.0},
+    "detections": [{"label": "person", "class_id": 0, "conf": 0.9, "box": [0, 0, 10, 20]}],
+    "vru": True,
+}
 
 
 def v1_file(path: Path, version_metadata: str | None = "1") -> Path:
@@ -186,23 +216,63 @@ def v1_file(path: Path, version_metadata: str | None = "1") -> Path:
         ch = {}
         for topic, (name, schema) in v1.items():
             if version_metadata is None:  # the oldest files: no metadata, schema without a const
-                schema = {**schema, "properties": {k: v for k, v in schema["properties"].items()
-                                                   if k != "schema_version"}}
+                schema = {
+                    **schema,
+                    "properties": {k: v for k, v in schema["properties"].items() if k != "schema_version"},
+                }
             sid = w.register_schema(name, "jsonschema", json.dumps(schema).encode())
             meta = {} if version_metadata is None else {"schema_version": version_metadata}
             ch[topic] = w.register_channel(topic, "json", sid, metadata=meta)
-        msgs = [(schemas.CONFIG, {"schema_version": 1, "config": {"policy": {"name": "safety2"}}}),
-                (schemas.CALIBRATION, {"schema_version": 1, "r_idle": 0.05, "theta_low": 0.15, "theta_high": 0.3,
-                                       "n": 60, "std": 0.01, "min": 0.04, "max": 0.06, "host": "h",
-                                       "time_unix": 1.0, "signals": ["cpu"], "mode": "measured", "attempts": 1}),
-                (schemas.PRESSURE, {"schema_version": 1, "seq": 1, "t": 5.0, "R": 0.4, "c": 0.5, "m": 0.2, "T": None,
-                                    "b": None, "available": ["cpu", "mem"], "cpu_source": "system"}),
-                (schemas.INFERENCE, V1_INFERENCE),
-                (schemas.INFERENCE, {**V1_INFERENCE, "seq": 2, "capture_ns": CAPTURE_NS + 10**8}),
-                (schemas.IMAGE, {"timestamp": {"sec": 1, "nsec": 0}, "frame_id": "camera", "format": "jpeg",
-                                 "data": __import__("base64").b64encode(
-                                     cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))[1].tobytes()).decode(),
-                                 "schema_version": 1})]
+        msgs = [
+            (schemas.CONFIG, {"schema_version": 1, "config": {"policy": {"name": "safety2"}}}),
+            (
+                schemas.CALIBRATION,
+                {
+                    "schema_version": 1,
+                    "r_idle": 0.05,
+                    "theta_low": 0.15,
+                    "theta_high": 0.3,
+                    "n": 60,
+                    "std": 0.01,
+                    "min": 0.04,
+                    "max": 0.06,
+                    "host": "h",
+                    "time_unix": 1.0,
+                    "signals": ["cpu"],
+                    "mode": "measured",
+                    "attempts": 1,
+                },
+            ),
+            (
+                schemas.PRESSURE,
+                {
+                    "schema_version": 1,
+                    "seq": 1,
+                    "t": 5.0,
+                    "R": 0.4,
+                    "c": 0.5,
+                    "m": 0.2,
+                    "T": None,
+                    "b": None,
+                    "available": ["cpu", "mem"],
+                    "cpu_source": "system",
+                },
+            ),
+            (schemas.INFERENCE, V1_INFERENCE),
+            (schemas.INFERENCE, {**V1_INFERENCE, "seq": 2, "capture_ns": CAPTURE_NS + 10**8}),
+            (
+                schemas.IMAGE,
+                {
+                    "timestamp": {"sec": 1, "nsec": 0},
+                    "frame_id": "camera",
+                    "format": "jpeg",
+                    "data": __import__("base64")
+                    .b64encode(cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))[1].tobytes())
+                    .decode(),
+                    "schema_version": 1,
+                },
+            ),
+        ]
         for i, (topic, payload) in enumerate(msgs):
             w.add_message(ch[topic], log_time=i, data=json.dumps(payload).encode(), publish_time=i)
         w.finish()
@@ -213,8 +283,12 @@ def v1_file(path: Path, version_metadata: str | None = "1") -> Path:
 def test_version_1_files_are_read_in_the_current_layout(tmp_path, metadata):
     path = v1_file(tmp_path / "v1.mcap", metadata)
     with open(path, "rb") as fh:
-        decoded = [d for _, ch, _, d in make_reader(fh, decoder_factories=[messages.DecoderFactory()])
-                   .iter_decoded_messages(topics=[schemas.INFERENCE])]
+        decoded = [
+            d
+            for _, ch, _, d in make_reader(fh, decoder_factories=[messages.DecoderFactory()]).iter_decoded_messages(
+                topics=[schemas.INFERENCE]
+            )
+        ]
     assert decoded[0]["capture_time"] == messages.time_of(CAPTURE_NS) and "capture_ns" not in decoded[0]
     assert messages.ns_of(decoded[0]["inference_time"]) == CAPTURE_NS + 9
     summaries, files, _ = build_report([path])
@@ -234,14 +308,19 @@ def test_a_newer_layout_version_is_refused_naming_it(tmp_path):
     assert files[0]["skipped_first"] == f"{schemas.CONFIG}: unknown schema_version 9 (this RAMS reads (1, 2))"
 
 
-@pytest.mark.parametrize("payload, why", [
-    (dict(V1_INFERENCE, tier="XYZ"), "tier"),
-    (dict(V1_INFERENCE, latency_ms={"pre": float("nan")}), "latency_ms.pre is not a finite number"),
-    (dict(V1_INFERENCE, capture_ns=-5), "capture_ns"),
-    (dict(V1_INFERENCE, latency_ms={"pre": "20"}), "latency_ms.pre"),
-    (dict(V1_INFERENCE, detections=[{"label": "person", "conf": 0.5, "box": [0, 0, 1, 1]}]),
-     "detections[0].class_id is missing"),
-])
+@pytest.mark.parametrize(
+    "payload, why",
+    [
+        (dict(V1_INFERENCE, tier="XYZ"), "tier"),
+        (dict(V1_INFERENCE, latency_ms={"pre": float("nan")}), "latency_ms.pre is not a finite number"),
+        (dict(V1_INFERENCE, capture_ns=-5), "capture_ns"),
+        (dict(V1_INFERENCE, latency_ms={"pre": "20"}), "latency_ms.pre"),
+        (
+            dict(V1_INFERENCE, detections=[{"label": "person", "conf": 0.5, "box": [0, 0, 1, 1]}]),
+            "detections[0].class_id is missing",
+        ),
+    ],
+)
 def test_decoder_names_the_field_it_refuses(payload, why):
     with pytest.raises(messages.BadRecord, match=re.escape(f"{schemas.INFERENCE}: {why}")):
         messages.Decoder(schemas.INFERENCE, 1)(json.dumps(payload).encode())

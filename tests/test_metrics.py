@@ -54,10 +54,22 @@ def recording(directory: Path) -> tuple[int, list[dict], list[dict], dict]:
 def test_textfile_of_a_real_run_agrees_with_the_run(tmp_path):
     prom = tmp_path / "textfile" / "rams.prom"
     prom.parent.mkdir()
-    args = RAMS + ["run", "--config", "/dev/null", "--max-frames", "30",
-                   "--source", f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}"]
-    for o in dev_overrides(tmp_path) + [f'metrics.textfile="{prom}"', "daemon.status_interval_s=0.2",
-                                        "source.dir_fps=15", "source.loop=true", 'logging.format="json"']:
+    args = RAMS + [
+        "run",
+        "--config",
+        "/dev/null",
+        "--max-frames",
+        "30",
+        "--source",
+        f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
+    ]
+    for o in dev_overrides(tmp_path) + [
+        f'metrics.textfile="{prom}"',
+        "daemon.status_interval_s=0.2",
+        "source.dir_fps=15",
+        "source.loop=true",
+        'logging.format="json"',
+    ]:
         args += ["--set", o]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen_running = None
@@ -96,8 +108,7 @@ def test_textfile_of_a_real_run_agrees_with_the_run(tmp_path):
     assert samples[("rams_calibration_theta_low", ())] == calibration["theta_low"]
     assert samples[("rams_calibration_theta_high", ())] == calibration["theta_high"]
     assert samples[("rams_pressure", ())] == status["R"]
-    assert by_label(samples, "rams_state", "rams_state") == {"starting": 0, "running": 0, "stopping": 0,
-                                                             "stopped": 1}
+    assert by_label(samples, "rams_state", "rams_state") == {"starting": 0, "running": 0, "stopping": 0, "stopped": 1}
     assert by_label(samples, "rams_source_state", "rams_source_state")["connected"] == 1
     last = inference[-1]["tier"]
     assert by_label(samples, "rams_tier", "rams_tier")[last] == 1

@@ -98,8 +98,9 @@ def test_wrong_input_size_is_reported():
 def test_provider_selection():
     avail = ["CPUExecutionProvider"]
     assert choose_providers(Tier.NANO, ["CPUExecutionProvider"], [], avail) == ["CPUExecutionProvider"]
-    assert choose_providers(Tier.NANO, ["TensorrtExecutionProvider", "CPUExecutionProvider"],
-                            ["CPUExecutionProvider"], avail) == ["CPUExecutionProvider"]
+    assert choose_providers(
+        Tier.NANO, ["TensorrtExecutionProvider", "CPUExecutionProvider"], ["CPUExecutionProvider"], avail
+    ) == ["CPUExecutionProvider"]
     with pytest.raises(ModelError, match="TensorrtExecutionProvider not available.*fallback_providers"):
         choose_providers(Tier.MEDIUM, ["TensorrtExecutionProvider"], [], avail)
 
@@ -107,14 +108,15 @@ def test_provider_selection():
 def test_missing_provider_is_a_startup_error():
     path, size = dev_models()[Tier.NANO]
     with pytest.raises(ModelError, match="tier NANO: execution provider"):
-        ModelLibrary({Tier.NANO: ModelConfig(path=str(path), input_size=size,
-                                             providers=["NoSuchExecutionProvider"])})
+        ModelLibrary({Tier.NANO: ModelConfig(path=str(path), input_size=size, providers=["NoSuchExecutionProvider"])})
 
 
 def test_session_options_from_config():
     path, size = dev_models()[Tier.NANO]
-    lib = ModelLibrary({Tier.NANO: ModelConfig(path=str(path), input_size=size)},
-                       InferenceConfig(intra_op_threads=1, conf_threshold=0.9))
+    lib = ModelLibrary(
+        {Tier.NANO: ModelConfig(path=str(path), input_size=size)},
+        InferenceConfig(intra_op_threads=1, conf_threshold=0.9),
+    )
     frame = cv2.imread(str(asset("media", "bus.jpg")))
     assert all(d.conf >= 0.9 for d in lib.infer(Tier.NANO, frame).detections)
 
@@ -129,8 +131,11 @@ def test_reused_buffer_matches_a_fresh_one_and_refills_padding():
     assert np.array_equal(preprocess(a, 320, buf, padded=True)[0], fresh_a)
     fresh_b, _ = preprocess(b, 320)
     assert np.array_equal(preprocess(b, 320, buf)[0], fresh_b)  # new geometry: padding rewritten
-    ref = cv2.dnn.blobFromImage(cv2.copyMakeBorder(cv2.resize(b, (320, 240)), 40, 40, 0, 0,
-                                                   cv2.BORDER_CONSTANT, value=(114, 114, 114)), 1 / 255.0, swapRB=True)
+    ref = cv2.dnn.blobFromImage(
+        cv2.copyMakeBorder(cv2.resize(b, (320, 240)), 40, 40, 0, 0, cv2.BORDER_CONSTANT, value=(114, 114, 114)),
+        1 / 255.0,
+        swapRB=True,
+    )
     assert np.allclose(fresh_b, ref, atol=1e-6)
 
 

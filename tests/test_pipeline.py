@@ -8,8 +8,17 @@ import pytest
 
 from rams_daemon.config import Config, ImagesConfig, RecordingConfig
 from rams_daemon.models import InferenceResult, Latency
-from rams_daemon.pipeline import (BaseSink, FrameClock, PipelineFrame, ProgressSink, RecorderSink, Sinks,
-                                  build_controller, fixed_calibration, run_frames)
+from rams_daemon.pipeline import (
+    BaseSink,
+    FrameClock,
+    PipelineFrame,
+    ProgressSink,
+    RecorderSink,
+    Sinks,
+    build_controller,
+    fixed_calibration,
+    run_frames,
+)
 from rams_daemon.pressure import PressureMonitor, PressureSample
 from rams_daemon.recording import Recorder, schemas
 from rams_daemon.tiers import Tier
@@ -68,8 +77,9 @@ class Raises(BaseSink):
 
 def controller(sinks, policy="threshold", r=0.1):
     clock = FrameClock()
-    ctl = build_controller(Config(), CAL, infer, SteadyPressure(clock, r), clock, policy=policy,
-                           on_switch=sinks.on_switch)
+    ctl = build_controller(
+        Config(), CAL, infer, SteadyPressure(clock, r), clock, policy=policy, on_switch=sinks.on_switch
+    )
     return ctl, clock
 
 
@@ -78,8 +88,12 @@ def test_a_failing_sink_or_frame_never_stops_the_loop_or_the_other_sinks():
     sinks = Sinks([Raises(), good])
     ctl, clock = controller(sinks, policy="fixed-nano")
     failed = []
-    stats = run_frames(clock.follow(frames(5, broken={3})), ctl, sinks,
-                       on_frame_error=lambda frame, exc: failed.append((frame.seq, str(exc))))
+    stats = run_frames(
+        clock.follow(frames(5, broken={3})),
+        ctl,
+        sinks,
+        on_frame_error=lambda frame, exc: failed.append((frame.seq, str(exc))),
+    )
     assert good.steps == [(1, Tier.NANO), (2, Tier.NANO), (4, Tier.NANO), (5, Tier.NANO)]
     assert failed == [(3, "broken frame")]
     assert (stats.frames, stats.frame_errors, stats.sink_errors) == (4, 1, 4)
@@ -139,9 +153,9 @@ def test_progress_shows_count_of_total():
 
 
 def test_recorder_sink_writes_the_frame_layout_and_the_recorder_is_a_context_manager(tmp_path):
-    from mcap.reader import make_reader
-
     import json
+
+    from mcap.reader import make_reader
 
     cfg = RecordingConfig(dir=str(tmp_path), images=ImagesConfig(enabled=True, annotations=True, rate_hz=100.0))
     with Recorder(cfg, header=dict) as rec:

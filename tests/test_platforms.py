@@ -20,8 +20,11 @@ STAND_INS = {"libcamerasrc": "videotestsrc", "nvarguscamerasrc": "videotestsrc",
 
 @pytest.mark.parametrize("name", list(OVERLAYS))
 def test_overlays_check_config(name):
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "check-config", str(OVERLAYS[name]),
-                          "--no-models"], capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "check-config", str(OVERLAYS[name]), "--no-models"],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr
 
 
@@ -56,7 +59,7 @@ def test_overlay_pipelines_parse(name):
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
     gst = load_gst()
     uri = load_config(OVERLAYS[name]).source.uri
-    desc = pipeline_description(uri[len("gst:"):])
+    desc = pipeline_description(uri[len("gst:") :])
     assert desc.endswith("! appsink")  # the overlay brings its own appsink
     pipeline = parse_pipeline(_stand_in(desc, gst))
     names = []
@@ -82,15 +85,26 @@ def test_overlay_pipeline_runs_with_stand_ins(tmp_path):
 
 
 def install(*args, env=None):
-    return subprocess.run(["bash", str(REPO / "tools" / "install.sh"), *args], capture_output=True, text=True,
-                          env=env, timeout=600)
+    return subprocess.run(
+        ["bash", str(REPO / "tools" / "install.sh"), *args], capture_output=True, text=True, env=env, timeout=600
+    )
 
 
 @pytest.mark.slow
 def test_install_into_scratch_paths_and_verify_unit(tmp_path):
     t = tmp_path
-    args = ["--platform", "raspi", "--prefix", f"{t}/opt/rams", "--sysconfdir", f"{t}/etc",
-            "--unitdir", f"{t}/units", "--statedir", f"{t}/var/lib/rams"]
+    args = [
+        "--platform",
+        "raspi",
+        "--prefix",
+        f"{t}/opt/rams",
+        "--sysconfdir",
+        f"{t}/etc",
+        "--unitdir",
+        f"{t}/units",
+        "--statedir",
+        f"{t}/var/lib/rams",
+    ]
     res = install(*args)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "systemctl daemon-reload && systemctl enable --now rams" in res.stdout
@@ -122,13 +136,15 @@ def fake_gpu_wheel(folder: Path) -> Path:
     import hashlib
     import zipfile
 
-    files = {"onnxruntime/__init__.py": '__version__ = "1.99.0"\n'
-                                        'def get_available_providers():\n'
-                                        '    return ["CUDAExecutionProvider", "CPUExecutionProvider"]\n',
-             "onnxruntime_gpu-1.99.0.dist-info/METADATA": "Metadata-Version: 2.1\nName: onnxruntime-gpu\n"
-                                                          "Version: 1.99.0\n",
-             "onnxruntime_gpu-1.99.0.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: rams-test\n"
-                                                       "Root-Is-Purelib: true\nTag: py3-none-any\n"}
+    files = {
+        "onnxruntime/__init__.py": '__version__ = "1.99.0"\n'
+        "def get_available_providers():\n"
+        '    return ["CUDAExecutionProvider", "CPUExecutionProvider"]\n',
+        "onnxruntime_gpu-1.99.0.dist-info/METADATA": "Metadata-Version: 2.1\nName: onnxruntime-gpu\nVersion: 1.99.0\n",
+        "onnxruntime_gpu-1.99.0.dist-info/WHEEL": "Wheel-Version: 1.0\nGenerator: rams-test\n"
+        "Root-Is-Purelib: true\nTag: py3-none-any\n",
+    }
+
     def digest(text):
         return base64.urlsafe_b64encode(hashlib.sha256(text.encode()).digest()).rstrip(b"=").decode()
 
@@ -143,8 +159,12 @@ def fake_gpu_wheel(folder: Path) -> Path:
 
 
 def staged_packages(root: Path) -> dict:
-    res = subprocess.run([str(root / "opt/rams/venv/bin/python"), "-m", "pip", "list", "--format=json"],
-                         capture_output=True, text=True, check=True)
+    res = subprocess.run(
+        [str(root / "opt/rams/venv/bin/python"), "-m", "pip", "list", "--format=json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return {p["name"].lower(): p["version"] for p in json.loads(res.stdout)}
 
 

@@ -22,8 +22,17 @@ def person(conf=0.6, box=(0, 0, 10, 10)):
     return Detection("person", 0, conf, box)
 
 
-@pytest.mark.parametrize("r, tier", [(0.0, Tier.MEDIUM), (0.2999, Tier.MEDIUM), (0.3, Tier.SMALL),
-                                     (0.4999, Tier.SMALL), (0.5, Tier.NANO), (1.0, Tier.NANO)])
+@pytest.mark.parametrize(
+    "r, tier",
+    [
+        (0.0, Tier.MEDIUM),
+        (0.2999, Tier.MEDIUM),
+        (0.3, Tier.SMALL),
+        (0.4999, Tier.SMALL),
+        (0.5, Tier.NANO),
+        (1.0, Tier.NANO),
+    ],
+)
 def test_raw_tier_boundaries(r, tier):
     assert raw_tier(r, LO, HI) == tier
 
@@ -109,7 +118,7 @@ def test_adaptive_window_of_k_including_current():
     rhat = None
     for i, r in enumerate(values):
         p.select_tier(sample(i + 1, r))
-        window = values[max(0, i - 14): i + 1]
+        window = values[max(0, i - 14) : i + 1]
         a = alpha_for(window)
         rhat = r if rhat is None else a * r + (1 - a) * rhat
         assert p.last_alpha == pytest.approx(a)
@@ -118,9 +127,14 @@ def test_adaptive_window_of_k_including_current():
 
 
 def test_vru_event_labels_and_floor():
-    dets = [Detection("person", 0, 0.25, (0, 0, 1, 1)), Detection("person", 0, 0.2499, (0, 0, 1, 1)),
-            Detection("bicycle", 1, 0.9, (0, 0, 1, 1)), Detection("car", 2, 0.9, (0, 0, 1, 1)),
-            Detection("cyclist", -1, 0.5, (0, 0, 1, 1)), Detection("motorbike", -1, 0.5, (0, 0, 1, 1))]
+    dets = [
+        Detection("person", 0, 0.25, (0, 0, 1, 1)),
+        Detection("person", 0, 0.2499, (0, 0, 1, 1)),
+        Detection("bicycle", 1, 0.9, (0, 0, 1, 1)),
+        Detection("car", 2, 0.9, (0, 0, 1, 1)),
+        Detection("cyclist", -1, 0.5, (0, 0, 1, 1)),
+        Detection("motorbike", -1, 0.5, (0, 0, 1, 1)),
+    ]
     assert [d.label for d in vru_events(dets)] == ["person", "bicycle", "cyclist", "motorbike"]
     assert len(vru_events(dets, 0.6)) == 1
 
@@ -167,7 +181,7 @@ def test_safety2_area_is_in_frame_pixels_unless_a_reference_width_is_set():
 
 def test_safety2_near_vru_locks_medium_far_locks_small():
     p = make_policy("safety2", LO, HI, hysteresis=1, window_s=0.5, area_threshold=8000)
-    side = 8000 ** 0.5  # a square box of exactly A_theta frame pixels
+    side = 8000**0.5  # a square box of exactly A_theta frame pixels
     p.observe([person(box=(0, 0, side, side))], t=0.0, frame_size=(1242, 375))
     assert p.a_vru == pytest.approx(8000)
     assert p.select_tier(sample(1, 0.9, t=0.1)) == Tier.MEDIUM
@@ -185,13 +199,21 @@ def test_safety2_holds_near_area_for_whole_window():
 
 def test_safety2_uses_largest_box_of_the_frame():
     p = make_policy("safety2", LO, HI, hysteresis=1)
-    p.observe([person(box=(0, 0, 10, 10)), Detection("bicycle", 1, 0.5, (0, 0, 300, 300)),
-               Detection("car", 2, 0.9, (0, 0, 1000, 370))], t=0.0, frame_size=(1242, 375))
+    p.observe(
+        [
+            person(box=(0, 0, 10, 10)),
+            Detection("bicycle", 1, 0.5, (0, 0, 300, 300)),
+            Detection("car", 2, 0.9, (0, 0, 1000, 370)),
+        ],
+        t=0.0,
+        frame_size=(1242, 375),
+    )
     assert p.a_vru == pytest.approx(90000)
 
 
-@pytest.mark.parametrize("name, tier", [("fixed-nano", Tier.NANO), ("fixed-small", Tier.SMALL),
-                                        ("fixed-medium", Tier.MEDIUM)])
+@pytest.mark.parametrize(
+    "name, tier", [("fixed-nano", Tier.NANO), ("fixed-small", Tier.SMALL), ("fixed-medium", Tier.MEDIUM)]
+)
 def test_fixed(name, tier):
     p = make_policy(name, LO, HI)
     assert feed(p, [0.0, 1.0, 0.5]) == [tier] * 3 and p.name == name

@@ -22,9 +22,11 @@ def int8_nano(tmp_path_factory):
     for p in sorted(asset("data", "kitti_object", "training", "image_2").glob("*.png"))[:8]:
         shutil.copy(p, calib)
     out = tmp_path_factory.mktemp("int8") / "nano-int8.onnx"
-    proc = subprocess.run(RAMS + ["models", "quantize", str(dev_models()[Tier.NANO][0]),
-                                  "--calib", str(calib), "--out", str(out)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        RAMS + ["models", "quantize", str(dev_models()[Tier.NANO][0]), "--calib", str(calib), "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     return out, calib
 
@@ -42,10 +44,16 @@ def test_int8_model_keeps_the_contract_and_is_quantised(int8_nano):
     ops = [n.op_type for n in q.graph.node]
     assert ops.count("QuantizeLinear") > 50 and ops.count("DequantizeLinear") > 50
     init = {t.name: t for t in q.graph.initializer}
-    per_channel = [n for n in q.graph.node if n.op_type == "DequantizeLinear"
-                   and init.get(n.input[0]) is not None and init[n.input[0]].data_type == onnx.TensorProto.INT8
-                   and len(init[n.input[0]].dims) == 4
-                   and any(a.name == "axis" for a in n.attribute) and len(init[n.input[1]].dims) == 1]
+    per_channel = [
+        n
+        for n in q.graph.node
+        if n.op_type == "DequantizeLinear"
+        and init.get(n.input[0]) is not None
+        and init[n.input[0]].data_type == onnx.TensorProto.INT8
+        and len(init[n.input[0]].dims) == 4
+        and any(a.name == "axis" for a in n.attribute)
+        and len(init[n.input[1]].dims) == 1
+    ]
     assert len(per_channel) >= 50  # the convolution weights, one scale per output channel
 
 
@@ -72,8 +80,12 @@ def test_bad_calibration_directory_is_named(tmp_path):
         quantize(model, tmp_path / "nowhere", tmp_path / "o.onnx")
     (tmp_path / "empty").mkdir()
     (tmp_path / "empty" / "notes.txt").write_text("x")
-    proc = subprocess.run(RAMS + ["models", "quantize", str(model), "--calib", str(tmp_path / "empty"),
-                                  "--out", str(tmp_path / "o.onnx")], capture_output=True, text=True)
+    proc = subprocess.run(
+        RAMS
+        + ["models", "quantize", str(model), "--calib", str(tmp_path / "empty"), "--out", str(tmp_path / "o.onnx")],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 78 and "no calibration images" in proc.stderr and "empty" in proc.stderr
     assert not (tmp_path / "o.onnx").exists()
 
@@ -95,9 +107,9 @@ def test_decode_tail_is_the_float_decode_not_the_prediction_convolutions():
 
 
 def test_raspi_int8_overlay_is_the_raspi_overlay_with_int8_tiers():
-    from rams_daemon.config import load_config
-
     from assets import REPO
+
+    from rams_daemon.config import load_config
 
     fp32 = load_config(REPO / "raspi" / "rams.toml")
     int8 = load_config(REPO / "raspi" / "rams-int8.toml")

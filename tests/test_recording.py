@@ -24,17 +24,31 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def step(seq, tier=Tier.SMALL, stalled=False):
-    res = InferenceResult(tier, [Detection("person", 0, 0.8, (1.0, 2.0, 30.0, 60.0))],
-                          Latency(1.0, 20.0, 0.5), (1242, 375))
+    res = InferenceResult(
+        tier, [Detection("person", 0, 0.8, (1.0, 2.0, 30.0, 60.0))], Latency(1.0, 20.0, 0.5), (1242, 375)
+    )
     sample = PressureSample(seq, seq * 0.1, 0.42, 0.5, 0.3, None, None, ("cpu", "mem"), "system")
     return StepResult(seq, seq * 0.1, tier, "safety2", sample, stalled, res, None, True)
 
 
 def header():
-    return {schemas.CALIBRATION: {"r_idle": 0.05, "theta_low": 0.15, "theta_high": 0.30, "n": 60,
-                                  "std": 0.01, "min": 0.04, "max": 0.06, "host": "h", "time_unix": 1.0,
-                                  "signals": ["cpu", "mem"], "mode": "measured", "attempts": 1},
-            schemas.CONFIG: {"config": {"policy": {"name": "safety2"}}}}
+    return {
+        schemas.CALIBRATION: {
+            "r_idle": 0.05,
+            "theta_low": 0.15,
+            "theta_high": 0.30,
+            "n": 60,
+            "std": 0.01,
+            "min": 0.04,
+            "max": 0.06,
+            "host": "h",
+            "time_unix": 1.0,
+            "signals": ["cpu", "mem"],
+            "mode": "measured",
+            "attempts": 1,
+        },
+        schemas.CONFIG: {"config": {"policy": {"name": "safety2"}}},
+    }
 
 
 def counts(path):
@@ -58,8 +72,14 @@ def test_roundtrip_channels_schemas_and_payloads(tmp_path):
     assert final.name.startswith("rams-pi5-") and final.suffix == ".mcap"
     assert not list(tmp_path.glob("*.active"))
     n, summary = counts(final)
-    assert n == {schemas.INFERENCE: 5, schemas.PRESSURE: 1, schemas.TIER_SWITCH: 1, schemas.EVENTS: 1,
-                 schemas.CALIBRATION: 1, schemas.CONFIG: 1}
+    assert n == {
+        schemas.INFERENCE: 5,
+        schemas.PRESSURE: 1,
+        schemas.TIER_SWITCH: 1,
+        schemas.EVENTS: 1,
+        schemas.CALIBRATION: 1,
+        schemas.CONFIG: 1,
+    }
     names = {s.name: s for s in summary.schemas.values()}
     assert {"rams.Inference", "rams.Pressure", "foxglove.CompressedImage"} <= set(names)
     assert json.loads(names["rams.Inference"].data)["properties"]["tier"]["enum"] == ["NANO", "SMALL", "MEDIUM"]
@@ -76,7 +96,7 @@ def test_stalled_step_records_no_pressure(tmp_path):
     rec.inference(step(1, Tier.MEDIUM, stalled=True), source="s", capture_ns=1)
     final = rec.close()
     with open(final, "rb") as fh:
-        (_, _, m), = make_reader(fh).iter_messages(topics=[schemas.INFERENCE])
+        ((_, _, m),) = make_reader(fh).iter_messages(topics=[schemas.INFERENCE])
     assert json.loads(m.data)["R"] is None and json.loads(m.data)["stalled"]
 
 
@@ -86,8 +106,10 @@ def test_images_and_annotations_rate_limited(tmp_path):
     cfg = RecordingConfig(dir=str(tmp_path), images=ImagesConfig(enabled=True, rate_hz=2.0, annotations=True))
     rec = Recorder(cfg, header=header).open()
     frame = np.full((48, 64, 3), 128, np.uint8)
-    written = [rec.image(frame, capture_ns=i, t=i * 0.1, detections=[Detection("person", 0, 0.9, (1, 2, 3, 4))])
-               for i in range(10)]
+    written = [
+        rec.image(frame, capture_ns=i, t=i * 0.1, detections=[Detection("person", 0, 0.9, (1, 2, 3, 4))])
+        for i in range(10)
+    ]
     final = rec.close()
     assert written.count(True) == 2
     n, _ = counts(final)
@@ -122,8 +144,9 @@ def test_rotation_by_duration(tmp_path):
 def test_retention_deletes_oldest_closed_never_protected(tmp_path):
     from test_recording_safety import rams_file
 
-    paths = [rams_file(tmp_path / f"rams-h-2026010{i}T000000000Z-0001.mcap", size=1000, age_s=10_000 - i)
-             for i in range(5)]
+    paths = [
+        rams_file(tmp_path / f"rams-h-2026010{i}T000000000Z-0001.mcap", size=1000, age_s=10_000 - i) for i in range(5)
+    ]
     active = tmp_path / "rams-h-20260109T000000000Z-0002.mcap.active"
     active.write_bytes(b"y" * 1000)
     size = paths[0].stat().st_size
@@ -136,8 +159,11 @@ def test_retention_deletes_oldest_closed_never_protected(tmp_path):
 
 
 def test_recorder_runs_retention_on_rotation(tmp_path):
-    rec = Recorder(RecordingConfig(dir=str(tmp_path), max_file_bytes=8000, budget_bytes=30_000,
-                                   min_free_bytes=0), header=header, chunk_size=2048).open()
+    rec = Recorder(
+        RecordingConfig(dir=str(tmp_path), max_file_bytes=8000, budget_bytes=30_000, min_free_bytes=0),
+        header=header,
+        chunk_size=2048,
+    ).open()
     largest = 0
     for i in range(1, 1500):
         rec.inference(step(i), source="s", capture_ns=i)
@@ -182,8 +208,10 @@ def test_sigkill_mid_file_recovers_everything_older_than_flush_interval(tmp_path
     assert not active.exists() and report.output.exists()
     with open(report.output, "rb") as fh:
         decode = messages.Decoder(schemas.INFERENCE)
-        caps = [messages.ns_of(decode(m.data)["capture_time"])
-                for _, _, m in make_reader(fh).iter_messages(topics=[schemas.INFERENCE])]
+        caps = [
+            messages.ns_of(decode(m.data)["capture_time"])
+            for _, _, m in make_reader(fh).iter_messages(topics=[schemas.INFERENCE])
+        ]
     assert caps == sorted(caps)
     written_before = kill_ns - int(0.2e9)
     # every message captured more than flush_interval_s before the kill is there
@@ -230,7 +258,7 @@ def test_corrupted_bytes_inside_a_chunk(tmp_path):
     hit = chunks[len(chunks) // 2]  # inside a chunk, not between chunks (its message index)
     data = bytearray(path.read_bytes())
     mid = hit.chunk_start_offset + hit.chunk_length // 2
-    data[mid: mid + 64] = bytes(64)
+    data[mid : mid + 64] = bytes(64)
     p = tmp_path / "bad.mcap.active"
     p.write_bytes(bytes(data))
     rep = recover_file(p)
@@ -242,8 +270,9 @@ def test_recover_dir_and_cli(tmp_path):
     good = make_recording(tmp_path).read_bytes()
     for i in range(2):
         (tmp_path / f"rams-h-x-000{i}.mcap.active").write_bytes(good[: len(good) // 2])
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)], capture_output=True, text=True
+    )
     assert res.returncode == 0, res.stderr
     assert res.stdout.count("messages") == 2
     assert len(list(tmp_path.glob("rams-h-x-*.mcap"))) == 2 and not list(tmp_path.glob("*.active"))

@@ -19,11 +19,11 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
+from test_recording import header, step
 
 from rams_daemon.config import RecordingConfig
 from rams_daemon.recording import Recorder, recover_file, schemas
 from rams_daemon.recording.retention import enforce_retention
-from test_recording import header, step
 
 REPO = Path(__file__).resolve().parent.parent
 DAY = 86400.0
@@ -98,8 +98,9 @@ def test_retention_touches_only_old_rams_files_never_the_newest(tmp_path):
 
 
 def test_retention_budget_spares_files_closed_within_protect_s(tmp_path):
-    files = [rams_file(tmp_path / f"rams-h-0{i}.mcap", size=2000, age_s=age)
-             for i, age in enumerate([3000, 2000, 500, 100])]
+    files = [
+        rams_file(tmp_path / f"rams-h-0{i}.mcap", size=2000, age_s=age) for i, age in enumerate([3000, 2000, 500, 100])
+    ]
     res = enforce_retention(tmp_path, budget_bytes=4000, min_free_bytes=0, protect_s=600)
     assert [p for p, _ in res.deleted] == files[:2]
     assert res.budget_unreachable and all(p.exists() for p in files[2:])
@@ -110,8 +111,9 @@ def test_small_filesystem_keeps_every_recent_recording(small_fs):
     from structlog.testing import capture_logs
 
     with capture_logs() as logs:
-        rec = Recorder(RecordingConfig(dir=str(small_fs), max_file_bytes=64 * 1024), header=header,
-                       chunk_size=4096).open()
+        rec = Recorder(
+            RecordingConfig(dir=str(small_fs), max_file_bytes=64 * 1024), header=header, chunk_size=4096
+        ).open()
         i = 0
         while rec.stats.files_closed < 4:
             i += 1
@@ -130,8 +132,7 @@ def test_small_filesystem_keeps_every_recent_recording(small_fs):
 
 
 # ---------------------------------------------------------------- 2. recover keeps what it cannot replace
-def make_active(directory, n=300, chunk_size=2048, name="rams-h-20260101T000000000Z-0001.mcap.active",
-                scratch=None):
+def make_active(directory, n=300, chunk_size=2048, name="rams-h-20260101T000000000Z-0001.mcap.active", scratch=None):
     """A crash leftover: a real recording (made in ``scratch``) cut before its DataEnd record."""
     src = (scratch or directory) / "src"
     rec = Recorder(RecordingConfig(dir=str(src)), header=header, chunk_size=chunk_size).open()
@@ -157,8 +158,13 @@ def test_read_error_is_an_error_and_the_original_stays(tmp_path):
         os.chmod(d, 0o777)
         os.chmod(active, 0)
         if os.geteuid() == 0:  # root reads anything: recover as nobody
-            res = subprocess.run([sys.executable, "-m", "rams_daemon", "recover", str(active)],
-                                 capture_output=True, text=True, user="nobody", cwd="/")
+            res = subprocess.run(
+                [sys.executable, "-m", "rams_daemon", "recover", str(active)],
+                capture_output=True,
+                text=True,
+                user="nobody",
+                cwd="/",
+            )
             assert res.returncode == 74, res.stderr
             assert "cannot read" in res.stderr and "Permission denied" in res.stderr
         else:
@@ -197,7 +203,9 @@ def old_format_active(path, n=200):
         data = json.dumps(sch).encode()
         ch = w.register_channel(schemas.EVENTS, "json", w.register_schema(name, "jsonschema", data))
         for i in range(n):
-            w.add_message(ch, log_time=i, publish_time=i, data=json.dumps({"kind": "x", "t": i, "pad": "p" * 50}).encode())
+            w.add_message(
+                ch, log_time=i, publish_time=i, data=json.dumps({"kind": "x", "t": i, "pad": "p" * 50}).encode()
+            )
         w.flush()
     return chunk_map(path.read_bytes())
 
@@ -224,7 +232,7 @@ def chunk_map(data):
         end = pos + 9 + length
         if op == 0x06:
             keys = set()
-            for r in breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9: end])))):
+            for r in breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9 : end])))):
                 if isinstance(r, Channel):
                     topics[r.id] = r.topic
                 elif isinstance(r, Message):
@@ -243,8 +251,9 @@ def test_single_bit_flips_lose_at_most_the_chunk_they_hit(tmp_path):
     assert len(chunks) > 20 and len(every) == 401
     rng = random.Random(12)
     first_start, first_end, _ = chunks[0]  # holds every schema: flips there must not orphan the rest
-    positions = [rng.randrange(len(good)) for _ in range(110)] + \
-                [rng.randrange(first_start, first_end) for _ in range(10)]
+    positions = [rng.randrange(len(good)) for _ in range(110)] + [
+        rng.randrange(first_start, first_end) for _ in range(10)
+    ]
     lost_total = 0
     for k, pos in enumerate(positions):
         bad = bytearray(good)
@@ -283,8 +292,9 @@ def test_fifo_and_directory_leftovers_are_refused_not_hung(tmp_path):
     os.mkfifo(fifo)
     folder = tmp_path / "rams-h-x-0002.mcap.active"
     folder.mkdir()
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)],
-                         capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)], capture_output=True, text=True, timeout=60
+    )
     assert res.returncode == 65
     assert "is a FIFO" in res.stderr and "is a directory" in res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == [fifo.name, folder.name]  # no stray file
@@ -338,8 +348,9 @@ def test_recover_refuses_the_file_a_live_recorder_writes(tmp_path):
     active = rec.active_path
     with pytest.raises(RecordingLocked, match="locked by a running RAMS recorder"):
         recover_file(active)
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)],
-                         capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)], capture_output=True, text=True, timeout=60
+    )
     assert res.returncode == 75 and "locked by a running RAMS recorder" in res.stderr
     with pytest.raises(RecordingLocked):
         Recorder(RecordingConfig(dir=str(tmp_path)), header=header).open(lock_wait_s=0)
@@ -347,7 +358,7 @@ def test_recover_refuses_the_file_a_live_recorder_writes(tmp_path):
     for i in range(50, 100):
         assert rec.inference(step(i), source="s", capture_ns=i)
     final = rec.close()
-    n, = [sum(1 for _ in make_reader(open(final, "rb")).iter_messages())]
+    (n,) = [sum(1 for _ in make_reader(open(final, "rb")).iter_messages())]
     assert n == 101
 
 
@@ -401,8 +412,9 @@ def test_unreadable_nonempty_leftover_is_kept(tmp_path):
 
 # ---------------------------------------------------------------- 7. fsync interval
 def test_fsync_interval(tmp_path):
-    rec = Recorder(RecordingConfig(dir=str(tmp_path / "a"), flush_interval_s=0.02, fsync_interval_s=0.05),
-                   header=header).open()
+    rec = Recorder(
+        RecordingConfig(dir=str(tmp_path / "a"), flush_interval_s=0.02, fsync_interval_s=0.05), header=header
+    ).open()
     deadline = time.monotonic() + 30
     i = 0
     while rec.stats.fsyncs < 2 and time.monotonic() < deadline:
@@ -411,8 +423,9 @@ def test_fsync_interval(tmp_path):
         time.sleep(0.005)
     rec.close()
     assert rec.stats.fsyncs >= 2
-    rec = Recorder(RecordingConfig(dir=str(tmp_path / "b"), flush_interval_s=0.02, fsync_interval_s=3600),
-                   header=header).open()
+    rec = Recorder(
+        RecordingConfig(dir=str(tmp_path / "b"), flush_interval_s=0.02, fsync_interval_s=3600), header=header
+    ).open()
     for i in range(1, 40):
         rec.inference(step(i), source="s", capture_ns=i)
         time.sleep(0.005)
@@ -439,9 +452,11 @@ def test_replay_never_runs_retention_on_its_out_directory(tmp_path, library):
     out.mkdir()
     mine = [rams_file(out / f"rams-h-2026010{i}T000000000Z-0001.mcap", age_s=DAY * (5 - i)) for i in range(2)]
     # a floor no filesystem meets and a 1-byte budget: before, both files and the output were deleted
-    cfg = load_config("/dev/null", dev_overrides(tmp_path) + ["recording.min_free_bytes=4611686018427387904",
-                                                              "recording.budget_bytes=1",
-                                                              "recording.max_age_days=0.5"])
+    cfg = load_config(
+        "/dev/null",
+        dev_overrides(tmp_path)
+        + ["recording.min_free_bytes=4611686018427387904", "recording.budget_bytes=1", "recording.max_age_days=0.5"],
+    )
     frames = open_input(asset("data", "kitti_object", "training"))
     summary = replay(frames, cfg, out=out, library=library, progress=False, max_frames=3)
     assert all(p.exists() for p in mine)
@@ -455,8 +470,20 @@ def test_daemon_starts_and_records_degraded_after_the_disk_filled(tmp_path, smal
     active = make_active(small_fs, n=600, chunk_size=256 * 1024, scratch=tmp_path)
     before = active.read_bytes()
     fill(small_fs)
-    args = [sys.executable, "-m", "rams_daemon", "run", "--config", "/dev/null", "--record-dir", str(small_fs),
-            "--source", f"file:{asset('media', 'vtest.avi')}", "--max-frames", "3"]
+    args = [
+        sys.executable,
+        "-m",
+        "rams_daemon",
+        "run",
+        "--config",
+        "/dev/null",
+        "--record-dir",
+        str(small_fs),
+        "--source",
+        f"file:{asset('media', 'vtest.avi')}",
+        "--max-frames",
+        "3",
+    ]
     for o in dev_overrides(tmp_path) + ['logging.format="json"']:
         args += ["--set", o]
     res = subprocess.run(args, capture_output=True, text=True, timeout=300)

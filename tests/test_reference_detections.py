@@ -24,16 +24,20 @@ def setting(request):
 def test_every_tier_matches_the_reference(setting):
     ref, got = setting
     assert sorted(got) == sorted(ref["detections"])
-    problems = [f"{tier} {frame}: {p}"
-                for tier, per_frame in ref["detections"].items()
-                for frame, expected in per_frame.items()
-                for p in differences(expected, got[tier][frame], ref["conf_threshold"])]
+    problems = [
+        f"{tier} {frame}: {p}"
+        for tier, per_frame in ref["detections"].items()
+        for frame, expected in per_frame.items()
+        for p in differences(expected, got[tier][frame], ref["conf_threshold"])
+    ]
     assert not problems, "\n".join(problems)
 
 
 def test_comparison_notices_a_moved_box_a_changed_score_and_an_extra():
-    ref = [{"label": "person", "conf": 0.8, "box": [10.0, 10.0, 50.0, 100.0]},
-           {"label": "car", "conf": 0.6, "box": [100.0, 10.0, 200.0, 60.0]}]
+    ref = [
+        {"label": "person", "conf": 0.8, "box": [10.0, 10.0, 50.0, 100.0]},
+        {"label": "car", "conf": 0.6, "box": [100.0, 10.0, 200.0, 60.0]},
+    ]
     assert differences(ref, ref, 0.25) == []
     moved = [dict(ref[0], box=[11.0, 10.0, 51.0, 100.0]), ref[1]]
     assert "missing or moved" in differences(ref, moved, 0.25)[0]

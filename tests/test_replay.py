@@ -1,6 +1,5 @@
 """Replay real inputs built from the shared KITTI frames, end to end with the dev models."""
 
-import base64
 import json
 import shutil
 import struct
@@ -17,11 +16,11 @@ from assets import asset, dev_overrides
 from rams_daemon import load_config
 from rams_daemon.config import ImagesConfig, RecordingConfig
 from rams_daemon.errors import SourceError
+from rams_daemon.loadgen import parse_steps
+from rams_daemon.pipeline import FrameClock
 from rams_daemon.recording import Recorder, messages, schemas
 from rams_daemon.replay import detect_format, open_input, replay
-from rams_daemon.pipeline import FrameClock
 from rams_daemon.replay.pressure import PressureSpecError, make_pressure
-from rams_daemon.loadgen import parse_steps
 from rams_daemon.report import build_report
 
 REPO = Path(__file__).resolve().parent.parent
@@ -45,8 +44,7 @@ def frames_of(kitti, n=N):
 def topics(path):
     out = {}
     with open(path, "rb") as fh:  # decoded through the layout's codec, as any mcap user would
-        for _, ch, _, decoded in make_reader(fh, decoder_factories=[messages.DecoderFactory()]) \
-                .iter_decoded_messages():
+        for _, ch, _, decoded in make_reader(fh, decoder_factories=[messages.DecoderFactory()]).iter_decoded_messages():
             out.setdefault(ch.topic, []).append(decoded)
     return out
 
@@ -120,7 +118,8 @@ def test_kitti_raw_with_timestamps(kitti, cfg, library, tmp_path):
     for i, p in enumerate(frames_of(kitti, 3)):
         shutil.copy(p, data / f"{i:010d}.png")
     (tmp_path / "drive" / "image_02" / "timestamps.txt").write_text(
-        "2011-09-26 13:02:25.964389445\n2011-09-26 13:02:26.068700000\n2011-09-26 13:02:26.172000000\n")
+        "2011-09-26 13:02:25.964389445\n2011-09-26 13:02:26.068700000\n2011-09-26 13:02:26.172000000\n"
+    )
     assert detect_format(tmp_path / "drive") == "kitti-raw"
     frames = list(open_input(tmp_path / "drive"))
     assert [round(f.t, 3) for f in frames] == [0.0, 0.104, 0.208]
@@ -137,12 +136,14 @@ def _image_msg(typestore, img, compressed, stamp):
     header = ts["std_msgs/msg/Header"](**fields)
     if compressed:
         ok, jpg = cv2.imencode(".jpg", img)
-        return ts["sensor_msgs/msg/CompressedImage"](header=header, format="jpeg", data=jpg.ravel()), \
-            "sensor_msgs/msg/CompressedImage"
+        return ts["sensor_msgs/msg/CompressedImage"](
+            header=header, format="jpeg", data=jpg.ravel()
+        ), "sensor_msgs/msg/CompressedImage"
     rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     h, w = rgb.shape[:2]
-    return ts["sensor_msgs/msg/Image"](header=header, height=h, width=w, encoding="rgb8", is_bigendian=0,
-                                       step=w * 3, data=rgb.ravel()), "sensor_msgs/msg/Image"
+    return ts["sensor_msgs/msg/Image"](
+        header=header, height=h, width=w, encoding="rgb8", is_bigendian=0, step=w * 3, data=rgb.ravel()
+    ), "sensor_msgs/msg/Image"
 
 
 def write_ros2(path, images, storage, compressed):
@@ -214,8 +215,9 @@ def test_truncated_bag_is_a_clear_error(kitti, tmp_path):
 
 
 def test_rams_recording_frames(kitti, cfg, library, tmp_path):
-    rec = Recorder(RecordingConfig(dir=str(tmp_path / "dev"), images=ImagesConfig(enabled=True, rate_hz=100)),
-                   header=lambda: {}).open()
+    rec = Recorder(
+        RecordingConfig(dir=str(tmp_path / "dev"), images=ImagesConfig(enabled=True, rate_hz=100)), header=lambda: {}
+    ).open()
     for i, p in enumerate(frames_of(kitti, 3)):
         rec.image(cv2.imread(str(p)), capture_ns=10**9 + i * 10**8, t=i * 0.1)
     recording = rec.close()
@@ -262,8 +264,7 @@ def test_trace_pressure_replays_a_device_load(kitti, cfg, library, tmp_path):
     img.mkdir(parents=True)
     for i, p in enumerate(sorted((kitti / "image_2").glob("*.png"))[:30]):
         shutil.copy(p, img / f"{i:06d}.png")
-    s, t = run(open_input(img), cfg, library, tmp_path, policy="threshold", pressure=f"trace:{dev}",
-               r_idle=0.0)
+    s, t = run(open_input(img), cfg, library, tmp_path, policy="threshold", pressure=f"trace:{dev}", r_idle=0.0)
     tiers = [m["tier"] for m in t[schemas.INFERENCE]]
     stalled = [m["stalled"] for m in t[schemas.INFERENCE]]
     assert tiers[:2] == ["SMALL", "SMALL"] and tiers[10] == "NANO"
@@ -276,8 +277,7 @@ def test_report_recall_on_the_shared_kitti_frames(kitti, cfg, library, tmp_path)
     outs = []
     for pol in ("fixed-nano", "fixed-small", "fixed-medium", "safety2"):
         out = tmp_path / f"{pol}.mcap"
-        replay(open_input(kitti), cfg, out=out, policy=pol, library=library, pressure="profile:heavy",
-               progress=False)
+        replay(open_input(kitti), cfg, out=out, policy=pol, library=library, pressure="profile:heavy", progress=False)
         outs.append(out)
     summaries, files, _ = build_report(outs)
     by = {s["policy"]: s for s in summaries}
@@ -289,8 +289,11 @@ def test_report_recall_on_the_shared_kitti_frames(kitti, cfg, library, tmp_path)
     assert 0.3 <= med["recall"] <= 0.7 and nano["recall"] <= 0.35  # paper: NANO sees about a quarter
     assert by["fixed-medium"]["swas_normalised"] == pytest.approx(0.503)
     assert by["safety2"]["weighted_recall_ref"] == "fixed"
-    res = subprocess.run([sys.executable, str(REPO / "tools" / "swas_report.py"), str(tmp_path), "--json"],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, str(REPO / "tools" / "swas_report.py"), str(tmp_path), "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr
     assert len(json.loads(res.stdout)["runs"]) == 4
 
@@ -307,21 +310,36 @@ def test_report_tolerates_truncated_files(kitti, cfg, library, tmp_path):
     cut.write_bytes(data[: summary_start * 2 // 3])  # two thirds into the messages
     summaries, files, _ = build_report([cut])
     assert files[0]["truncated"] and 0 < summaries[0]["N"] < 30
-    res = subprocess.run([sys.executable, str(REPO / "tools" / "swas_report.py"), str(cut)],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, str(REPO / "tools" / "swas_report.py"), str(cut)], capture_output=True, text=True
+    )
     assert res.returncode == 0 and "Truncated files" in res.stdout and "truncated" in res.stderr
 
 
 def test_replay_cli(kitti, tmp_path):
-    args = [sys.executable, str(REPO / "tools" / "replay.py"), str(kitti), "--out", str(tmp_path / "o"),
-            "--policy", "safety2", "--max-frames", "4", "--pressure", "profile:light"]
+    args = [
+        sys.executable,
+        str(REPO / "tools" / "replay.py"),
+        str(kitti),
+        "--out",
+        str(tmp_path / "o"),
+        "--policy",
+        "safety2",
+        "--max-frames",
+        "4",
+        "--pressure",
+        "profile:light",
+    ]
     for o in dev_overrides(tmp_path):
         args += ["--set", o]
     res = subprocess.run(args, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert "replayed:  4 frames" in res.stdout and len(list((tmp_path / "o").glob("rams-*.mcap"))) == 1
-    bad = subprocess.run([sys.executable, str(REPO / "tools" / "replay.py"), str(tmp_path / "none"),
-                          "--out", str(tmp_path / "x.mcap")], capture_output=True, text=True)
+    bad = subprocess.run(
+        [sys.executable, str(REPO / "tools" / "replay.py"), str(tmp_path / "none"), "--out", str(tmp_path / "x.mcap")],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 66 and "no such file or directory" in bad.stderr  # EX_NOINPUT
 
 
@@ -371,15 +389,17 @@ def test_kitti_raw_tracklets_projected_to_2d(kitti, cfg, library, tmp_path):
     # velodyne x forward, y left, z up -> camera x right, y down, z forward; f = 700, c = (600, 180)
     (date / "calib_velo_to_cam.txt").write_text("calib_time: x\nR: 0 -1 0 0 0 -1 1 0 0\nT: 0 0 0\n")
     (date / "calib_cam_to_cam.txt").write_text(
-        "R_rect_00: 1 0 0 0 1 0 0 0 1\nP_rect_02: 700 0 600 0 0 700 180 0 0 0 1 0\n")
+        "R_rect_00: 1 0 0 0 1 0 0 0 1\nP_rect_02: 700 0 600 0 0 700 180 0 0 0 1 0\n"
+    )
     (drive / "tracklet_labels.xml").write_text(TRACKLETS)
     frames = list(open_input(drive))
     assert [len(f.gt) for f in frames] == [0, 1, 0]  # the car is behind the camera; frame 2 is out of image
     (ped,) = frames[1].gt
     assert ped.label == "person" and ped.kitti_type == "Pedestrian"
     # hand-computed: u = 600 + 700 X/Z, v = 180 + 700 Y/Z over the 8 corners
-    assert ped.box == pytest.approx((600 - 700 * 0.3 / 9.7, 180 - 700 * 0.8 / 9.7,
-                                     600 + 700 * 0.3 / 9.7, 180 + 700 * 1.0 / 9.7))
+    assert ped.box == pytest.approx(
+        (600 - 700 * 0.3 / 9.7, 180 - 700 * 0.8 / 9.7, 600 + 700 * 0.3 / 9.7, 180 + 700 * 1.0 / 9.7)
+    )
     s, t = run(iter(frames), cfg, library, tmp_path, policy="fixed-nano")
     assert s.gt_frames == 3
     (drive / "tracklet_labels.xml").write_text("<broken")
@@ -400,8 +420,7 @@ def test_probe_flag_is_recorded(kitti, cfg, library, tmp_path):
     pcfg = dc_replace(cfg, policy=dc_replace(cfg.policy, probe=dc_replace(cfg.policy.probe, enabled=True)))
     # threshold: no VRU lock, whose MEDIUM frames would reset the probe clock (frame 000000's
     # pedestrian is "near" for safety2 and locks MEDIUM until 0.5 s)
-    s, t = run(open_input(kitti), pcfg, library, tmp_path, policy="threshold", pressure="profile:burst",
-               max_frames=25)
+    s, t = run(open_input(kitti), pcfg, library, tmp_path, policy="threshold", pressure="profile:burst", max_frames=25)
     probes = [m for m in t[schemas.INFERENCE] if m["probe"]]
     assert [m["seq"] for m in probes] == [1, 11, 21]  # 10 fps, interval 1 s
     assert all(m["tier"] == "MEDIUM" for m in probes)
@@ -424,7 +443,7 @@ def _layout(value):
 def _same_layout(a, b, nullable=("R",)):
     """Equal layouts, where a nullable field may be null on one side; an empty list matches any."""
     if isinstance(a, dict) and isinstance(b, dict):
-        assert a.keys() == b.keys(), (sorted(a.keys() ^ b.keys()))
+        assert a.keys() == b.keys(), sorted(a.keys() ^ b.keys())
         for k in a:
             if k in nullable and "null" in (a[k], b[k]):
                 continue
@@ -487,8 +506,9 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
     summary, rt = run(open_input(kitti), cfg, library, tmp_path, policy="fixed-nano", max_frames=3)
     assert summary.frames == 3
     assert len(rt[schemas.IMAGE]) == len(rt[schemas.ANNOTATIONS]) == len(rt[schemas.INFERENCE]) == 3
-    for img, ann, inf, png in zip(rt[schemas.IMAGE], rt[schemas.ANNOTATIONS], rt[schemas.INFERENCE],
-                                  frames_of(kitti, 3)):
+    for img, ann, inf, png in zip(
+        rt[schemas.IMAGE], rt[schemas.ANNOTATIONS], rt[schemas.INFERENCE], frames_of(kitti, 3)
+    ):
         jpeg = cv2.imdecode(np.frombuffer(img["data"], np.uint8), cv2.IMREAD_COLOR)  # the codec un-base64s
         assert img["format"] == "jpeg" and jpeg.shape == cv2.imread(str(png)).shape
         assert all(p["timestamp"] == img["timestamp"] for p in ann["points"])
@@ -498,9 +518,13 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
     assert sum(len(m["detections"]) for m in rt[schemas.INFERENCE]) > 0  # boxes to draw, not just empty lists
     assert len(rt[schemas.GROUND_TRUTH]) == 3
 
-    opts = RunOptions("/dev/null", dev_overrides(tmp_path / "d") + images + [
-        "source.realtime=false", 'calibration.mode="fixed"'],
-        source=f"file:{asset('media', 'vtest.avi')}", policy="fixed-nano", max_frames=3)
+    opts = RunOptions(
+        "/dev/null",
+        dev_overrides(tmp_path / "d") + images + ["source.realtime=false", 'calibration.mode="fixed"'],
+        source=f"file:{asset('media', 'vtest.avi')}",
+        policy="fixed-nano",
+        max_frames=3,
+    )
     daemon = Daemon(opts, effective_config(opts), Notifier(environ={}))
     extra = Seen()
     daemon.sinks.append(extra)  # how the live view and metrics sinks join the daemon
@@ -518,6 +542,8 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
     for d, r in zip(dt[schemas.INFERENCE], rt[schemas.INFERENCE]):
         _same_layout(_layout(d), _layout(r))
     _same_layout(_layout(dt[schemas.IMAGE][0]), _layout(rt[schemas.IMAGE][0]))
-    with_boxes = [(d, r) for d, r in zip(dt[schemas.ANNOTATIONS], rt[schemas.ANNOTATIONS]) if d["points"] and r["points"]]
+    with_boxes = [
+        (d, r) for d, r in zip(dt[schemas.ANNOTATIONS], rt[schemas.ANNOTATIONS]) if d["points"] and r["points"]
+    ]
     for d, r in with_boxes[:1]:
         _same_layout(_layout(d), _layout(r))

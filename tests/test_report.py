@@ -85,12 +85,17 @@ def test_empty_frames():
 
 
 def test_vru_matching_is_class_agnostic_and_floors_confidence():
-    gt = [{"label": "cyclist", "box": [0, 0, 10, 20]}, {"label": "other", "box": [50, 50, 90, 70]},
-          {"label": "other", "box": [200, 0, 240, 40], "ignore": True}]
-    dets = [{"label": "bicycle", "conf": 0.5, "box": [0, 1, 10, 20]},
-            {"label": "person", "conf": 0.2, "box": [0, 0, 10, 20]},  # below the floor
-            {"label": "car", "conf": 0.9, "box": [50, 50, 90, 70]},  # not VRU: not counted
-            {"label": "person", "conf": 0.6, "box": [200, 0, 240, 40]}]  # DontCare
+    gt = [
+        {"label": "cyclist", "box": [0, 0, 10, 20]},
+        {"label": "other", "box": [50, 50, 90, 70]},
+        {"label": "other", "box": [200, 0, 240, 40], "ignore": True},
+    ]
+    dets = [
+        {"label": "bicycle", "conf": 0.5, "box": [0, 1, 10, 20]},
+        {"label": "person", "conf": 0.2, "box": [0, 0, 10, 20]},  # below the floor
+        {"label": "car", "conf": 0.9, "box": [50, 50, 90, 70]},  # not VRU: not counted
+        {"label": "person", "conf": 0.6, "box": [200, 0, 240, 40]},
+    ]  # DontCare
     m = match_vru(gt, dets)
     assert (m.tp, m.fp, m.fn, m.ignored) == (1, 0, 0, 1)
 
@@ -124,8 +129,16 @@ def test_weighted_recall():
 
 
 def _msg(seq, tier, vru, dets=(), stalled=False):
-    return {"seq": seq, "tier": tier, "vru": vru, "stalled": stalled, "detections": list(dets),
-            "latency_ms": {"pre": 1.0, "infer": 10.0, "post": 1.0}, "capture_time": time_of(seq * 10**8), "R": 0.3}
+    return {
+        "seq": seq,
+        "tier": tier,
+        "vru": vru,
+        "stalled": stalled,
+        "detections": list(dets),
+        "latency_ms": {"pre": 1.0, "infer": 10.0, "post": 1.0},
+        "capture_time": time_of(seq * 10**8),
+        "R": 0.3,
+    }
 
 
 def test_run_stats_swas_oracle_and_switches():

@@ -6,9 +6,8 @@ import random
 import statistics
 
 import pytest
-from mcap.reader import make_reader
-
 from fleet_data import write_fleet
+from mcap.reader import make_reader
 
 from rams_daemon.recording import schemas
 from rams_daemon.report import read_runs
@@ -63,7 +62,7 @@ def test_merged_partials_equal_one_pass_in_any_order_and_grouping(fleet):
         parts = partials(fleet)
         rng.shuffle(parts)
         if trial % 2:  # a tree: pairs first, then the pairs merged (associativity)
-            parts = [merge_all(parts[i:i + 2]) for i in range(0, len(parts), 2)]
+            parts = [merge_all(parts[i : i + 2]) for i in range(0, len(parts), 2)]
             rng.shuffle(parts)
         merged = merge_all(parts)
         assert merged.keys() == one.keys()
@@ -106,14 +105,16 @@ def test_figures_equal_a_direct_computation(fleet):
         assert s["latency_ms"]["sd"] == pytest.approx(statistics.stdev(lat), rel=1e-12)
         exact = sorted(lat)
         for q in (0.5, 0.95, 0.99):  # the histogram's 1 % bins: within 0.5 % of the exact rank
-            assert s["latency_ms"][f"p{round(q * 100)}"] == pytest.approx(exact[math.ceil(q * len(exact)) - 1],
-                                                                         rel=0.006)
+            assert s["latency_ms"][f"p{round(q * 100)}"] == pytest.approx(
+                exact[math.ceil(q * len(exact)) - 1], rel=0.006
+            )
         assert s["swas"] == pytest.approx(swas(acc, [d["vru"] for d, _ in msgs]), rel=1e-12)
         assert s["swas_normalised"] == pytest.approx(swas_normalised(acc, [d["vru"] for d, _ in msgs]), rel=1e-12)
         labelled = [(d, g) for d, g in msgs if g is not None]
         v_star = [any(o["label"] in ("person", "cyclist") and not o["ignore"] for o in g) for _, g in labelled]
-        assert s["swas_oracle"] == pytest.approx(swas([DEFAULT_ACCURACY[d["tier"]] for d, _ in labelled], v_star),
-                                                 rel=1e-12)
+        assert s["swas_oracle"] == pytest.approx(
+            swas([DEFAULT_ACCURACY[d["tier"]] for d, _ in labelled], v_star), rel=1e-12
+        )
         assert s["switches"] == sum(a != b for a, b in zip(tiers, tiers[1:]))
         assert s["stalls"] == sum(d["stalled"] for d, _ in msgs)
         tp = fn = 0

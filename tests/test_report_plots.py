@@ -23,9 +23,18 @@ def run(policy, tiers, label):
     r = RunStats(policy, "kitti", dict(DEFAULT_ACCURACY), beta=2.0, label=label)
     for seq, tier in enumerate(tiers):
         dets = [HIT] if tier == "MEDIUM" else []
-        r.add({"seq": seq, "tier": tier, "vru": bool(dets), "detections": dets, "R": 0.1 * (seq % 8),
-               "latency_ms": {"infer": {"NANO": 10.0, "SMALL": 20.0, "MEDIUM": 40.0}[tier]},
-               "capture_ns": seq * 10**8}, [PERSON])
+        r.add(
+            {
+                "seq": seq,
+                "tier": tier,
+                "vru": bool(dets),
+                "detections": dets,
+                "R": 0.1 * (seq % 8),
+                "latency_ms": {"infer": {"NANO": 10.0, "SMALL": 20.0, "MEDIUM": 40.0}[tier]},
+                "capture_ns": seq * 10**8,
+            },
+            [PERSON],
+        )
     return r
 
 
@@ -44,10 +53,18 @@ def has_colour(img, rgb, tol=0.02, min_pixels=20):
 def test_four_pngs_of_the_expected_size(two_runs, tmp_path):
     summaries, runs = two_runs
     paths = write_plots(summaries, runs, tmp_path / "plots")
-    assert [p.name for p in paths] == ["latency_per_tier.png", "tier_and_pressure_over_time.png",
-                                       "vru_recall_per_tier.png", "pareto_latency_recall.png"]
-    sizes = {"latency_per_tier.png": (440, 880), "tier_and_pressure_over_time.png": (660, 990),
-             "vru_recall_per_tier.png": (440, 880), "pareto_latency_recall.png": (550, 660)}  # figsize * 110 dpi
+    assert [p.name for p in paths] == [
+        "latency_per_tier.png",
+        "tier_and_pressure_over_time.png",
+        "vru_recall_per_tier.png",
+        "pareto_latency_recall.png",
+    ]
+    sizes = {
+        "latency_per_tier.png": (440, 880),
+        "tier_and_pressure_over_time.png": (660, 990),
+        "vru_recall_per_tier.png": (440, 880),
+        "pareto_latency_recall.png": (550, 660),
+    }  # figsize * 110 dpi
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert mimage.imread(p).shape[:2] == sizes[p.name]
@@ -56,8 +73,12 @@ def test_four_pngs_of_the_expected_size(two_runs, tmp_path):
 def test_each_run_is_one_series(two_runs, tmp_path):
     summaries, runs = two_runs
     paths = {p.name: mimage.imread(p) for p in write_plots(summaries, runs, tmp_path)}
-    for name in ("latency_per_tier.png", "tier_and_pressure_over_time.png", "vru_recall_per_tier.png",
-                 "pareto_latency_recall.png"):
+    for name in (
+        "latency_per_tier.png",
+        "tier_and_pressure_over_time.png",
+        "vru_recall_per_tier.png",
+        "pareto_latency_recall.png",
+    ):
         img = paths[name]
         assert has_colour(img, C[0]) and has_colour(img, C[1]), name
         assert not has_colour(img, C[2]) and not has_colour(img, C[3]), name  # no third series

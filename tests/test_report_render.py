@@ -28,15 +28,22 @@ HIT = {"label": "person", "conf": 0.8, "box": [0, 0, 10, 30]}
 
 
 def msg(seq, tier, vru=False, dets=(), ms=12.0, stalled=False):
-    return {"seq": seq, "tier": tier, "vru": vru, "stalled": stalled, "detections": list(dets),
-            "latency_ms": {"pre": 0.0, "infer": ms, "post": 0.0}, "capture_ns": seq * 10**8, "R": 0.3}
+    return {
+        "seq": seq,
+        "tier": tier,
+        "vru": vru,
+        "stalled": stalled,
+        "detections": list(dets),
+        "latency_ms": {"pre": 0.0, "infer": ms, "post": 0.0},
+        "capture_ns": seq * 10**8,
+        "R": 0.3,
+    }
 
 
 def stats(policy, source, frames, label=""):
     run = RunStats(policy, source, dict(DEFAULT_ACCURACY), beta=2.0, label=label)
     for seq, (tier, gt, dets) in enumerate(frames):
-        run.add(msg(seq, tier, vru=bool(dets), dets=dets, ms={"NANO": 10.0, "SMALL": 20.0, "MEDIUM": 40.0}[tier]),
-                gt)
+        run.add(msg(seq, tier, vru=bool(dets), dets=dets, ms={"NANO": 10.0, "SMALL": 20.0, "MEDIUM": 40.0}[tier]), gt)
     return run
 
 
@@ -45,8 +52,12 @@ def summaries():
     # fixed-nano misses the one person, fixed-medium finds it; safety2 runs half NANO, half MEDIUM
     nano = stats("fixed-nano", "kitti", [("NANO", [PERSON], []), ("NANO", [], [])])
     medium = stats("fixed-medium", "kitti", [("MEDIUM", [PERSON], [HIT]), ("MEDIUM", [], [])])
-    mixed = stats("safety2", "kitti", [("NANO", [PERSON], []), ("MEDIUM", [PERSON], [HIT]),
-                                       ("MEDIUM", [], []), ("NANO", [], [])], label="safety2 +probe @ kitti")
+    mixed = stats(
+        "safety2",
+        "kitti",
+        [("NANO", [PERSON], []), ("MEDIUM", [PERSON], [HIT]), ("MEDIUM", [], []), ("NANO", [], [])],
+        label="safety2 +probe @ kitti",
+    )
     out = [r.summary() for r in (nano, medium, mixed)]
     add_weighted_recall(out)
     return out
@@ -94,8 +105,10 @@ def test_tier_rows(summaries):
 
 
 def test_markdown_tables_and_file_notes(summaries):
-    files = [{"path": "a.mcap", "messages": 9, "truncated": "EndOfFile", "skipped": 0, "skipped_first": None},
-             {"path": "b.mcap", "messages": 5, "truncated": None, "skipped": 2, "skipped_first": "no tier"}]
+    files = [
+        {"path": "a.mcap", "messages": 9, "truncated": "EndOfFile", "skipped": 0, "skipped_first": None},
+        {"path": "b.mcap", "messages": 5, "truncated": None, "skipped": 2, "skipped_first": "no tier"},
+    ]
     text = markdown(summaries, files)
     lines = text.splitlines()
     assert lines[0].startswith("## Runs (beta = 2;")
@@ -130,7 +143,11 @@ def test_latex_picks_its_columns_and_escapes_underscores(summaries):
 
 def test_md_table_writes_cells_with_str():
     assert md_table(["a", "b"], [[1, None], ["x", 2.5]]).splitlines() == [
-        "| a | b |", "|---|---|", "| 1 | None |", "| x | 2.5 |"]
+        "| a | b |",
+        "|---|---|",
+        "| 1 | None |",
+        "| x | 2.5 |",
+    ]
 
 
 def test_fmt_and_tier_mix():

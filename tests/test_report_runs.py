@@ -42,8 +42,7 @@ def test_two_pressure_profiles_give_two_rows_with_their_own_figures(kitti, cfg, 
     outs, replays = [], {}
     for profile in ("moderate", "heavy"):
         out = tmp_path / f"{profile}.mcap"
-        replays[f"profile:{profile}"] = run(kitti, cfg, library, out, policy="safety2",
-                                            pressure=f"profile:{profile}")
+        replays[f"profile:{profile}"] = run(kitti, cfg, library, out, policy="safety2", pressure=f"profile:{profile}")
         outs.append(out)
     alone = {p: build_report([o])[0][0] for p, o in zip(replays, outs)}
     summaries, _, _ = build_report(outs)
@@ -82,15 +81,29 @@ def test_rotated_files_of_one_run_merge_and_two_runs_into_one_dir_do_not(kitti, 
 
 
 def test_files_without_a_run_id_are_still_read(tmp_path):
-    rec = Recorder(load_config("/dev/null").recording.__class__(dir=str(tmp_path)),
-                   header=lambda: {schemas.CONFIG: {"config": {}}}).open()
+    rec = Recorder(
+        load_config("/dev/null").recording.__class__(dir=str(tmp_path)), header=lambda: {schemas.CONFIG: {"config": {}}}
+    ).open()
     for seq in (1, 2):
-        rec.write(schemas.INFERENCE, {"seq": seq, "policy": "safety", "source": "cam", "tier": "SMALL",
-                                      "vru": False, "stalled": False, "probe": False, "detections": [],
-                                      "latency_ms": {"pre": 1.0, "infer": 10.0, "post": 1.0},
-                                      "capture_time": {"sec": 0, "nsec": seq},
-                                      "inference_time": {"sec": 0, "nsec": seq},
-                                      "frame_w": 64, "frame_h": 48, "R": 0.5})
+        rec.write(
+            schemas.INFERENCE,
+            {
+                "seq": seq,
+                "policy": "safety",
+                "source": "cam",
+                "tier": "SMALL",
+                "vru": False,
+                "stalled": False,
+                "probe": False,
+                "detections": [],
+                "latency_ms": {"pre": 1.0, "infer": 10.0, "post": 1.0},
+                "capture_time": {"sec": 0, "nsec": seq},
+                "inference_time": {"sec": 0, "nsec": seq},
+                "frame_w": 64,
+                "frame_h": 48,
+                "R": 0.5,
+            },
+        )
         path = rec.rotate()
     rec.close()
     summaries, _, _ = build_report([path.parent / p.name for p in sorted(tmp_path.glob("rams-*.mcap"))])
@@ -102,9 +115,22 @@ def test_daemon_recording_carries_its_run(tmp_path):
     import subprocess
     import sys
 
-    args = [sys.executable, "-m", "rams_daemon", "run", "--config", "/dev/null", "--source",
-            f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}", "--max-frames", "3",
-            "--policy", "fixed-nano", "--set", "source.realtime=false"]
+    args = [
+        sys.executable,
+        "-m",
+        "rams_daemon",
+        "run",
+        "--config",
+        "/dev/null",
+        "--source",
+        f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
+        "--max-frames",
+        "3",
+        "--policy",
+        "fixed-nano",
+        "--set",
+        "source.realtime=false",
+    ]
     for o in dev_overrides(tmp_path):
         args += ["--set", o]
     res = subprocess.run(args, capture_output=True, text=True, timeout=120)

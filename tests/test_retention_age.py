@@ -5,7 +5,6 @@ import os
 import time
 
 import pytest
-
 from test_recording import header, step
 from test_recording_safety import rams_file
 

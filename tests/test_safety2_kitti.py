@@ -99,8 +99,7 @@ def test_safety2_differs_from_safety_on_the_shared_kitti_frames_under_heavy_pres
     outs = []
     for pol in ("safety", "safety2"):
         out = tmp_path / f"{pol}.mcap"
-        replay(open_input(kitti), cfg, out=out, policy=pol, library=library, pressure="profile:heavy",
-               progress=False)
+        replay(open_input(kitti), cfg, out=out, policy=pol, library=library, pressure="profile:heavy", progress=False)
         outs.append(out)
     summaries, _, _ = build_report(outs)
     by = {s["policy"]: s for s in summaries}

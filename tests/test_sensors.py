@@ -81,11 +81,12 @@ def test_throttle_flags_from_sysfs_and_vcgencmd(tmp_path):
     path = pi5_firmware(tmp_path, "50005")
     reader = open_throttle("auto", sysfs_paths=(str(path),))
     assert reader.name.startswith("sysfs:") and reader.read() == 0x50005
-    assert describe_throttle(0x50005) == ["under-voltage", "throttled", "under-voltage-occurred",
-                                          "throttled-occurred"]
+    assert describe_throttle(0x50005) == ["under-voltage", "throttled", "under-voltage-occurred", "throttled-occurred"]
     vc = open_throttle("vcgencmd", run=lambda cmd: "throttled=0x80008\n")
-    assert vc.read() == 0x80008 and describe_throttle(vc.read()) == ["soft-temperature-limit",
-                                                                      "soft-temperature-limit-occurred"]
+    assert vc.read() == 0x80008 and describe_throttle(vc.read()) == [
+        "soft-temperature-limit",
+        "soft-temperature-limit-occurred",
+    ]
     assert parse_throttled("throttled=0x0") == 0
     assert open_throttle("auto", sysfs_paths=(str(tmp_path / "absent"),), run=lambda c: "garbage") is None
     assert open_throttle("none") is None

@@ -45,8 +45,13 @@ def test_v4l2_unplug_and_replug_through_capture():
         return script.pop(0) if script else FakeCap(0, opened=False)
 
     states = []
-    cap = Capture(V4L2Source("/dev/video9", width=640, opener=opener), lossless=True,
-                  initial_backoff_s=0.01, max_backoff_s=0.02, on_state=lambda s, d: states.append(s)).start()
+    cap = Capture(
+        V4L2Source("/dev/video9", width=640, opener=opener),
+        lossless=True,
+        initial_backoff_s=0.01,
+        max_backoff_s=0.02,
+        on_state=lambda s, d: states.append(s),
+    ).start()
     got = [cap.get(2.0) for _ in range(5)]
     cap.stop()
     assert all(f is not None and f.image.shape == (4, 6, 3) for f in got)
@@ -56,8 +61,9 @@ def test_v4l2_unplug_and_replug_through_capture():
 
 
 def test_capture_gives_up_after_max_attempts():
-    cap = Capture(V4L2Source("/dev/video9", opener=lambda d, a: FakeCap(0, opened=False)),
-                  initial_backoff_s=0.01, max_attempts=3).start()
+    cap = Capture(
+        V4L2Source("/dev/video9", opener=lambda d, a: FakeCap(0, opened=False)), initial_backoff_s=0.01, max_attempts=3
+    ).start()
     assert cap.ended.wait(2.0) and cap.state == "failed"
     assert cap.get(0.1) is None
 
@@ -127,7 +133,9 @@ def test_gst_description_appends_appsink():
 
 def test_gst_reads_bgr_frames_and_reports_eos():
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
-    src = GstSource("videotestsrc is-live=true num-buffers=3 pattern=red ! video/x-raw,width=64,height=48,framerate=30/1")
+    src = GstSource(
+        "videotestsrc is-live=true num-buffers=3 pattern=red ! video/x-raw,width=64,height=48,framerate=30/1"
+    )
     src.open()
     frames = [src.read() for _ in range(3)]
     assert all(f.shape == (48, 64, 3) for f in frames)
@@ -151,8 +159,10 @@ def test_fallback_source_uses_the_first_that_opens(tmp_path):
     from rams_daemon.config import SourceConfig
 
     clip = asset("media", "vtest.avi")
-    src = open_source("v4l2:///dev/video-absent", SourceConfig(fallback_uris=[f"file:{tmp_path}/x.avi", f"file:{clip}"],
-                                                               realtime=False))
+    src = open_source(
+        "v4l2:///dev/video-absent",
+        SourceConfig(fallback_uris=[f"file:{tmp_path}/x.avi", f"file:{clip}"], realtime=False),
+    )
     src.open()
     assert src.uri == f"file:{clip}" and src.read().shape == (576, 768, 3)
     src.close()
@@ -163,6 +173,7 @@ def test_fallback_source_uses_the_first_that_opens(tmp_path):
 
 # ---------------------------------------------------------------- faults: exceptions, busy loops, back-off
 
+
 def huge_png(width=40000, height=40000) -> bytes:
     """A valid PNG whose header claims more pixels than OpenCV's CV_IO_MAX_IMAGE_PIXELS."""
     import struct
@@ -172,8 +183,7 @@ def huge_png(width=40000, height=40000) -> bytes:
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
 
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 16))
-            + chunk(b"IEND", b""))
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 16)) + chunk(b"IEND", b"")
 
 
 def test_dir_source_skips_an_image_the_decoder_raises_on(tmp_path):
@@ -227,7 +237,7 @@ def test_capture_counts_any_exception_from_a_source_and_keeps_going():
 
 
 def test_capture_reports_failed_when_a_source_keeps_raising():
-    src = RaisingSource(10 ** 9, raise_on=range(1, 10 ** 6))
+    src = RaisingSource(10**9, raise_on=range(1, 10**6))
     cap = Capture(src, initial_backoff_s=0.01, max_backoff_s=0.02, max_attempts=2).start()
     assert cap.ended.wait(10.0)
     assert cap.state == "failed"  # never "ended": the daemon must not exit 0
@@ -253,8 +263,7 @@ def test_dir_of_only_unreadable_images_is_a_failure_with_backoff_not_a_busy_loop
 
 def test_dir_without_loop_and_no_readable_image_fails_instead_of_ending(tmp_path):
     (tmp_path / "a.png").write_bytes(huge_png())
-    cap = Capture(DirSource(str(tmp_path), realtime=False), initial_backoff_s=0.01,
-                  max_attempts=2).start()
+    cap = Capture(DirSource(str(tmp_path), realtime=False), initial_backoff_s=0.01, max_attempts=2).start()
     assert cap.ended.wait(10.0) and cap.state == "failed"
 
 
@@ -295,8 +304,7 @@ def test_gst_backoff_resets_after_frames_flowed_for_a_while():
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
     # 12 buffers at 30 fps live: each connection delivers frames for 0.4 s > healthy_after_s
     src = GstSource("videotestsrc is-live=true num-buffers=12 ! video/x-raw,width=32,height=24,framerate=30/1")
-    delays, _ = gst_reconnect_delays(src, 2.5, initial_backoff_s=0.1, max_backoff_s=0.4,
-                                     healthy_after_s=0.2)
+    delays, _ = gst_reconnect_delays(src, 2.5, initial_backoff_s=0.1, max_backoff_s=0.4, healthy_after_s=0.2)
     assert len(delays) >= 2 and set(delays) == {0.1}
 
 

@@ -19,8 +19,18 @@ from rams_daemon.pressure import PressureSample
 from rams_daemon.recording import Recorder, schemas
 from rams_daemon.replay import open_input, replay
 from rams_daemon.report import build_report
-from rams_daemon.sweep import (SweepPoint, pareto, parse_grid, points, row, run_point, run_sweep,
-                               to_csv, to_json, to_markdown)
+from rams_daemon.sweep import (
+    SweepPoint,
+    pareto,
+    parse_grid,
+    points,
+    row,
+    run_point,
+    run_sweep,
+    to_csv,
+    to_json,
+    to_markdown,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 N = 12  # frames 000000-000011: pedestrians in 0, 1, 5, 7, 10, 11
@@ -67,26 +77,32 @@ def same(a, b) -> bool:
 def full_replay(workdir, overrides, library, policy, pressure, tmp_path):
     out = tmp_path / f"{policy}-{abs(hash(pressure))}.mcap"
     cfg = load_config("/dev/null", overrides)
-    replay(open_input(workdir / "kitti"), cfg, out=out, policy=policy, pressure=pressure, library=library,
-           progress=False)
+    replay(
+        open_input(workdir / "kitti"), cfg, out=out, policy=policy, pressure=pressure, library=library, progress=False
+    )
     summary = build_report([out])[0][0]
     with open(out, "rb") as fh:
         from mcap.reader import make_reader
 
-        tiers = "".join(json.loads(m.data)["tier"][0] for _s, ch, m in make_reader(fh).iter_messages()
-                        if ch.topic == schemas.INFERENCE)
+        tiers = "".join(
+            json.loads(m.data)["tier"][0]
+            for _s, ch, m in make_reader(fh).iter_messages()
+            if ch.topic == schemas.INFERENCE
+        )
     return summary, tiers
 
 
 def assert_same_run(cache, res, summary, tiers):
     assert res.tiers == tiers
     mine = res.stats.summary()
-    differ = [k for k in summary if k not in TIMING | RUN_ONLY | {"weighted_recall", "weighted_recall_ref"}
-              and not same(summary[k], mine[k])]
+    differ = [
+        k
+        for k in summary
+        if k not in TIMING | RUN_ONLY | {"weighted_recall", "weighted_recall_ref"} and not same(summary[k], mine[k])
+    ]
     assert differ == [], {k: (summary[k], mine[k]) for k in differ}
     # latency comes from the cache's own measurement of the tiers the controller chose
-    chosen = [f.results[_tier(c)].latency_ms.total
-              for f, c in zip(cache.frames, res.tiers)]
+    chosen = [f.results[_tier(c)].latency_ms.total for f, c in zip(cache.frames, res.tiers)]
     assert mine["latency_ms"]["mean"] == pytest.approx(sum(chosen) / len(chosen), rel=1e-12)
 
 
@@ -119,8 +135,7 @@ def test_sweep_equals_full_replay(policy, pressure, workdir, overrides, library,
 
 
 @pytest.mark.slow
-def test_sweep_equals_full_replay_under_a_device_trace_with_a_stall(workdir, overrides, library, cache_path,
-                                                                    tmp_path):
+def test_sweep_equals_full_replay_under_a_device_trace_with_a_stall(workdir, overrides, library, cache_path, tmp_path):
     dev = tmp_path / "device.mcap"
     rec = Recorder(RecordingConfig(dir=str(tmp_path / "d")), header=lambda: {}).open()
     for i in range(12):  # 10 Hz, loaded after 0.25 s, a gap (stall) from 0.5 s to 0.9 s
@@ -161,8 +176,13 @@ def test_grid_points_apply_their_overrides(cache_path, overrides):
     with pytest.raises(ConfigError):
         parse_grid(["policy.vru_conf"])
     with pytest.raises(ConfigError, match="window_s"):
-        list(run_sweep(cache, points(["safety2"], parse_grid(["policy.safety2.window_s=-1"]), ["const:0.5"]),
-                       overrides=overrides))
+        list(
+            run_sweep(
+                cache,
+                points(["safety2"], parse_grid(["policy.safety2.window_s=-1"]), ["const:0.5"]),
+                overrides=overrides,
+            )
+        )
 
 
 def test_not_a_cache_is_a_clear_error(tmp_path, workdir, library):
@@ -181,16 +201,57 @@ def test_not_a_cache_is_a_clear_error(tmp_path, workdir, library):
 def test_cache_and_sweep_cli(workdir, tmp_path):
     env_set = sum((["--set", o] for o in dev_overrides(tmp_path)), [])
     cache = tmp_path / "c.mcap"
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "cache", str(workdir / "kitti"), "--out", str(cache),
-                          "--max-frames", "4", *env_set], capture_output=True, text=True, cwd=REPO)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rams_daemon",
+            "cache",
+            str(workdir / "kitti"),
+            "--out",
+            str(cache),
+            "--max-frames",
+            "4",
+            *env_set,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert res.returncode == 0, res.stderr
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "sweep", str(cache), "--pressure", "const:0.5",
-                          "--pressure", "const:0.9", "--policy", "threshold", "--policy", "safety2",
-                          "--grid", "policy.vru_conf=0.25,0.5", "--csv", "--plot", str(tmp_path / "p.png"),
-                          *env_set], capture_output=True, text=True, cwd=REPO)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rams_daemon",
+            "sweep",
+            str(cache),
+            "--pressure",
+            "const:0.5",
+            "--pressure",
+            "const:0.9",
+            "--policy",
+            "threshold",
+            "--policy",
+            "safety2",
+            "--grid",
+            "policy.vru_conf=0.25,0.5",
+            "--csv",
+            "--plot",
+            str(tmp_path / "p.png"),
+            *env_set,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
     assert len(lines) == 1 + 2 * 2 * 2 and (tmp_path / "p.png").stat().st_size > 0
-    res = subprocess.run([sys.executable, "-m", "rams_daemon", "sweep", str(tmp_path / "nope.mcap"),
-                          "--pressure", "const:0.5"], capture_output=True, text=True, cwd=REPO)
+    res = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "sweep", str(tmp_path / "nope.mcap"), "--pressure", "const:0.5"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert res.returncode == 66 and "nope.mcap" in res.stderr

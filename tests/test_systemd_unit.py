@@ -18,14 +18,37 @@ REPO = Path(__file__).resolve().parent.parent
 UNIT = REPO / "systemd" / "rams.service"
 RAMS_BIN = Path(sys.executable).with_name("rams")
 # System-manager-only directives a user manager refuses (see the sandbox's notes).
-SYSTEM_ONLY = ("DynamicUser=", "SupplementaryGroups=", "PrivateUsers=", "StateDirectory=",
-               "RuntimeDirectory=", "LogsDirectory=", "DevicePolicy=", "DeviceAllow=",
-               "PrivateNetwork=", "ProtectClock=", "ProtectKernel", "ProtectControlGroups=",
-               "ProtectHostname=", "RestrictNamespaces=", "CapabilityBoundingSet=",
-               "AmbientCapabilities=", "SystemCall", "MemoryDenyWriteExecute=", "ProtectProc=",
-               "ProcSubset=", "LockPersonality=", "RestrictRealtime=", "RestrictSUIDSGID=",
-               "RemoveIPC=", "PrivateTmp=", "ProtectSystem=", "ProtectHome=", "NoNewPrivileges=",
-               "RestrictAddressFamilies=")
+SYSTEM_ONLY = (
+    "DynamicUser=",
+    "SupplementaryGroups=",
+    "PrivateUsers=",
+    "StateDirectory=",
+    "RuntimeDirectory=",
+    "LogsDirectory=",
+    "DevicePolicy=",
+    "DeviceAllow=",
+    "PrivateNetwork=",
+    "ProtectClock=",
+    "ProtectKernel",
+    "ProtectControlGroups=",
+    "ProtectHostname=",
+    "RestrictNamespaces=",
+    "CapabilityBoundingSet=",
+    "AmbientCapabilities=",
+    "SystemCall",
+    "MemoryDenyWriteExecute=",
+    "ProtectProc=",
+    "ProcSubset=",
+    "LockPersonality=",
+    "RestrictRealtime=",
+    "RestrictSUIDSGID=",
+    "RemoveIPC=",
+    "PrivateTmp=",
+    "ProtectSystem=",
+    "ProtectHome=",
+    "NoNewPrivileges=",
+    "RestrictAddressFamilies=",
+)
 
 
 def dev_unit(tmp_path: Path, watchdog_s: int = 30) -> Path:
@@ -33,8 +56,10 @@ def dev_unit(tmp_path: Path, watchdog_s: int = 30) -> Path:
     text = UNIT.read_text()
     sets = " ".join(f"--set '{o}'" for o in dev_overrides(tmp_path))
     clip = asset("media", "vtest.avi")
-    exec_start = (f"ExecStart={RAMS_BIN} run --config /dev/null --source file:{clip} {sets} "
-                  f"--set source.loop=true --set daemon.status_interval_s=0.5")
+    exec_start = (
+        f"ExecStart={RAMS_BIN} run --config /dev/null --source file:{clip} {sets} "
+        f"--set source.loop=true --set daemon.status_interval_s=0.5"
+    )
     text = re.sub(r"^ExecStart=.*$", exec_start.replace("\\", "\\\\"), text, flags=re.M)
     text = re.sub(r"^WatchdogSec=.*$", f"WatchdogSec={watchdog_s}s", text, flags=re.M)
     text = text.replace("RestartSec=5s", "RestartSec=1s")
@@ -54,8 +79,7 @@ def test_shipped_unit_verifies_and_scores_ok(tmp_path):
     unit.write_text(text)
     res = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    res = subprocess.run(["systemd-analyze", "security", "--offline=true", str(unit)],
-                         capture_output=True, text=True)
+    res = subprocess.run(["systemd-analyze", "security", "--offline=true", str(unit)], capture_output=True, text=True)
     score = float(re.search(r"Overall exposure level for rams.service: ([0-9.]+)", res.stdout).group(1))
     assert score < 3.0
 
@@ -104,9 +128,13 @@ def sandbox(unit: Path, script: str, tmp_path: Path):
     if os.geteuid() != 0:
         pytest.skip("systemd-sandbox needs root (mount namespace)")
     log = tmp_path / "manager.log"
-    res = subprocess.run([str(tool), "--unit", str(unit), "--", "bash", "-c", script],
-                         capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "SANDBOX_LOG": str(log)})
+    res = subprocess.run(
+        [str(tool), "--unit", str(unit), "--", "bash", "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "SANDBOX_LOG": str(log)},
+    )
     return res, log
 
 
@@ -125,8 +153,7 @@ def test_unit_active_only_after_ready_and_stop_leaves_clean_recording(tmp_path):
     assert not list(rec.glob("*.active"))
     (final,) = rec.glob("rams-*.mcap")
     with open(final, "rb") as fh:
-        kinds = [json.loads(m.data)["kind"] for _, c, m in make_reader(fh).iter_messages()
-                 if c.topic == "/rams/events"]
+        kinds = [json.loads(m.data)["kind"] for _, c, m in make_reader(fh).iter_messages() if c.topic == "/rams/events"]
     assert kinds[0] == "start" and kinds[-1] == "stop"
 
 

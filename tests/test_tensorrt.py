@@ -1,4 +1,3 @@
-
 from assets import dev_models
 
 from rams_daemon import ModelLibrary, Tier
@@ -28,8 +27,12 @@ def test_version_from_libnvinfer():
 def test_cache_key_covers_version_model_size_precision():
     base = engine_cache_key("ab" * 32, 640, "fp16", "8.6.2")
     assert base == f"{'ab' * 8}-640-fp16-trt8.6.2"
-    others = {engine_cache_key("cd" * 32, 640, "fp16", "8.6.2"), engine_cache_key("ab" * 32, 416, "fp16", "8.6.2"),
-              engine_cache_key("ab" * 32, 640, "fp32", "8.6.2"), engine_cache_key("ab" * 32, 640, "fp16", "10.3.0")}
+    others = {
+        engine_cache_key("cd" * 32, 640, "fp16", "8.6.2"),
+        engine_cache_key("ab" * 32, 416, "fp16", "8.6.2"),
+        engine_cache_key("ab" * 32, 640, "fp32", "8.6.2"),
+        engine_cache_key("ab" * 32, 640, "fp16", "10.3.0"),
+    }
     assert base not in others and len(others) == 4
 
 
@@ -54,16 +57,18 @@ def test_provider_options():
 def test_with_options_gives_tensorrt_its_cache(tmp_path):
     model = dev_models()[Tier.NANO][0]
     inf = InferenceConfig(tensorrt=TensorRTConfig(engine_cache_dir=str(tmp_path)))
-    out = with_options(["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"],
-                       model, 320, inf)
+    out = with_options(["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"], model, 320, inf)
     assert out[0][0] == "TensorrtExecutionProvider" and out[0][1]["trt_engine_cache_path"].startswith(str(tmp_path))
     assert out[1:] == ["CUDAExecutionProvider", "CPUExecutionProvider"]
 
 
 def test_missing_tensorrt_falls_back_with_a_warning(tmp_path):
     path, size = dev_models()[Tier.NANO]
-    cfg = ModelConfig(path=str(path), input_size=size,
-                      providers=["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"],
-                      fallback_providers=["CUDAExecutionProvider", "CPUExecutionProvider"])
+    cfg = ModelConfig(
+        path=str(path),
+        input_size=size,
+        providers=["TensorrtExecutionProvider", "CUDAExecutionProvider", "CPUExecutionProvider"],
+        fallback_providers=["CUDAExecutionProvider", "CPUExecutionProvider"],
+    )
     lib = ModelLibrary({Tier.NANO: cfg}, InferenceConfig(tensorrt=TensorRTConfig(engine_cache_dir=str(tmp_path))))
     assert lib.models[Tier.NANO].providers == ["CPUExecutionProvider"]

@@ -19,8 +19,13 @@ pytestmark = pytest.mark.slow
 
 def install(*args: str, destdir: Path) -> subprocess.CompletedProcess:
     assert str(destdir).startswith("/") and destdir != Path("/")
-    return subprocess.run(["bash", str(REPO / "tools" / "install.sh"), *args], capture_output=True, text=True,
-                          env={**os.environ, "DESTDIR": str(destdir)}, timeout=600)
+    return subprocess.run(
+        ["bash", str(REPO / "tools" / "install.sh"), *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "DESTDIR": str(destdir)},
+        timeout=600,
+    )
 
 
 def tree(base: Path) -> dict[str, int]:
@@ -52,25 +57,34 @@ def staged(tmp_path_factory):
 
 
 REFUSED = {
-    "prefix-escapes-destdir": (["--prefix", "/../../x"], "--prefix /../../x resolves to {base}/x, which is not "
-                                                         "inside DESTDIR {root}"),
+    "prefix-escapes-destdir": (
+        ["--prefix", "/../../x"],
+        "--prefix /../../x resolves to {base}/x, which is not inside DESTDIR {root}",
+    ),
     "prefix-empty": (["--prefix", ""], "--prefix '' must be an absolute path"),
     "prefix-relative": (["--prefix", "opt/rams"], "--prefix 'opt/rams' must be an absolute path"),
     "prefix-usr": (["--prefix", "/usr"], "--prefix /usr is not a dedicated RAMS directory"),
     "prefix-root": (["--prefix", "/"], "--prefix / resolves to {root}, which is not inside DESTDIR"),
     "prefix-dotdot-to-system": (["--prefix", "/opt/rams/../../var"], "is not a dedicated RAMS directory"),
-    "prefix-symlink-out": (["--prefix", "/srv/rams"], "--prefix /srv/rams resolves to {base}/x/rams, which is "
-                                                      "not inside DESTDIR"),
+    "prefix-symlink-out": (
+        ["--prefix", "/srv/rams"],
+        "--prefix /srv/rams resolves to {base}/x/rams, which is not inside DESTDIR",
+    ),
     "prefix-not-an-install": (["--prefix", "/home/u/rams"], "does not look like a RAMS installation"),
-    "prefix-is-statedir": (["--prefix", "/var/lib/rams"], "--prefix /var/lib/rams ({root}/var/lib/rams) does not "
-                                                          "look like a RAMS installation"),
-    "prefix-holds-statedir": (["--statedir", "/opt/rams/recordings-here"],
-                              "--prefix /opt/rams holds /opt/rams/recordings-here or /etc/rams.toml, which "
-                              "--uninstall keeps"),
+    "prefix-is-statedir": (
+        ["--prefix", "/var/lib/rams"],
+        "--prefix /var/lib/rams ({root}/var/lib/rams) does not look like a RAMS installation",
+    ),
+    "prefix-holds-statedir": (
+        ["--statedir", "/opt/rams/recordings-here"],
+        "--prefix /opt/rams holds /opt/rams/recordings-here or /etc/rams.toml, which --uninstall keeps",
+    ),
     "prefix-holds-config": (["--sysconfdir", "/opt/rams/etc"], "holds /var/lib/rams or /opt/rams/etc/rams.toml"),
     "statedir-root-purge": (["--statedir", "/", "--purge"], "--statedir / resolves to {root}, which is not inside"),
-    "statedir-escapes-purge": (["--statedir", "/../../x/rams", "--purge"], "--statedir /../../x/rams resolves to "
-                                                                           "{base}/x/rams, which is not inside"),
+    "statedir-escapes-purge": (
+        ["--statedir", "/../../x/rams", "--purge"],
+        "--statedir /../../x/rams resolves to {base}/x/rams, which is not inside",
+    ),
     "statedir-var-lib-purge": (["--statedir", "/var/lib", "--purge"], "--statedir /var/lib is not a dedicated"),
     "sysconfdir-escapes": (["--sysconfdir", "/../../.."], "--sysconfdir /../../.. resolves to"),
     "unitdir-escapes": (["--unitdir", "/../../x"], "--unitdir /../../x resolves to {base}/x, which is not inside"),

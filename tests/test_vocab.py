@@ -21,8 +21,9 @@ BOX = (0.0, 0.0, 10.0, 30.0)
 def test_policy_and_report_agree_on_what_a_vru_detection_is(label):
     """The VRU lock (policies) and the report's recall (matching) count the same labels."""
     locks = bool(vru_events([Detection(label, 0, 0.9, BOX)]))
-    counted = match_vru([{"label": "person", "box": list(BOX)}],
-                        [{"label": label, "conf": 0.9, "box": list(BOX)}]).tp == 1
+    counted = (
+        match_vru([{"label": "person", "box": list(BOX)}], [{"label": label, "conf": 0.9, "box": list(BOX)}]).tp == 1
+    )
     assert locks == counted == (label in VRU_LABELS)
 
 
@@ -31,13 +32,17 @@ def test_every_vru_label_belongs_to_a_ground_truth_class():
     assert VRU_LABELS == frozenset().union(*CLASS_DETS.values())
 
 
-@pytest.mark.parametrize("label,ignore,vru", [("person", False, True), ("cyclist", False, True),
-                                              ("person", True, False), ("other", False, False)])
+@pytest.mark.parametrize(
+    "label,ignore,vru",
+    [("person", False, True), ("cyclist", False, True), ("person", True, False), ("other", False, False)],
+)
 def test_replay_ground_truth_and_report_agree_on_what_a_vru_is(label, ignore, vru):
     assert GTObject(label, "x", BOX, ignore).vru is vru
     stats = runs.RunStats("p", "s", dict(runs.DEFAULT_ACCURACY), beta=2.0)
-    stats.add({"seq": 1, "tier": "NANO", "vru": False, "detections": []},
-              [{"label": label, "box": list(BOX), "ignore": ignore}])
+    stats.add(
+        {"seq": 1, "tier": "NANO", "vru": False, "detections": []},
+        [{"label": label, "box": list(BOX), "ignore": ignore}],
+    )
     assert (stats.summary()["vru"]["fn"] == 1) is vru
 
 
@@ -58,12 +63,18 @@ def test_report_tier_order_is_tier_order():
     assert list(s["tier_share"]) == list(s["per_tier"]) == [t.name for t in Tier]
 
 
-@pytest.mark.parametrize("exc,code", [(NoInputError("no assets"), exitcodes.EX_NOINPUT),
-                                      (DataError("bad labels"), exitcodes.EX_DATAERR),
-                                      (ImportError("no matplotlib"), exitcodes.EX_UNAVAILABLE),
-                                      (ZeroDivisionError("a bug"), exitcodes.EX_SOFTWARE)])
+@pytest.mark.parametrize(
+    "exc,code",
+    [
+        (NoInputError("no assets"), exitcodes.EX_NOINPUT),
+        (DataError("bad labels"), exitcodes.EX_DATAERR),
+        (ImportError("no matplotlib"), exitcodes.EX_UNAVAILABLE),
+        (ZeroDivisionError("a bug"), exitcodes.EX_SOFTWARE),
+    ],
+)
 def test_rams_experiments_exits_with_the_errors_sysexits_code(monkeypatch, capsys, exc, code):
     """Before: 1 for every failure, so a missing input looked like a crash."""
+
     def fail(*_a, **_k):
         raise exc
 

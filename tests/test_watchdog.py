@@ -21,28 +21,32 @@ def test_notifier_is_silent_without_socket():
 
 def test_watchdog_interval_is_half_and_rate_limited():
     sent, now = [], [0.0]
-    n = Notifier(environ={"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "2000000"}, send=sent.append,
-                 clock=lambda: now[0])
+    n = Notifier(environ={"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "2000000"}, send=sent.append, clock=lambda: now[0])
     assert n.watchdog_interval_s == 1.0
     assert n.watchdog() and not n.watchdog()
     now[0] = 1.0
     assert n.watchdog()
     assert sent == ["WATCHDOG=1", "WATCHDOG=1"]
-    other = Notifier(environ={"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "2000000", "WATCHDOG_PID": "1"},
-                     send=sent.append)
+    other = Notifier(environ={"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "2000000", "WATCHDOG_PID": "1"}, send=sent.append)
     assert other.watchdog_interval_s is None  # the watchdog is for another process
 
 
 @pytest.mark.slow
 def test_stuck_inference_stops_the_pings(tmp_path):
     sent = []
-    notifier = Notifier(environ={"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "100000"},
-                        send=lambda m: sent.append((time.monotonic(), m)))
-    opts = RunOptions("/dev/null", dev_overrides(tmp_path) + ['calibration.mode="fixed"', "source.loop=true"],
-                      source=f"file:{asset('media', 'vtest.avi')}", policy="fixed-nano", duration_s=4.0)
+    notifier = Notifier(
+        environ={"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "100000"}, send=lambda m: sent.append((time.monotonic(), m))
+    )
+    opts = RunOptions(
+        "/dev/null",
+        dev_overrides(tmp_path) + ['calibration.mode="fixed"', "source.loop=true"],
+        source=f"file:{asset('media', 'vtest.avi')}",
+        policy="fixed-nano",
+        duration_s=4.0,
+    )
     d = Daemon(opts, effective_config(opts), notifier)
     d.start()
-    assert ("READY=1" in [m for _, m in sent])
+    assert "READY=1" in [m for _, m in sent]
     gate = threading.Event()
     gate.set()
     real_infer = d.controller.infer

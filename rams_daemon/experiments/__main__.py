@@ -18,8 +18,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("docs/results.md"))
     p.add_argument("--quick", action="store_true", help="tiny sizes (smoke test)")
     p.add_argument("--only", nargs="+", choices=EXPERIMENTS)
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="a progress bar per experiment on stderr (default: on a terminal)")
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="a progress bar per experiment on stderr (default: on a terminal)",
+    )
     args = p.parse_args(argv)
     configure("error", "console", sys.stderr)
     command = "rams-experiments " + " ".join(argv if argv is not None else sys.argv[1:])

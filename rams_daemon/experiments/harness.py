@@ -6,10 +6,10 @@ import math
 import os
 import random
 import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from contextlib import ExitStack
-from typing import Callable, Iterator, Optional, Sequence
 
 import cv2
 import numpy as np
@@ -18,10 +18,10 @@ from ..config import Config, load_config
 from ..controller import StepResult
 from ..errors import RamsError
 from ..models import InferenceResult, ModelLibrary
-from ..recording import messages
 from ..pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, fixed_calibration, run_frames
 from ..policies import Policy
 from ..pressure import PressureMonitor, PressureSampler, PressureSource
+from ..recording import messages
 from ..replay.kitti import kitti_object
 from ..replay.pressure import ScheduledPressure
 from ..report.runs import RunStats
@@ -39,19 +39,21 @@ def find_assets() -> Path:
 
 
 def dev_config(assets: Path, overrides: Sequence[str] = ()) -> Config:
-    sets = [f'models.nano.path="{assets}/models/yolov8n-320.onnx"',
-            f'models.small.path="{assets}/models/yolov8n-416.onnx"',
-            f'models.medium.path="{assets}/models/yolov8n-640.onnx"']
+    sets = [
+        f'models.nano.path="{assets}/models/yolov8n-320.onnx"',
+        f'models.small.path="{assets}/models/yolov8n-416.onnx"',
+        f'models.medium.path="{assets}/models/yolov8n-640.onnx"',
+    ]
     return load_config("/dev/null", sets + list(overrides))
 
 
 @dataclass(frozen=True)
 class Frame:
     image: np.ndarray
-    gt: Optional[list[dict]]  # recorded-format ground truth, or None
+    gt: list[dict] | None  # recorded-format ground truth, or None
 
 
-def kitti_frames(assets: Path, n: Optional[int] = None) -> list[Frame]:
+def kitti_frames(assets: Path, n: int | None = None) -> list[Frame]:
     seq = kitti_object(assets / "data" / "kitti_object" / "training", 10.0)
     out = [Frame(f.image, [o.to_dict() for o in f.gt] if f.gt is not None else None) for f in seq]
     return out[:n] if n else out
@@ -72,7 +74,7 @@ def clip_frames(assets: Path, n: int) -> list[Frame]:
 class StepRec:
     t: float
     tier: Tier
-    r: Optional[float]
+    r: float | None
     stalled: bool
     probe: bool
     latency_ms: float
@@ -84,7 +86,7 @@ class StepRec:
 class RunResult:
     label: str
     steps: list[StepRec] = field(default_factory=list)
-    stats: Optional[RunStats] = None
+    stats: RunStats | None = None
 
     @property
     def summary(self) -> dict:
@@ -115,11 +117,22 @@ class HarnessSink(BaseSink):
         res = step.result
         lat = res.latency_ms
         r = None if step.stalled or step.pressure is None else step.pressure.r
-        self.result.steps.append(StepRec(frame.t - self.t0, step.tier, r, step.stalled, step.probe,
-                                         lat.total, res.detections, self.policy.committed))
+        self.result.steps.append(
+            StepRec(
+                frame.t - self.t0,
+                step.tier,
+                r,
+                step.stalled,
+                step.probe,
+                lat.total,
+                res.detections,
+                self.policy.committed,
+            )
+        )
         stamp = int(max(frame.t, 0.0) * 1e9)
-        self.stats.add(dict(messages.inference(step, source=self.stats_source, capture_ns=stamp,
-                                               inference_ns=stamp)), frame.gt)
+        self.stats.add(
+            dict(messages.inference(step, source=self.stats_source, capture_ns=stamp, inference_ns=stamp)), frame.gt
+        )
 
 
 def _scheduled(frames: Sequence[Frame], fps: float, repeat: int) -> Iterator[PipelineFrame]:
@@ -140,12 +153,23 @@ def _back_to_back(frames: Sequence[Frame], looping: bool) -> Iterator[PipelineFr
         yield PipelineFrame(frame.image, t, i, int(t * 1e9), gt=frame.gt)
 
 
-def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Frame], *,
-               theta: tuple[float, float], label: Optional[str] = None,
-               level: Optional[Callable[[float], float]] = None, sampler: Optional[PressureSampler] = None,
-               fps: float = 10.0, repeat: int = 1, seconds: Optional[float] = None,
-               inject: Optional[Callable[[InferenceResult], InferenceResult]] = None,
-               source: str = "frames", beta: float = 2.0) -> RunResult:
+def run_policy(
+    lib: ModelLibrary,
+    cfg: Config,
+    policy: str,
+    frames: Sequence[Frame],
+    *,
+    theta: tuple[float, float],
+    label: str | None = None,
+    level: Callable[[float], float] | None = None,
+    sampler: PressureSampler | None = None,
+    fps: float = 10.0,
+    repeat: int = 1,
+    seconds: float | None = None,
+    inject: Callable[[InferenceResult], InferenceResult] | None = None,
+    source: str = "frames",
+    beta: float = 2.0,
+) -> RunResult:
     """One run. ``level`` gives synthetic R by frame time (frames at ``fps``, each
     shown ``repeat`` times); with ``sampler`` instead, the real monitor runs and
     frames go through back to back in real time (looping for ``seconds`` if given)."""
@@ -171,6 +195,10 @@ def run_policy(lib: ModelLibrary, cfg: Config, policy: str, frames: Sequence[Fra
         result = RunResult(label or ctl.policy.name, stats=stats)
         start = time.monotonic() if live else 0.0
         limit_s = seconds if live and seconds is not None else math.inf
-        run_frames(feed, ctl, [HarnessSink(result, stats, ctl.policy, start)],
-                   should_stop=lambda: time.monotonic() - start >= limit_s)
+        run_frames(
+            feed,
+            ctl,
+            [HarnessSink(result, stats, ctl.policy, start)],
+            should_stop=lambda: time.monotonic() - start >= limit_s,
+        )
     return result

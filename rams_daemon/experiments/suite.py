@@ -62,9 +62,23 @@ class Sizes:
 
     @classmethod
     def quick(cls) -> Sizes:
-        return cls(live_frames=3, sweep_frames=2, w_frames=6, inject_frames=4, step_seconds=(0.6, 1.2, 1.8),
-                   kitti_frames=6, clip_frames=12, slideshow_repeat=2, pareto_repeat=1, calib_n=3, loadgen_s=0.6,
-                   levels=("idle", "heavy"), lambdas=(0.0, 1.0), ws=(1, 3), rates=(0.0, 1.0))
+        return cls(
+            live_frames=3,
+            sweep_frames=2,
+            w_frames=6,
+            inject_frames=4,
+            step_seconds=(0.6, 1.2, 1.8),
+            kitti_frames=6,
+            clip_frames=12,
+            slideshow_repeat=2,
+            pareto_repeat=1,
+            calib_n=3,
+            loadgen_s=0.6,
+            levels=("idle", "heavy"),
+            lambdas=(0.0, 1.0),
+            ws=(1, 3),
+            rates=(0.0, 1.0),
+        )
 
 
 @dataclass
@@ -110,6 +124,7 @@ class Result:
 
 
 # ---------------------------------------------------------------- helpers
+
 
 def _f(x: object, nd: int = 1) -> str:
     return fmt(x, nd)
@@ -179,6 +194,7 @@ def render(ctx: Context, result: Result) -> str:
 
 # ---------------------------------------------------------------- experiments
 
+
 def exp_loadgen(ctx: Context) -> Result:
     rows = []
     with LoadGenerator(0.0) as gen:
@@ -189,8 +205,10 @@ def exp_loadgen(ctx: Context) -> Result:
             rows.append([name, f"{lam:.2f}", f"{got:.3f}", f"{100 * (got - lam):+.1f}"])
             if ctx.progress is not None:
                 ctx.progress.update(1)
-    return Result("loadgen", {"cores": psutil.cpu_count(),
-                              "table": Table(["profile", "requested", "achieved", "points off"], rows)})
+    return Result(
+        "loadgen",
+        {"cores": psutil.cpu_count(), "table": Table(["profile", "requested", "achieved", "points off"], rows)},
+    )
 
 
 def exp1(ctx: Context) -> Result:
@@ -205,8 +223,18 @@ def exp1(ctx: Context) -> Result:
                 run = ctx.run(ctx.cfg, pol, frames, sampler=ctx.sampler, source="vtest.avi")
                 results[(level, pol)] = run
                 s = run.summary
-                rows.append([level, pol, s["N"], _spread(run), _mix(s), _f(s["a_bar"], 3),
-                             _f(s["switches_per_inference"], 3), s["stalls"]])
+                rows.append(
+                    [
+                        level,
+                        pol,
+                        s["N"],
+                        _spread(run),
+                        _mix(s),
+                        _f(s["a_bar"], 3),
+                        _f(s["switches_per_inference"], 3),
+                        s["stalls"],
+                    ]
+                )
     stalls = sum(r.summary["stalls"] for r in results.values())
     frames_total = sum(r.summary["N"] for r in results.values())
     levels = ctx.sizes.levels
@@ -220,14 +248,34 @@ def exp1(ctx: Context) -> Result:
         ax.legend(fontsize=7, ncol=2)
         return fig
 
-    return Result("exp1", {
-        "stalls": stalls, "frames": frames_total, "stall_tolerance": f"{ctx.cfg.monitor.stall_tolerance:g}",
-        "live_frames": ctx.sizes.live_frames, "cpu_source": ctx.cfg.monitor.cpu_source,
-        "theta_low": f"{ctx.theta[0]:.3f}", "theta_high": f"{ctx.theta[1]:.3f}",
-        "table": Table(["load", "policy", "N", "latency ms mean [P5-P95]", "tier mix N/S/M %", "a_bar",
-                        "switches/inf", "stalls"], rows)},
+    return Result(
+        "exp1",
+        {
+            "stalls": stalls,
+            "frames": frames_total,
+            "stall_tolerance": f"{ctx.cfg.monitor.stall_tolerance:g}",
+            "live_frames": ctx.sizes.live_frames,
+            "cpu_source": ctx.cfg.monitor.cpu_source,
+            "theta_low": f"{ctx.theta[0]:.3f}",
+            "theta_high": f"{ctx.theta[1]:.3f}",
+            "table": Table(
+                [
+                    "load",
+                    "policy",
+                    "N",
+                    "latency ms mean [P5-P95]",
+                    "tier mix N/S/M %",
+                    "a_bar",
+                    "switches/inf",
+                    "stalls",
+                ],
+                rows,
+            ),
+        },
         figures={"exp1_stall_rate": stalls / max(1, frames_total)},
-        plots={"plot": ("exp1_latency_per_load.png", draw)}, runs=results)
+        plots={"plot": ("exp1_latency_per_load.png", draw)},
+        runs=results,
+    )
 
 
 def exp2(ctx: Context) -> Result:
@@ -262,15 +310,23 @@ def exp2(ctx: Context) -> Result:
         ax.legend(fontsize=7, loc="upper left")
         return fig
 
-    return Result("exp2", {
-        "w": w, "n": ctx.sizes.sweep_frames, **_machine(),
-        "r_sentence": prose.fill("exp2.r_not_monotone", where=where(r_breaks)) if r_breaks
-        else prose.fill("exp2.r_monotone"),
-        "tier_sentence": prose.fill("exp2.tier_monotone") if tier_mono
-        else prose.fill("exp2.tier_not_monotone", where=where(t_breaks)),
-        "table": Table(["lambda", "N", "mean R", "tier mix N/S/M %", "latency ms mean [P5-P95]"], rows)},
+    return Result(
+        "exp2",
+        {
+            "w": w,
+            "n": ctx.sizes.sweep_frames,
+            **_machine(),
+            "r_sentence": prose.fill("exp2.r_not_monotone", where=where(r_breaks))
+            if r_breaks
+            else prose.fill("exp2.r_monotone"),
+            "tier_sentence": prose.fill("exp2.tier_monotone")
+            if tier_mono
+            else prose.fill("exp2.tier_not_monotone", where=where(t_breaks)),
+            "table": Table(["lambda", "N", "mean R", "tier mix N/S/M %", "latency ms mean [P5-P95]"], rows),
+        },
         figures={"exp2_r_monotone": float(not r_breaks), "exp2_tier_monotone": float(tier_mono)},
-        plots={"plot": ("exp2_lambda_sweep.png", draw)})
+        plots={"plot": ("exp2_lambda_sweep.png", draw)},
+    )
 
 
 def exp3(ctx: Context) -> Result:
@@ -289,8 +345,17 @@ def exp3(ctx: Context) -> Result:
                 if not left:
                     stuck.append(f"W = {w} at {level}")
                 sw.setdefault(level, []).append(s["switches_per_inference"])
-                rows.append([level, w, s["N"], _spread(run), _f(s["switches_per_inference"], 3), _mix(s),
-                             "yes" if left else "no (never left SMALL)"])
+                rows.append(
+                    [
+                        level,
+                        w,
+                        s["N"],
+                        _spread(run),
+                        _f(s["switches_per_inference"], 3),
+                        _mix(s),
+                        "yes" if left else "no (never left SMALL)",
+                    ]
+                )
     ws = ctx.sizes.ws
 
     def draw(plt: Any) -> Any:
@@ -302,12 +367,22 @@ def exp3(ctx: Context) -> Result:
         ax.legend(fontsize=7)
         return fig
 
-    return Result("exp3", {
-        "ws": ", ".join(map(str, ws)), "n": ctx.sizes.w_frames, **_machine(),
-        "stuck_sentence": prose.fill("exp3.stuck", stuck="; ".join(stuck)) if stuck else prose.fill("exp3.none_stuck"),
-        "table": Table(["load", "W", "N", "latency ms mean [P5-P95]", "switches/inf", "tier mix N/S/M %",
-                        "left start tier"], rows)},
-        plots={"plot": ("exp3_hysteresis.png", draw)})
+    return Result(
+        "exp3",
+        {
+            "ws": ", ".join(map(str, ws)),
+            "n": ctx.sizes.w_frames,
+            **_machine(),
+            "stuck_sentence": prose.fill("exp3.stuck", stuck="; ".join(stuck))
+            if stuck
+            else prose.fill("exp3.none_stuck"),
+            "table": Table(
+                ["load", "W", "N", "latency ms mean [P5-P95]", "switches/inf", "tier mix N/S/M %", "left start tier"],
+                rows,
+            ),
+        },
+        plots={"plot": ("exp3_hysteresis.png", draw)},
+    )
 
 
 def exp4(ctx: Context) -> Result:
@@ -318,16 +393,24 @@ def exp4(ctx: Context) -> Result:
         rows = []
         for pol in pols:
             for rate in ctx.sizes.rates:
-                run = ctx.run(ctx.cfg, pol, frames, level=ctx.level(PROFILES[load]),
-                              inject=person_injector(rate, seed=4))
+                run = ctx.run(
+                    ctx.cfg, pol, frames, level=ctx.level(PROFILES[load]), inject=person_injector(rate, seed=4)
+                )
                 s = run.summary
                 rows.append([pol, f"{rate:.1f}", s["N"], _spread(run), _mix(s)])
         tables[load] = rows
     same = all(r[4] == tables["idle"][0][4] for r in tables["idle"])
-    return Result("exp4", {
-        "r_idle": f"{ctx.r_idle:.3f}", "rates": ", ".join(f"{r:g}" for r in ctx.sizes.rates),
-        "n": ctx.sizes.inject_frames, "lock_sentence": prose.fill("exp4.same" if same else "exp4.differs"),
-        "idle_table": Table(cols, tables["idle"]), "heavy_table": Table(cols, tables["heavy"])})
+    return Result(
+        "exp4",
+        {
+            "r_idle": f"{ctx.r_idle:.3f}",
+            "rates": ", ".join(f"{r:g}" for r in ctx.sizes.rates),
+            "n": ctx.sizes.inject_frames,
+            "lock_sentence": prose.fill("exp4.same" if same else "exp4.differs"),
+            "idle_table": Table(cols, tables["idle"]),
+            "heavy_table": Table(cols, tables["heavy"]),
+        },
+    )
 
 
 def exp6(ctx: Context) -> Result:
@@ -352,8 +435,9 @@ def exp6(ctx: Context) -> Result:
     def draw(plt: Any) -> Any:
         fig, ax = plt.subplots(figsize=(9, 4))
         for k, (pol, run) in enumerate(runs.items()):
-            ax.step([s.t for s in run.steps], [int(s.base) + 0.05 * k for s in run.steps], where="post",
-                    label=pol, lw=0.9)
+            ax.step(
+                [s.t for s in run.steps], [int(s.base) + 0.05 * k for s in run.steps], where="post", label=pol, lw=0.9
+            )
         ax.axvline(up, ls="--", color="gray")
         ax.axvline(down, ls="--", color="gray")
         ax.set_yticks(range(3), TIER_NAMES)
@@ -361,26 +445,46 @@ def exp6(ctx: Context) -> Result:
         ax.legend(fontsize=7)
         return fig
 
-    return Result("exp6", {
-        "up": f"{up:g}", "down": f"{down:g}",
-        "table": Table(["policy", "committed before", "up: s to NANO", "down: s to leave NANO"], rows)},
-        plots={"plot": ("exp6_step_response.png", draw)})
+    return Result(
+        "exp6",
+        {
+            "up": f"{up:g}",
+            "down": f"{down:g}",
+            "table": Table(["policy", "committed before", "up: s to NANO", "down: s to leave NANO"], rows),
+        },
+        plots={"plot": ("exp6_step_response.png", draw)},
+    )
 
 
 def exp7_8_10(ctx: Context, e1: dict) -> Result:
     frames = kitti_frames(ctx.assets, ctx.sizes.kitti_frames)
     summaries: dict[str, list[dict]] = {}
     for level in ("moderate", "heavy"):
-        runs = [ctx.run(ctx.cfg, pol, frames, level=ctx.level(PROFILES[level]), source="kitti")
-                for pol in PAPER_POLICIES + FIXED]
+        runs = [
+            ctx.run(ctx.cfg, pol, frames, level=ctx.level(PROFILES[level]), source="kitti")
+            for pol in PAPER_POLICIES + FIXED
+        ]
         sums = [r.summary for r in runs]
         add_weighted_recall(sums)
         for s, r in zip(sums, runs):
             s["mean_ms"] = _lat(r)[0]
         summaries[level] = sums
-    rows = [[level, s["policy"], _mix(s), _f(s["mean_ms"]), _f(s["a_bar"], 3), _f(s["swas"], 3),
-             _f(s["swas_normalised"], 3), _f(s["swas_oracle"], 3), _f(s["swas_oracle_normalised"], 3),
-             _f(s["weighted_recall"], 3)] for level, sums in summaries.items() for s in sums]
+    rows = [
+        [
+            level,
+            s["policy"],
+            _mix(s),
+            _f(s["mean_ms"]),
+            _f(s["a_bar"], 3),
+            _f(s["swas"], 3),
+            _f(s["swas_normalised"], 3),
+            _f(s["swas_oracle"], 3),
+            _f(s["swas_oracle_normalised"], 3),
+            _f(s["weighted_recall"], 3),
+        ]
+        for level, sums in summaries.items()
+        for s in sums
+    ]
     by = {s["policy"]: s for s in summaries["heavy"]}
     gain = (by["safety2"]["swas_oracle"] - by["threshold"]["swas_oracle"]) / by["threshold"]["swas_oracle"]
     figures = {"swas_star_gain_heavy": gain}
@@ -389,34 +493,77 @@ def exp7_8_10(ctx: Context, e1: dict) -> Result:
         if s["policy"] in FIXED:
             c = s["per_tier"][s["policy"][6:].upper()]
             lo, hi = c["recall_ci95"]
-            trows.append([s["policy"][6:].upper(), c["tp"], c["tp"] + c["fn"], _f(c["recall"], 3),
-                          f"[{_f(lo, 3)}, {_f(hi, 3)}]", _f(c["precision"], 3), _f(c["map50"], 3),
-                          _f(c["frame_miss_rate"], 3)])
+            trows.append(
+                [
+                    s["policy"][6:].upper(),
+                    c["tp"],
+                    c["tp"] + c["fn"],
+                    _f(c["recall"], 3),
+                    f"[{_f(lo, 3)}, {_f(hi, 3)}]",
+                    _f(c["precision"], 3),
+                    _f(c["map50"], 3),
+                    _f(c["frame_miss_rate"], 3),
+                ]
+            )
     against = ""
     heavy = {pol: run for (lv, pol), run in e1.items() if lv == "heavy"}
     if "safety2" in heavy and "fixed-medium" in heavy:
         speed = _lat(heavy["fixed-medium"])[0] / _lat(heavy["safety2"])[0]
         retention = heavy["safety2"].summary["a_bar"] / heavy["fixed-medium"].summary["a_bar"]
         figures.update(safety2_speedup_heavy=speed, safety2_retention_heavy=retention)
-        against = prose.fill("exp7.against_the_paper", speedup=f"{speed:.2f}x", retention=f"{100 * retention:.0f} %",
-                             gain=f"{100 * gain:+.1f} %")
-    return Result("exp7", {
-        "table": Table(["load", "policy", "tier mix N/S/M %", "mean ms", "a_bar", "SWAS", "SWAS (norm.)", "SWAS*",
-                        "SWAS* (norm.)", "weighted VRU recall"], rows),
-        "gain": f"{100 * gain:+.1f} %",
-        "tier_table": Table(["tier", "TP", "GT VRUs", "recall", "95 % CI", "precision", "mAP50 (VRU)",
-                             "frame miss rate"], trows),
-        "against_the_paper": against}, figures=figures)
+        against = prose.fill(
+            "exp7.against_the_paper",
+            speedup=f"{speed:.2f}x",
+            retention=f"{100 * retention:.0f} %",
+            gain=f"{100 * gain:+.1f} %",
+        )
+    return Result(
+        "exp7",
+        {
+            "table": Table(
+                [
+                    "load",
+                    "policy",
+                    "tier mix N/S/M %",
+                    "mean ms",
+                    "a_bar",
+                    "SWAS",
+                    "SWAS (norm.)",
+                    "SWAS*",
+                    "SWAS* (norm.)",
+                    "weighted VRU recall",
+                ],
+                rows,
+            ),
+            "gain": f"{100 * gain:+.1f} %",
+            "tier_table": Table(
+                ["tier", "TP", "GT VRUs", "recall", "95 % CI", "precision", "mAP50 (VRU)", "frame miss rate"], trows
+            ),
+            "against_the_paper": against,
+        },
+        figures=figures,
+    )
 
 
 def _pareto(ax: Any, points: list[tuple[str, float, float]], ylabel: str, title: str) -> None:
     """Scatter with labels offset in turn above/below, fixed-MEDIUM marked as the reference."""
     for k, (name, x, y) in enumerate(sorted(points, key=lambda p: p[1])):
         ref = name == "fixed-medium"
-        ax.scatter(x, y, marker="^" if name.startswith("fixed-") else "o", color="gray" if ref else None,
-                   s=50 if ref else 30, zorder=3)
-        ax.annotate(name + (" (reference)" if ref else ""), (x, y), xytext=(4, 8 if k % 2 else -12),
-                    textcoords="offset points", fontsize=7)
+        ax.scatter(
+            x,
+            y,
+            marker="^" if name.startswith("fixed-") else "o",
+            color="gray" if ref else None,
+            s=50 if ref else 30,
+            zorder=3,
+        )
+        ax.annotate(
+            name + (" (reference)" if ref else ""),
+            (x, y),
+            xytext=(4, 8 if k % 2 else -12),
+            textcoords="offset points",
+            fontsize=7,
+        )
     ax.set_xlabel("mean latency (ms)")
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
@@ -441,23 +588,45 @@ def exp5_10(ctx: Context) -> Result:
             add_weighted_recall(sums)
             found[level] = sums
     rows5 = [[s["policy"], s["N"], _mix(s), s["spread"], _f(s["a_bar"], 3)] for s in found["heavy"]]
-    rows10 = [[s["policy"], s["N"], _mix(s), s["spread"], _f(s["weighted_recall"], 3),
-               s["weighted_recall_ref"] or "-"] for s in found["moderate"]]
+    rows10 = [
+        [s["policy"], s["N"], _mix(s), s["spread"], _f(s["weighted_recall"], 3), s["weighted_recall_ref"] or "-"]
+        for s in found["moderate"]
+    ]
 
     def draw(plt: Any) -> Any:
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
-        _pareto(a1, [(s["policy"], s["mean_ms"], s["a_bar"]) for s in found["heavy"]], "mean accuracy proxy a_bar",
-                "Exp. 5, heavy load")
-        _pareto(a2, [(s["policy"], s["mean_ms"], s["weighted_recall"]) for s in found["moderate"]
-                     if s["weighted_recall"] is not None], "tier-weighted VRU recall", "Exp. 10, moderate load")
+        _pareto(
+            a1,
+            [(s["policy"], s["mean_ms"], s["a_bar"]) for s in found["heavy"]],
+            "mean accuracy proxy a_bar",
+            "Exp. 5, heavy load",
+        )
+        _pareto(
+            a2,
+            [
+                (s["policy"], s["mean_ms"], s["weighted_recall"])
+                for s in found["moderate"]
+                if s["weighted_recall"] is not None
+            ],
+            "tier-weighted VRU recall",
+            "Exp. 10, moderate load",
+        )
         return fig
 
-    return Result("exp5", {
-        "base": len(base), "repeat": ctx.sizes.pareto_repeat, "n": len(frames), "machine": platform.machine(),
-        "heavy_table": Table(["policy", "N", "tier mix N/S/M %", "latency ms mean [P5-P95]", "a_bar"], rows5),
-        "moderate_table": Table(["policy", "N", "tier mix N/S/M %", "latency ms mean [P5-P95]",
-                                 "weighted VRU recall", "ref"], rows10)},
-        plots={"plot": ("exp5_exp10_pareto.png", draw)})
+    return Result(
+        "exp5",
+        {
+            "base": len(base),
+            "repeat": ctx.sizes.pareto_repeat,
+            "n": len(frames),
+            "machine": platform.machine(),
+            "heavy_table": Table(["policy", "N", "tier mix N/S/M %", "latency ms mean [P5-P95]", "a_bar"], rows5),
+            "moderate_table": Table(
+                ["policy", "N", "tier mix N/S/M %", "latency ms mean [P5-P95]", "weighted VRU recall", "ref"], rows10
+            ),
+        },
+        plots={"plot": ("exp5_exp10_pareto.png", draw)},
+    )
 
 
 # ---------------------------------------------------------------- beyond the paper
@@ -493,8 +662,14 @@ def blind_delays(tracks, steps, fps: float, conf: float = 0.25) -> tuple[list[fl
     delays, missed = [], 0
     for track in tracks:
         first = track[0][0]
-        hit = next((i for i, box in track if any(
-            d.label in VRU_LABELS and d.conf >= conf and iou(d.box, box) >= 0.5 for d in steps[i].detections)), None)
+        hit = next(
+            (
+                i
+                for i, box in track
+                if any(d.label in VRU_LABELS and d.conf >= conf and iou(d.box, box) >= 0.5 for d in steps[i].detections)
+            ),
+            None,
+        )
         if hit is None:
             missed += 1
         else:
@@ -521,9 +696,17 @@ def _beyond_synthetic(ctx: Context, kitti: list[Frame], clip: list[Frame]) -> _S
     out = _Synthetic()
     # pseudo ground truth on the clip: fixed-MEDIUM's VRU detections
     ref = ctx.run(ctx.cfg, "fixed-medium", clip, level=lambda t: 0.0)
-    clip_gt = [Frame(f.image, [{"label": "person", "box": list(d.box), "ignore": False}
-                               for d in s.detections if d.label in VRU_LABELS and d.conf >= 0.25])
-               for f, s in zip(clip, ref.steps)]
+    clip_gt = [
+        Frame(
+            f.image,
+            [
+                {"label": "person", "box": list(d.box), "ignore": False}
+                for d in s.detections
+                if d.label in VRU_LABELS and d.conf >= 0.25
+            ],
+        )
+        for f, s in zip(clip, ref.steps)
+    ]
     tracks = reference_tracks(ref.steps)
     long_tracks = [t for t in tracks if (t[-1][0] - t[0][0]) / 10.0 >= ctx.cfg.policy.probe.interval_s]
     inputs = (("KITTI slideshow", kitti, ctx.sizes.slideshow_repeat), ("demo clip", clip_gt, 1))
@@ -532,8 +715,15 @@ def _beyond_synthetic(ctx: Context, kitti: list[Frame], clip: list[Frame]) -> _S
             runs = {}
             for label in labels:
                 pol, changes = VARIANTS.get(label, (label, {}))
-                runs[label] = ctx.run(_variant_cfg(ctx.cfg, changes), pol, frames, level=ctx.level(PROFILES[level]),
-                                      repeat=repeat, label=label, source=data_name)
+                runs[label] = ctx.run(
+                    _variant_cfg(ctx.cfg, changes),
+                    pol,
+                    frames,
+                    level=ctx.level(PROFILES[level]),
+                    repeat=repeat,
+                    label=label,
+                    source=data_name,
+                )
             sums = []
             for run in runs.values():
                 s = run.summary
@@ -543,18 +733,37 @@ def _beyond_synthetic(ctx: Context, kitti: list[Frame], clip: list[Frame]) -> _S
             add_weighted_recall(sums)
             for s in sums:
                 v = s["vru"] or {}
-                out.rows.append([data_name, level, s["policy"], _f(s["mean_ms"]), _f(s["p95_ms"]), _mix(s),
-                                 _f(s["weighted_recall"], 3), _f(v.get("recall"), 3),
-                                 _f(v.get("frame_miss_rate"), 3), s["probes"]])
+                out.rows.append(
+                    [
+                        data_name,
+                        level,
+                        s["policy"],
+                        _f(s["mean_ms"]),
+                        _f(s["p95_ms"]),
+                        _mix(s),
+                        _f(s["weighted_recall"], 3),
+                        _f(v.get("recall"), 3),
+                        _f(v.get("frame_miss_rate"), 3),
+                        s["probes"],
+                    ]
+                )
                 out.pareto[(data_name, level, s["policy"])] = (s["mean_ms"], s["weighted_recall"])
             if data_name == "demo clip" and level == "heavy":
                 for label, run in runs.items():
                     d, missed = blind_delays(tracks, run.steps, 10.0)
                     dl, ml = blind_delays(long_tracks, run.steps, 10.0)
-                    out.blind_rows.append([label, len(tracks), missed, _f(statistics.median(d), 2) if d else "-",
-                                           _f(_p95(d), 2) if d else "-", _f(max(d), 2) if d else "-",
-                                           f"{len(long_tracks) - ml}/{len(long_tracks)}",
-                                           _f(max(dl), 2) if dl else "-"])
+                    out.blind_rows.append(
+                        [
+                            label,
+                            len(tracks),
+                            missed,
+                            _f(statistics.median(d), 2) if d else "-",
+                            _f(_p95(d), 2) if d else "-",
+                            _f(max(d), 2) if d else "-",
+                            f"{len(long_tracks) - ml}/{len(long_tracks)}",
+                            _f(max(dl), 2) if dl else "-",
+                        ]
+                    )
                     out.worst_long[label] = max(dl) if dl else float("nan")
     return out
 
@@ -566,8 +775,9 @@ def _beyond_live(ctx: Context, clip: list[Frame]) -> dict[str, RunResult]:
         time.sleep(1.0)
         for label in ("fixed-medium", "safety2", "safety2+deadline", "safety2+probe"):
             pol, changes = VARIANTS.get(label, (label, {}))
-            live[label] = ctx.run(_variant_cfg(ctx.cfg, changes), pol, clip[: ctx.sizes.live_frames * 2],
-                                  sampler=ctx.sampler, label=label)
+            live[label] = ctx.run(
+                _variant_cfg(ctx.cfg, changes), pol, clip[: ctx.sizes.live_frames * 2], sampler=ctx.sampler, label=label
+            )
     return live
 
 
@@ -580,19 +790,25 @@ def _live_row(label: str, run: RunResult) -> list[object]:
 def _beyond_defaults(ctx: Context, syn: _Synthetic, live: dict[str, RunResult]) -> str:
     """Where the options lose (probe cost against blind time), and why the defaults are off."""
     blind = {r[0]: r for r in syn.blind_rows}
-    if "safety2" not in blind or "safety2+probe" not in blind or "safety2" not in live \
-            or "safety2+probe" not in live:
+    if "safety2" not in blind or "safety2+probe" not in blind or "safety2" not in live or "safety2+probe" not in live:
         return ""
     rows = syn.rows
-    track_same = all(r[5:9] == s[5:9] for r in rows for s in rows
-                     if r[2] == "safety2+track" and s[2] == "safety2" and r[:2] == s[:2])
+    track_same = all(
+        r[5:9] == s[5:9] for r in rows for s in rows if r[2] == "safety2+track" and s[2] == "safety2" and r[:2] == s[:2]
+    )
     (probe_mean, probe_p95), (base_mean, base_p95) = _lat(live["safety2+probe"]), _lat(live["safety2"])
     worst = syn.worst_long.get("safety2+probe", float("nan"))
     within = worst <= ctx.cfg.policy.probe.interval_s + 0.1 + 1e-9
-    return prose.fill("beyond.defaults", cost_mean=f"{probe_mean - base_mean:+.1f}",
-                      cost_p95=f"{probe_p95 - base_p95:+.1f}", found_without=blind["safety2"][6],
-                      found_with=blind["safety2+probe"][6], worst=blind["safety2+probe"][7],
-                      bound_word="within" if within else "OUTSIDE", track_sentence=track_sentence(track_same))
+    return prose.fill(
+        "beyond.defaults",
+        cost_mean=f"{probe_mean - base_mean:+.1f}",
+        cost_p95=f"{probe_p95 - base_p95:+.1f}",
+        found_without=blind["safety2"][6],
+        found_with=blind["safety2+probe"][6],
+        worst=blind["safety2+probe"][7],
+        bound_word="within" if within else "OUTSIDE",
+        track_sentence=track_sentence(track_same),
+    )
 
 
 def beyond(ctx: Context) -> Result:
@@ -617,18 +833,43 @@ def beyond(ctx: Context) -> Result:
             ax.set_ylabel("weighted VRU recall")
         return fig
 
-    return Result("beyond", {
-        "repeat": sizes.slideshow_repeat, "clip_frames": sizes.clip_frames,
-        "table": Table(["input", "load", "policy", "mean ms", "P95 ms", "tier mix N/S/M %", "weighted VRU recall",
-                        "VRU recall", "frame miss rate", "probes"], syn.rows),
-        "blind_table": Table(["policy", "tracks", "never found", "median s", "P95 s", "max s", "long tracks found",
-                              "max s (long)"], syn.blind_rows),
-        "live_table": Table(["policy", "mean ms", "P95 ms", "% frames over 50 ms", "tier mix N/S/M %", "probes"],
-                            [_live_row(label, run) for label, run in live.items()]),
-        "defaults": _beyond_defaults(ctx, syn, live)}, figures=figures, plots={"plot": ("beyond_pareto.png", draw)})
+    return Result(
+        "beyond",
+        {
+            "repeat": sizes.slideshow_repeat,
+            "clip_frames": sizes.clip_frames,
+            "table": Table(
+                [
+                    "input",
+                    "load",
+                    "policy",
+                    "mean ms",
+                    "P95 ms",
+                    "tier mix N/S/M %",
+                    "weighted VRU recall",
+                    "VRU recall",
+                    "frame miss rate",
+                    "probes",
+                ],
+                syn.rows,
+            ),
+            "blind_table": Table(
+                ["policy", "tracks", "never found", "median s", "P95 s", "max s", "long tracks found", "max s (long)"],
+                syn.blind_rows,
+            ),
+            "live_table": Table(
+                ["policy", "mean ms", "P95 ms", "% frames over 50 ms", "tier mix N/S/M %", "probes"],
+                [_live_row(label, run) for label, run in live.items()],
+            ),
+            "defaults": _beyond_defaults(ctx, syn, live),
+        },
+        figures=figures,
+        plots={"plot": ("beyond_pareto.png", draw)},
+    )
 
 
 # ---------------------------------------------------------------- driver
+
 
 def source_commit() -> str:
     """The commit results.md is generated from (with '+changes' when the tree is dirty)."""
@@ -636,10 +877,15 @@ def source_commit() -> str:
 
     root = Path(__file__).resolve().parents[2]
     try:
-        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True,
-                             text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        rev = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=10
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown (no git)"
     return (rev + (" +uncommitted changes" if dirty else "")) if rev else "unknown (not a git checkout)"
@@ -648,8 +894,9 @@ def source_commit() -> str:
 EXPERIMENTS = ("loadgen", "exp1", "exp2", "exp3", "exp4", "exp5", "exp6", "exp7", "beyond")
 
 
-def run_all(out: Path, quick: bool = False, only: Sequence[str] | None = None, command: str = "",
-            progress: bool | None = False) -> Path:
+def run_all(
+    out: Path, quick: bool = False, only: Sequence[str] | None = None, command: str = "", progress: bool | None = False
+) -> Path:
     """Run the experiments (``only`` a subset), write ``out`` and its plots under ``out.parent/img``.
 
     ``progress``: a tqdm bar per experiment on stderr (one tick per policy run); None shows it
@@ -673,8 +920,16 @@ def run_all(out: Path, quick: bool = False, only: Sequence[str] | None = None, c
     ctx = Context(cfg, lib, sampler, cal.r_idle, (cal.theta_low, cal.theta_high), sizes, img, assets, plt=plt)
     e1: dict = {}  # Exp. 1's runs feed the paper comparison in exp7
     steps: dict[str, Callable[[Context], Result]] = {
-        "loadgen": exp_loadgen, "exp1": exp1, "exp2": exp2, "exp3": exp3, "exp4": exp4, "exp5": exp5_10,
-        "exp6": exp6, "exp7": lambda c: exp7_8_10(c, e1), "beyond": beyond}
+        "loadgen": exp_loadgen,
+        "exp1": exp1,
+        "exp2": exp2,
+        "exp3": exp3,
+        "exp4": exp4,
+        "exp5": exp5_10,
+        "exp6": exp6,
+        "exp7": lambda c: exp7_8_10(c, e1),
+        "beyond": beyond,
+    }
     sections = []
     for name in EXPERIMENTS:
         if only and name not in only:
@@ -689,11 +944,20 @@ def run_all(out: Path, quick: bool = False, only: Sequence[str] | None = None, c
         sections.append(render(ctx, result))
     sections.append(prose.fill("exp9"))
     head = prose.fill(
-        "head", command=command or "rams-experiments", date=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M}",
-        version=__version__, **_machine(), memory=f"{psutil.virtual_memory().total / 2**30:.0f}",
+        "head",
+        command=command or "rams-experiments",
+        date=f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M}",
+        version=__version__,
+        **_machine(),
+        memory=f"{psutil.virtual_memory().total / 2**30:.0f}",
         python=f"{platform.python_implementation()} {platform.python_version()}",
-        seconds=f"{time.monotonic() - t0:.0f}", r_idle=f"{cal.r_idle:.3f}", theta_low=f"{cal.theta_low:.3f}",
-        theta_high=f"{cal.theta_high:.3f}", cpu_source=cfg.monitor.cpu_source, commit=source_commit(),
-        quick=prose.fill("head.quick") if quick else "")
+        seconds=f"{time.monotonic() - t0:.0f}",
+        r_idle=f"{cal.r_idle:.3f}",
+        theta_low=f"{cal.theta_low:.3f}",
+        theta_high=f"{cal.theta_high:.3f}",
+        cpu_source=cfg.monitor.cpu_source,
+        commit=source_commit(),
+        quick=prose.fill("head.quick") if quick else "",
+    )
     out.write_text(head + "\n\n" + "\n\n".join(sections) + "\n")
     return out

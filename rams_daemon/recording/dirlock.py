@@ -12,7 +12,6 @@ import fcntl
 import os
 import time
 from pathlib import Path
-from typing import Optional
 
 import structlog
 
@@ -24,15 +23,16 @@ log = structlog.get_logger(__name__)
 class DirectoryLock:
     def __init__(self, directory: str | os.PathLike[str]):
         self.directory = Path(directory)
-        self._fd: Optional[int] = None
+        self._fd: int | None = None
 
-    def acquire(self, wait_s: float = 0.0) -> "DirectoryLock":
+    def acquire(self, wait_s: float = 0.0) -> DirectoryLock:
         """Take the lock, polling up to ``wait_s``; RecordingLocked if a live holder keeps it."""
         try:
             fd = os.open(self.directory, os.O_RDONLY | os.O_DIRECTORY)
         except OSError as exc:
-            raise RecordingIOError(f"{self.directory}: cannot open the recording directory: "
-                                   f"{exc.strerror or exc}") from exc
+            raise RecordingIOError(
+                f"{self.directory}: cannot open the recording directory: {exc.strerror or exc}"
+            ) from exc
         deadline = time.monotonic() + wait_s
         while True:
             try:
@@ -40,14 +40,16 @@ class DirectoryLock:
                 break
             except OSError as exc:
                 if not isinstance(exc, BlockingIOError):  # a filesystem without flock: record unlocked
-                    log.warning("recording directory cannot be locked", dir=str(self.directory),
-                                error=exc.strerror or str(exc))
+                    log.warning(
+                        "recording directory cannot be locked", dir=str(self.directory), error=exc.strerror or str(exc)
+                    )
                     break
                 if time.monotonic() >= deadline:
                     os.close(fd)
                     raise RecordingLocked(
                         f"{self.directory}: locked by a running RAMS recorder (or a recovery in progress); "
-                        "stop it (systemctl stop rams) or wait, then retry") from None
+                        "stop it (systemctl stop rams) or wait, then retry"
+                    ) from None
                 time.sleep(0.1)
         self._fd = fd
         return self
@@ -57,7 +59,7 @@ class DirectoryLock:
         if fd is not None:
             os.close(fd)  # closing the descriptor drops the flock
 
-    def __enter__(self) -> "DirectoryLock":
+    def __enter__(self) -> DirectoryLock:
         return self.acquire()
 
     def __exit__(self, *exc: object) -> None:

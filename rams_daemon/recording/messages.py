@@ -17,8 +17,9 @@ from __future__ import annotations
 import json
 import re
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Any, Callable, Literal, Optional, TypedDict, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal, TypedDict
 
 import msgspec
 from mcap.decoder import DecoderFactory as McapDecoderFactory
@@ -67,8 +68,9 @@ Unit = Annotated[float, Meta(ge=0.0, le=1.0)]
 Ms = Annotated[float, Meta(ge=0.0, le=MAX_LATENCY_MS, description="ms")]
 Box = Annotated[list[float], Meta(min_length=4, max_length=4, description="x1, y1, x2, y2 in frame pixels")]
 TierName = Literal["NANO", "SMALL", "MEDIUM"]
-SwitchReason = Literal["start", "pressure", "vru-lock", "stall", "stall-recovered", "probe", "deadline",
-                       "deadline-retry"]
+SwitchReason = Literal[
+    "start", "pressure", "vru-lock", "stall", "stall-recovered", "probe", "deadline", "deadline-retry"
+]
 
 
 class Time(TypedDict):
@@ -112,7 +114,7 @@ class Inference(TypedDict):
     frame_h: Pixels
     tier: TierName
     policy: str
-    R: Optional[float]
+    R: float | None
     stalled: bool
     probe: bool
     latency_ms: Latency
@@ -129,16 +131,24 @@ class Pressure(TypedDict):
     R: Unit
     c: Unit
     m: Unit
-    T: Optional[Annotated[float, Meta(ge=-273.0, le=1000.0)]]
-    b: Optional[Unit]
+    T: Annotated[float, Meta(ge=-273.0, le=1000.0)] | None
+    b: Unit | None
     available: list[str]
     cpu_source: str
-    throttled: NotRequired[Optional[Int]]
+    throttled: NotRequired[Int | None]
 
 
-TierSwitch = TypedDict("TierSwitch", {
-    "schema_version": NotRequired[int], "t": float, "from": Optional[TierName], "to": TierName,
-    "R": Optional[float], "reason": SwitchReason})
+TierSwitch = TypedDict(
+    "TierSwitch",
+    {
+        "schema_version": NotRequired[int],
+        "t": float,
+        "from": TierName | None,
+        "to": TierName,
+        "R": float | None,
+        "reason": SwitchReason,
+    },
+)
 TierSwitch.__doc__ = "``/rams/tier_switch``: one tier change."
 
 
@@ -146,13 +156,13 @@ class Calibration(TypedDict):
     """``/rams/calibration``: calibration.Calibration.to_dict, at the start of every file."""
 
     schema_version: NotRequired[int]
-    r_idle: Optional[float]
+    r_idle: float | None
     theta_low: float
     theta_high: float
     n: int
     std: float
-    min: Optional[float]
-    max: Optional[float]
+    min: float | None
+    max: float | None
     host: str
     time_unix: float
     signals: list[str]
@@ -255,6 +265,7 @@ class ImageAnnotations(TypedDict):
 
 LINE_LOOP: Literal[2] = 2  # foxglove.PointsAnnotationType: a closed polygon
 
+
 # ----------------------------------------------------------------- events
 class DroppedFrames(TypedDict):
     count: Count
@@ -281,8 +292,11 @@ EVENT_KINDS: dict[str, tuple[str, type]] = {
     "recording-resumed": ("path", _Detail),
     "reload": ("applied, needs_restart", _Detail),
     "reload-rejected": ("error", _Detail),
-    "calibration-rejected": ("reason, r_idle, theta_low, theta_high, std, n, max_theta_high, max_r_idle, "
-                             "kept, theta_low_in_force, theta_high_in_force", _Detail),
+    "calibration-rejected": (
+        "reason, r_idle, theta_low, theta_high, std, n, max_theta_high, max_r_idle, "
+        "kept, theta_low_in_force, theta_high_in_force",
+        _Detail,
+    ),
 }
 
 
@@ -315,7 +329,7 @@ class Topic:
     topic: str
     schema_name: str
     versions: dict[int, type]
-    upgrade: Optional[Callable[[dict[str, Any]], dict[str, Any]]] = None  # an older version's record, made current
+    upgrade: Callable[[dict[str, Any]], dict[str, Any]] | None = None  # an older version's record, made current
     foxglove: bool = False  # Foxglove's own schema, embedded as published
 
     @property
@@ -341,7 +355,7 @@ class InferenceV1(TypedDict):
     frame_h: NotRequired[Pixels]
     tier: TierName
     policy: str
-    R: NotRequired[Optional[float]]
+    R: NotRequired[float | None]
     stalled: NotRequired[bool]
     probe: NotRequired[bool]
     latency_ms: NotRequired[_LatencyV1]
@@ -360,17 +374,20 @@ def _same(t: type) -> dict[int, type]:
     return {v: t for v in VERSIONS}
 
 
-TOPICS: dict[str, Topic] = {t.topic: t for t in (
-    Topic(INFERENCE, "rams.Inference", {1: InferenceV1, 2: Inference}, _upgrade_inference),
-    Topic(PRESSURE, "rams.Pressure", _same(Pressure)),
-    Topic(TIER_SWITCH, "rams.TierSwitch", _same(TierSwitch)),
-    Topic(CALIBRATION, "rams.Calibration", _same(Calibration)),
-    Topic(CONFIG, "rams.Config", _same(Config)),
-    Topic(EVENTS, "rams.Event", _same(Event)),
-    Topic(GROUND_TRUTH, "rams.GroundTruth", _same(GroundTruth)),
-    Topic(IMAGE, "foxglove.CompressedImage", _same(CompressedImage), foxglove=True),
-    Topic(ANNOTATIONS, "foxglove.ImageAnnotations", _same(ImageAnnotations), foxglove=True),
-)}
+TOPICS: dict[str, Topic] = {
+    t.topic: t
+    for t in (
+        Topic(INFERENCE, "rams.Inference", {1: InferenceV1, 2: Inference}, _upgrade_inference),
+        Topic(PRESSURE, "rams.Pressure", _same(Pressure)),
+        Topic(TIER_SWITCH, "rams.TierSwitch", _same(TierSwitch)),
+        Topic(CALIBRATION, "rams.Calibration", _same(Calibration)),
+        Topic(CONFIG, "rams.Config", _same(Config)),
+        Topic(EVENTS, "rams.Event", _same(Event)),
+        Topic(GROUND_TRUTH, "rams.GroundTruth", _same(GroundTruth)),
+        Topic(IMAGE, "foxglove.CompressedImage", _same(CompressedImage), foxglove=True),
+        Topic(ANNOTATIONS, "foxglove.ImageAnnotations", _same(ImageAnnotations), foxglove=True),
+    )
+}
 
 
 # ----------------------------------------------------------------- encoding
@@ -388,18 +405,31 @@ def inference(step: Any, *, source: str, capture_ns: int, inference_ns: int) -> 
     w, h = res.frame_size
     lat = res.latency_ms
     return {
-        "seq": step.frame_seq, "capture_time": time_of(capture_ns), "inference_time": time_of(inference_ns),
-        "source": source, "frame_w": w, "frame_h": h, "tier": step.tier.name, "policy": step.policy,
+        "seq": step.frame_seq,
+        "capture_time": time_of(capture_ns),
+        "inference_time": time_of(inference_ns),
+        "source": source,
+        "frame_w": w,
+        "frame_h": h,
+        "tier": step.tier.name,
+        "policy": step.policy,
         "R": None if step.stalled or step.pressure is None else step.pressure.r,
-        "stalled": step.stalled, "probe": bool(getattr(step, "probe", False)),
+        "stalled": step.stalled,
+        "probe": bool(getattr(step, "probe", False)),
         "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-        "detections": [d.to_dict() for d in res.detections], "vru": step.vru,
+        "detections": [d.to_dict() for d in res.detections],
+        "vru": step.vru,
     }
 
 
 def tier_switch(switch: Any) -> TierSwitch:
-    return {"t": switch.t, "from": switch.from_tier.name if switch.from_tier is not None else None,
-            "to": switch.to_tier.name, "R": switch.r, "reason": switch.reason}
+    return {
+        "t": switch.t,
+        "from": switch.from_tier.name if switch.from_tier is not None else None,
+        "to": switch.to_tier.name,
+        "R": switch.r,
+        "reason": switch.reason,
+    }
 
 
 def image_annotations(detections: Any, stamp: Time) -> ImageAnnotations:
@@ -408,14 +438,27 @@ def image_annotations(detections: Any, stamp: Time) -> ImageAnnotations:
     texts: list[TextAnnotation] = []
     for d in detections:
         x1, y1, x2, y2 = (float(v) for v in d.box)
-        points.append({"timestamp": stamp, "type": LINE_LOOP,
-                       "points": [{"x": x1, "y": y1}, {"x": x2, "y": y1}, {"x": x2, "y": y2}, {"x": x1, "y": y2}],
-                       "outline_color": {"r": 1.0, "g": 0.2, "b": 0.2, "a": 1.0}, "outline_colors": [],
-                       "fill_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.0}, "thickness": 2.0})
-        texts.append({"timestamp": stamp, "position": {"x": x1, "y": max(0.0, y1 - 4)},
-                      "text": f"{d.label} {d.conf:.2f}", "font_size": 14.0,
-                      "text_color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
-                      "background_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.6}})
+        points.append(
+            {
+                "timestamp": stamp,
+                "type": LINE_LOOP,
+                "points": [{"x": x1, "y": y1}, {"x": x2, "y": y1}, {"x": x2, "y": y2}, {"x": x1, "y": y2}],
+                "outline_color": {"r": 1.0, "g": 0.2, "b": 0.2, "a": 1.0},
+                "outline_colors": [],
+                "fill_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.0},
+                "thickness": 2.0,
+            }
+        )
+        texts.append(
+            {
+                "timestamp": stamp,
+                "position": {"x": x1, "y": max(0.0, y1 - 4)},
+                "text": f"{d.label} {d.conf:.2f}",
+                "font_size": 14.0,
+                "text_color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
+                "background_color": {"r": 0.0, "g": 0.0, "b": 0.0, "a": 0.6},
+            }
+        )
     return {"circles": [], "points": points, "texts": texts}
 
 
@@ -428,7 +471,7 @@ def _bad(topic: str, exc: msgspec.ValidationError, prefix: str = "") -> BadRecor
     """``topic: field.path what`` from msgspec's ``what - at `$.field.path```."""
     text = str(exc)
     m = _PATH.search(text)
-    path, what = (m.group(1), text[:m.start()]) if m else ("", text)
+    path, what = (m.group(1), text[: m.start()]) if m else ("", text)
     missing = _MISSING.match(what)
     if missing:
         field = ".".join(p for p in (prefix, path, missing.group(1)) if p)
@@ -443,7 +486,7 @@ class _NonFinite(float):
     """A NaN or infinity literal (not JSON, but Python's json writes it): marks where it was."""
 
 
-def _first_non_finite(value: Any, path: str = "") -> Optional[str]:
+def _first_non_finite(value: Any, path: str = "") -> str | None:
     if isinstance(value, _NonFinite):
         return path or "$"
     if isinstance(value, dict):
@@ -505,7 +548,7 @@ def _check(topic: str, value: Any, tp: type, prefix: str) -> None:
         raise _bad(topic, exc, prefix) from None
 
 
-def version_of(channel: "Channel", schema: Optional["Schema"] = None) -> int:
+def version_of(channel: Channel, schema: Schema | None = None) -> int:
     """The layout version of a channel: its metadata, else its schema's ``schema_version`` const, else 1."""
     meta = channel.metadata.get("schema_version")
     if meta is None:
@@ -516,7 +559,7 @@ def version_of(channel: "Channel", schema: Optional["Schema"] = None) -> int:
         raise BadRecord(f"{channel.topic}: schema_version {meta!r} is not a number") from None
 
 
-def schema_version(schema: Optional["Schema"]) -> int:
+def schema_version(schema: Schema | None) -> int:
     """The ``schema_version`` const of a RAMS schema (1 when it has none: the oldest files)."""
     if schema is None or not schema.data:
         return 1
@@ -535,11 +578,11 @@ class Decoders:
     file: channel ids are only unique within a file.
     """
 
-    def __init__(self, topics: Union[set[str], frozenset[str], None] = None):
+    def __init__(self, topics: set[str] | frozenset[str] | None = None):
         self.topics = frozenset(TOPICS if topics is None else topics)
-        self._by_id: dict[int, tuple[str, Optional[Decoder]]] = {}
+        self._by_id: dict[int, tuple[str, Decoder | None]] = {}
 
-    def for_channel(self, channel: "Channel", schema: Optional["Schema"] = None) -> Optional[Decoder]:
+    def for_channel(self, channel: Channel, schema: Schema | None = None) -> Decoder | None:
         known = self._by_id.get(channel.id)
         if known is not None and known[0] == channel.topic:
             return known[1]
@@ -557,13 +600,13 @@ class DecoderFactory(McapDecoderFactory):
     def __init__(self) -> None:
         self._names = {t.schema_name: t.topic for t in TOPICS.values()}
 
-    def decoder_for(self, message_encoding: str, schema: Optional["Schema"]) -> Optional[Callable[[bytes], Any]]:
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> Callable[[bytes], Any] | None:
         if message_encoding != "json" or schema is None or schema.name not in self._names:
             return None
         topic = self._names[schema.name]
         return Decoder(topic, SCHEMA_VERSION if TOPICS[topic].foxglove else schema_version(schema))
 
 
-def seconds(t: Optional[Time]) -> float:
+def seconds(t: Time | None) -> float:
     """Seconds since the epoch of a decoded time (0.0 when absent)."""
     return t["sec"] + t["nsec"] * 1e-9 if t else 0.0

@@ -14,9 +14,10 @@ import base64
 import binascii
 import json
 import struct
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Optional
+from typing import Any
 
 from ..errors import DataError
 from . import messages as messages_codec
@@ -36,11 +37,11 @@ class RecordingDamaged(DataError):
 class Record:
     topic: str
     log_time: int  # ns since the epoch
-    data: Optional[dict]  # None: it did not decode, ``error`` says why
-    error: Optional[str] = None
+    data: dict | None  # None: it did not decode, ``error`` says why
+    error: str | None = None
 
 
-def decoded(topic: str, raw: bytes, decoder: Optional[Callable[[bytes], Any]] = None) -> dict:
+def decoded(topic: str, raw: bytes, decoder: Callable[[bytes], Any] | None = None) -> dict:
     """The checked object of one message: through the codec's ``decoder`` for a RAMS
     channel, else parsed as a JSON object; raises BadRecord (a DataError)."""
     if decoder is not None:

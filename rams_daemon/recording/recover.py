@@ -19,10 +19,10 @@ from __future__ import annotations
 import os
 import stat
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
-from typing import Iterator, Optional
 
 import structlog
 from mcap.data_stream import ReadDataStream
@@ -33,8 +33,8 @@ from mcap.writer import CompressionType, Writer
 
 from ..errors import RecordingError, RecordingIOError
 from . import schemas as layout
-from .messages import VERSIONS
 from .dirlock import DirectoryLock
+from .messages import VERSIONS
 from .retention import MAGIC
 from .writer import ACTIVE_SUFFIX, _fsync_dir
 
@@ -52,15 +52,15 @@ _COMPRESSIONS = {b"", b"lz4", b"zstd"}
 @dataclass(frozen=True)
 class RecoveryReport:
     source: Path
-    output: Optional[Path]  # None: nothing readable (an empty leftover is deleted, anything else kept)
+    output: Path | None  # None: nothing readable (an empty leftover is deleted, anything else kept)
     messages: int  # written to output
     channels: int
     truncated: bool  # any damage: a truncated tail or a bad region skipped
-    error: Optional[str]  # the first damage found
+    error: str | None  # the first damage found
     damaged_regions: int = 0
     readable: int = 0  # messages the walk could read, orphans included
     restored_schemas: int = 0
-    kept: Optional[Path] = None  # where the original was kept when the output is not complete
+    kept: Path | None = None  # where the original was kept when the output is not complete
 
     def describe(self) -> str:
         """One line for ``rams recover``."""
@@ -73,8 +73,9 @@ class RecoveryReport:
         if self.restored_schemas:
             notes.append(f"{self.restored_schemas} lost schema(s) restored from the RAMS layout")
         if self.kept is not None:
-            notes.append(f"{self.readable - self.messages} readable message(s) not recovered, "
-                         f"original kept as {self.kept}")
+            notes.append(
+                f"{self.readable - self.messages} readable message(s) not recovered, original kept as {self.kept}"
+            )
         note = f" ({'; '.join(notes)})" if notes else ""
         return f"{self.source} -> {self.output}: {self.messages} messages on {self.channels} channels{note}"
 
@@ -89,7 +90,7 @@ class _Walk:
     def __init__(self, fd: int, size: int):
         self.fd, self.size = fd, size
         self.damage: list[_Damage] = []
-        self.header_end: Optional[int] = None
+        self.header_end: int | None = None
 
     def empty(self) -> bool:
         """Nothing but the MCAP magic and header (either possibly cut) and zeros: a failed open.
@@ -161,8 +162,11 @@ class _Walk:
                     raise _Damage("malformed message index")
                 return op, end, []
             stream = ReadDataStream(BytesIO(body))
-            rec = {_SCHEMA: Schema.read, _CHANNEL: Channel.read}[op](stream) if op != _MESSAGE \
+            rec = (
+                {_SCHEMA: Schema.read, _CHANNEL: Channel.read}[op](stream)
+                if op != _MESSAGE
                 else Message.read(stream, length)
+            )
             if stream.count != length:
                 raise _Damage("record length mismatch")
             return op, end, [rec]
@@ -176,18 +180,24 @@ class _Walk:
         if len(body) < _CHUNK_FIXED + 8:
             raise _Damage("short chunk")
         start, end, usize, crc, clen = struct.unpack_from("<QQQII", body)
-        comp = body[_CHUNK_FIXED:_CHUNK_FIXED + clen]
+        comp = body[_CHUNK_FIXED : _CHUNK_FIXED + clen]
         if clen > 8 or comp not in _COMPRESSIONS or usize > _MAX_RECORD or (require_crc and not crc):
             raise _Damage("bad chunk header")
         (dlen,) = struct.unpack_from("<Q", body, _CHUNK_FIXED + clen)
         if _CHUNK_FIXED + clen + 8 + dlen != len(body):
             raise _Damage("chunk length mismatch")
-        data = body[_CHUNK_FIXED + clen + 8:]
-        chunk = Chunk(compression=comp.decode(), data=data, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=crc, uncompressed_size=usize)
+        data = body[_CHUNK_FIXED + clen + 8 :]
+        chunk = Chunk(
+            compression=comp.decode(),
+            data=data,
+            message_start_time=start,
+            message_end_time=end,
+            uncompressed_crc=crc,
+            uncompressed_size=usize,
+        )
         return [r for r in breakup_chunk(chunk, validate_crc=True) if isinstance(r, (Schema, Channel, Message))]
 
-    def _resync(self, start: int) -> Optional[int]:
+    def _resync(self, start: int) -> int | None:
         """Offset of the next chunk at or after ``start`` that parses and whose CRC verifies."""
         block = 1 << 20
         pos = start
@@ -222,8 +232,15 @@ def _open_leftover(src: Path) -> int:
     try:
         st = os.lstat(src)
         if not stat.S_ISREG(st.st_mode):
-            kind = "a directory" if stat.S_ISDIR(st.st_mode) else "a symlink" if stat.S_ISLNK(st.st_mode) \
-                else "a FIFO" if stat.S_ISFIFO(st.st_mode) else "not a regular file"
+            kind = (
+                "a directory"
+                if stat.S_ISDIR(st.st_mode)
+                else "a symlink"
+                if stat.S_ISLNK(st.st_mode)
+                else "a FIFO"
+                if stat.S_ISFIFO(st.st_mode)
+                else "not a regular file"
+            )
             raise RecordingError(f"{src}: is {kind}, not a recording; left untouched")
         fd = os.open(src, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)  # a FIFO must never block us
     except OSError as exc:
@@ -287,8 +304,7 @@ def _write_output(walk: _Walk, tmp: Path) -> tuple[int, int, int, int]:
                             s = file_schemas.get(ch.schema_id)
                             if s is not None:
                                 out_schemas[ch.schema_id] = writer.register_schema(s.name, s.encoding, s.data)
-                            elif ch.topic in layout.SCHEMAS and \
-                                    ch.metadata.get("schema_version") in _KNOWN_VERSIONS:
+                            elif ch.topic in layout.SCHEMAS and ch.metadata.get("schema_version") in _KNOWN_VERSIONS:
                                 name, data = layout.schema_data(ch.topic, int(ch.metadata["schema_version"]))
                                 out_schemas[ch.schema_id] = writer.register_schema(name, "jsonschema", data)
                                 restored += 1
@@ -296,9 +312,15 @@ def _write_output(walk: _Walk, tmp: Path) -> tuple[int, int, int, int]:
                                 continue
                         sid = out_schemas[ch.schema_id]
                     out_channels[rec.channel_id] = writer.register_channel(
-                        ch.topic, ch.message_encoding, sid, ch.metadata)
-                writer.add_message(out_channels[rec.channel_id], log_time=rec.log_time, data=rec.data,
-                                   publish_time=rec.publish_time, sequence=rec.sequence)
+                        ch.topic, ch.message_encoding, sid, ch.metadata
+                    )
+                writer.add_message(
+                    out_channels[rec.channel_id],
+                    log_time=rec.log_time,
+                    data=rec.data,
+                    publish_time=rec.publish_time,
+                    sequence=rec.sequence,
+                )
                 written += 1
         writer.finish()
         out.flush()
@@ -326,8 +348,9 @@ def _recover(src: Path) -> RecoveryReport:
         except RecordingIOError as exc:
             raise RecordingIOError(f"{src}: {exc}; left untouched") from exc
         except OSError as exc:
-            raise RecordingIOError(f"{src}: cannot write {tmp.name}: {exc.strerror or exc}; "
-                                   "the leftover stays for a later recovery") from exc
+            raise RecordingIOError(
+                f"{src}: cannot write {tmp.name}: {exc.strerror or exc}; the leftover stays for a later recovery"
+            ) from exc
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -348,12 +371,20 @@ def _recover(src: Path) -> RecoveryReport:
         else:
             src.unlink()
     _fsync_dir(src.parent)
-    report = RecoveryReport(src, output, written, channels, bool(walk.damage), first, len(walk.damage),
-                            readable, restored, kept)
-    log.info("recording recovered" if output else "nothing to recover", source=str(src),
-             output=str(output) if output else None, messages=written, readable=readable,
-             damaged_regions=len(walk.damage), error=first, restored_schemas=restored,
-             kept=str(kept) if kept else None)
+    report = RecoveryReport(
+        src, output, written, channels, bool(walk.damage), first, len(walk.damage), readable, restored, kept
+    )
+    log.info(
+        "recording recovered" if output else "nothing to recover",
+        source=str(src),
+        output=str(output) if output else None,
+        messages=written,
+        readable=readable,
+        damaged_regions=len(walk.damage),
+        error=first,
+        restored_schemas=restored,
+        kept=str(kept) if kept else None,
+    )
     return report
 
 

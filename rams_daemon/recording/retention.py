@@ -22,9 +22,10 @@ import shutil
 import stat
 import struct
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 from mcap.reader import make_reader
 
@@ -53,15 +54,15 @@ def written_by_rams(path: Path) -> bool:
         if head[:8] != MAGIC or head[8] != _HEADER:
             return False
         (n,) = struct.unpack_from("<I", head, 17)
-        profile = head[21:21 + n].decode()
+        profile = head[21 : 21 + n].decode()
         (m,) = struct.unpack_from("<I", head, 21 + n)
-        library = head[25 + n:25 + n + m].decode()
+        library = head[25 + n : 25 + n + m].decode()
     except (IndexError, struct.error, UnicodeDecodeError):
         return False
     return profile == schemas.PROFILE and library.startswith(schemas.LIBRARY)
 
 
-def vru_frames(path: Path) -> Optional[int]:
+def vru_frames(path: Path) -> int | None:
     """The VRU frame count the recorder marked ``path`` with; None when unmarked or unreadable."""
     try:
         with open(path, "rb") as fh:
@@ -94,10 +95,18 @@ def _free_bytes(directory: Path) -> int:
     return shutil.disk_usage(directory).free
 
 
-def enforce_retention(directory: Path, budget_bytes: int, min_free_bytes: int, *, protect_s: float,
-                      protect: Optional[Path] = None, now: Optional[float] = None,
-                      free_bytes: Callable[[Path], int] = _free_bytes,
-                      max_age_s: float = 0.0, keep_vru_s: float = 0.0) -> RetentionResult:
+def enforce_retention(
+    directory: Path,
+    budget_bytes: int,
+    min_free_bytes: int,
+    *,
+    protect_s: float,
+    protect: Path | None = None,
+    now: float | None = None,
+    free_bytes: Callable[[Path], int] = _free_bytes,
+    max_age_s: float = 0.0,
+    keep_vru_s: float = 0.0,
+) -> RetentionResult:
     """Delete deletable recordings older than their age limit, then the oldest while a byte limit is exceeded.
 
     ``budget_bytes`` / ``min_free_bytes`` / ``max_age_s`` 0 disable that limit;
@@ -119,9 +128,13 @@ def enforce_retention(directory: Path, budget_bytes: int, min_free_bytes: int, *
         if stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode):
             result.total_bytes += st.st_size
             entries.append((p, st))
-    closed = sorted(((st.st_mtime, p.name, p, st.st_size) for p, st in entries
-                     if p.suffix == ".mcap" and stat.S_ISREG(st.st_mode) and p != protect
-                     and written_by_rams(p)))
+    closed = sorted(
+        (
+            (st.st_mtime, p.name, p, st.st_size)
+            for p, st in entries
+            if p.suffix == ".mcap" and stat.S_ISREG(st.st_mode) and p != protect and written_by_rams(p)
+        )
+    )
     deletable = [(p, size) for mtime, _, p, size in closed[:-1] if now - mtime >= protect_s]
     result.free_bytes = free_bytes(directory)
     if max_age_s > 0:

@@ -16,6 +16,12 @@ from typing import Any
 
 def new_run(kind: str, *, pressure: str, policy: Any, source: str) -> dict[str, Any]:
     """A fresh run description; ``policy`` is the effective PolicyConfig (name and options)."""
-    return {"id": uuid.uuid4().hex, "kind": kind, "started_unix": time.time(), "pressure": pressure,
-            "source": source, "policy": dataclasses.asdict(policy),
-            "host": socket.gethostname()}  # the device, for fleet reports (also in the file name)
+    return {
+        "id": uuid.uuid4().hex,
+        "kind": kind,
+        "started_unix": time.time(),
+        "pressure": pressure,
+        "source": source,
+        "policy": dataclasses.asdict(policy),
+        "host": socket.gethostname(),
+    }  # the device, for fleet reports (also in the file name)

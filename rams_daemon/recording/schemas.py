@@ -10,18 +10,49 @@ change messages.py and the schemas, the writer and the readers follow.
 from __future__ import annotations
 
 import json
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 from typing import Any, get_args
 
 import msgspec
 
-from .messages import (ANNOTATIONS, CALIBRATION, CONFIG, EVENTS, GROUND_TRUTH, IMAGE, INFERENCE,
-                       LIBRARY, PRESSURE, PROFILE, SCHEMA_VERSION, TIER_SWITCH, TOPICS, SwitchReason, TierName)
+from .messages import (
+    ANNOTATIONS,
+    CALIBRATION,
+    CONFIG,
+    EVENTS,
+    GROUND_TRUTH,
+    IMAGE,
+    INFERENCE,
+    LIBRARY,
+    PRESSURE,
+    PROFILE,
+    SCHEMA_VERSION,
+    TIER_SWITCH,
+    TOPICS,
+    SwitchReason,
+    TierName,
+)
 
-__all__ = ["ANNOTATIONS", "CALIBRATION", "CONFIG", "EVENTS", "FOXGLOVE_DIR", "GROUND_TRUTH", "IMAGE", "INFERENCE",
-           "LIBRARY", "PRESSURE", "PROFILE", "SCHEMAS", "SCHEMA_VERSION", "TIER_SWITCH", "TOPICS", "generate",
-           "schema_data"]
+__all__ = [
+    "ANNOTATIONS",
+    "CALIBRATION",
+    "CONFIG",
+    "EVENTS",
+    "FOXGLOVE_DIR",
+    "GROUND_TRUTH",
+    "IMAGE",
+    "INFERENCE",
+    "LIBRARY",
+    "PRESSURE",
+    "PROFILE",
+    "SCHEMAS",
+    "SCHEMA_VERSION",
+    "TIER_SWITCH",
+    "TOPICS",
+    "generate",
+    "schema_data",
+]
 
 FOXGLOVE_DIR = Path(__file__).with_name("foxglove")
 _DRAFT = "https://json-schema.org/draft/2020-12/schema"
@@ -60,11 +91,16 @@ def generate(topic: str, version: int = SCHEMA_VERSION) -> dict[str, Any]:
     props = {k: schema["properties"][k] for k in order if k in schema["properties"]}
     props["schema_version"] = {"const": version}
     required = ["schema_version"] + [k for k in schema.get("required", []) if k != "schema_version"]
-    return {"$schema": _DRAFT, "title": spec.schema_name, **{k: v for k, v in schema.items() if k != "title"},
-            "properties": props, "required": required}
+    return {
+        "$schema": _DRAFT,
+        "title": spec.schema_name,
+        **{k: v for k, v in schema.items() if k != "title"},
+        "properties": props,
+        "required": required,
+    }
 
 
-@lru_cache(maxsize=None)
+@cache
 def schema_data(topic: str, version: int = SCHEMA_VERSION) -> tuple[str, bytes]:
     """(schema name, jsonschema bytes) of a RAMS topic, exactly as the writer records them."""
     return TOPICS[topic].schema_name, json.dumps(generate(topic, version)).encode()

@@ -33,8 +33,9 @@ def prepare_dir(cfg: RecordingConfig) -> list[RecoveryReport]:
         return []
     try:
         try:
-            result = enforce_retention(directory, cfg.budget_bytes, cfg.min_free_bytes, protect_s=cfg.max_file_s,
-                                       **age_limits(cfg))
+            result = enforce_retention(
+                directory, cfg.budget_bytes, cfg.min_free_bytes, protect_s=cfg.max_file_s, **age_limits(cfg)
+            )
             for path, size in result.deleted:
                 log.info("retention deleted recording", path=str(path), bytes=size)
         except OSError as exc:
@@ -50,8 +51,13 @@ def prepare_dir(cfg: RecordingConfig) -> list[RecoveryReport]:
                 log.exception("leftover recording not recovered, it stays for later", path=str(path))
                 continue
             reports.append(rep)
-            log.info("recovered leftover recording", output=str(rep.output) if rep.output else None,
-                     messages=rep.messages, truncated=rep.truncated, kept=str(rep.kept) if rep.kept else None)
+            log.info(
+                "recovered leftover recording",
+                output=str(rep.output) if rep.output else None,
+                messages=rep.messages,
+                truncated=rep.truncated,
+                kept=str(rep.kept) if rep.kept else None,
+            )
         return reports
     finally:
         lock.release()

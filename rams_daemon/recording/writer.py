@@ -20,10 +20,11 @@ import re
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 import cv2
 import numpy as np
@@ -34,14 +35,13 @@ from mcap.writer import CompressionType, Writer
 
 from ..config import RecordingConfig
 from . import messages, schemas
-from .messages import encode
 from .dirlock import DirectoryLock
+from .messages import encode
 from .retention import VRU_METADATA, age_limits, enforce_retention
 
 log = structlog.get_logger(__name__)
 
-_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 ACTIVE_SUFFIX = ".active"
 _VERSIONED = frozenset(t for t, spec in schemas.TOPICS.items() if not spec.foxglove)  # carry schema_version
 
@@ -49,8 +49,10 @@ _VERSIONED = frozenset(t for t, spec in schemas.TOPICS.items() if not spec.foxgl
 def file_name(host: str, start_unix: float, seq: int) -> str:
     """``rams-<host>-<UTC start>-<seq>.mcap``, sortable by host then time."""
     host = re.sub(r"[^A-Za-z0-9_.]+", "_", host) or "host"
-    stamp = datetime.fromtimestamp(start_unix, timezone.utc).strftime("%Y%m%dT%H%M%S") \
+    stamp = (
+        datetime.fromtimestamp(start_unix, timezone.utc).strftime("%Y%m%dT%H%M%S")
         + f"{int(start_unix * 1000) % 1000:03d}Z"
+    )
     return f"rams-{host}-{stamp}-{seq:04d}.mcap"
 
 
@@ -118,7 +120,8 @@ class _OpenFile:
             name, data = schemas.schema_data(topic)
             sid = self.writer.register_schema(name, "jsonschema", data)
             self.channels[topic] = self.writer.register_channel(
-                topic, "json", sid, metadata={"schema_version": str(schemas.SCHEMA_VERSION)})
+                topic, "json", sid, metadata={"schema_version": str(schemas.SCHEMA_VERSION)}
+            )
         self.opened = time.monotonic()
         self.synced = False  # the directory entry is fsynced with the file's first fsync
         self.synced_bytes = 0
@@ -177,11 +180,16 @@ class Recorder:
     config), so each file is self-contained. Thread-safe.
     """
 
-    def __init__(self, cfg: RecordingConfig, *, host: Optional[str] = None,
-                 header: Callable[[], dict[str, dict]] = dict,
-                 clock_ns: Callable[[], int] = time.time_ns,
-                 on_event: Optional[Callable[[str, dict], None]] = None,
-                 chunk_size: int = 256 * 1024):
+    def __init__(
+        self,
+        cfg: RecordingConfig,
+        *,
+        host: str | None = None,
+        header: Callable[[], dict[str, dict]] = dict,
+        clock_ns: Callable[[], int] = time.time_ns,
+        on_event: Callable[[str, dict], None] | None = None,
+        chunk_size: int = 256 * 1024,
+    ):
         self.cfg = cfg
         self.dir = Path(cfg.dir)
         self.host = host or socket.gethostname()
@@ -189,9 +197,9 @@ class Recorder:
         self.clock_ns = clock_ns
         self.on_event = on_event
         self.stats = RecorderStats()
-        self.degraded: Optional[str] = None
+        self.degraded: str | None = None
         self._lock = threading.RLock()
-        self._file: Optional[_OpenFile] = None
+        self._file: _OpenFile | None = None
         self._seq = 0
         self._last_flush = time.monotonic()
         self._last_fsync = time.monotonic()
@@ -199,24 +207,23 @@ class Recorder:
         self._lock_file = DirectoryLock(self.dir)
         self._limits_unreachable = False
         self._last_image = -1e18
-        self._flusher: Optional[threading.Thread] = None
+        self._flusher: threading.Thread | None = None
         self._closing = threading.Event()
         # Chunks close at this size or at flush_interval_s, whichever comes first.
         self._chunk_size = chunk_size
 
     # ------------------------------------------------------------ lifecycle
-    def open(self, lock_wait_s: float = 30.0) -> "Recorder":
+    def open(self, lock_wait_s: float = 30.0) -> Recorder:
         """Lock the directory (waiting out a recovery in progress) and open the first file."""
         self.dir.mkdir(parents=True, exist_ok=True)
         self._lock_file.acquire(wait_s=lock_wait_s)
         with self._lock:
             self._open_next()
-        self._flusher = threading.Thread(target=self._flush_loop, name="rams-recorder-flush",
-                                         daemon=True)
+        self._flusher = threading.Thread(target=self._flush_loop, name="rams-recorder-flush", daemon=True)
         self._flusher.start()
         return self
 
-    def close(self) -> Optional[Path]:
+    def close(self) -> Path | None:
         """Close the active file cleanly; returns its final path."""
         self._closing.set()
         if self._flusher:
@@ -226,7 +233,7 @@ class Recorder:
         self._lock_file.release()
         return final
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self.open()
 
     def __exit__(self, *exc: object) -> None:
@@ -241,7 +248,7 @@ class Recorder:
             self.cfg = cfg
 
     @property
-    def active_path(self) -> Optional[Path]:
+    def active_path(self) -> Path | None:
         return self._file.path if self._file else None
 
     @property
@@ -255,7 +262,7 @@ class Recorder:
     def _open_next(self) -> None:
         self._seq += 1
         name = file_name(self.host, time.time(), self._seq) + ACTIVE_SUFFIX
-        opened: Optional[_OpenFile] = None
+        opened: _OpenFile | None = None
         try:
             opened = self._file = _OpenFile(self.dir / name, self.cfg.compression, self._chunk_size)
             for topic, payload in self.header().items():
@@ -274,7 +281,7 @@ class Recorder:
         self._last_flush = self._last_fsync = time.monotonic()
         log.info("recording file opened", path=str(self._file.path))
 
-    def _close_current(self) -> Optional[Path]:
+    def _close_current(self) -> Path | None:
         f, self._file = self._file, None
         if f is None:
             return None
@@ -289,7 +296,7 @@ class Recorder:
         self._retention()
         return final
 
-    def rotate(self) -> Optional[Path]:
+    def rotate(self) -> Path | None:
         with self._lock:
             final = self._close_current()
             self._open_next()
@@ -315,39 +322,46 @@ class Recorder:
 
     def _retention(self) -> None:
         try:
-            result = enforce_retention(self.dir, self.cfg.budget_bytes, self.cfg.min_free_bytes,
-                                       protect_s=self.cfg.max_file_s, protect=self.active_path,
-                                       **age_limits(self.cfg))
+            result = enforce_retention(
+                self.dir,
+                self.cfg.budget_bytes,
+                self.cfg.min_free_bytes,
+                protect_s=self.cfg.max_file_s,
+                protect=self.active_path,
+                **age_limits(self.cfg),
+            )
         except OSError as exc:
             log.warning("retention failed", error=str(exc))
             return
         for path, size in result.deleted:
             self.stats.deleted_files += 1
             self.stats.deleted_bytes += size
-            log.info("retention deleted recording", path=str(path), bytes=size,
-                     total_deleted=self.stats.deleted_files)
+            log.info("retention deleted recording", path=str(path), bytes=size, total_deleted=self.stats.deleted_files)
         unreachable = result.floor_unreachable or result.budget_unreachable
         if unreachable and not self._limits_unreachable:
-            log.warning("retention cannot reach its limits without deleting protected recordings",
-                        free_bytes=result.free_bytes, min_free_bytes=self.cfg.min_free_bytes,
-                        total_bytes=result.total_bytes, budget_bytes=self.cfg.budget_bytes,
-                        protect_s=self.cfg.max_file_s)
+            log.warning(
+                "retention cannot reach its limits without deleting protected recordings",
+                free_bytes=result.free_bytes,
+                min_free_bytes=self.cfg.min_free_bytes,
+                total_bytes=result.total_bytes,
+                budget_bytes=self.cfg.budget_bytes,
+                protect_s=self.cfg.max_file_s,
+            )
         self._limits_unreachable = unreachable
 
     # ------------------------------------------------------------ writing
-    def _write(self, topic: str, payload: Any, log_time_ns: Optional[int] = None) -> None:
+    def _write(self, topic: str, payload: Any, log_time_ns: int | None = None) -> None:
         assert self._file is not None
         now = self.clock_ns() if log_time_ns is None else log_time_ns
         if topic in _VERSIONED:
             payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
         if topic == schemas.INFERENCE and payload.get("vru"):
             self._file.vru_frames += 1
-        self._file.writer.add_message(self._file.channels[topic], log_time=now, data=encode(payload),
-                                      publish_time=now)
+        self._file.writer.add_message(self._file.channels[topic], log_time=now, data=encode(payload), publish_time=now)
         self.stats.messages += 1
         self.stats.per_topic[topic] = self.stats.per_topic.get(topic, 0) + 1
 
-    def write(self, topic: str, payload: Any, log_time_ns: Optional[int] = None) -> bool:
+    def write(self, topic: str, payload: Any, log_time_ns: int | None = None) -> bool:
         """Record one message; False when it was dropped (degraded)."""
         with self._lock:
             if self._file is None:
@@ -391,8 +405,11 @@ class Recorder:
                     self._fail(exc)
                     continue
                 f = self._file
-                if f is None or f.size == f.synced_bytes or \
-                        time.monotonic() - self._last_fsync < self.cfg.fsync_interval_s:
+                if (
+                    f is None
+                    or f.size == f.synced_bytes
+                    or time.monotonic() - self._last_fsync < self.cfg.fsync_interval_s
+                ):
                     continue
                 self._last_fsync = time.monotonic()
                 f.synced_bytes = f.size
@@ -418,9 +435,8 @@ class Recorder:
         self.stats.fsync_seconds += time.perf_counter() - t0
 
     # ------------------------------------------------------------ channels
-    def event(self, kind: str, t: Optional[float] = None, **detail: Any) -> bool:
-        return self.write(schemas.EVENTS, {"kind": kind, "t": time.monotonic() if t is None else t,
-                                           "detail": detail})
+    def event(self, kind: str, t: float | None = None, **detail: Any) -> bool:
+        return self.write(schemas.EVENTS, {"kind": kind, "t": time.monotonic() if t is None else t, "detail": detail})
 
     def pressure(self, sample: Any) -> bool:
         return self.write(schemas.PRESSURE, sample.to_dict())
@@ -430,18 +446,23 @@ class Recorder:
 
     def inference(self, step: Any, *, source: str, capture_ns: int) -> bool:
         """One ``/rams/inference`` message for a controller StepResult."""
-        return self.write(schemas.INFERENCE, messages.inference(step, source=source, capture_ns=capture_ns,
-                                                                inference_ns=self.clock_ns()),
-                          log_time_ns=capture_ns)
+        return self.write(
+            schemas.INFERENCE,
+            messages.inference(step, source=source, capture_ns=capture_ns, inference_ns=self.clock_ns()),
+            log_time_ns=capture_ns,
+        )
 
     def ground_truth(self, seq: int, objects: Any, *, source: str, name: str, capture_ns: int) -> bool:
         """The labels of one replayed frame (``objects``: GTObjects), under its inference's ``seq``."""
-        return self.write(schemas.GROUND_TRUTH, {"seq": seq, "source": source, "name": name,
-                                                 "objects": [o.to_dict() for o in objects]},
-                          log_time_ns=capture_ns)
+        return self.write(
+            schemas.GROUND_TRUTH,
+            {"seq": seq, "source": source, "name": name, "objects": [o.to_dict() for o in objects]},
+            log_time_ns=capture_ns,
+        )
 
-    def image(self, frame: np.ndarray, *, capture_ns: int, t: float, frame_id: str = "camera",
-              detections: Any = ()) -> bool:
+    def image(
+        self, frame: np.ndarray, *, capture_ns: int, t: float, frame_id: str = "camera", detections: Any = ()
+    ) -> bool:
         """JPEG frame (and optional box annotations), rate-limited by ``images.rate_hz``."""
         icfg = self.cfg.images
         if not icfg.enabled or t - self._last_image < 1.0 / icfg.rate_hz:
@@ -451,8 +472,12 @@ class Recorder:
             return False
         self._last_image = t
         stamp = messages.time_of(capture_ns)
-        image: messages.CompressedImage = {"timestamp": stamp, "frame_id": frame_id, "data": jpg.tobytes(),
-                                           "format": "jpeg"}
+        image: messages.CompressedImage = {
+            "timestamp": stamp,
+            "frame_id": frame_id,
+            "data": jpg.tobytes(),
+            "format": "jpeg",
+        }
         written = self.write(schemas.IMAGE, image, log_time_ns=capture_ns)
         if written and icfg.annotations:
             self.write(schemas.ANNOTATIONS, messages.image_annotations(detections, stamp), log_time_ns=capture_ns)

@@ -3,5 +3,13 @@
 from .frames import GTObject, ReplayFrame
 from .runner import FORMATS, ReplaySummary, detect_format, format_summary, open_input, replay
 
-__all__ = ["FORMATS", "GTObject", "ReplayFrame", "ReplaySummary", "detect_format", "format_summary",
-           "open_input", "replay"]
+__all__ = [
+    "FORMATS",
+    "GTObject",
+    "ReplayFrame",
+    "ReplaySummary",
+    "detect_format",
+    "format_summary",
+    "open_input",
+    "replay",
+]

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator, Optional
 
 import cv2
 import numpy as np
@@ -20,19 +20,38 @@ IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
 # ROS encoding -> OpenCV conversion to BGR (sensor_msgs/image_encodings.h; cv_bridge's Bayer mapping:
 # OpenCV names a Bayer pattern by its second row's first two pixels)
-_BAYER = {"bayer_rggb": cv2.COLOR_BayerBG2BGR, "bayer_bggr": cv2.COLOR_BayerRG2BGR,
-          "bayer_gbrg": cv2.COLOR_BayerGR2BGR, "bayer_grbg": cv2.COLOR_BayerGB2BGR}
-_YUV422 = {"yuv422": cv2.COLOR_YUV2BGR_UYVY, "uyvy": cv2.COLOR_YUV2BGR_UYVY,
-           "yuv422_yuy2": cv2.COLOR_YUV2BGR_YUY2, "yuyv": cv2.COLOR_YUV2BGR_YUY2}
-ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC1", "mono16", "16UC1",
-             *(f"{b}{d}" for b in _BAYER for d in (8, 16)), *_YUV422)
+_BAYER = {
+    "bayer_rggb": cv2.COLOR_BayerBG2BGR,
+    "bayer_bggr": cv2.COLOR_BayerRG2BGR,
+    "bayer_gbrg": cv2.COLOR_BayerGR2BGR,
+    "bayer_grbg": cv2.COLOR_BayerGB2BGR,
+}
+_YUV422 = {
+    "yuv422": cv2.COLOR_YUV2BGR_UYVY,
+    "uyvy": cv2.COLOR_YUV2BGR_UYVY,
+    "yuv422_yuy2": cv2.COLOR_YUV2BGR_YUY2,
+    "yuyv": cv2.COLOR_YUV2BGR_YUY2,
+}
+ENCODINGS = (
+    "rgb8",
+    "bgr8",
+    "rgba8",
+    "bgra8",
+    "mono8",
+    "8UC1",
+    "mono16",
+    "16UC1",
+    *(f"{b}{d}" for b in _BAYER for d in (8, 16)),
+    *_YUV422,
+)
 
 
 def _to_8bit(img16: np.ndarray) -> np.ndarray:
     """16-bit pixels stretched to 8 bits by the frame's own maximum (depth in mm, 12-bit sensors)."""
     top = int(img16.max())
-    return (img16.astype(np.float32) * (255.0 / top)).round().astype(np.uint8) if top else \
-        np.zeros(img16.shape, np.uint8)
+    return (
+        (img16.astype(np.float32) * (255.0 / top)).round().astype(np.uint8) if top else np.zeros(img16.shape, np.uint8)
+    )
 
 
 def image_from_msg(msg: object, msgtype: str) -> np.ndarray:
@@ -61,8 +80,9 @@ def image_from_msg(msg: object, msgtype: str) -> np.ndarray:
         img = pixels(3)
         return cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if enc == "rgb8" else img.copy()
     if enc in ("rgba8", "bgra8"):
-        return cv2.cvtColor(np.ascontiguousarray(pixels(4)),
-                            cv2.COLOR_RGBA2BGR if enc == "rgba8" else cv2.COLOR_BGRA2BGR)
+        return cv2.cvtColor(
+            np.ascontiguousarray(pixels(4)), cv2.COLOR_RGBA2BGR if enc == "rgba8" else cv2.COLOR_BGRA2BGR
+        )
     if enc in ("mono8", "8uc1"):
         return cv2.cvtColor(np.ascontiguousarray(pixels(1)), cv2.COLOR_GRAY2BGR)
     if enc in ("mono16", "16uc1"):
@@ -79,8 +99,10 @@ def bag_path(path: Path) -> Path:
     """The bag for ``path``: a ROS 2 bag's directory also when given its ``.db3``/``.mcap`` file."""
     if path.is_file() and path.suffix in (".db3", ".mcap"):
         if not (path.parent / "metadata.yaml").is_file():
-            raise SourceError(f"{path}: a ROS 2 bag file outside its bag directory (no metadata.yaml beside it); "
-                              "give the bag directory")
+            raise SourceError(
+                f"{path}: a ROS 2 bag file outside its bag directory (no metadata.yaml beside it); "
+                "give the bag directory"
+            )
         return path.parent
     return path
 
@@ -110,7 +132,7 @@ def open_bag(path: Path, distro: str = "humble"):
 class BagFrames:
     """Image messages of one topic from a ROS 1 ``.bag`` or a ROS 2 bag (its folder, or a file in it)."""
 
-    def __init__(self, path: Path, topic: Optional[str], ros_distro: str = "humble"):
+    def __init__(self, path: Path, topic: str | None, ros_distro: str = "humble"):
         self.path, self.topic, self.ros_distro = path, topic, ros_distro
         self.skipped = 0
 
@@ -122,15 +144,19 @@ class BagFrames:
             listed = ", ".join(sorted(images))
             if self.topic is None:
                 if not images:
-                    raise SourceError(f"{self.path}: no image topics (topics: "
-                                      f"{', '.join(sorted({c.topic for c in reader.connections})) or 'none'})")
+                    raise SourceError(
+                        f"{self.path}: no image topics (topics: "
+                        f"{', '.join(sorted({c.topic for c in reader.connections})) or 'none'})"
+                    )
                 if len(images) > 1:
                     raise SourceError(f"{self.path}: choose an image topic with --topic (image topics: {listed})")
                 self.topic = next(iter(images))
             conns = [c for c in reader.connections if c.topic == self.topic]
             if not conns:
-                raise SourceError(f"{self.path}: unknown topic {self.topic!r} "
-                                  + (f"(image topics: {listed})" if images else "(no image topics)"))
+                raise SourceError(
+                    f"{self.path}: unknown topic {self.topic!r} "
+                    + (f"(image topics: {listed})" if images else "(no image topics)")
+                )
             if conns[0].msgtype not in IMAGE_TYPES:
                 raise SourceError(f"{self.path}: topic {self.topic} is {conns[0].msgtype}, not an image")
             t0 = None
@@ -142,8 +168,9 @@ class BagFrames:
                     break
                 except Exception as exc:  # truncated bag: keep what was read
                     log.warning("bag truncated", path=str(self.path), error=str(exc))
-                    raise SourceError(f"{self.path}: bag is truncated or corrupt after "
-                                      f"{self.skipped} skipped frames: {exc}") from None
+                    raise SourceError(
+                        f"{self.path}: bag is truncated or corrupt after {self.skipped} skipped frames: {exc}"
+                    ) from None
                 t0 = stamp if t0 is None else t0
                 try:
                     image = image_from_msg(reader.deserialize(raw, conn.msgtype), conn.msgtype)
@@ -187,10 +214,11 @@ class RamsFrames:
                             self.skipped += 1
                             log.warning("unreadable recorded frame skipped", path=str(path), error=str(exc))
                             continue
-                        yield ReplayFrame(image, (msg.log_time - t0) / 1e9, str(path),
-                                          str(msg.log_time), None)
+                        yield ReplayFrame(image, (msg.log_time - t0) / 1e9, str(path), str(msg.log_time), None)
                 except Exception as exc:  # truncated recording: keep the frames read so far
                     log.warning("recording truncated", path=str(path), error=str(exc))
         if not found:
-            raise SourceError(f"{', '.join(map(str, self.paths))}: no {messages.IMAGE} frames "
-                              "(record with recording.images.enabled = true)")
+            raise SourceError(
+                f"{', '.join(map(str, self.paths))}: no {messages.IMAGE} frames "
+                "(record with recording.images.enabled = true)"
+            )

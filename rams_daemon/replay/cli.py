@@ -43,6 +43,7 @@ def _frame_size(text: str) -> tuple[int, int]:
 
 def _number(lo: float, hi: float = math.inf, *, lo_open: bool = False):
     """An argparse type: a finite number in [lo, hi] (or (lo, hi]); NaN and inf are refused."""
+
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -52,6 +53,7 @@ def _number(lo: float, hi: float = math.inf, *, lo_open: bool = False):
             interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
             raise argparse.ArgumentTypeError(f"expected a finite number in {interval}, got {text!r}")
         return v
+
     return parse
 
 
@@ -84,9 +86,15 @@ def trace_main(argv: list[str]) -> int:
         lo, hi = thresholds(args.r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
         fh = sys.stdin if args.trace == "-" else open(args.trace, encoding="utf-8")
         with fh:
-            run_trace_file(fh, args.policy, args.trace, args.frame_size, cfg=cfg,
-                           calibration=fixed_calibration(lo, hi, args.r_idle, mode="trace"),
-                           emit=jsonl_printer(sys.stdout))
+            run_trace_file(
+                fh,
+                args.policy,
+                args.trace,
+                args.frame_size,
+                cfg=cfg,
+                calibration=fixed_calibration(lo, hi, args.r_idle, mode="trace"),
+                emit=jsonl_printer(sys.stdout),
+            )
     except RamsError as exc:  # each error type carries its sysexits code (errors.py)
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -102,23 +110,33 @@ def trace_main(argv: list[str]) -> int:
 def replay_main(argv: list[str]) -> int:
     from . import FORMATS, format_summary, open_input, replay
 
-    p = argparse.ArgumentParser(prog="rams replay", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="rams replay", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("input", type=Path)
     p.add_argument("--out", type=Path, required=True, help="an .mcap file, or a directory for rotated files")
     p.add_argument("--format", choices=FORMATS)
     p.add_argument("--topic", help="image topic of a bag")
-    p.add_argument("--ros-distro", choices=["humble", "jazzy"], default="humble",
-                   help="standard messages for a ROS 2 bag without embedded definitions (default humble)")
+    p.add_argument(
+        "--ros-distro",
+        choices=["humble", "jazzy"],
+        default="humble",
+        help="standard messages for a ROS 2 bag without embedded definitions (default humble)",
+    )
     p.add_argument("--sequence", help="KITTI tracking sequence (default: the first)")
     p.add_argument("--policy", choices=POLICY_NAMES, help="default: policy.name of the config")
-    p.add_argument("--pressure", default="profile:moderate",
-                   help="live, const:R, profile:idle|light|moderate|heavy|burst|steps:0:0,5:0.8, "
-                        "or trace:RECORDING.mcap (default profile:moderate)")
-    p.add_argument("--r-idle", type=_number(0.0, 1.0), default=0.05,
-                   help="idle R for synthetic pressure (default 0.05)")
-    p.add_argument("--fps", type=_number(0.0, 1e6, lo_open=True), default=10.0,
-                   help="frame rate when the input has no timestamps")
+    p.add_argument(
+        "--pressure",
+        default="profile:moderate",
+        help="live, const:R, profile:idle|light|moderate|heavy|burst|steps:0:0,5:0.8, "
+        "or trace:RECORDING.mcap (default profile:moderate)",
+    )
+    p.add_argument(
+        "--r-idle", type=_number(0.0, 1.0), default=0.05, help="idle R for synthetic pressure (default 0.05)"
+    )
+    p.add_argument(
+        "--fps", type=_number(0.0, 1e6, lo_open=True), default=10.0, help="frame rate when the input has no timestamps"
+    )
     p.add_argument("--max-frames", type=_count)
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
@@ -127,11 +145,20 @@ def replay_main(argv: list[str]) -> int:
     configure_logging("warning", "console", sys.stderr)
     try:
         cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
-        frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence,
-                            ros_distro=args.ros_distro)
-        summary = replay(frames, cfg, out=args.out, policy=args.policy, pressure=args.pressure,
-                         r_idle=args.r_idle, max_frames=args.max_frames, progress=args.progress,
-                         overwrite=args.overwrite)
+        frames = open_input(
+            args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence, ros_distro=args.ros_distro
+        )
+        summary = replay(
+            frames,
+            cfg,
+            out=args.out,
+            policy=args.policy,
+            pressure=args.pressure,
+            r_idle=args.r_idle,
+            max_frames=args.max_frames,
+            progress=args.progress,
+            overwrite=args.overwrite,
+        )
     except RamsError as exc:  # config 78, missing input 66, --out 73, malformed input 65 (errors.py)
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -147,4 +174,3 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "trace":
         return trace_main(argv[1:])
     return replay_main(argv)
-

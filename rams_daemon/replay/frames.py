@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -24,8 +23,7 @@ class GTObject:
         return is_vru_gt(self.label, self.ignore)
 
     def to_dict(self) -> dict:
-        return {"label": self.label, "kitti_type": self.kitti_type, "box": list(self.box),
-                "ignore": self.ignore}
+        return {"label": self.label, "kitti_type": self.kitti_type, "box": list(self.box), "ignore": self.ignore}
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,4 +32,4 @@ class ReplayFrame:
     t: float  # seconds from the start of the input
     source: str
     name: str
-    gt: Optional[list[GTObject]]  # None: no labels for this input
+    gt: list[GTObject] | None  # None: no labels for this input

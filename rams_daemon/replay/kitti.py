@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 import re
 from collections import defaultdict
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Iterator, Optional
 
 import cv2
 
@@ -30,12 +30,14 @@ def read_text(path: Path) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = data.count(b"\n", 0, exc.start) + 1
-        raise DataError(f"{path}:{line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
-                        "KITTI files are plain ASCII") from None
+        raise DataError(
+            f"{path}:{line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+            "KITTI files are plain ASCII"
+        ) from None
 
 
 def _box(parts: list[str], at: int) -> tuple[float, float, float, float]:
-    box = tuple(float(v) for v in parts[at:at + 4])
+    box = tuple(float(v) for v in parts[at : at + 4])
     if len(box) != 4 or not all(math.isfinite(v) for v in box):
         raise ValueError
     return box  # type: ignore[return-value]
@@ -44,8 +46,10 @@ def _box(parts: list[str], at: int) -> tuple[float, float, float, float]:
 def frame_number(path: Path) -> int:
     """KITTI names frames by number (``000042.png``); labels are keyed by it."""
     if not re.fullmatch(r"[0-9]+", path.stem):
-        raise DataError(f"{path}: not a KITTI frame name (frames are numbered, e.g. 000000.png); "
-                        "move other files out of the sequence folder")
+        raise DataError(
+            f"{path}: not a KITTI frame name (frames are numbered, e.g. 000000.png); "
+            "move other files out of the sequence folder"
+        )
     return int(path.stem)
 
 
@@ -85,10 +89,10 @@ class ImageSequence:
     """Images in name order at a fixed rate (or with timestamps), with optional labels."""
 
     images: list[Path]
-    labels: Optional[list[Optional[list[GTObject]]]]
+    labels: list[list[GTObject] | None] | None
     fps: float
     source: str
-    timestamps: Optional[list[float]] = None
+    timestamps: list[float] | None = None
     skipped: int = 0
 
     def __len__(self) -> int:  # known up front: replay's progress shows an ETA
@@ -126,8 +130,9 @@ def read_timestamps(path: Path) -> list[float]:
                 raise ValueError
             t = datetime.strptime(text[:26], "%Y-%m-%d %H:%M:%S.%f").replace(tzinfo=timezone.utc).timestamp()
         except ValueError:
-            raise DataError(f"{path}:{no}: bad timestamp {text[:60]!r} "
-                            "(expected YYYY-MM-DD HH:MM:SS.fffffffff)") from None
+            raise DataError(
+                f"{path}:{no}: bad timestamp {text[:60]!r} (expected YYYY-MM-DD HH:MM:SS.fffffffff)"
+            ) from None
         if out and t < out[-1]:
             raise DataError(f"{path}:{no}: timestamp {text!r} is earlier than the line before")
         out.append(t)
@@ -159,7 +164,7 @@ def kitti_object(root: Path, fps: float) -> ImageSequence:
     return ImageSequence(images, labels, fps, str(image_dir))
 
 
-def kitti_tracking(root: Path, seq: Optional[str], fps: float) -> ImageSequence:
+def kitti_tracking(root: Path, seq: str | None, fps: float) -> ImageSequence:
     """``root/image_02/<seq>/*.png`` with ``root/label_02/<seq>.txt``."""
     seqs = sorted(p.name for p in (root / "image_02").iterdir() if p.is_dir())
     if not seqs:
@@ -196,8 +201,7 @@ def kitti_raw(root: Path, fps: float) -> ImageSequence:
 
         calib = find_calib(root)
         if calib is None:
-            raise SourceError(f"{xml}: needs calib_velo_to_cam.txt and calib_cam_to_cam.txt "
-                              f"in {root} or {root.parent}")
+            raise SourceError(f"{xml}: needs calib_velo_to_cam.txt and calib_cam_to_cam.txt in {root} or {root.parent}")
         first = read_image(images[0])
         if first is None:
             raise SourceError(f"{images[0]}: unreadable image")
@@ -206,7 +210,7 @@ def kitti_raw(root: Path, fps: float) -> ImageSequence:
     return ImageSequence(images, labels, fps, str(data), timestamps=stamps)
 
 
-def detect_kitti(path: Path) -> Optional[str]:
+def detect_kitti(path: Path) -> str | None:
     """``kitti-object``, ``kitti-tracking``, ``kitti-raw`` or None."""
     if path.name == "image_2" or (path / "image_2").is_dir():
         return "kitti-object"

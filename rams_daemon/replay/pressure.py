@@ -8,8 +8,9 @@ the live monitor is read at the controller's time.
 from __future__ import annotations
 
 import bisect
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 import structlog
 from mcap.reader import NonSeekingReader
@@ -21,6 +22,7 @@ from ..pressure import PressureSample, PressureSource
 from ..recording import messages
 
 log = structlog.get_logger(__name__)
+
 
 class PressureSpecError(RamsError):
     """A ``--pressure`` value that cannot be used."""
@@ -36,10 +38,10 @@ class ScheduledPressure:
         self.level_at = level_at
         self.name = name
         self.clock = clock
-        self._t: Optional[float] = None
+        self._t: float | None = None
         self._seq = 0
 
-    def latest(self) -> Optional[PressureSample]:
+    def latest(self) -> PressureSample | None:
         t = self.clock()
         if t != self._t:
             self._t = t
@@ -63,8 +65,8 @@ class TracePressure:
         self.name = f"trace:{path}"
         self.clock = clock
         self.samples: list[PressureSample] = []
-        self.calibration: Optional[dict] = None
-        self.calibration_problem: Optional[str] = None
+        self.calibration: dict | None = None
+        self.calibration_problem: str | None = None
         self.skipped = 0
         problems: list[str] = []
         decoders = messages.Decoders({messages.PRESSURE, messages.CALIBRATION})
@@ -77,8 +79,11 @@ class TracePressure:
                             self.skipped += 1
                         else:
                             self.samples.append(sample)
-                    elif ch.topic == messages.CALIBRATION and self.calibration is None \
-                            and self.calibration_problem is None:
+                    elif (
+                        ch.topic == messages.CALIBRATION
+                        and self.calibration is None
+                        and self.calibration_problem is None
+                    ):
                         self._read_calibration(path, decoders.for_channel(ch, schema), msg.data)
         except OSError as exc:
             raise PressureSpecError(f"{path}: cannot read pressure trace: {exc.strerror}") from None
@@ -86,11 +91,16 @@ class TracePressure:
             if not self.samples:
                 raise PressureSpecError(f"{path}: no readable {messages.PRESSURE} samples ({exc})") from None
         if self.skipped:
-            log.warning(f"trace: skipped invalid {messages.PRESSURE} samples", path=str(path),
-                        skipped=self.skipped, first_problem=problems[0] if problems else None)
+            log.warning(
+                f"trace: skipped invalid {messages.PRESSURE} samples",
+                path=str(path),
+                skipped=self.skipped,
+                first_problem=problems[0] if problems else None,
+            )
         if not self.samples:
-            raise PressureSpecError(f"{path}: no valid {messages.PRESSURE} samples"
-                                    + (f" ({problems[0]})" if problems else ""))
+            raise PressureSpecError(
+                f"{path}: no valid {messages.PRESSURE} samples" + (f" ({problems[0]})" if problems else "")
+            )
         self.samples.sort(key=lambda s: s.t)
         self.t0 = self.samples[0].t
         self._times = [s.t - self.t0 for s in self.samples]
@@ -100,28 +110,39 @@ class TracePressure:
             self.calibration = Calibration.from_dict(decode(data), f"{path}: {messages.CALIBRATION}").to_dict()
         except (messages.BadRecord, CalibrationError) as exc:
             self.calibration_problem = str(exc)[:300]
-            log.warning("trace: ignoring its recorded calibration, using thresholds from "
-                        "--r-idle and the config", error=self.calibration_problem)
+            log.warning(
+                "trace: ignoring its recorded calibration, using thresholds from --r-idle and the config",
+                error=self.calibration_problem,
+            )
 
-    def latest(self) -> Optional[PressureSample]:
+    def latest(self) -> PressureSample | None:
         i = bisect.bisect_right(self._times, self.clock()) - 1
         if i < 0:
             return None
         s = self.samples[i]
         # re-express the sample's time on the replay clock, keeping its age
-        return PressureSample(s.seq, s.t - self.t0, s.r, s.cpu, s.mem, s.temp_c, s.battery,
-                              s.available, s.cpu_source)
+        return PressureSample(s.seq, s.t - self.t0, s.r, s.cpu, s.mem, s.temp_c, s.battery, s.available, s.cpu_source)
 
 
-def _sample(decode: Any, data: bytes, problems: list[str]) -> Optional[PressureSample]:
+def _sample(decode: Any, data: bytes, problems: list[str]) -> PressureSample | None:
     """One recorded sample, or None (its problem appended) when the codec refuses it."""
     try:
         d = decode(data)
     except messages.BadRecord as exc:
         problems.append(str(exc)[:300])
         return None
-    return PressureSample(d["seq"], d["t"], d["R"], d["c"], d["m"], d["T"], d["b"], tuple(d["available"]),
-                          d["cpu_source"], d.get("throttled"))
+    return PressureSample(
+        d["seq"],
+        d["t"],
+        d["R"],
+        d["c"],
+        d["m"],
+        d["T"],
+        d["b"],
+        tuple(d["available"]),
+        d["cpu_source"],
+        d.get("throttled"),
+    )
 
 
 def _const(spec: str, arg: str, r_idle: float, w_c: float, clock: Clock) -> PressureSource:
@@ -150,8 +171,7 @@ def _profile(spec: str, name: str, r_idle: float, w_c: float, clock: Clock) -> P
             return r_idle + w_c * steps[i][1]
 
         return ScheduledPressure(level, spec, clock=clock)
-    raise PressureSpecError(f"--pressure {spec}: unknown profile (have {', '.join(PROFILES)}, "
-                            "or steps:0:0,5:0.8,...)")
+    raise PressureSpecError(f"--pressure {spec}: unknown profile (have {', '.join(PROFILES)}, or steps:0:0,5:0.8,...)")
 
 
 def _trace(spec: str, path: str, r_idle: float, w_c: float, clock: Clock) -> PressureSource:
@@ -160,7 +180,10 @@ def _trace(spec: str, path: str, r_idle: float, w_c: float, clock: Clock) -> Pre
 
 # ``--pressure KIND:ARG`` -> factory(spec, ARG, r_idle, w_c, clock); ``live`` is the real monitor (the caller's).
 SPECS: dict[str, Callable[[str, str, float, float, Clock], PressureSource]] = {
-    "const": _const, "profile": _profile, "trace": _trace}
+    "const": _const,
+    "profile": _profile,
+    "trace": _trace,
+}
 
 
 def make_pressure(spec: str, r_idle: float, w_c: float, *, clock: Clock) -> PressureSource:

@@ -7,10 +7,10 @@ import os
 import shutil
 import tempfile
 import time
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Optional
 
 import structlog
 
@@ -18,8 +18,16 @@ from .. import calibration as calib
 from ..config import Config
 from ..errors import NoInputError, OutputError, SourceError
 from ..models import ModelLibrary
-from ..pipeline import (FrameClock, PipelineFrame, ProgressSink, RecorderSink, Sinks, build_controller,
-                        fixed_calibration, run_frames)
+from ..pipeline import (
+    FrameClock,
+    PipelineFrame,
+    ProgressSink,
+    RecorderSink,
+    Sinks,
+    build_controller,
+    fixed_calibration,
+    run_frames,
+)
 from ..pressure import PressureMonitor, PressureSampler, PressureSource
 from ..recording import Recorder, schemas
 from ..recording.run import new_run
@@ -36,9 +44,9 @@ log = structlog.get_logger(__name__)
 class InputOptions:
     """What an input format may need beyond its path."""
 
-    topic: Optional[str] = None
+    topic: str | None = None
     fps: float = 10.0
-    sequence: Optional[str] = None
+    sequence: str | None = None
     ros_distro: str = "humble"  # the typestore for bags without embedded message definitions
 
 
@@ -53,26 +61,26 @@ OPENERS: dict[str, Callable[[Path, InputOptions], Iterable[ReplayFrame]]] = {
 FORMATS = tuple(OPENERS)
 
 
-def _bag_file(path: Path) -> Optional[str]:
+def _bag_file(path: Path) -> str | None:
     return "rosbag" if path.is_file() and path.suffix in (".bag", ".db3") else None
 
 
-def _mcap_file(path: Path) -> Optional[str]:
+def _mcap_file(path: Path) -> str | None:
     if not (path.is_file() and path.suffix == ".mcap"):
         return None
     return "rams" if _is_rams_recording(path) else "rosbag"
 
 
-def _kitti_folder(path: Path) -> Optional[str]:
+def _kitti_folder(path: Path) -> str | None:
     return detect_kitti(path) if path.is_dir() else None
 
 
-def _ros2_folder(path: Path) -> Optional[str]:
+def _ros2_folder(path: Path) -> str | None:
     return "rosbag" if path.is_dir() and (path / "metadata.yaml").is_file() else None
 
 
 # Tried in order; the first that names a format wins.
-DETECTORS: list[Callable[[Path], Optional[str]]] = [_bag_file, _mcap_file, _kitti_folder, _ros2_folder]
+DETECTORS: list[Callable[[Path], str | None]] = [_bag_file, _mcap_file, _kitti_folder, _ros2_folder]
 
 
 def detect_format(path: Path) -> str:
@@ -95,9 +103,15 @@ def _is_rams_recording(path: Path) -> bool:
     return False
 
 
-def open_input(path: Path, fmt: Optional[str] = None, *, topic: Optional[str] = None,
-               fps: float = 10.0, sequence: Optional[str] = None,
-               ros_distro: str = "humble") -> Iterable[ReplayFrame]:
+def open_input(
+    path: Path,
+    fmt: str | None = None,
+    *,
+    topic: str | None = None,
+    fps: float = 10.0,
+    sequence: str | None = None,
+    ros_distro: str = "humble",
+) -> Iterable[ReplayFrame]:
     """An iterable of :class:`ReplayFrame` with a ``skipped`` counter."""
     if not path.exists():
         raise NoInputError(f"{path}: no such file or directory")
@@ -151,12 +165,20 @@ def _source_name(frames: Iterable[ReplayFrame]) -> str:
     return type(frames).__name__
 
 
-def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Optional[Path]]:
+def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Path | None]:
     """A Recorder writing into ``out`` (a directory) or a scratch dir renamed to ``out`` (a file)."""
     if _writes_one_file(out):
         scratch = Path(tempfile.mkdtemp(prefix=".rams-replay-", dir=out.parent))
-        rcfg = replace(cfg.recording, dir=str(scratch), max_file_bytes=2**62, max_file_s=1e12,
-                       budget_bytes=0, min_free_bytes=0, max_age_days=0.0, keep_vru_days=0.0)
+        rcfg = replace(
+            cfg.recording,
+            dir=str(scratch),
+            max_file_bytes=2**62,
+            max_file_s=1e12,
+            budget_bytes=0,
+            min_free_bytes=0,
+            max_age_days=0.0,
+            keep_vru_days=0.0,
+        )
         return Recorder(rcfg, header=header), scratch
     # --out is not the appliance's directory: retention never deletes anything there
     rcfg = replace(cfg.recording, dir=str(out), budget_bytes=0, min_free_bytes=0, max_age_days=0.0, keep_vru_days=0.0)
@@ -168,19 +190,29 @@ def _pipeline_frames(frames: Iterable[ReplayFrame], live: bool) -> Iterator[Pipe
     now; the controller's time is the frame's own, or the monotonic clock (live pressure)."""
     base_ns = time.time_ns()
     for n, f in enumerate(frames, 1):
-        yield PipelineFrame(f.image, time.monotonic() if live else f.t, n, base_ns + int(f.t * 1e9),
-                            f.source, f.name, f.gt)
+        yield PipelineFrame(
+            f.image, time.monotonic() if live else f.t, n, base_ns + int(f.t * 1e9), f.source, f.name, f.gt
+        )
 
 
-def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Optional[str] = None,
-           pressure: str = "profile:moderate", r_idle: float = 0.05,
-           max_frames: Optional[int] = None, library: Optional[ModelLibrary] = None,
-           progress: Optional[bool] = None, overwrite: bool = False) -> ReplaySummary:
+def replay(
+    frames: Iterable[ReplayFrame],
+    cfg: Config,
+    *,
+    out: Path,
+    policy: str | None = None,
+    pressure: str = "profile:moderate",
+    r_idle: float = 0.05,
+    max_frames: int | None = None,
+    library: ModelLibrary | None = None,
+    progress: bool | None = None,
+    overwrite: bool = False,
+) -> ReplaySummary:
     """Run every frame through the controller; write the daemon's MCAP layout to ``out``."""
     prepare_output(out, overwrite)
     live = pressure == "live"
     clock: Callable[[], float]
-    monitor: Optional[PressureMonitor] = None
+    monitor: PressureMonitor | None = None
     source: PressureSource
     if live:
         clock = time.monotonic
@@ -201,8 +233,10 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
     ctl = build_controller(cfg, cal, lib.infer, source, clock, policy=policy, on_switch=sinks.on_switch)
     eff_cfg = replace(cfg, policy=replace(cfg.policy, name=ctl.policy.name))
     run = new_run("replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames))
-    header = lambda: {schemas.CALIBRATION: cal.to_dict(),  # noqa: E731
-                      schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run}}
+    header = lambda: {
+        schemas.CALIBRATION: cal.to_dict(),  # noqa: E731
+        schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run},
+    }
     rec, scratch = _output_recorder(cfg, out, header)
     recording = RecorderSink(rec, pressure_from_steps=not live)
     sinks += [recording, ProgressSink(operator.length_hint(frames) or None, enabled=progress)]
@@ -234,19 +268,32 @@ def replay(frames: Iterable[ReplayFrame], cfg: Config, *, out: Path, policy: Opt
         shutil.rmtree(scratch, ignore_errors=True)
         outputs = [out]
     if rec.stats.dropped:
-        raise OutputError(f"{out}: {rec.stats.dropped} messages of {loop.frames} frames could not be written "
-                          f"({rec.degraded or 'write error'}); what was written is in {', '.join(map(str, outputs))}")
-    return ReplaySummary(loop.frames, getattr(frames, "skipped", 0), time.monotonic() - start,
-                         {t.name: c for t, c in sorted(ctl.tier_counts.items())}, ctl.switches,
-                         ctl.stalls, outputs, ctl.policy.name, pressure, recording.gt_frames)
+        raise OutputError(
+            f"{out}: {rec.stats.dropped} messages of {loop.frames} frames could not be written "
+            f"({rec.degraded or 'write error'}); what was written is in {', '.join(map(str, outputs))}"
+        )
+    return ReplaySummary(
+        loop.frames,
+        getattr(frames, "skipped", 0),
+        time.monotonic() - start,
+        {t.name: c for t, c in sorted(ctl.tier_counts.items())},
+        ctl.switches,
+        ctl.stalls,
+        outputs,
+        ctl.policy.name,
+        pressure,
+        recording.gt_frames,
+    )
 
 
 def format_summary(s: ReplaySummary) -> str:
     mix = ", ".join(f"{k} {v} ({v / s.frames:.0%})" for k, v in s.tier_counts.items()) if s.frames else "-"
-    return "\n".join([
-        f"replayed:  {s.frames} frames in {s.seconds:.1f} s ({s.frames / s.seconds if s.seconds else 0:.1f} frames/s),"
-        f" {s.skipped} unreadable skipped, {s.gt_frames} with ground truth",
-        f"policy:    {s.policy}   pressure {s.pressure}",
-        f"tiers:     {mix}; switches {s.switches}, stalls {s.stalls}",
-        f"output:    {', '.join(map(str, s.outputs))}",
-    ])
+    return "\n".join(
+        [
+            f"replayed:  {s.frames} frames in {s.seconds:.1f} s ({s.frames / s.seconds if s.seconds else 0:.1f} frames/s),"
+            f" {s.skipped} unreadable skipped, {s.gt_frames} with ground truth",
+            f"policy:    {s.policy}   pressure {s.pressure}",
+            f"tiers:     {mix}; switches {s.switches}, stalls {s.stalls}",
+            f"output:    {', '.join(map(str, s.outputs))}",
+        ]
+    )

@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
-from typing import Optional
 
 import structlog
 
@@ -23,7 +22,7 @@ def partial_path(out: Path) -> Path:
     return out.with_name(f"{out.stem}.partial{out.suffix}")
 
 
-def discard_scratch(scratch: Optional[Path], final: Optional[Path], frames: int, out: Path) -> None:
+def discard_scratch(scratch: Path | None, final: Path | None, frames: int, out: Path) -> None:
     """After a failed replay: remove ``scratch``, first moving a recording of ``frames`` > 0 out."""
     if scratch is None:
         return
@@ -36,8 +35,12 @@ def discard_scratch(scratch: Optional[Path], final: Optional[Path], frames: int,
         try:
             os.rename(kept, target)
         except OSError as exc:
-            log.warning("replay failed; what was replayed is kept", frames=frames, path=str(kept),
-                        error=exc.strerror or str(exc))
+            log.warning(
+                "replay failed; what was replayed is kept",
+                frames=frames,
+                path=str(kept),
+                error=exc.strerror or str(exc),
+            )
             return
         log.warning("replay failed; the frames replayed so far are in", frames=frames, path=str(target))
     shutil.rmtree(scratch, ignore_errors=True)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from collections import defaultdict
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -33,7 +32,7 @@ def read_calib(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def find_calib(drive: Path) -> Optional[tuple[Path, Path]]:
+def find_calib(drive: Path) -> tuple[Path, Path] | None:
     for folder in (drive, drive.parent):
         velo, cam = folder / "calib_velo_to_cam.txt", folder / "calib_cam_to_cam.txt"
         if velo.is_file() and cam.is_file():
@@ -68,7 +67,9 @@ def box_corners(h: float, w: float, l: float, t: np.ndarray, rz: float) -> np.nd
     return rot @ np.vstack([x, y, z]) + t.reshape(3, 1)
 
 
-def project_box(corners: np.ndarray, proj: np.ndarray, size: tuple[int, int]) -> Optional[tuple[float, float, float, float]]:
+def project_box(
+    corners: np.ndarray, proj: np.ndarray, size: tuple[int, int]
+) -> tuple[float, float, float, float] | None:
     """2D box of the projected corners, clipped to the image; None if behind or outside."""
     pts = proj @ np.vstack([corners, np.ones(8)])
     if (pts[2] <= 0.1).any():

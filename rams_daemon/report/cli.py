@@ -54,8 +54,9 @@ def _beta(text: str) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="rams report", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="rams report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("paths", nargs="+", type=Path)
     p.add_argument("--beta", type=_beta, default=2.0, help="VRU weight in SWAS (default 2)")
     fmt = p.add_mutually_exclusive_group()
@@ -63,8 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     fmt.add_argument("--csv", action="store_true")
     fmt.add_argument("--latex", action="store_true")
     p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG plots (needs matplotlib)")
-    p.add_argument("--scheduler", metavar="local:N|ADDRESS",
-                   help="read files as Dask tasks (pip install 'rams-daemon[fleet]'); default in-process")
+    p.add_argument(
+        "--scheduler",
+        metavar="local:N|ADDRESS",
+        help="read files as Dask tasks (pip install 'rams-daemon[fleet]'); default in-process",
+    )
     p.add_argument("--fleet", action="store_true", help="per-device and per-day fleet tables instead of runs")
     args = p.parse_args(argv)
     try:
@@ -93,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
         if f["truncated"]:
             print(f"warning: {f['path']} is truncated ({f['truncated']})", file=sys.stderr)
         if f["skipped"]:
-            print(f"warning: skipped {f['skipped']} bad record(s) in {f['path']}; first: {f['skipped_first']}",
-                  file=sys.stderr)
+            print(
+                f"warning: skipped {f['skipped']} bad record(s) in {f['path']}; first: {f['skipped_first']}",
+                file=sys.stderr,
+            )
     return 0
-

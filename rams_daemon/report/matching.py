@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
 
 from ..boxes import Box, iou
 from ..vru import CLASS_DETS, VRU_LABELS, is_vru_gt
@@ -21,8 +21,9 @@ class FrameMatch:
     scored: list[tuple[float, bool]] = field(default_factory=list)
 
 
-def match(gt_boxes: Sequence[Box], ignore_boxes: Sequence[Box],
-          dets: Iterable[tuple[float, Box]], iou_threshold: float = 0.5) -> FrameMatch:
+def match(
+    gt_boxes: Sequence[Box], ignore_boxes: Sequence[Box], dets: Iterable[tuple[float, Box]], iou_threshold: float = 0.5
+) -> FrameMatch:
     """Greedy one-to-one matching of ``(conf, box)`` detections, highest confidence first.
 
     A detection takes the unmatched ground-truth box it overlaps most (IoU >=
@@ -52,8 +53,9 @@ def match(gt_boxes: Sequence[Box], ignore_boxes: Sequence[Box],
     return out
 
 
-def match_vru(gt: Sequence[dict], detections: Sequence[dict], conf_floor: float = 0.25,
-              iou_threshold: float = 0.5) -> FrameMatch:
+def match_vru(
+    gt: Sequence[dict], detections: Sequence[dict], conf_floor: float = 0.25, iou_threshold: float = 0.5
+) -> FrameMatch:
     """Class-agnostic VRU matching of recorded detections against recorded ground truth."""
     gts = [o["box"] for o in gt if is_vru_gt(o["label"], o.get("ignore", False))]
     ignore = [o["box"] for o in gt if o.get("ignore")]
@@ -61,8 +63,7 @@ def match_vru(gt: Sequence[dict], detections: Sequence[dict], conf_floor: float 
     return match(gts, ignore, dets, iou_threshold)
 
 
-def match_class(cls: str, gt: Sequence[dict], detections: Sequence[dict],
-                iou_threshold: float = 0.5) -> FrameMatch:
+def match_class(cls: str, gt: Sequence[dict], detections: Sequence[dict], iou_threshold: float = 0.5) -> FrameMatch:
     """Per-class matching (``person`` or ``cyclist``) for AP."""
     gts = [o["box"] for o in gt if o["label"] == cls and not o.get("ignore")]
     ignore = [o["box"] for o in gt if o.get("ignore")]

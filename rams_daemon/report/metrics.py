@@ -5,8 +5,8 @@ from __future__ import annotations
 import bisect
 import itertools
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Iterable, Optional, Sequence
 
 from ..vru import VRU_GT_CLASSES
 
@@ -67,7 +67,7 @@ class Histogram:
         self.bins[i] += 1
         self.n += 1
 
-    def merge(self, other: "Histogram") -> None:
+    def merge(self, other: Histogram) -> None:
         if (self.lo, self.log_r, len(self.bins)) != (other.lo, other.log_r, len(other.bins)):
             raise ValueError("histograms with different bins do not merge")
         self.bins = [a + b for a, b in zip(self.bins, other.bins)]
@@ -100,7 +100,7 @@ class APAccumulator:
                 self.fp[i] += 1
         self.npos += npos
 
-    def merge(self, other: "APAccumulator") -> None:
+    def merge(self, other: APAccumulator) -> None:
         if len(self.tp) != len(other.tp):
             raise ValueError("AP accumulators with different bins do not merge")
         self.tp = [a + b for a, b in zip(self.tp, other.tp)]
@@ -140,7 +140,7 @@ class DetectionCounts:
     missed_frames: int = 0  # ... and no matched VRU detection
     ap: dict[str, APAccumulator] = field(default_factory=lambda: {c: APAccumulator() for c in VRU_GT_CLASSES})
 
-    def merge(self, other: "DetectionCounts") -> None:
+    def merge(self, other: DetectionCounts) -> None:
         self.tp += other.tp
         self.fp += other.fp
         self.fn += other.fn
@@ -153,20 +153,29 @@ class DetectionCounts:
         rec_n, prec_n = self.tp + self.fn, self.tp + self.fp
         recall = self.tp / rec_n if rec_n else float("nan")
         precision = self.tp / prec_n if prec_n else float("nan")
-        f1 = 2 * precision * recall / (precision + recall) if rec_n and prec_n and (precision + recall) else float("nan")
+        f1 = (
+            2 * precision * recall / (precision + recall) if rec_n and prec_n and (precision + recall) else float("nan")
+        )
         ap50 = {k: a.ap() for k, a in self.ap.items()}
         aps = [ap50[k] for k, a in self.ap.items() if a.npos]
-        return {"tp": self.tp, "fp": self.fp, "fn": self.fn,
-                "recall": recall, "recall_ci95": list(wilson(self.tp, rec_n)),
-                "precision": precision, "precision_ci95": list(wilson(self.tp, prec_n)),
-                "f1": f1, "fnr": 1 - recall if rec_n else float("nan"),
-                "gt_frames": self.gt_frames,
-                "frame_miss_rate": self.missed_frames / self.gt_frames if self.gt_frames else float("nan"),
-                "map50": sum(aps) / len(aps) if aps else float("nan"),
-                "ap50": ap50}
+        return {
+            "tp": self.tp,
+            "fp": self.fp,
+            "fn": self.fn,
+            "recall": recall,
+            "recall_ci95": list(wilson(self.tp, rec_n)),
+            "precision": precision,
+            "precision_ci95": list(wilson(self.tp, prec_n)),
+            "f1": f1,
+            "fnr": 1 - recall if rec_n else float("nan"),
+            "gt_frames": self.gt_frames,
+            "frame_miss_rate": self.missed_frames / self.gt_frames if self.gt_frames else float("nan"),
+            "map50": sum(aps) / len(aps) if aps else float("nan"),
+            "ap50": ap50,
+        }
 
 
-def weighted(values: dict[str, Optional[float]], shares: dict[str, float]) -> Optional[float]:
+def weighted(values: dict[str, float | None], shares: dict[str, float]) -> float | None:
     """sum over tiers of share x value; None when a tier with a share has no value."""
     total = 0.0
     for tier, share in shares.items():

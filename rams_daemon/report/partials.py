@@ -10,10 +10,9 @@ keeps the earliest point per power-of-two time bucket.
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 SCALE_BITS = 80  # sums in units of 2**-80: exact for every value above 2**-28 (~4e-9)
-_S1 = float(2 ** SCALE_BITS)
+_S1 = float(2**SCALE_BITS)
 _S2 = float(2 ** (2 * SCALE_BITS))
 
 
@@ -34,7 +33,7 @@ class ExactMoments:
         self.s1 += int(x * _S1)  # scaling by a power of two is exact; int() drops bits below 2**-80
         self.s2 += int(x * x * _S2)
 
-    def merge(self, other: "ExactMoments") -> None:
+    def merge(self, other: ExactMoments) -> None:
         self.n += other.n
         self.s1 += other.s1
         self.s2 += other.s2
@@ -52,7 +51,7 @@ class ExactMoments:
         return math.sqrt(max(0, num) / ((n * (n - 1)) << (2 * SCALE_BITS)))
 
 
-SeriesPoint = tuple[int, Optional[float], str]  # (capture_ns, R or None, tier)
+SeriesPoint = tuple[int, float | None, str]  # (capture_ns, R or None, tier)
 
 
 def _key(p: SeriesPoint) -> tuple:
@@ -73,7 +72,7 @@ class Series:
         self.shift = shift  # bucket width 2**shift ns (2**20 ns ~ 1 ms to start)
         self.buckets: dict[int, SeriesPoint] = {}
 
-    def add(self, ns: int, r: Optional[float], tier: str) -> None:
+    def add(self, ns: int, r: float | None, tier: str) -> None:
         p = (ns, r, tier)
         b = ns >> self.shift
         cur = self.buckets.get(b)
@@ -95,7 +94,7 @@ class Series:
                 return
             shift += 1
 
-    def merge(self, other: "Series") -> None:
+    def merge(self, other: Series) -> None:
         shift = max(self.shift, other.shift)
         if shift != self.shift:
             self._coarsen(shift)
@@ -107,7 +106,7 @@ class Series:
         if len(self.buckets) > self.limit:
             self._coarsen(shift + 1)
 
-    def points(self) -> list[tuple[float, Optional[float], str]]:
+    def points(self) -> list[tuple[float, float | None, str]]:
         """(seconds, R, tier) in time order."""
         return [(ns / 1e9, r, tier) for ns, r, tier in sorted(self.buckets.values(), key=_key)]
 
@@ -137,7 +136,7 @@ class Segments:
             self.pieces[key] = self.pieces.pop(self.key)
         self.key = key
 
-    def merge(self, other: "Segments") -> None:
+    def merge(self, other: Segments) -> None:
         for k, piece in other.pieces.items():
             if k in self.pieces:
                 raise ValueError(f"two partials at the same input position {k}")

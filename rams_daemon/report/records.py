@@ -41,7 +41,7 @@ def require_rams_recording(path: Path) -> None:
     (n,) = struct.unpack_from("<I", body) if len(body) >= 4 else (None,)
     if n is None or 4 + n > len(body):
         raise DataError(f"{path}: not a RAMS recording (truncated MCAP header)")
-    profile = body[4:4 + n].decode("utf-8", "replace")
+    profile = body[4 : 4 + n].decode("utf-8", "replace")
     if profile != schemas.PROFILE:
         raise DataError(f"{path}: not a RAMS recording (MCAP profile {profile!r}, expected {schemas.PROFILE!r})")
 

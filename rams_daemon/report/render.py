@@ -6,7 +6,8 @@ import csv
 import io
 import json
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from ..tiers import Tier
 from .metrics import weighted
@@ -63,25 +64,74 @@ def _name(s: dict) -> str:
     return f"{s['policy']} @ {src}"
 
 
-MAIN_COLUMNS = ["run", "N", "N/S/M %", "lat mean", "lat sd", "P50", "P95", "P99", "sw/inf", "stalls",
-                "drops", "a_bar", "SWAS", "SWAS (norm.)", "SWAS*", "SWAS* (norm.)", "VRU recall",
-                "frame miss", "w. recall"]
+MAIN_COLUMNS = [
+    "run",
+    "N",
+    "N/S/M %",
+    "lat mean",
+    "lat sd",
+    "P50",
+    "P95",
+    "P99",
+    "sw/inf",
+    "stalls",
+    "drops",
+    "a_bar",
+    "SWAS",
+    "SWAS (norm.)",
+    "SWAS*",
+    "SWAS* (norm.)",
+    "VRU recall",
+    "frame miss",
+    "w. recall",
+]
 
 
 def main_rows(summaries: list[dict]) -> list[list[str]]:
     rows = []
     for s in summaries:
         lat, vru = s["latency_ms"], s["vru"] or {}
-        rows.append([_name(s), str(s["N"]), _mix(s), _f(lat["mean"], 1), _f(lat["sd"], 1), _f(lat["p50"], 1),
-                     _f(lat["p95"], 1), _f(lat["p99"], 1), _f(s["switches_per_inference"]), str(s["stalls"]),
-                     str(s["dropped"]), _f(s["a_bar"]), _f(s["swas"]), _f(s["swas_normalised"]),
-                     _f(s["swas_oracle"]), _f(s["swas_oracle_normalised"]), _f(vru.get("recall")),
-                     _f(vru.get("frame_miss_rate")), _f(s.get("weighted_recall"))])
+        rows.append(
+            [
+                _name(s),
+                str(s["N"]),
+                _mix(s),
+                _f(lat["mean"], 1),
+                _f(lat["sd"], 1),
+                _f(lat["p50"], 1),
+                _f(lat["p95"], 1),
+                _f(lat["p99"], 1),
+                _f(s["switches_per_inference"]),
+                str(s["stalls"]),
+                str(s["dropped"]),
+                _f(s["a_bar"]),
+                _f(s["swas"]),
+                _f(s["swas_normalised"]),
+                _f(s["swas_oracle"]),
+                _f(s["swas_oracle_normalised"]),
+                _f(vru.get("recall")),
+                _f(vru.get("frame_miss_rate")),
+                _f(s.get("weighted_recall")),
+            ]
+        )
     return rows
 
 
-TIER_COLUMNS = ["run", "tier", "frames", "TP", "FP", "FN", "recall", "recall 95% CI", "precision",
-                "F1", "FNR", "frame miss", "mAP50 (VRU)"]
+TIER_COLUMNS = [
+    "run",
+    "tier",
+    "frames",
+    "TP",
+    "FP",
+    "FN",
+    "recall",
+    "recall 95% CI",
+    "precision",
+    "F1",
+    "FNR",
+    "frame miss",
+    "mAP50 (VRU)",
+]
 
 
 def tier_rows(summaries: list[dict]) -> list[list[str]]:
@@ -89,10 +139,23 @@ def tier_rows(summaries: list[dict]) -> list[list[str]]:
     for s in summaries:
         for tier, c in s["per_tier"].items():
             lo, hi = c["recall_ci95"]
-            rows.append([_name(s), tier, str(s["N"] and round(s["tier_share"].get(tier, 0) * s["N"])),
-                         str(c["tp"]), str(c["fp"]), str(c["fn"]), _f(c["recall"]),
-                         f"[{_f(lo)}, {_f(hi)}]", _f(c["precision"]), _f(c["f1"]), _f(c["fnr"]),
-                         _f(c["frame_miss_rate"]), _f(c["map50"])])
+            rows.append(
+                [
+                    _name(s),
+                    tier,
+                    str(s["N"] and round(s["tier_share"].get(tier, 0) * s["N"])),
+                    str(c["tp"]),
+                    str(c["fp"]),
+                    str(c["fn"]),
+                    _f(c["recall"]),
+                    f"[{_f(lo)}, {_f(hi)}]",
+                    _f(c["precision"]),
+                    _f(c["f1"]),
+                    _f(c["fnr"]),
+                    _f(c["frame_miss_rate"]),
+                    _f(c["map50"]),
+                ]
+            )
     return rows
 
 
@@ -108,13 +171,20 @@ _md_table = md_table
 
 def markdown(summaries: list[dict], files: list[dict]) -> str:
     beta = summaries[0]["beta"] if summaries else 2.0
-    parts = [f"## Runs (beta = {beta:g}; SWAS as eq. (SWAS), (norm.) divides by sum(1 + beta v_i); "
-             "latency in ms; w. recall = tier-mix-weighted VRU recall)", "",
-             _md_table(MAIN_COLUMNS, main_rows(summaries))]
+    parts = [
+        f"## Runs (beta = {beta:g}; SWAS as eq. (SWAS), (norm.) divides by sum(1 + beta v_i); "
+        "latency in ms; w. recall = tier-mix-weighted VRU recall)",
+        "",
+        _md_table(MAIN_COLUMNS, main_rows(summaries)),
+    ]
     trows = tier_rows(summaries)
     if trows:
-        parts += ["", "## Per-tier VRU detection (IoU >= 0.5, class-agnostic VRU, DontCare ignored)", "",
-                  _md_table(TIER_COLUMNS, trows)]
+        parts += [
+            "",
+            "## Per-tier VRU detection (IoU >= 0.5, class-agnostic VRU, DontCare ignored)",
+            "",
+            _md_table(TIER_COLUMNS, trows),
+        ]
     bad = [f for f in files if f["truncated"]]
     if bad:
         parts += ["", "## Truncated files (messages before the damage were counted)", ""]
@@ -150,8 +220,7 @@ def to_csv(summaries: list[dict]) -> str:
 
 def to_latex(summaries: list[dict]) -> str:
     cols = ["run", "N", "N/S/M \\%", "lat", "P95", "SWAS", "SWAS*", "recall", "w.\\ recall"]
-    lines = ["\\begin{tabular}{l" + "r" * (len(cols) - 1) + "}", "\\toprule",
-             " & ".join(cols) + " \\\\", "\\midrule"]
+    lines = ["\\begin{tabular}{l" + "r" * (len(cols) - 1) + "}", "\\toprule", " & ".join(cols) + " \\\\", "\\midrule"]
     for r in main_rows(summaries):
         picked = [r[0].replace("_", "\\_"), r[1], r[2], r[3], r[6], r[12], r[14], r[16], r[18]]
         lines.append(" & ".join(picked) + " \\\\")

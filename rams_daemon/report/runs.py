@@ -9,17 +9,17 @@ different ids never are. Older files without a run id are keyed by
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Optional
 
 from mcap.reader import NonSeekingReader
 
 from ..config import ModelsConfig, PolicyConfig
 from ..recording import schemas
+from ..recording.messages import ns_of
 from ..tiers import Tier
 from ..vru import CLASS_DETS, is_vru_gt
-from ..recording.messages import ns_of
 from . import records
 from .matching import FrameMatch, match_class, match_vru
 from .metrics import DetectionCounts, Histogram
@@ -35,9 +35,9 @@ SERIES_POINTS = 2000  # kept for R(t)/tier plots, decimated by doubling the stri
 class FileReport:
     path: Path
     messages: int = 0
-    truncated: Optional[str] = None
+    truncated: str | None = None
     skipped: int = 0  # records that do not match the layout (records.py), first reason below
-    skipped_first: Optional[str] = None
+    skipped_first: str | None = None
 
     def skip(self, exc: records.BadRecord) -> None:
         self.skipped += 1
@@ -82,11 +82,12 @@ class RunStats:
     all_det: DetectionCounts = field(default_factory=DetectionCounts)
     per_tier: dict[str, DetectionCounts] = field(default_factory=dict)
     plot: Series = field(default_factory=lambda: Series(SERIES_POINTS))
-    first_ns: Optional[int] = None  # earliest and latest capture time seen (min/max merge)
-    last_ns: Optional[int] = None
+    first_ns: int | None = None  # earliest and latest capture time seen (min/max merge)
+    last_ns: int | None = None
 
-    def add(self, msg: dict, gt: Optional[list[dict]],
-            matches: Optional[tuple[FrameMatch, dict[str, FrameMatch]]] = None) -> None:
+    def add(
+        self, msg: dict, gt: list[dict] | None, matches: tuple[FrameMatch, dict[str, FrameMatch]] | None = None
+    ) -> None:
         """One /rams/inference message and its ground truth; ``matches``: the frame's
         :func:`frame_matches` when the caller has them already (a sweep reuses them)."""
         tier = msg["tier"]
@@ -129,13 +130,19 @@ class RunStats:
             for cls, cm in by_class.items():
                 counts.ap[cls].add(cm.scored, cm.tp + cm.fn)
 
-    def merge(self, other: "RunStats") -> "RunStats":
+    def merge(self, other: RunStats) -> RunStats:
         """Add ``other``'s partial state (another piece of the same run) into this one."""
-        if (self.policy, self.source, self.beta, self.vru_conf, self.accuracy) != \
-                (other.policy, other.source, other.beta, other.vru_conf, other.accuracy):
+        if (self.policy, self.source, self.beta, self.vru_conf, self.accuracy) != (
+            other.policy,
+            other.source,
+            other.beta,
+            other.vru_conf,
+            other.accuracy,
+        ):
             raise ValueError(f"cannot merge runs {self.policy}@{self.source} and {other.policy}@{other.source}")
-        if other.segments.pieces and (not self.segments.pieces
-                                      or min(other.segments.pieces) < min(self.segments.pieces)):
+        if other.segments.pieces and (
+            not self.segments.pieces or min(other.segments.pieces) < min(self.segments.pieces)
+        ):
             self.run = other.run  # the earliest piece's header describes the run
         self.n += other.n
         self.tiers.update(other.tiers)
@@ -163,7 +170,7 @@ class RunStats:
         return self.segments.switches
 
     @property
-    def series(self) -> list[tuple[float, Optional[float], str]]:
+    def series(self) -> list[tuple[float, float | None, str]]:
         """(capture s, R, tier), at most SERIES_POINTS of them, for the R(t)/tier plots."""
         return self.plot.points()
 
@@ -188,18 +195,28 @@ class RunStats:
         acc_sum = sum(self._acc(t) * c for t, c in sorted(self.tiers.items()))
         switches = self.switches
         return {
-            "policy": self.policy, "source": self.source, "N": n,
-            "run_id": self.run.get("id"), "pressure": self.run.get("pressure"),
+            "policy": self.policy,
+            "source": self.source,
+            "N": n,
+            "run_id": self.run.get("id"),
+            "pressure": self.run.get("pressure"),
             "label": self.label or _fallback_label(self.policy, self.source),
             "tier_share": shares,
-            "latency_ms": {"mean": self.latency.mean if n else nan, "sd": self.latency.sd,
-                           "p50": self.latency_hist.percentile(0.50),
-                           "p95": self.latency_hist.percentile(0.95),
-                           "p99": self.latency_hist.percentile(0.99)},
-            "tier_latency_ms": {t: m.mean for t, m in sorted(self.tier_latency.items(),
-                                                              key=lambda kv: _tier_rank(kv[0]))},
-            "switches": switches, "switches_per_inference": switches / n if n else nan,
-            "stalls": self.stalls, "dropped": self.dropped, "beta": self.beta,
+            "latency_ms": {
+                "mean": self.latency.mean if n else nan,
+                "sd": self.latency.sd,
+                "p50": self.latency_hist.percentile(0.50),
+                "p95": self.latency_hist.percentile(0.95),
+                "p99": self.latency_hist.percentile(0.99),
+            },
+            "tier_latency_ms": {
+                t: m.mean for t, m in sorted(self.tier_latency.items(), key=lambda kv: _tier_rank(kv[0]))
+            },
+            "switches": switches,
+            "switches_per_inference": switches / n if n else nan,
+            "stalls": self.stalls,
+            "dropped": self.dropped,
+            "beta": self.beta,
             "a_bar": acc_sum / n if n else nan,
             "swas": swas_num / (n * (1 + self.beta)) if n else nan,
             "swas_normalised": swas_num / swas_den if n else nan,
@@ -220,8 +237,9 @@ def _accuracies(config: dict) -> dict[str, float]:
     return {t.name: float(models.get(t.key, {}).get("accuracy", DEFAULT_ACCURACY[t.name])) for t in Tier}
 
 
-def read_runs(paths: Iterable[Path], beta: float = 2.0,
-              accuracy: Optional[dict[str, float]] = None) -> tuple[dict, list[FileReport]]:
+def read_runs(
+    paths: Iterable[Path], beta: float = 2.0, accuracy: dict[str, float] | None = None
+) -> tuple[dict, list[FileReport]]:
     """Stream every file once, in order; tolerate truncation (reported per file).
 
     Runs are keyed by run id (or (policy, source) for files without one) and
@@ -238,7 +256,7 @@ def read_runs(paths: Iterable[Path], beta: float = 2.0,
         vru_conf = DEFAULT_VRU_CONF
         run_info: dict = {}
         pending_gt: dict[int, list[dict]] = {}
-        current: Optional[RunStats] = None
+        current: RunStats | None = None
         decoders = records.decoders()
         try:
             with open(path, "rb") as fh:
@@ -279,6 +297,7 @@ def read_runs(paths: Iterable[Path], beta: float = 2.0,
 
 
 # ---------------------------------------------------------------- labels
+
 
 def _fallback_label(policy: str, source: str) -> str:
     return f"{policy} @ {source.rstrip('/').split('/')[-1] or source}"
@@ -332,8 +351,11 @@ def label_runs(runs: list[RunStats]) -> None:
         pol = r.run.get("policy") or {}
         head = " ".join([r.policy] + _extras(pol))
         same = [_flat(o.run.get("policy") or {}) for o in runs if o.policy == r.policy]
-        diff = [f"{k.split('.')[-1]}={v}" for k, v in _relevant(pol).items()
-                if k not in _FLAG_KEYS and len({repr(o.get(k)) for o in same}) > 1]
+        diff = [
+            f"{k.split('.')[-1]}={v}"
+            for k, v in _relevant(pol).items()
+            if k not in _FLAG_KEYS and len({repr(o.get(k)) for o in same}) > 1
+        ]
         where = []
         if len(pressures) > 1 and r.run.get("pressure"):
             where.append(r.run["pressure"])

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 DISTROS = ("humble", "jazzy")
 MSG_DIR = Path(__file__).with_name("msg")
 
 
-@lru_cache(maxsize=None)
+@cache
 def typestore(distro: str = "humble"):
     """rosbags' typestore for ``distro`` with vision_msgs and rams_msgs registered.
 

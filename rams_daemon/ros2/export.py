@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -87,46 +87,74 @@ class _Builder:
         t = self.t
         header = self.header(_capture_ns(d, ns))
         pose = t["geometry_msgs/msg/PoseWithCovariance"](
-            pose=t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
-                                             orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
-            covariance=np.zeros(36, np.float64))
+            pose=t["geometry_msgs/msg/Pose"](
+                position=t["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+            covariance=np.zeros(36, np.float64),
+        )
         out = []
         for det in d.get("detections", []):
             x1, y1, x2, y2 = (float(v) for v in det["box"])
             centre = t["vision_msgs/msg/Point2D"](x=(x1 + x2) / 2, y=(y1 + y2) / 2)
-            bbox = t["vision_msgs/msg/BoundingBox2D"](center=t["vision_msgs/msg/Pose2D"](position=centre, theta=0.0),
-                                                     size_x=x2 - x1, size_y=y2 - y1)
+            bbox = t["vision_msgs/msg/BoundingBox2D"](
+                center=t["vision_msgs/msg/Pose2D"](position=centre, theta=0.0), size_x=x2 - x1, size_y=y2 - y1
+            )
             hyp = t["vision_msgs/msg/ObjectHypothesis"](class_id=det["label"], score=float(det["conf"]))
-            out.append(t["vision_msgs/msg/Detection2D"](
-                header=header, results=[t["vision_msgs/msg/ObjectHypothesisWithPose"](hypothesis=hyp, pose=pose)],
-                bbox=bbox, id=""))
+            out.append(
+                t["vision_msgs/msg/Detection2D"](
+                    header=header,
+                    results=[t["vision_msgs/msg/ObjectHypothesisWithPose"](hypothesis=hyp, pose=pose)],
+                    bbox=bbox,
+                    id="",
+                )
+            )
         return t["vision_msgs/msg/Detection2DArray"](header=header, detections=out)
 
     def tier(self, d: dict, ns: int):
         lat = d.get("latency_ms") or {}
         return self.t["rams_msgs/msg/TierState"](
-            header=self.header(_capture_ns(d, ns)), seq=d["seq"], tier=d["tier"], policy=d["policy"],
-            r=_real(d.get("R")), stalled=bool(d.get("stalled")), vru=bool(d.get("vru")),
-            probe=bool(d.get("probe")), latency_ms=float(sum(lat.get(k, 0.0) for k in ("pre", "infer", "post"))))
+            header=self.header(_capture_ns(d, ns)),
+            seq=d["seq"],
+            tier=d["tier"],
+            policy=d["policy"],
+            r=_real(d.get("R")),
+            stalled=bool(d.get("stalled")),
+            vru=bool(d.get("vru")),
+            probe=bool(d.get("probe")),
+            latency_ms=float(sum(lat.get(k, 0.0) for k in ("pre", "infer", "post"))),
+        )
 
     def image(self, d: dict, ns: int):
         stamp = d.get("timestamp") or {}
         sec, nsec = stamp.get("sec"), stamp.get("nsec")
         cap = sec * 1_000_000_000 + nsec if isinstance(sec, int) and isinstance(nsec, int) else ns
         return self.t["sensor_msgs/msg/CompressedImage"](
-            header=self.header(cap, str(d.get("frame_id") or FRAME_ID)), format=str(d.get("format", "jpeg")),
-            data=np.frombuffer(image_bytes(d), np.uint8))
+            header=self.header(cap, str(d.get("frame_id") or FRAME_ID)),
+            format=str(d.get("format", "jpeg")),
+            data=np.frombuffer(image_bytes(d), np.uint8),
+        )
 
     def switch(self, d: dict, ns: int):
-        return self.t["rams_msgs/msg/TierSwitch"](header=self.header(ns), from_tier=d.get("from") or "",
-                                                  to_tier=str(d["to"]), r=_real(d.get("R")),
-                                                  reason=str(d.get("reason", "")))
+        return self.t["rams_msgs/msg/TierSwitch"](
+            header=self.header(ns),
+            from_tier=d.get("from") or "",
+            to_tier=str(d["to"]),
+            r=_real(d.get("R")),
+            reason=str(d.get("reason", "")),
+        )
 
     def pressure(self, d: dict, ns: int):
         return self.t["rams_msgs/msg/Pressure"](
-            header=self.header(ns), seq=int(d.get("seq", 0)), r=_real(d.get("R")), cpu=_real(d.get("c")),
-            mem=_real(d.get("m")), temperature_c=_real(d.get("T")), battery=_real(d.get("b")),
-            cpu_source=str(d.get("cpu_source", "")))
+            header=self.header(ns),
+            seq=int(d.get("seq", 0)),
+            r=_real(d.get("R")),
+            cpu=_real(d.get("c")),
+            mem=_real(d.get("m")),
+            temperature_c=_real(d.get("T")),
+            battery=_real(d.get("b")),
+            cpu_source=str(d.get("cpu_source", "")),
+        )
 
     def string(self, raw: str):
         return self.t["std_msgs/msg/String"](data=raw)

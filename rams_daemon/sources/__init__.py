@@ -2,24 +2,32 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from ..config import SourceConfig
 from ..errors import SourceError
-from typing import Callable
-
 from .base import Capture, Frame, FrameSource
 from .fallback import FallbackSource
 from .folder import DirSource
 from .gst import GstSource
 from .opencv import FileSource, V4L2Source
 
-__all__ = ["Capture", "Frame", "FrameSource", "DirSource", "FileSource", "GstSource",
-           "V4L2Source", "SCHEMES", "open_source"]
+__all__ = [
+    "Capture",
+    "Frame",
+    "FrameSource",
+    "DirSource",
+    "FileSource",
+    "GstSource",
+    "V4L2Source",
+    "SCHEMES",
+    "open_source",
+]
 
 # URI scheme -> factory(rest of the URI, source config): the one place a scheme is known.
 SourceFactory = Callable[[str, SourceConfig], FrameSource]
 SCHEMES: dict[str, SourceFactory] = {
-    "v4l2://": lambda dev, cfg: V4L2Source(dev, width=cfg.width, height=cfg.height, fps=cfg.fps,
-                                           fourcc=cfg.fourcc),
+    "v4l2://": lambda dev, cfg: V4L2Source(dev, width=cfg.width, height=cfg.height, fps=cfg.fps, fourcc=cfg.fourcc),
     "gst:": lambda pipeline, cfg: GstSource(pipeline),
     "rtsp://": lambda rest, cfg: GstSource(f"uridecodebin uri=rtsp://{rest} ! videoconvert ! appsink"),
     "rtsps://": lambda rest, cfg: GstSource(f"uridecodebin uri=rtsps://{rest} ! videoconvert ! appsink"),
@@ -41,4 +49,4 @@ def _single(uri: str, cfg: SourceConfig) -> FrameSource:
     scheme = next((s for s in SCHEMES if uri.startswith(s)), None)
     if scheme is None:
         raise SourceError(f"source.uri: unsupported source {uri!r} (expected {', '.join(SCHEMES)})")
-    return SCHEMES[scheme](uri[len(scheme):], cfg)
+    return SCHEMES[scheme](uri[len(scheme) :], cfg)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Optional, Protocol
+from typing import Protocol
 
 import numpy as np
 import structlog
@@ -31,7 +32,7 @@ class FrameSource(Protocol):
 
     def open(self) -> None: ...
 
-    def read(self) -> Optional[np.ndarray]: ...
+    def read(self) -> np.ndarray | None: ...
 
     def close(self) -> None: ...
 
@@ -66,10 +67,17 @@ class Capture:
     SKIPS_BEFORE_RECONNECT = 10
     FINITE_ATTEMPTS = 3
 
-    def __init__(self, source: FrameSource, *, lossless: Optional[bool] = None,
-                 initial_backoff_s: float = 0.5, max_backoff_s: float = 30.0,
-                 max_attempts: int = 0, healthy_after_s: float = 10.0,
-                 on_state: Optional[Callable[[str, dict], None]] = None):
+    def __init__(
+        self,
+        source: FrameSource,
+        *,
+        lossless: bool | None = None,
+        initial_backoff_s: float = 0.5,
+        max_backoff_s: float = 30.0,
+        max_attempts: int = 0,
+        healthy_after_s: float = 10.0,
+        on_state: Callable[[str, dict], None] | None = None,
+    ):
         self.source = source
         self.lossless = source.lossless if lossless is None else lossless
         self.initial_backoff_s, self.max_backoff_s = initial_backoff_s, max_backoff_s
@@ -83,21 +91,21 @@ class Capture:
         self.reconnects = 0
         self.ended = threading.Event()
         self._cond = threading.Condition()
-        self._slot: Optional[Frame] = None
+        self._slot: Frame | None = None
         self._stop = threading.Event()
-        self._thread: Optional[threading.Thread] = None
+        self._thread: threading.Thread | None = None
         self._delay = initial_backoff_s
         self._failures = 0
         self._skip_log = LogThrottle()
-        self.last_error: Optional[str] = None
-        self._retry_at: Optional[float] = None  # monotonic time of the next attempt while backing off
+        self.last_error: str | None = None
+        self._retry_at: float | None = None  # monotonic time of the next attempt while backing off
 
-    def start(self) -> "Capture":
+    def start(self) -> Capture:
         self._thread = threading.Thread(target=self._run, name="rams-capture", daemon=True)
         self._thread.start()
         return self
 
-    def __enter__(self) -> "Capture":
+    def __enter__(self) -> Capture:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
@@ -110,7 +118,7 @@ class Capture:
         if self._thread:
             self._thread.join(timeout)
 
-    def get(self, timeout: float) -> Optional[Frame]:
+    def get(self, timeout: float) -> Frame | None:
         """The newest frame not yet taken, or None after ``timeout`` seconds / at the end."""
         deadline = time.monotonic() + timeout
         with self._cond:
@@ -172,19 +180,23 @@ class Capture:
             self.last_error = error
             limit = self.max_attempts or (self.FINITE_ATTEMPTS if self.source.finite else 0)
             if limit and self._failures >= limit:
-                log.error("source failed for good", uri=self.source.uri, error=error,
-                          attempts=self._failures)
+                log.error("source failed for good", uri=self.source.uri, error=error, attempts=self._failures)
                 self._set_state("failed", error=error, attempts=self._failures)
                 return
             self._set_state("reconnecting", error=error)
-            log.warning("source failed, retrying", uri=self.source.uri, error=error,
-                        attempt=self._failures, retry_in_s=round(self._delay, 3))
+            log.warning(
+                "source failed, retrying",
+                uri=self.source.uri,
+                error=error,
+                attempt=self._failures,
+                retry_in_s=round(self._delay, 3),
+            )
             self._retry_at = time.monotonic() + self._delay
             self._stop.wait(self._delay)
             self._retry_at = None
             self._delay = min(self._delay * 2, self.max_backoff_s)
 
-    def waiting(self) -> Optional[str]:
+    def waiting(self) -> str | None:
         """``waiting for source ...`` (for STATUS= and ``rams status``) while none is delivering, else None."""
         if self.state not in ("connecting", "reconnecting"):
             return None
@@ -195,7 +207,7 @@ class Capture:
             text += f" ({self.last_error}; attempt {self._failures}{retry})"
         return text
 
-    def _open(self) -> Optional[str]:
+    def _open(self) -> str | None:
         """Open the source; the error text when it cannot be opened."""
         try:
             self.source.open()
@@ -204,9 +216,9 @@ class Capture:
         self._set_state("connected")
         return None
 
-    def _pump(self) -> Optional[str]:
+    def _pump(self) -> str | None:
         """Read frames until the source fails (the reason) or a finite one ends (None)."""
-        flowing_since: Optional[float] = None
+        flowing_since: float | None = None
         skips = 0
         while not self._stop.is_set():
             try:
@@ -219,8 +231,13 @@ class Capture:
                 skips += 1
                 held = self._skip_log.allow()
                 if held is not None:
-                    log.warning("source read raised, frame skipped", uri=self.source.uri,
-                                error=describe(exc), read_errors=self.read_errors, not_logged=held)
+                    log.warning(
+                        "source read raised, frame skipped",
+                        uri=self.source.uri,
+                        error=describe(exc),
+                        read_errors=self.read_errors,
+                        not_logged=held,
+                    )
                 if skips >= self.SKIPS_BEFORE_RECONNECT:
                     return f"{skips} reads in a row raised, last: {describe(exc)}"
                 continue

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import structlog
@@ -44,7 +44,7 @@ class FallbackSource:
             return
         raise SourceError("; ".join(errors))
 
-    def read(self) -> Optional[np.ndarray]:
+    def read(self) -> np.ndarray | None:
         return self.current.read()
 
     def close(self) -> None:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Optional
 
 import cv2
 import numpy as np
@@ -54,12 +53,14 @@ class DirSource:
         self._pass_frames = 0
         self._next = time.monotonic()
 
-    def read(self) -> Optional[np.ndarray]:
+    def read(self) -> np.ndarray | None:
         while True:
             if self._i >= len(self._files):
                 if not self._pass_frames:
-                    raise SourceError(f"{self.folder}: none of {len(self._files)} image(s) is readable "
-                                      f"({self.skipped} skipped in all)")
+                    raise SourceError(
+                        f"{self.folder}: none of {len(self._files)} image(s) is readable "
+                        f"({self.skipped} skipped in all)"
+                    )
                 if not self.loop:
                     return None
                 self._i, self._pass_frames = 0, 0
@@ -76,7 +77,7 @@ class DirSource:
             self._next = max(self._next + 1.0 / self.fps, time.monotonic() - 1.0 / self.fps)
         return image
 
-    def _decode(self, path: Path) -> Optional[np.ndarray]:
+    def _decode(self, path: Path) -> np.ndarray | None:
         try:
             image = cv2.imread(str(path), cv2.IMREAD_COLOR)
             error = "not a readable image"
@@ -86,8 +87,9 @@ class DirSource:
             self.skipped += 1
             held = self._skip_log.allow()
             if held is not None:
-                log.warning("unreadable image skipped", path=str(path), error=error,
-                            skipped=self.skipped, not_logged=held)
+                log.warning(
+                    "unreadable image skipped", path=str(path), error=error, skipped=self.skipped, not_logged=held
+                )
         return image
 
     def close(self) -> None:

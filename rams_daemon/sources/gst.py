@@ -7,7 +7,7 @@ appsink is forced to BGR, ``max-buffers=1 drop=true``: the newest frame wins.
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import structlog
@@ -32,7 +32,8 @@ def load_gst() -> Any:
         raise SourceError(
             f"GStreamer Python bindings unavailable ({exc}); install python3-gi, "
             "gir1.2-gstreamer-1.0 and gir1.2-gst-plugins-base-1.0 and create the venv with "
-            "--system-site-packages") from None
+            "--system-site-packages"
+        ) from None
     if not Gst.is_initialized():
         Gst.init(None)
     return Gst
@@ -93,7 +94,7 @@ class GstSource:
             raise SourceError(f"gst pipeline failed to start: {err or self.pipeline_text}")
         self._pipeline, self._sink = pipeline, sink
 
-    def _bus_error(self, pipeline: Any) -> Optional[str]:
+    def _bus_error(self, pipeline: Any) -> str | None:
         Gst = self._gst
         bus = pipeline.get_bus()
         msg = bus.pop_filtered(Gst.MessageType.ERROR)
@@ -102,7 +103,7 @@ class GstSource:
         err, debug = msg.parse_error()
         return f"{err.message} ({debug})" if debug else err.message
 
-    def read(self) -> Optional[np.ndarray]:
+    def read(self) -> np.ndarray | None:
         if self._sink is None:
             raise SourceError("gst source is not open")
         sample = self._pull()

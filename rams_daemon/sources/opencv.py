@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Optional
 
 import cv2
 import numpy as np
@@ -28,7 +27,7 @@ class FileSource:
         self.fps_override = fps
         self.finite = not loop
         self.lossless = not realtime  # unpaced: every frame is processed, none dropped
-        self._cap: Optional[cv2.VideoCapture] = None
+        self._cap: cv2.VideoCapture | None = None
         self._period = 0.0
         self._next = 0.0
 
@@ -43,7 +42,7 @@ class FileSource:
         self._cap = cap
         self._next = time.monotonic()
 
-    def read(self) -> Optional[np.ndarray]:
+    def read(self) -> np.ndarray | None:
         if self._cap is None:
             raise SourceError(f"{self.path}: not open")
         ok, frame = self._cap.read()
@@ -74,8 +73,16 @@ class V4L2Source:
     finite = False
     lossless = False
 
-    def __init__(self, device: str, *, width: int = 0, height: int = 0, fps: float = 0.0,
-                 fourcc: str = "", opener=cv2.VideoCapture):
+    def __init__(
+        self,
+        device: str,
+        *,
+        width: int = 0,
+        height: int = 0,
+        fps: float = 0.0,
+        fourcc: str = "",
+        opener=cv2.VideoCapture,
+    ):
         self.uri = f"v4l2://{device}"
         self.device = device
         self.request = {"width": width, "height": height, "fps": fps, "fourcc": fourcc}
@@ -95,13 +102,15 @@ class V4L2Source:
             cap.set(cv2.CAP_PROP_FRAME_HEIGHT, req["height"])
         if req["fps"]:
             cap.set(cv2.CAP_PROP_FPS, req["fps"])
-        granted = {"width": int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
-                   "height": int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
-                   "fps": cap.get(cv2.CAP_PROP_FPS)}
+        granted = {
+            "width": int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
+            "height": int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)),
+            "fps": cap.get(cv2.CAP_PROP_FPS),
+        }
         log.info("v4l2 opened", device=self.device, requested=req, granted=granted)
         self._cap = cap
 
-    def read(self) -> Optional[np.ndarray]:
+    def read(self) -> np.ndarray | None:
         if self._cap is None:
             raise SourceError(f"{self.device}: not open")
         ok, frame = self._cap.read()

@@ -42,8 +42,9 @@ def check_inputs(cfg: SourceConfig) -> None:
     missing = [(uri, missing_path(uri)) for uri in uris]
     if all(path is not None for _uri, path in missing):
         keys = ["source.uri"] + [f"source.fallback_uris[{i}]" for i in range(len(cfg.fallback_uris))]
-        raise NoInputError("; ".join(f"{key} {uri}: no such file or directory"
-                                     for key, (uri, _p) in zip(keys, missing)))
+        raise NoInputError(
+            "; ".join(f"{key} {uri}: no such file or directory" for key, (uri, _p) in zip(keys, missing))
+        )
 
 
 def exit_code(capture: Capture, frames: int, *, stopped: bool) -> int:

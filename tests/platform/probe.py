@@ -62,13 +62,28 @@ def main(out: Path) -> int:
     for path in images:
         res = lib.infer(Tier.NANO, cv2.imread(str(path)))
         detections[path.name] = [d.to_dict() for d in res.detections]
-    summary = replay(open_input(kitti_split(out, kitti_frames(REPLAY_KITTI))),
-                     cfg, out=out / "replay.mcap", policy="fixed-nano", library=lib, progress=False)
-    report = {"machine": platform.machine(), "python": platform.python_version(),
-              "onnxruntime": ort.__version__, "numpy": np.__version__, "opencv": cv2.__version__,
-              "providers": lib.models[Tier.NANO].providers, "detections": detections,
-              "replay": {"frames": summary.frames, "tiers": summary.tier_counts,
-                         "outputs": [str(p) for p in summary.outputs]}}
+    summary = replay(
+        open_input(kitti_split(out, kitti_frames(REPLAY_KITTI))),
+        cfg,
+        out=out / "replay.mcap",
+        policy="fixed-nano",
+        library=lib,
+        progress=False,
+    )
+    report = {
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "onnxruntime": ort.__version__,
+        "numpy": np.__version__,
+        "opencv": cv2.__version__,
+        "providers": lib.models[Tier.NANO].providers,
+        "detections": detections,
+        "replay": {
+            "frames": summary.frames,
+            "tiers": summary.tier_counts,
+            "outputs": [str(p) for p in summary.outputs],
+        },
+    }
     (out / "probe.json").write_text(json.dumps(report, indent=1))
     return 0
 

@@ -34,8 +34,7 @@ EX_TOOLS_MISSING = 3  # tools/emulate-aarch64.sh: no qemu/mmdebstrap and not roo
 
 
 def emulate(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:
-    return subprocess.run([str(EMULATE), *args], capture_output=True, text=True, timeout=timeout,
-                          cwd=REPO)
+    return subprocess.run([str(EMULATE), *args], capture_output=True, text=True, timeout=timeout, cwd=REPO)
 
 
 def check(res: subprocess.CompletedProcess, what: str) -> str:
@@ -57,11 +56,11 @@ def arm_env() -> dict:
 def probes(arm_env, tmp_path_factory) -> dict:
     """tests/platform/probe.py on x86 (this interpreter) and on aarch64 under qemu."""
     out = {}
-    for arch, cmd in (("x86", [sys.executable, str(PROBE)]),
-                      ("arm", [str(EMULATE), "python", str(PROBE)])):
+    for arch, cmd in (("x86", [sys.executable, str(PROBE)]), ("arm", [str(EMULATE), "python", str(PROBE)])):
         d = tmp_path_factory.mktemp(arch)
-        check(subprocess.run([*cmd, str(d)], capture_output=True, text=True, timeout=1200, cwd=REPO),
-              f"probe on {arch}")
+        check(
+            subprocess.run([*cmd, str(d)], capture_output=True, text=True, timeout=1200, cwd=REPO), f"probe on {arch}"
+        )
         out[arch] = (d, json.loads((d / "probe.json").read_text()))
     return out
 
@@ -107,20 +106,40 @@ def report(capsys, title: str, rows: dict) -> None:
     with capsys.disabled():
         print(f"\n{title}")
         for name, (n, worst_iou, worst_conf) in rows.items():
-            print(f"  {name:<12} {n:3d} detections  max IoU deviation {1 - worst_iou:.2e}"
-                  f"  max |dconf| {worst_conf:.2e}")
+            print(
+                f"  {name:<12} {n:3d} detections  max IoU deviation {1 - worst_iou:.2e}  max |dconf| {worst_conf:.2e}"
+            )
 
 
 def test_unreachable_registry_fails_loudly(tmp_path):
     """A cold cache with no Debian mirror is an error, in the script and in the CI step."""
-    env = {**os.environ, "CI": "true", "RAMS_AARCH64_CACHE": str(tmp_path / "cache"),
-           "RAMS_DEBIAN_MIRROR": "http://127.0.0.1:9/debian", "PIP_INDEX_URL": "http://127.0.0.1:9/simple"}
+    env = {
+        **os.environ,
+        "CI": "true",
+        "RAMS_AARCH64_CACHE": str(tmp_path / "cache"),
+        "RAMS_DEBIAN_MIRROR": "http://127.0.0.1:9/debian",
+        "PIP_INDEX_URL": "http://127.0.0.1:9/simple",
+    }
     res = subprocess.run([str(EMULATE), "env"], capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode not in (0, EX_TOOLS_MISSING) and "mmdebstrap failed" in res.stderr, res.stderr
     assert list((tmp_path / "cache").iterdir()) == []  # the failed build left nothing to reuse
-    ci = subprocess.run([sys.executable, "-m", "pytest", "-m", "aarch64", "-p", "no:cacheprovider",
-                         f"{__file__}::test_cli_runs_and_pi_overlay_loads"],
-                        capture_output=True, text=True, env=env, timeout=300, cwd=REPO)
+    ci = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-m",
+            "aarch64",
+            "-p",
+            "no:cacheprovider",
+            f"{__file__}::test_cli_runs_and_pi_overlay_loads",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        cwd=REPO,
+    )
     assert ci.returncode == 1 and "1 error" in ci.stdout and "skipped" not in ci.stdout, ci.stdout
 
 
@@ -147,8 +166,7 @@ def test_nano_detections_equal_x86(probes, capsys):
         assert dets, f"{name}: no detections on x86, nothing to compare"
         rows[name] = (len(dets), *compare(dets, arm["detections"][name]))
     assert sorted(d["label"] for d in arm["detections"]["bus.jpg"])[:2] == ["bus", "person"]
-    report(capsys, f"ModelLibrary NANO, x86 onnxruntime {x86['onnxruntime']} vs aarch64 "
-                   f"{arm['onnxruntime']}:", rows)
+    report(capsys, f"ModelLibrary NANO, x86 onnxruntime {x86['onnxruntime']} vs aarch64 {arm['onnxruntime']}:", rows)
 
 
 def test_replay_mcap_equals_x86(probes, capsys):
@@ -188,6 +206,8 @@ def test_recover_truncated_recording(probes, tmp_path):
 
 def test_pi_sensor_readers(arm_env):
     """tests/test_sensors.py (fake Pi 5 sysfs and vcgencmd) run by the aarch64 interpreter."""
-    out = check(emulate("python", "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                        "tests/test_sensors.py"), "pytest tests/test_sensors.py under qemu")
+    out = check(
+        emulate("python", "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_sensors.py"),
+        "pytest tests/test_sensors.py under qemu",
+    )
     assert " passed" in out and "failed" not in out and "skipped" not in out, out
