@@ -108,8 +108,8 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             corpus, nan_files = build(Path(tmp), tree)
             with ThreadPoolExecutor(2) as pool:
-                fuzz = list(pool.map(lambda c: (c[0], outcome(tree, c[1])), corpus))
-                nan = list(pool.map(lambda p: outcome(tree, p), nan_files))
+                fuzz = list(pool.map(lambda c, tree=tree: (c[0], outcome(tree, c[1])), corpus))
+                nan = list(pool.map(lambda p, tree=tree: outcome(tree, p), nan_files))
         rows[label] = (Counter(o for _n, o in fuzz), nan.count("exit 0"), fuzz, len(nan_files))
     print(f"corpus: {len(corpus)} cases per tree")
     print(f"{'':28}{'before':>10}{'after':>10}")

@@ -60,7 +60,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out_dir = args.out_dir or Path(tmp)
         rows = []
-        for tier, (path, size) in dev_models().items():
+        for path, size in dev_models().values():
             q = out_dir / f"{Path(path).stem}-int8.onnx"
             t0 = time.perf_counter()
             if not q.exists():

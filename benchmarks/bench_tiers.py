@@ -14,6 +14,7 @@ import argparse
 import statistics
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -51,21 +52,21 @@ def main() -> None:
     for t in Tier:  # settle caches and clocks before anything is timed
         for i in range(5):
             lib.infer(t, frames[i])
-    alone = {t: [ms(lambda: lib.infer(t, frames[i % 10])) for i in range(n)] for t in Tier}
+    alone = {t: [ms(partial(lib.infer, t, frames[i % 10])) for i in range(n)] for t in Tier}
     inter = {t: [] for t in Tier}
     first = {t: [] for t in Tier}
     order = [Tier.NANO, Tier.MEDIUM, Tier.SMALL]
     for k in range(n):
         t = order[k % 3]
         for j in range(3):
-            v = ms(lambda: lib.infer(t, frames[(k + j) % 10]))
+            v = ms(partial(lib.infer, t, frames[(k + j) % 10]))
             (first[t] if j == 0 else inter[t]).append(v)
     bare = {}
     for t in Tier:  # alternate bare session.run and library.infer on the same frames
         blobs = [preprocess(frames[i % 10], lib.models[t].input_size)[0] for i in range(n)]
         b, full, shares = [], [], []
         for i in range(n):
-            b.append(ms(lambda: lib.models[t].run(blobs[i])))
+            b.append(ms(partial(lib.models[t].run, blobs[i])))
             t0 = time.perf_counter()
             lat = lib.infer(t, frames[i % 10]).latency_ms
             full.append((time.perf_counter() - t0) * 1e3)

@@ -293,7 +293,10 @@ def _r(r: Range) -> str:
 def describe(info: RecordingInfo, title: str | None = None) -> str:
     """The detail block of one file (or a directory's totals)."""
     lines = [title or str(info.path)]
-    row = lambda k, v: lines.append(f"  {k + ':':<13}{v}")
+
+    def row(key: str, value: object) -> None:
+        lines.append(f"  {key + ':':<13}{value}")
+
     row("health", info.health + (f" ({info.note})" if info.note else ""))
     row(
         "files" if info.files > 1 else "size",

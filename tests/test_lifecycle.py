@@ -135,7 +135,9 @@ def test_sighup_with_files_that_break_the_parser_or_loader_keeps_the_old_config(
             cfg.write_text(text)
             proc.send_signal(signal.SIGHUP)
             before = frames_processed(tmp_path)
-            assert wait_for(lambda: frames_processed(tmp_path) >= before + 5 or proc.poll() is not None, 60)
+            assert wait_for(
+                lambda before=before: frames_processed(tmp_path) >= before + 5 or proc.poll() is not None, 60
+            )
             assert proc.poll() is None, f"SIGHUP with a {name} killed the daemon"
         cfg.write_text('[policy]\nname = "fixed-nano"\n')  # a good file is still applied after all that
         proc.send_signal(signal.SIGHUP)
@@ -175,7 +177,7 @@ def assert_cantcreat(res, record_dir, reason):
     assert res.returncode == 73, res.stderr[-3000:]  # EX_CANTCREAT, before: traceback and 1
     assert "Traceback" not in res.stderr
     # (as nobody, onnxruntime's import may warn that it cannot persist its telemetry id)
-    lines = [l for l in res.stderr.strip().splitlines() if "W:onnxruntime" not in l]
+    lines = [line for line in res.stderr.strip().splitlines() if "W:onnxruntime" not in line]
     assert len(lines) == 1 and lines[0].startswith("error: recording.dir"), res.stderr
     assert str(record_dir) in lines[0] and reason in lines[0], res.stderr
 
@@ -354,7 +356,9 @@ def unit_with(tmp_path, *args):
     from test_systemd_unit import dev_unit
 
     unit = dev_unit(tmp_path)
-    lines = [l + " " + " ".join(args) if l.startswith("ExecStart=") else l for l in unit.read_text().splitlines()]
+    lines = [
+        line + " " + " ".join(args) if line.startswith("ExecStart=") else line for line in unit.read_text().splitlines()
+    ]
     unit.write_text("\n".join(lines) + "\n")
     return unit
 

@@ -287,7 +287,8 @@ ENOSPC_SCRIPT = textwrap.dedent("""
     from rams_daemon.recording import Recorder
     import signal
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of a kill, like a full disk
-    rec = Recorder(RecordingConfig(dir={dir!r}, max_file_bytes=8000, retry_s=0.02), header=header, chunk_size=2048).open()
+    cfg = RecordingConfig(dir={dir!r}, max_file_bytes=8000, retry_s=0.02)
+    rec = Recorder(cfg, header=header, chunk_size=2048).open()
     for i in range(1, 200):
         rec.inference(step(i), source="s", capture_ns=i)
     closed = rec.stats.files_closed

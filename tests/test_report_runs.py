@@ -34,7 +34,7 @@ def header_run(path: Path) -> dict:
     from mcap.reader import make_reader
 
     with open(path, "rb") as fh:
-        for _, ch, msg in make_reader(fh).iter_messages(topics=[schemas.CONFIG]):
+        for _schema, _channel, msg in make_reader(fh).iter_messages(topics=[schemas.CONFIG]):
             return json.loads(msg.data).get("run")
 
 

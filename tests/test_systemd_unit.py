@@ -63,7 +63,7 @@ def dev_unit(tmp_path: Path, watchdog_s: int = 30) -> Path:
     text = re.sub(r"^ExecStart=.*$", exec_start.replace("\\", "\\\\"), text, flags=re.M)
     text = re.sub(r"^WatchdogSec=.*$", f"WatchdogSec={watchdog_s}s", text, flags=re.M)
     text = text.replace("RestartSec=5s", "RestartSec=1s")
-    text = "\n".join(l for l in text.splitlines() if not l.startswith(SYSTEM_ONLY))
+    text = "\n".join(line for line in text.splitlines() if not line.startswith(SYSTEM_ONLY))
     out = tmp_path / "rams.service"
     out.write_text(text + "\n")
     return out

@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import structlog
 
@@ -233,10 +234,10 @@ def replay(
     ctl = build_controller(cfg, cal, lib.infer, source, clock, policy=policy, on_switch=sinks.on_switch)
     eff_cfg = replace(cfg, policy=replace(cfg.policy, name=ctl.policy.name))
     run = new_run("replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames))
-    header = lambda: {
-        schemas.CALIBRATION: cal.to_dict(),  # noqa: E731
-        schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run},
-    }
+
+    def header() -> dict[str, Any]:
+        return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run}}
+
     rec, scratch = _output_recorder(cfg, out, header)
     recording = RecorderSink(rec, pressure_from_steps=not live)
     sinks += [recording, ProgressSink(operator.length_hint(frames) or None, enabled=progress)]
@@ -290,7 +291,8 @@ def format_summary(s: ReplaySummary) -> str:
     mix = ", ".join(f"{k} {v} ({v / s.frames:.0%})" for k, v in s.tier_counts.items()) if s.frames else "-"
     return "\n".join(
         [
-            f"replayed:  {s.frames} frames in {s.seconds:.1f} s ({s.frames / s.seconds if s.seconds else 0:.1f} frames/s),"
+            f"replayed:  {s.frames} frames in {s.seconds:.1f} s"
+            f" ({s.frames / s.seconds if s.seconds else 0:.1f} frames/s),"
             f" {s.skipped} unreadable skipped, {s.gt_frames} with ground truth",
             f"policy:    {s.policy}   pressure {s.pressure}",
             f"tiers:     {mix}; switches {s.switches}, stalls {s.stalls}",

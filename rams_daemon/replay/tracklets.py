@@ -57,9 +57,9 @@ def velo_to_image(velo_calib: Path, cam_calib: Path) -> np.ndarray:
     return p @ rect @ rt
 
 
-def box_corners(h: float, w: float, l: float, t: np.ndarray, rz: float) -> np.ndarray:
+def box_corners(h: float, w: float, length: float, t: np.ndarray, rz: float) -> np.ndarray:
     """8 corners (3x8) of a tracklet box in velodyne coordinates (KITTI devkit convention)."""
-    x = np.array([l, l, -l, -l, l, l, -l, -l]) / 2
+    x = np.array([length, length, -length, -length, length, length, -length, -length]) / 2
     y = np.array([w, -w, -w, w, w, -w, -w, w]) / 2
     z = np.array([0, 0, 0, 0, h, h, h, h], float)
     c, s = np.cos(rz), np.sin(rz)
@@ -103,7 +103,7 @@ def read_tracklets(xml_path: Path, proj: np.ndarray, size: tuple[int, int]) -> d
     for k, item in enumerate(tracklets.findall("item")):
         try:
             kind = (item.findtext("objectType") or "").strip()
-            h, w, l = _f(item, "h"), _f(item, "w"), _f(item, "l")
+            h, w, length = _f(item, "h"), _f(item, "w"), _f(item, "l")
             first = int(_f(item, "first_frame"))
             poses = item.find("poses")
             for i, pose in enumerate(poses.findall("item") if poses is not None else []):
@@ -111,7 +111,7 @@ def read_tracklets(xml_path: Path, proj: np.ndarray, size: tuple[int, int]) -> d
                 if trunc is not None and int(float(trunc)) == OUT_OF_IMAGE:
                     continue
                 t = np.array([_f(pose, "tx"), _f(pose, "ty"), _f(pose, "tz")])
-                box = project_box(box_corners(h, w, l, t, _f(pose, "rz")), proj, size)
+                box = project_box(box_corners(h, w, length, t, _f(pose, "rz")), proj, size)
                 if box is not None:
                     by_frame[first + i].append(gt_object(kind, box))
         except (ValueError, OverflowError) as exc:  # OverflowError: int(inf)
