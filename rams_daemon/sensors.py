@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import psutil
 
@@ -44,7 +45,7 @@ def thermal_zones(root: Path) -> dict[str, Path]:
 
 def _psutil_reader(name: str) -> TempReader | None:
     def read() -> float | None:
-        temps = getattr(psutil, "sensors_temperatures", lambda: {})()
+        temps: dict[str, list[Any]] = getattr(psutil, "sensors_temperatures", lambda: {})()
         entries = temps.get(name) or []
         return float(entries[0].current) if entries else None
 

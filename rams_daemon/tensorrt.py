@@ -14,6 +14,7 @@ import hashlib
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import structlog
 
@@ -25,10 +26,10 @@ TRT_PROVIDER = "TensorrtExecutionProvider"
 _LIBS = ("libnvinfer.so.10", "libnvinfer.so.8", "libnvinfer.so")
 
 
-def tensorrt_version(loader: Callable[[str], object] = ctypes.CDLL) -> str | None:
+def tensorrt_version(loader: Callable[[str], Any] = ctypes.CDLL) -> str | None:
     """The installed TensorRT version (``tensorrt`` module, else libnvinfer), or None."""
     try:
-        import tensorrt  # type: ignore[import-not-found]
+        import tensorrt
 
         return str(tensorrt.__version__)
     except ImportError:

@@ -37,15 +37,16 @@ class RecordingDamaged(DataError):
 class Record:
     topic: str
     log_time: int  # ns since the epoch
-    data: dict | None  # None: it did not decode, ``error`` says why
+    data: dict[str, Any] | None  # None: it did not decode, ``error`` says why
     error: str | None = None
 
 
-def decoded(topic: str, raw: bytes, decoder: Callable[[bytes], Any] | None = None) -> dict:
+def decoded(topic: str, raw: bytes, decoder: Callable[[bytes], Any] | None = None) -> dict[str, Any]:
     """The checked object of one message: through the codec's ``decoder`` for a RAMS
     channel, else parsed as a JSON object; raises BadRecord (a DataError)."""
     if decoder is not None:
-        return decoder(raw)
+        checked: dict[str, Any] = decoder(raw)
+        return checked
     try:
         d = json.loads(raw)
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:
@@ -55,7 +56,7 @@ def decoded(topic: str, raw: bytes, decoder: Callable[[bytes], Any] | None = Non
     return d
 
 
-def image_bytes(d: dict) -> bytes:
+def image_bytes(d: dict[str, Any]) -> bytes:
     """The encoded image (JPEG) of a decoded ``/camera/image/compressed`` message
     (the codec decodes the base64 to bytes; a plain JSON dict still holds the string)."""
     data = d.get("data")

@@ -106,6 +106,7 @@ class _Walk:
             raise RecordingIOError(f"read error at byte {pos}: {exc.strerror or exc}") from exc
 
     def records(self) -> Iterator[Schema | Channel | Message]:
+        pos: int | None
         pos = trusted = 0
         if self._read(0, 8) == MAGIC:
             pos = trusted = 8
@@ -140,7 +141,7 @@ class _Walk:
             pos += len(block)
         return True
 
-    def _record(self, pos: int) -> tuple[int, int, list]:
+    def _record(self, pos: int) -> tuple[int, int, list[Schema | Channel | Message]]:
         head = self._read(pos, 9)
         if len(head) < 9:
             raise _Damage("truncated record")
@@ -176,7 +177,7 @@ class _Walk:
             raise _Damage(f"{type(exc).__name__}: {exc}") from None
 
     @staticmethod
-    def _chunk(body: bytes, require_crc: bool) -> list:
+    def _chunk(body: bytes, require_crc: bool) -> list[Schema | Channel | Message]:
         if len(body) < _CHUNK_FIXED + 8:
             raise _Damage("short chunk")
         start, end, usize, crc, clen = struct.unpack_from("<QQQII", body)

@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 from mcap.reader import make_reader
 
@@ -164,6 +164,11 @@ def enforce_retention(
     return result
 
 
-def age_limits(cfg: Any) -> dict[str, float]:
+class AgeLimits(TypedDict):
+    max_age_s: float
+    keep_vru_s: float
+
+
+def age_limits(cfg: Any) -> AgeLimits:
     """``max_age_s`` / ``keep_vru_s`` for enforce_retention from a RecordingConfig."""
     return {"max_age_s": cfg.max_age_days * 86400.0, "keep_vru_s": cfg.keep_vru_days * 86400.0}

@@ -94,7 +94,7 @@ class _SelfDescribingChunk(ChunkBuilder):
         super().add_message(message)
 
     def reset(self) -> None:
-        super().reset()
+        super().reset()  # type: ignore[no-untyped-call]  # mcap's ChunkBuilder.reset is unannotated
         self._described.clear()
 
 
@@ -103,7 +103,8 @@ class _ChunkWriter(Writer):
 
     def __init__(self, *args: Any, **kwargs: Any):
         super().__init__(*args, **kwargs)
-        assert isinstance(self._Writer__chunk_builder, ChunkBuilder)  # type: ignore[attr-defined]
+        # mcap's Writer.__init__ is unannotated, so mypy cannot type its private attribute
+        assert isinstance(self._Writer__chunk_builder, ChunkBuilder)  # type: ignore[has-type]
         self._Writer__chunk_builder = _SelfDescribingChunk()
 
 
@@ -113,7 +114,7 @@ class _OpenFile:
     def __init__(self, path: Path, compression: str, chunk_size: int):
         self.path = path
         self.fh = open(path, "xb")
-        self.writer = _ChunkWriter(self.fh, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self.writer: Writer = _ChunkWriter(self.fh, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self.writer.start(profile=schemas.PROFILE, library=schemas.LIBRARY)
         self.channels: dict[str, int] = {}
         for topic in schemas.SCHEMAS:
@@ -185,9 +186,9 @@ class Recorder:
         cfg: RecordingConfig,
         *,
         host: str | None = None,
-        header: Callable[[], dict[str, dict]] = dict,
+        header: Callable[[], dict[str, dict[str, Any]]] = dict,
         clock_ns: Callable[[], int] = time.time_ns,
-        on_event: Callable[[str, dict], None] | None = None,
+        on_event: Callable[[str, dict[str, Any]], None] | None = None,
         chunk_size: int = 256 * 1024,
     ):
         self.cfg = cfg
@@ -316,7 +317,7 @@ class Recorder:
         self._retention()
         self._emit("recording-degraded", {"error": reason, "errno": exc.errno})
 
-    def _emit(self, kind: str, detail: dict) -> None:
+    def _emit(self, kind: str, detail: dict[str, Any]) -> None:
         if self.on_event:
             self.on_event(kind, detail)
 

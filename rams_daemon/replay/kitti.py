@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import re
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -40,7 +40,7 @@ def _box(parts: list[str], at: int) -> tuple[float, float, float, float]:
     box = tuple(float(v) for v in parts[at : at + 4])
     if len(box) != 4 or not all(math.isfinite(v) for v in box):
         raise ValueError
-    return box  # type: ignore[return-value]
+    return box
 
 
 def frame_number(path: Path) -> int:
@@ -89,7 +89,7 @@ class ImageSequence:
     """Images in name order at a fixed rate (or with timestamps), with optional labels."""
 
     images: list[Path]
-    labels: list[list[GTObject] | None] | None
+    labels: Sequence[list[GTObject] | None] | None
     fps: float
     source: str
     timestamps: list[float] | None = None

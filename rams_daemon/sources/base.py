@@ -28,7 +28,8 @@ class Frame:
 class FrameSource(Protocol):
     """A camera, pipeline, file or folder. ``read()`` returns None at a normal end."""
 
-    uri: str
+    @property
+    def uri(self) -> str: ...  # read-only here: a plain attribute or a property both satisfy it
 
     def open(self) -> None: ...
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+from typing import Any
 
 import cv2
 import numpy as np
@@ -85,7 +86,7 @@ class V4L2Source:
     ):
         self.uri = f"v4l2://{device}"
         self.device = device
-        self.request = {"width": width, "height": height, "fps": fps, "fourcc": fourcc}
+        self.request: dict[str, Any] = {"width": width, "height": height, "fps": fps, "fourcc": fourcc}
         self._opener = opener
         self._cap = None
 
@@ -95,7 +96,7 @@ class V4L2Source:
             raise SourceError(f"{self.device}: cannot open V4L2 device")
         req = self.request
         if req["fourcc"]:
-            cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter_fourcc(*req["fourcc"][:4].ljust(4)))
+            cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*req["fourcc"][:4].ljust(4)))
         if req["width"]:
             cap.set(cv2.CAP_PROP_FRAME_WIDTH, req["width"])
         if req["height"]:
