@@ -113,7 +113,7 @@ def sample_idle(
     sample: Callable[[], PressureSample],
     n: int,
     hz: float,
-    sleep: Callable[[float], None] = time.sleep,
+    sleep: Callable[[float], object] = time.sleep,
     should_stop: Callable[[], bool] = lambda: False,
     on_sample: Callable[[PressureSample], None] | None = None,
 ) -> list[PressureSample]:
@@ -138,7 +138,7 @@ def calibrate(
     cfg: CalibrationConfig,
     hz: float,
     *,
-    sleep: Callable[[float], None] = time.sleep,
+    sleep: Callable[[float], object] = time.sleep,
     host: str | None = None,
     progress: Callable[[int], None] | None = None,
     should_stop: Callable[[], bool] = lambda: False,
@@ -277,7 +277,7 @@ def resolve(
     *,
     host: str | None = None,
     now: float | None = None,
-    sleep: Callable[[float], None] = time.sleep,
+    sleep: Callable[[float], object] = time.sleep,  # its result is ignored (Event.wait fits)
     should_stop: Callable[[], bool] = lambda: False,
 ) -> Calibration:
     """The calibration in force for ``calibration.mode`` (cached, boot or fixed)."""

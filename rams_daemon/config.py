@@ -183,13 +183,14 @@ class DeadlineParams:
 
 
 POLICY_NAMES = ("threshold", "predictive", "adaptive", "safety", "safety2", "fixed-nano", "fixed-small", "fixed-medium")
+PolicyName = Literal[
+    "threshold", "predictive", "adaptive", "safety", "safety2", "fixed-nano", "fixed-small", "fixed-medium"
+]
 
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    name: Literal[
-        "threshold", "predictive", "adaptive", "safety", "safety2", "fixed-nano", "fixed-small", "fixed-medium"
-    ] = _f("safety2")
+    name: PolicyName = _f("safety2")
     vru_conf: float = _f(0.25, lo=0.0, hi=1.0)
     threshold: ThresholdParams = _sub(ThresholdParams)
     predictive: PredictiveParams = _sub(PredictiveParams)

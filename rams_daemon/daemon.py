@@ -18,13 +18,13 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import structlog
 
 from . import calibration as calib
 from . import live, metrics
-from .config import Config, load_config
+from .config import Config, PolicyName, load_config
 from .controller import Controller, StepResult
 from .errors import ConfigError, RecordDirError, StopRequested
 from .logsetup import LogThrottle
@@ -66,7 +66,9 @@ def effective_config(opts: RunOptions) -> Config:
     if opts.record_dir:
         cfg = replace(cfg, recording=replace(cfg.recording, dir=str(Path(opts.record_dir).resolve())))
     if opts.policy:
-        cfg = replace(cfg, policy=replace(cfg.policy, name=opts.policy))
+        cfg = replace(
+            cfg, policy=replace(cfg.policy, name=cast(PolicyName, opts.policy))
+        )  # argparse choices=POLICY_NAMES
     return cfg
 
 

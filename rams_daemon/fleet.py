@@ -16,9 +16,14 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import UnavailableError
 from .report.runs import FileReport, label_runs, read_runs
+
+if TYPE_CHECKING:  # imported where used: a Dask worker loads them only for a sweep
+    from .detcache import DetectionCache
+    from .sweep import SweepMemo
 
 HOURS_NS = 3600 * 10**9
 FILE_NAME = re.compile(r"^rams-(?P<host>.+)-(?P<stamp>\d{8}T\d{6}\d{3}Z)-(?P<seq>\d+)\.mcap$")
@@ -273,7 +278,7 @@ def fleet_command(paths: Sequence[Path], beta: float, scheduler: str | None, as_
 
 # ---------------------------------------------------------------- sweep
 
-_worker_caches: dict[str, object] = {}  # per worker process: each cache is read once
+_worker_caches: dict[str, tuple[DetectionCache, SweepMemo]] = {}  # per worker process: each cache is read once
 
 
 def _sweep_task(cache_path: str, index: int, point, kw: dict) -> tuple[int, dict, str]:

@@ -16,6 +16,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 from .errors import DataError, NoInputError, RamsError, RecordingLocked
 from .recording import schemas
@@ -175,8 +176,9 @@ def _add(info: RecordingInfo, topic: str, d: dict, state: dict) -> None:
     elif topic == schemas.EVENTS:
         info.events[str(d.get("kind"))] += 1
     elif topic == schemas.CONFIG:
-        run = d.get("run") if isinstance(d.get("run"), dict) else {}
-        run = {k: run[k] for k in ("id", "kind", "pressure", "source") if isinstance(run.get(k), str)}
+        recorded = d.get("run")
+        fields: dict[str, Any] = recorded if isinstance(recorded, dict) else {}
+        run = {k: fields[k] for k in ("id", "kind", "pressure", "source") if isinstance(fields.get(k), str)}
         policy = d["config"].get("policy", {}).get("name")
         if isinstance(policy, str):
             run["policy"] = policy
@@ -206,7 +208,7 @@ def read_info(path: Path) -> RecordingInfo:
             _add(info, rec.topic, rec.data, state)
     except RecordingDamaged as exc:
         info.health, info.note = DAMAGED, f"{exc.reason}; {exc.read} messages readable before it"
-    if info.start_ns is not None:
+    if info.start_ns is not None and info.end_ns is not None:  # both set by the same message
         info.recorded_s = (info.end_ns - info.start_ns) / 1e9
     if name.endswith(ACTIVE_SUFFIX + DAMAGED_SUFFIX):
         info.health = DAMAGED
@@ -278,8 +280,9 @@ def _mix(tiers: Counter) -> str:
 
 
 def _when(unix: object) -> str:
-    ok = isinstance(unix, (int, float)) and not isinstance(unix, bool) and 0 < unix < 2**62 / 1e9
-    return _iso(int(unix * 1e9)) if ok else "?"  # type: ignore[operator]
+    if isinstance(unix, (int, float)) and not isinstance(unix, bool) and 0 < unix < 2**62 / 1e9:
+        return _iso(int(unix * 1e9)) or "?"  # (never None for a number)
+    return "?"
 
 
 def _num(x: object) -> str:

@@ -157,13 +157,13 @@ class LiveSink(BaseSink):
         if self.channels[schemas.IMAGE].has_sinks():
             ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.cfg.image_quality])
             if ok:
-                image: messages.CompressedImage = {
+                compressed: messages.CompressedImage = {
                     "timestamp": stamp,
                     "frame_id": "camera",
                     "data": jpg.tobytes(),
                     "format": "jpeg",
                 }
-                self._publish(schemas.IMAGE, dict(image), capture_ns)
+                self._publish(schemas.IMAGE, dict(compressed), capture_ns)
         self._publish(schemas.ANNOTATIONS, dict(messages.image_annotations(detections, stamp)), capture_ns)
 
 

@@ -88,7 +88,7 @@ class BaseSink:
         pass
 
 
-class Sinks(list):  # type: ignore[type-arg]
+class Sinks(list[Sink]):
     """The sinks of one run, a plain list (append to add one) that also fans a
     switch or an event out to each; one sink that raises never stops the others."""
 

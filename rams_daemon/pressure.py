@@ -174,7 +174,9 @@ class PressureMonitor:
     (the recorder uses it for ``/rams/pressure``).
     """
 
-    def __init__(self, sampler: PressureSampler, hz: float, on_sample: Callable[[PressureSample], None] | None = None):
+    def __init__(
+        self, sampler: PressureSampler, hz: float, on_sample: Callable[[PressureSample], object] | None = None
+    ):
         self.sampler = sampler
         self.period = 1.0 / hz
         self.on_sample = on_sample

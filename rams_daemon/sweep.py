@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 from . import calibration as calib
 from .config import Config, load_config
@@ -81,7 +82,8 @@ class SweepMemo:
         """A fresh pressure source for one configuration, read at ``clock``."""
         if spec.startswith("trace:"):
             if spec not in self._traces:
-                self._traces[spec] = make_pressure(spec, self.r_idle, w_c, clock=clock)
+                # a trace: spec always makes a TracePressure
+                self._traces[spec] = cast(TracePressure, make_pressure(spec, self.r_idle, w_c, clock=clock))
             trace = copy.copy(self._traces[spec])  # the samples are shared; only the clock is its own
             trace.clock = clock
             return trace

@@ -32,9 +32,12 @@ from ..yolo import Detection
 def find_assets() -> Path:
     """``$RAMS_ASSETS`` or ``../shared`` beside the checkout (or the working directory)."""
     here = Path(__file__).resolve().parents[2]
-    for c in filter(None, [os.environ.get("RAMS_ASSETS"), here.parent / "shared", Path.cwd().parent / "shared"]):
-        if (Path(c) / "models").is_dir():
-            return Path(c)
+    candidates = [here.parent / "shared", Path.cwd().parent / "shared"]
+    if env := os.environ.get("RAMS_ASSETS"):  # unset or empty: not a candidate
+        candidates.insert(0, Path(env))
+    for c in candidates:
+        if (c / "models").is_dir():
+            return c
     raise RamsError("shared assets not found: set $RAMS_ASSETS or put them at ../shared")
 
 
@@ -61,7 +64,7 @@ def kitti_frames(assets: Path, n: int | None = None) -> list[Frame]:
 
 def clip_frames(assets: Path, n: int) -> list[Frame]:
     cap = cv2.VideoCapture(str(assets / "media" / "vtest.avi"))
-    out = []
+    out: list[Frame] = []
     while len(out) < n:
         ok, img = cap.read()
         if not ok:

@@ -11,12 +11,12 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import structlog
 
 from .. import calibration as calib
-from ..config import Config
+from ..config import Config, PolicyName
 from ..errors import NoInputError, OutputError, SourceError
 from ..models import ModelLibrary
 from ..pipeline import (
@@ -232,7 +232,8 @@ def replay(
     lib = library or ModelLibrary.from_config(cfg)
     sinks = Sinks()
     ctl = build_controller(cfg, cal, lib.infer, source, clock, policy=policy, on_switch=sinks.on_switch)
-    eff_cfg = replace(cfg, policy=replace(cfg.policy, name=ctl.policy.name))
+    # the policy was built from a policy name (make_policy rejects any other), so its name is one
+    eff_cfg = replace(cfg, policy=replace(cfg.policy, name=cast(PolicyName, ctl.policy.name)))
     run = new_run("replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames))
 
     def header() -> dict[str, Any]:

@@ -160,7 +160,7 @@ class RunStats:
         for tier, c in other.per_tier.items():
             self.per_tier.setdefault(tier, DetectionCounts()).merge(c)
         self.plot.merge(other.plot)
-        if other.first_ns is not None:
+        if other.first_ns is not None and other.last_ns is not None:  # both set by the same frame
             self.first_ns = other.first_ns if self.first_ns is None else min(self.first_ns, other.first_ns)
             self.last_ns = other.last_ns if self.last_ns is None else max(self.last_ns, other.last_ns)
         return self

@@ -22,9 +22,8 @@ import numpy as np
 
 from ..errors import DataError, NoInputError, OutputError
 from ..recording import schemas
-from ..recording.messages import ns_of
+from ..recording.messages import encode, ns_of
 from ..recording.read import RecordingDamaged, image_bytes, messages
-from ..recording.writer import encode
 from ..report.records import require_rams_recording
 from . import typestore
 
