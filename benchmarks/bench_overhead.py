@@ -84,7 +84,7 @@ def main() -> None:
         pre_c, post_c = [], []
         for f in frames * 3:
             c0 = time.thread_time()
-            _, lb = preprocess(f, m.input_size, m.input_buffer, padded=True, resized=m.resize_buffer)
+            lb = m.buffer.fill(f)
             c1 = time.thread_time()
             postprocess(out, lb, m.names, conf_threshold=cfg.conf_threshold, iou_threshold=cfg.iou_threshold,
                         max_detections=cfg.max_detections)

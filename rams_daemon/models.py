@@ -15,7 +15,7 @@ from .config import Config, InferenceConfig, ModelConfig
 from .errors import ModelError
 from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
-from .yolo import Detection, letterbox, parse_names, postprocess, preprocess
+from .yolo import Detection, Letterbox, letterbox, parse_names, postprocess, preprocess
 
 log = structlog.get_logger(__name__)
 
@@ -113,6 +113,30 @@ def session_options(cfg: InferenceConfig) -> ort.SessionOptions:
     return opts
 
 
+class InputBuffer:
+    """One reusable model input: the NCHW blob, the resized frame, and the
+    frame geometry whose padding the blob already holds (a fixed camera's
+    padding never changes, so only the image area is rewritten)."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self.blob = np.empty((1, 3, size, size), np.float32)
+        self.geometry: Optional[tuple[int, int]] = None
+        self.resized: Optional[np.ndarray] = None  # uint8 HWC
+
+    def fill(self, frame_bgr: np.ndarray) -> Letterbox:
+        """Letterbox ``frame_bgr`` into the blob; returns its geometry."""
+        geometry = (frame_bgr.shape[1], frame_bgr.shape[0])
+        same = geometry == self.geometry
+        if not same:
+            _, nw, nh = letterbox(geometry[0], geometry[1], self.size)
+            self.resized = np.empty((nh, nw, 3), np.uint8)
+            self.geometry = None  # until the padding of the new geometry is written
+        _, lb = preprocess(frame_bgr, self.size, self.blob, padded=same, resized=self.resized)
+        self.geometry = geometry
+        return lb
+
+
 class TierModel:
     """One loaded, warmed YOLOv8 session."""
 
@@ -143,9 +167,7 @@ class TierModel:
                              f"[1, 4+C, N] layout for {len(self.names)} classes")
         self.providers = self.session.get_providers()
         self.input_size = cfg.input_size
-        self.input_buffer = np.empty((1, 3, cfg.input_size, cfg.input_size), np.float32)
-        self.buffer_geometry: Optional[tuple[int, int]] = None  # frame size whose padding the buffer holds
-        self.resize_buffer: Optional[np.ndarray] = None  # the resized frame (uint8 HWC), reused
+        self.buffer = InputBuffer(cfg.input_size)  # the one infer() fills, on the calling thread
 
     def run(self, blob: np.ndarray) -> np.ndarray:
         return self.session.run(None, {self.input_name: blob})[0]
@@ -190,21 +212,20 @@ class ModelLibrary:
     def infer(self, tier: Tier, frame_bgr: np.ndarray) -> InferenceResult:
         """Detect objects in one BGR frame with the given tier."""
         model = self.models[tier]
-        cfg = self.inference
         t0 = time.perf_counter()
-        geometry = (frame_bgr.shape[1], frame_bgr.shape[0])
-        same = geometry == model.buffer_geometry
-        if not same:
-            _, nw, nh = letterbox(geometry[0], geometry[1], model.input_size)
-            model.resize_buffer = np.empty((nh, nw, 3), np.uint8)
-        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer, padded=same,
-                              resized=model.resize_buffer)
-        model.buffer_geometry = geometry  # only once the padding of this geometry is written
+        lb = model.buffer.fill(frame_bgr)
+        return self.run_prepared(tier, model.buffer.blob, lb, (time.perf_counter() - t0) * 1e3)
+
+    def run_prepared(self, tier: Tier, blob: np.ndarray, lb: Letterbox, pre_ms: float) -> InferenceResult:
+        """Run and decode a blob preprocessed elsewhere (``InputBuffer.fill``,
+        e.g. on a prefetch thread); ``pre_ms`` is what that preprocessing took."""
+        model = self.models[tier]
+        cfg = self.inference
         t1 = time.perf_counter()
         out = model.run(blob)
         t2 = time.perf_counter()
         dets = postprocess(out, lb, model.names, conf_threshold=cfg.conf_threshold,
                            iou_threshold=cfg.iou_threshold, max_detections=cfg.max_detections)
         t3 = time.perf_counter()
-        return InferenceResult(tier, dets, Latency((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3),
+        return InferenceResult(tier, dets, Latency(pre_ms, (t2 - t1) * 1e3, (t3 - t2) * 1e3),
                                (lb.width, lb.height))
