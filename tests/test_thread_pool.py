@@ -1,60 +1,44 @@
-"""Resident tiers do not slow each other down, and both ONNX Runtime pool modes work."""
-
-import statistics
-import time
+"""Resident tiers are configured not to contend for cores, and both ONNX Runtime pool modes work."""
 
 import cv2
 import numpy as np
-import pytest
 
 from assets import asset, dev_models
 
 from rams_daemon import ModelLibrary, Tier
 from rams_daemon.config import InferenceConfig, ModelConfig
 from rams_daemon.models import session_options
-from rams_daemon.yolo import preprocess
 
 
-def _run_ms(lib: ModelLibrary, tier: Tier, blob: np.ndarray) -> float:
-    t0 = time.perf_counter()
-    lib.models[tier].run(blob)
-    return (time.perf_counter() - t0) * 1e3
+def test_default_resident_tiers_cannot_steal_each_others_cores():
+    """With the default options every resident session is one that does not contend.
 
-
-def _interleaved_over_alone(lib: ModelLibrary, blobs: dict, rounds: int) -> dict[str, float]:
-    """Per tier: median over rounds of (t after another tier) / (t after t), samples adjacent in time."""
-    ratios: dict[str, list[float]] = {t.name: [] for t in Tier}
-    for k in range(rounds):
-        for t in Tier:
-            other = [u for u in Tier if u != t][k % 2]
-            _run_ms(lib, t, blobs[t])
-            alone = _run_ms(lib, t, blobs[t])
-            _run_ms(lib, other, blobs[other])
-            ratios[t.name].append(_run_ms(lib, t, blobs[t]) / alone)
-    return {name: statistics.median(r) for name, r in ratios.items()}
-
-
-@pytest.mark.slow
-def test_interleaved_tiers_stay_within_5_percent_of_alone():
-    """With the default options, a tier run right after another tier costs what it costs alone.
-
-    Each round runs t, t, other, t: the second run of t is "alone", the fourth
-    "interleaved", and their ratio is taken while both saw the same machine;
-    the median over the rounds is the figure, a ratio, not a time. A shared
-    machine can still spoil one measurement, so up to three are taken: a real
-    slowdown (per-session pools that spin: 1.9-2.2x on the issue's machine)
-    fails all three.
+    Contention between resident tiers (per-session pools that spin: 1.9-2.2x
+    slower interleaved) is a speed figure, and speed lives in benchmarks/
+    (bench_interleave.py prints interleaved/alone per tier, target <= 1.05).
+    What a test can hold without timing anything is the configuration that
+    figure depends on, read back from the sessions ONNX Runtime built: each
+    either has its own pool with spinning off, or shares the global pool.
     """
-    lib = ModelLibrary.from_paths({t: (str(p), s) for t, (p, s) in dev_models().items()},
-                                  InferenceConfig())
-    frame = cv2.imread(str(asset("data", "kitti_object", "training", "image_2", "000000.png")))
-    blobs = {t: preprocess(frame, lib.models[t].input_size)[0].copy() for t in Tier}
-    attempts = []
-    for _ in range(3):
-        attempts.append(_interleaved_over_alone(lib, blobs, rounds=16))
-        if all(r <= 1.05 for r in attempts[-1].values()):
-            return
-    pytest.fail(f"interleaved/alone above 1.05 in three measurements: {attempts}")
+    lib = ModelLibrary.from_paths({t: (str(p), s) for t, (p, s) in dev_models().items()}, InferenceConfig())
+    assert sorted(lib.models) == sorted(Tier)
+    for tier, model in lib.models.items():
+        opts = model.session.get_session_options()
+        if opts.use_per_session_threads:
+            assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "0", tier
+            assert opts.get_session_config_entry("session.inter_op.allow_spinning") == "0", tier
+        else:
+            assert lib.inference.thread_pool == "global", tier
+
+
+def test_spinning_per_session_pools_are_what_the_check_above_rejects():
+    """The check above can fail: ORT's own default (spinning on) is read back as such."""
+    path, size = dev_models()[Tier.NANO]
+    lib = ModelLibrary({Tier.NANO: ModelConfig(path=str(path), input_size=size)},
+                       InferenceConfig(allow_spinning=True))
+    opts = lib.models[Tier.NANO].session.get_session_options()
+    assert opts.use_per_session_threads
+    assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "1"
 
 
 def test_per_session_options_carry_threads_and_spinning():
