@@ -12,6 +12,10 @@ objects), in microseconds, with its share of the floor. On a loaded machine
 a wall-clock stage is often preempted (a time slice is 4-8 ms), so the CPU
 microseconds of preprocess and postprocess alone (``time.thread_time``, the
 same calls) are printed too: the overhead a quiet machine would see.
+Last, the same frames through rams_daemon.prefetch.Prefetcher (letterbox of
+frame n+1 on a worker thread while n runs): wall ms per frame as the loop
+thread sees it (mean over the round: each frame's wait for its preprocessing
+included), and its ratio to the floor.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 
@@ -29,6 +34,7 @@ from assets import asset, dev_models  # noqa: E402
 
 from rams_daemon import ModelLibrary, Tier  # noqa: E402
 from rams_daemon.logsetup import configure  # noqa: E402
+from rams_daemon.prefetch import Prefetcher  # noqa: E402
 from rams_daemon.yolo import postprocess, preprocess  # noqa: E402
 
 
@@ -56,6 +62,7 @@ def main() -> None:
     blobs = {t: [preprocess(f, lib.models[t].input_size)[0].copy() for f in frames] for t in Tier}
     floor = {t: [] for t in Tier}
     full = {t: [] for t in Tier}
+    ahead = {t: [] for t in Tier}  # per frame on the loop thread with the Prefetcher
     split = {t: {"pre": [], "post": [], "rest": []} for t in Tier}
     for t in Tier:
         lib.infer(t, frames[0])
@@ -75,6 +82,12 @@ def main() -> None:
                 split[t]["pre"].append(lat.pre * 1e3)
                 split[t]["post"].append(lat.post * 1e3)
                 split[t]["rest"].append((wall - lat.total) * 1e3)
+            pf = Prefetcher(lib, newest=False, first_tier=t)
+            t0 = time.perf_counter()
+            for fr in pf.frames(SimpleNamespace(image=f) for f in frames):
+                pf.infer(t, fr.image)
+            ahead[t].append((time.perf_counter() - t0) * 1e3 / len(frames))
+            pf.close()
             floor[t].append(statistics.median(bare))
             full[t].append(statistics.median(inf))
     cpu = {}
@@ -97,13 +110,14 @@ def main() -> None:
           f"rounds x {args.frames} frames, thread_pool={lib.inference.thread_pool}, OpenCV threads "
           f"{cv2.getNumThreads()}; median [min-max] over rounds")
     print("tier    floor ms             infer ms             infer/floor        pre us  post us  rest us  "
-          "overhead/floor  CPU us pre  post")
+          "overhead/floor  CPU us pre  post  prefetched ms/frame  prefetched/floor")
     for t in Tier:
         ratio = [i / f for f, i in zip(floor[t], full[t])]
         pre, post, rest = (statistics.median(split[t][k]) for k in ("pre", "post", "rest"))
         share = (pre + post + rest) / 1e3 / statistics.median(floor[t])
         print(f"{t.name:<7} {fmt(floor[t], '.1f'):<20} {fmt(full[t], '.1f'):<20} {fmt(ratio, '.3f'):<18} "
-              f"{pre:6.0f}  {post:7.0f}  {rest:7.0f}  {share:6.1%}          {cpu[t][0]:6.0f}  {cpu[t][1]:5.0f}")
+              f"{pre:6.0f}  {post:7.0f}  {rest:7.0f}  {share:6.1%}          {cpu[t][0]:6.0f}  {cpu[t][1]:5.0f}  "
+              f"{fmt(ahead[t], '.1f'):<20} {fmt([a / f for f, a in zip(floor[t], ahead[t])], '.3f')}")
 
 
 if __name__ == "__main__":
