@@ -85,7 +85,8 @@ def main() -> None:
             pf = Prefetcher(lib, newest=False, first_tier=t)
             t0 = time.perf_counter()
             for fr in pf.frames(SimpleNamespace(image=f) for f in frames):
-                pf.infer(t, fr.image)
+                if fr is not None:  # None: the worker has not finished the next frame yet
+                    pf.infer(t, fr.image)
             ahead[t].append((time.perf_counter() - t0) * 1e3 / len(frames))
             pf.close()
             floor[t].append(statistics.median(bare))
