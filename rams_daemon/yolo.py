@@ -124,17 +124,13 @@ def postprocess(output: np.ndarray, lb: Letterbox, names: tuple[str, ...], *,
     cand = pred[:, idx]  # one gather of the few candidates' rows
     scores = best[idx]
     class_ids = cand[4:].argmax(axis=0)
-    boxes = np.empty((idx.size, 4), np.float32)
-    half_w, half_h = cand[2] / 2, cand[3] / 2
-    np.subtract(cand[0], half_w, out=boxes[:, 0])
-    np.subtract(cand[1], half_h, out=boxes[:, 1])
-    np.add(cand[0], half_w, out=boxes[:, 2])
-    np.add(cand[1], half_h, out=boxes[:, 3])
-    boxes[:, 0::2] -= lb.pad_x
-    boxes[:, 1::2] -= lb.pad_y
-    boxes /= lb.scale
-    np.clip(boxes[:, 0::2], 0, lb.width, out=boxes[:, 0::2])
-    np.clip(boxes[:, 1::2], 0, lb.height, out=boxes[:, 1::2])
+    # Whole-row operations on the (k, 4) candidates: a third fewer NumPy calls than
+    # per-coordinate ones, the same float32 arithmetic (identical boxes).
+    centre, half = cand[:2].T, cand[2:4].T / 2
+    boxes = np.concatenate((centre - half, centre + half), axis=1)
+    boxes -= np.array((lb.pad_x, lb.pad_y) * 2, np.float32)
+    boxes /= np.float32(lb.scale)
+    np.clip(boxes, 0, np.array((lb.width, lb.height) * 2, np.float32), out=boxes)
     order = nms(boxes, scores, class_ids, iou_threshold)[:max_detections]
     n = len(names)
     return [Detection(names[c] if c < n else str(c), c, conf, (x1, y1, x2, y2))
