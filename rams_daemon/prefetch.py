@@ -109,6 +109,8 @@ class Prefetcher:
                     with self._cond:
                         self._cond.wait_for(lambda: (self._slot is None and self._current is None)
                                             or self._stop.is_set())
+                if self._stop.is_set():
+                    break
                 item = self._prepare(frame)
                 with self._cond:
                     old, self._slot = self._slot, item
