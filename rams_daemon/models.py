@@ -16,7 +16,7 @@ from .errors import ModelError
 from .onnx_runtime import onnxruntime as ort
 from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
-from .yolo import Detection, letterbox, parse_names, postprocess, preprocess
+from .yolo import Detection, Letterbox, letterbox, parse_names, postprocess, preprocess
 
 log = structlog.get_logger(__name__)
 
@@ -42,24 +42,25 @@ class InferenceResult:
     frame_size: tuple[int, int]  # (width, height)
 
 
-def choose_providers(tier: Tier, requested: Sequence[str], fallback: Sequence[str],
-                     available: Sequence[str]) -> list[str]:
+def choose_providers(
+    tier: Tier, requested: Sequence[str], fallback: Sequence[str], available: Sequence[str]
+) -> list[str]:
     """Requested providers if all exist; else the first usable fallback list; else an error."""
     missing = [p for p in requested if p not in available]
     if not missing:
         return list(requested)
     usable = [p for p in fallback if p in available]
     if fallback and usable:
-        log.warning("execution provider missing, using fallback", tier=tier.name,
-                    missing=missing, using=usable)
+        log.warning("execution provider missing, using fallback", tier=tier.name, missing=missing, using=usable)
         return usable
-    raise ModelError(f"tier {tier.name}: execution provider(s) {', '.join(missing)} not available "
-                     f"(this onnxruntime has {', '.join(available)}); set "
-                     f"models.{tier.key}.fallback_providers to run anyway")
+    raise ModelError(
+        f"tier {tier.name}: execution provider(s) {', '.join(missing)} not available "
+        f"(this onnxruntime has {', '.join(available)}); set "
+        f"models.{tier.key}.fallback_providers to run anyway"
+    )
 
 
-def with_options(providers: Sequence[str], model: Path, input_size: int,
-                 inference: InferenceConfig) -> list[Any]:
+def with_options(providers: Sequence[str], model: Path, input_size: int, inference: InferenceConfig) -> list[Any]:
     """Providers as ONNX Runtime takes them; TensorRT gets its keyed engine cache."""
     out: list[Any] = []
     for name in providers:
@@ -88,8 +89,9 @@ def global_thread_pool(intra: int, inter: int) -> tuple[int, int]:
         ort.set_global_thread_pool_sizes(intra, inter)
         _global_pool = (intra, inter)
     elif _global_pool != (intra, inter):
-        log.warning("ONNX Runtime global thread pool already created; sharing it",
-                    have=_global_pool, asked=(intra, inter))
+        log.warning(
+            "ONNX Runtime global thread pool already created; sharing it", have=_global_pool, asked=(intra, inter)
+        )
     return _global_pool
 
 
@@ -114,39 +116,65 @@ def session_options(cfg: InferenceConfig) -> ort.SessionOptions:
     return opts
 
 
+class InputBuffer:
+    """One reusable model input: the NCHW blob, the resized frame, and the
+    frame geometry whose padding the blob already holds (a fixed camera's
+    padding never changes, so only the image area is rewritten)."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self.blob = np.empty((1, 3, size, size), np.float32)
+        self.geometry: tuple[int, int] | None = None
+        self.resized: np.ndarray | None = None  # uint8 HWC
+
+    def fill(self, frame_bgr: np.ndarray) -> Letterbox:
+        """Letterbox ``frame_bgr`` into the blob; returns its geometry."""
+        geometry = (frame_bgr.shape[1], frame_bgr.shape[0])
+        same = geometry == self.geometry
+        if not same:
+            _, nw, nh = letterbox(geometry[0], geometry[1], self.size)
+            self.resized = np.empty((nh, nw, 3), np.uint8)
+            self.geometry = None  # until the padding of the new geometry is written
+        _, lb = preprocess(frame_bgr, self.size, self.blob, padded=same, resized=self.resized)
+        self.geometry = geometry
+        return lb
+
+
 class TierModel:
     """One loaded, warmed YOLOv8 session."""
 
-    def __init__(self, tier: Tier, cfg: ModelConfig, inference: InferenceConfig,
-                 available: Sequence[str]):
+    def __init__(self, tier: Tier, cfg: ModelConfig, inference: InferenceConfig, available: Sequence[str]):
         self.tier, self.cfg, self.inference = tier, cfg, inference
         path = Path(cfg.path)
         if not path.is_file():
             raise ModelError(f"tier {tier.name}: model file not found: {path}")
         providers = choose_providers(tier, cfg.providers, cfg.fallback_providers, available)
         try:
-            self.session = ort.InferenceSession(str(path), sess_options=session_options(inference),
-                                                providers=with_options(providers, path, cfg.input_size,
-                                                                       inference))
+            self.session = ort.InferenceSession(
+                str(path),
+                sess_options=session_options(inference),
+                providers=with_options(providers, path, cfg.input_size, inference),
+            )
         except Exception as exc:  # onnxruntime raises its own untyped errors
             raise ModelError(f"tier {tier.name}: cannot load model {path}: {exc}") from None
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         shape = inp.shape
         if len(shape) != 4 or any(isinstance(d, int) and d != cfg.input_size for d in shape[2:]):
-            raise ModelError(f"tier {tier.name}: {path} expects input {shape}, but "
-                             f"models.{tier.key}.input_size is {cfg.input_size}")
+            raise ModelError(
+                f"tier {tier.name}: {path} expects input {shape}, but models.{tier.key}.input_size is {cfg.input_size}"
+            )
         out_shape = self.session.get_outputs()[0].shape
         meta = self.session.get_modelmeta().custom_metadata_map
         self.names = parse_names(meta.get("names"))
         if len(out_shape) != 3 or (isinstance(out_shape[1], int) and out_shape[1] != 4 + len(self.names)):
-            raise ModelError(f"tier {tier.name}: {path} output {out_shape} is not the YOLOv8 "
-                             f"[1, 4+C, N] layout for {len(self.names)} classes")
+            raise ModelError(
+                f"tier {tier.name}: {path} output {out_shape} is not the YOLOv8 "
+                f"[1, 4+C, N] layout for {len(self.names)} classes"
+            )
         self.providers = self.session.get_providers()
         self.input_size = cfg.input_size
-        self.input_buffer = np.empty((1, 3, cfg.input_size, cfg.input_size), np.float32)
-        self.buffer_geometry: tuple[int, int] | None = None  # frame size whose padding the buffer holds
-        self.resize_buffer: np.ndarray | None = None  # the resized frame (uint8 HWC), reused
+        self.buffer = InputBuffer(cfg.input_size)  # the one infer() fills, on the calling thread
 
     def run(self, blob: np.ndarray) -> np.ndarray:
         out: np.ndarray = self.session.run(None, {self.input_name: blob})[0]
@@ -171,17 +199,24 @@ class ModelLibrary:
             model = TierModel(tier, models[tier], self.inference, available)
             warm_ms = model.warm()
             self.models[tier] = model
-            log.info("tier loaded", tier=tier.name, path=models[tier].path,
-                     input_size=model.input_size, providers=model.providers,
-                     load_ms=round((time.perf_counter() - t0) * 1000.0, 1), warm_ms=round(warm_ms, 1))
+            log.info(
+                "tier loaded",
+                tier=tier.name,
+                path=models[tier].path,
+                input_size=model.input_size,
+                providers=model.providers,
+                load_ms=round((time.perf_counter() - t0) * 1000.0, 1),
+                warm_ms=round(warm_ms, 1),
+            )
 
     @classmethod
     def from_config(cls, config: Config) -> ModelLibrary:
         return cls({t: getattr(config.models, t.key) for t in Tier}, config.inference)
 
     @classmethod
-    def from_paths(cls, paths: Mapping[Tier, tuple[str, int]],
-                   inference: InferenceConfig | None = None) -> ModelLibrary:
+    def from_paths(
+        cls, paths: Mapping[Tier, tuple[str, int]], inference: InferenceConfig | None = None
+    ) -> ModelLibrary:
         """Build from ``{tier: (path, input_size)}``."""
         return cls({t: ModelConfig(path=str(p), input_size=s) for t, (p, s) in paths.items()}, inference)
 
@@ -192,24 +227,28 @@ class ModelLibrary:
     def infer(self, tier: Tier, frame_bgr: np.ndarray) -> InferenceResult:
         """Detect objects in one BGR frame with the given tier."""
         model = self.models[tier]
-        cfg = self.inference
         t0 = time.perf_counter()
-        geometry = (frame_bgr.shape[1], frame_bgr.shape[0])
-        same = geometry == model.buffer_geometry
-        if not same:
-            _, nw, nh = letterbox(geometry[0], geometry[1], model.input_size)
-            model.resize_buffer = np.empty((nh, nw, 3), np.uint8)
-        blob, lb = preprocess(frame_bgr, model.input_size, model.input_buffer, padded=same,
-                              resized=model.resize_buffer)
-        model.buffer_geometry = geometry  # only once the padding of this geometry is written
+        lb = model.buffer.fill(frame_bgr)
+        return self.run_prepared(tier, model.buffer.blob, lb, (time.perf_counter() - t0) * 1e3)
+
+    def run_prepared(self, tier: Tier, blob: np.ndarray, lb: Letterbox, pre_ms: float) -> InferenceResult:
+        """Run and decode a blob preprocessed elsewhere (``InputBuffer.fill``,
+        e.g. on a prefetch thread); ``pre_ms`` is what that preprocessing took."""
+        model = self.models[tier]
+        cfg = self.inference
         t1 = time.perf_counter()
         out = model.run(blob)
         t2 = time.perf_counter()
-        dets = postprocess(out, lb, model.names, conf_threshold=cfg.conf_threshold,
-                           iou_threshold=cfg.iou_threshold, max_detections=cfg.max_detections)
+        dets = postprocess(
+            out,
+            lb,
+            model.names,
+            conf_threshold=cfg.conf_threshold,
+            iou_threshold=cfg.iou_threshold,
+            max_detections=cfg.max_detections,
+        )
         t3 = time.perf_counter()
-        return InferenceResult(tier, dets, Latency((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3),
-                               (lb.width, lb.height))
+        return InferenceResult(tier, dets, Latency(pre_ms, (t2 - t1) * 1e3, (t3 - t2) * 1e3), (lb.width, lb.height))
 
 
 def check_models(config: Config) -> list[str]:

@@ -13,16 +13,86 @@ from .boxes import area
 PAD_VALUE = 114
 
 COCO80 = (
-    "person", "bicycle", "car", "motorcycle", "airplane", "bus", "train", "truck", "boat",
-    "traffic light", "fire hydrant", "stop sign", "parking meter", "bench", "bird", "cat", "dog",
-    "horse", "sheep", "cow", "elephant", "bear", "zebra", "giraffe", "backpack", "umbrella",
-    "handbag", "tie", "suitcase", "frisbee", "skis", "snowboard", "sports ball", "kite",
-    "baseball bat", "baseball glove", "skateboard", "surfboard", "tennis racket", "bottle",
-    "wine glass", "cup", "fork", "knife", "spoon", "bowl", "banana", "apple", "sandwich", "orange",
-    "broccoli", "carrot", "hot dog", "pizza", "donut", "cake", "chair", "couch", "potted plant",
-    "bed", "dining table", "toilet", "tv", "laptop", "mouse", "remote", "keyboard", "cell phone",
-    "microwave", "oven", "toaster", "sink", "refrigerator", "book", "clock", "vase", "scissors",
-    "teddy bear", "hair drier", "toothbrush",
+    "person",
+    "bicycle",
+    "car",
+    "motorcycle",
+    "airplane",
+    "bus",
+    "train",
+    "truck",
+    "boat",
+    "traffic light",
+    "fire hydrant",
+    "stop sign",
+    "parking meter",
+    "bench",
+    "bird",
+    "cat",
+    "dog",
+    "horse",
+    "sheep",
+    "cow",
+    "elephant",
+    "bear",
+    "zebra",
+    "giraffe",
+    "backpack",
+    "umbrella",
+    "handbag",
+    "tie",
+    "suitcase",
+    "frisbee",
+    "skis",
+    "snowboard",
+    "sports ball",
+    "kite",
+    "baseball bat",
+    "baseball glove",
+    "skateboard",
+    "surfboard",
+    "tennis racket",
+    "bottle",
+    "wine glass",
+    "cup",
+    "fork",
+    "knife",
+    "spoon",
+    "bowl",
+    "banana",
+    "apple",
+    "sandwich",
+    "orange",
+    "broccoli",
+    "carrot",
+    "hot dog",
+    "pizza",
+    "donut",
+    "cake",
+    "chair",
+    "couch",
+    "potted plant",
+    "bed",
+    "dining table",
+    "toilet",
+    "tv",
+    "laptop",
+    "mouse",
+    "remote",
+    "keyboard",
+    "cell phone",
+    "microwave",
+    "oven",
+    "toaster",
+    "sink",
+    "refrigerator",
+    "book",
+    "clock",
+    "vase",
+    "scissors",
+    "teddy bear",
+    "hair drier",
+    "toothbrush",
 )
 
 
@@ -40,8 +110,7 @@ class Detection:
         return area(self.box)
 
     def to_dict(self) -> dict:
-        return {"label": self.label, "class_id": self.class_id, "conf": self.conf,
-                "box": list(self.box)}
+        return {"label": self.label, "class_id": self.class_id, "conf": self.conf, "box": list(self.box)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,8 +146,13 @@ def letterbox(width: int, height: int, size: int) -> tuple[Letterbox, int, int]:
     return Letterbox(scale, float(left), float(top), width, height), nw, nh
 
 
-def preprocess(frame_bgr: np.ndarray, size: int, out: np.ndarray | None = None,
-               padded: bool = False, resized: np.ndarray | None = None) -> tuple[np.ndarray, Letterbox]:
+def preprocess(
+    frame_bgr: np.ndarray,
+    size: int,
+    out: np.ndarray | None = None,
+    padded: bool = False,
+    resized: np.ndarray | None = None,
+) -> tuple[np.ndarray, Letterbox]:
     """Centred letterbox to ``size`` x ``size`` (pad 114), BGR->RGB, [0,1], NCHW float32.
 
     ``out`` (shape ``[1, 3, size, size]`` float32) is filled and returned when
@@ -101,20 +175,26 @@ def preprocess(frame_bgr: np.ndarray, size: int, out: np.ndarray | None = None,
     if out is None or not padded:  # only the padding strips: the image area is written below
         pad = PAD_VALUE / 255.0
         blob[0, :, :top].fill(pad)
-        blob[0, :, top + nh:].fill(pad)
-        blob[0, :, top:top + nh, :left].fill(pad)
-        blob[0, :, top:top + nh, left + nw:].fill(pad)
+        blob[0, :, top + nh :].fill(pad)
+        blob[0, :, top : top + nh, :left].fill(pad)
+        blob[0, :, top : top + nh, left + nw :].fill(pad)
     # Per-channel scaled copies into the image area, reversed for RGB: several
     # times faster than cv2.dnn.blobFromImage (measured 0.7 vs 3.6 ms at 640 px).
     scale = np.float32(1 / 255.0)
     for i, channel in enumerate(cv2.split(image)):
-        np.multiply(channel, scale, out=blob[0, 2 - i, top:top + nh, left:left + nw], casting="unsafe")
+        np.multiply(channel, scale, out=blob[0, 2 - i, top : top + nh, left : left + nw], casting="unsafe")
     return blob, lb
 
 
-def postprocess(output: np.ndarray, lb: Letterbox, names: tuple[str, ...], *,
-                conf_threshold: float = 0.25, iou_threshold: float = 0.45,
-                max_detections: int = 300) -> list[Detection]:
+def postprocess(
+    output: np.ndarray,
+    lb: Letterbox,
+    names: tuple[str, ...],
+    *,
+    conf_threshold: float = 0.25,
+    iou_threshold: float = 0.45,
+    max_detections: int = 300,
+) -> list[Detection]:
     """Decode ``[1, 4+C, N]``, filter by confidence, class-aware NMS, undo the letterbox."""
     pred = output[0]
     best = pred[4:].max(axis=0)  # max is ~5x cheaper than argmax over all N: filter first
@@ -124,22 +204,19 @@ def postprocess(output: np.ndarray, lb: Letterbox, names: tuple[str, ...], *,
     cand = pred[:, idx]  # one gather of the few candidates' rows
     scores = best[idx]
     class_ids = cand[4:].argmax(axis=0)
-    boxes = np.empty((idx.size, 4), np.float32)
-    half_w, half_h = cand[2] / 2, cand[3] / 2
-    np.subtract(cand[0], half_w, out=boxes[:, 0])
-    np.subtract(cand[1], half_h, out=boxes[:, 1])
-    np.add(cand[0], half_w, out=boxes[:, 2])
-    np.add(cand[1], half_h, out=boxes[:, 3])
-    boxes[:, 0::2] -= lb.pad_x
-    boxes[:, 1::2] -= lb.pad_y
-    boxes /= lb.scale
-    np.clip(boxes[:, 0::2], 0, lb.width, out=boxes[:, 0::2])
-    np.clip(boxes[:, 1::2], 0, lb.height, out=boxes[:, 1::2])
+    # Whole-row operations on the (k, 4) candidates: a third fewer NumPy calls than
+    # per-coordinate ones, the same float32 arithmetic (identical boxes).
+    centre, half = cand[:2].T, cand[2:4].T / 2
+    boxes = np.concatenate((centre - half, centre + half), axis=1)
+    boxes -= np.array((lb.pad_x, lb.pad_y) * 2, np.float32)
+    boxes /= np.float32(lb.scale)
+    np.clip(boxes, 0, np.array((lb.width, lb.height) * 2, np.float32), out=boxes)
     order = nms(boxes, scores, class_ids, iou_threshold)[:max_detections]
     n = len(names)
-    return [Detection(names[c] if c < n else str(c), c, conf, (x1, y1, x2, y2))
-            for c, conf, (x1, y1, x2, y2) in zip(class_ids[order].tolist(), scores[order].tolist(),
-                                                 boxes[order].tolist())]
+    return [
+        Detection(names[c] if c < n else str(c), c, conf, (x1, y1, x2, y2))
+        for c, conf, (x1, y1, x2, y2) in zip(class_ids[order].tolist(), scores[order].tolist(), boxes[order].tolist())
+    ]
 
 
 def nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou_threshold: float) -> list[int]:
@@ -154,4 +231,6 @@ def nms(boxes: np.ndarray, scores: np.ndarray, class_ids: np.ndarray, iou_thresh
     xywh = boxes.copy()
     xywh[:, 2:] -= boxes[:, :2]
     # score_threshold -1: the caller has filtered already (OpenCV keeps score > threshold).
-    return cv2.dnn.NMSBoxesBatched(xywh, scores, class_ids, -1.0, iou_threshold).tolist()
+    # OpenCV's stubs say Sequence; it takes (and is fastest with) the arrays as they are
+    kept = cv2.dnn.NMSBoxesBatched(xywh, scores, class_ids, -1.0, iou_threshold)  # type: ignore[arg-type]
+    return [int(i) for i in np.asarray(kept).reshape(-1)]
