@@ -1,5 +1,6 @@
 """rams run keeps frame-sized buffers mmapped, so freeing them gives the memory back."""
 
+import os
 import subprocess
 import sys
 
@@ -28,7 +29,9 @@ libc.free(p)
 
 
 def _second_block_mmapped(mode: str) -> bool:
-    out = subprocess.run([sys.executable, "-c", PROBE, mode], capture_output=True, text=True, check=True)
+    # a clean environment: no malloc tunables (MALLOC_*, GLIBC_TUNABLES) inherited from the test run
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "GLIBC_TUNABLES", "LD_PRELOAD"))}
+    out = subprocess.run([sys.executable, "-c", PROBE, mode], capture_output=True, text=True, check=True, env=env)
     return out.stdout.strip() == "True"
 
 
