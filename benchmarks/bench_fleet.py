@@ -26,8 +26,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from fleet_data import write_host_day  # noqa: E402
 from mcap.reader import NonSeekingReader  # noqa: E402
+
+from fleet_data import write_host_day  # noqa: E402
 
 from rams_daemon.fleet import fleet_report  # noqa: E402
 from rams_daemon.logsetup import configure  # noqa: E402

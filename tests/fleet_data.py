@@ -9,6 +9,7 @@ Deterministic for a seed, so tests can rebuild it.
 
 from __future__ import annotations
 
+import math
 import random
 import uuid
 from dataclasses import asdict
@@ -141,3 +142,14 @@ def write_fleet(
         for d in range(days):
             paths += write_host_day(root / host / f"day{d}", host, d, files_per_day, frames_per_file, seed)
     return sorted(paths)
+
+
+def same(a, b) -> bool:
+    """Equality with NaN equal to NaN, through nested dicts and lists."""
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    return a == b

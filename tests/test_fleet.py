@@ -1,15 +1,14 @@
 """Fleet reports and sweeps on a real dask.distributed LocalCluster equal the in-process result."""
 
 import json
-import math
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from fleet_data import write_fleet
 
 from assets import asset, dev_overrides
+from fleet_data import same, write_fleet
 
 from rams_daemon.detcache import build_cache, load_cache
 from rams_daemon.fleet import fleet_report, fleet_rows, host_of
@@ -19,16 +18,6 @@ from rams_daemon.sweep import parse_grid, points, row, run_sweep
 
 REPO = Path(__file__).resolve().parent.parent
 HOSTS, DAYS, FILES_PER_DAY, FRAMES = 4, 2, 3, 40  # 24 files
-
-
-def same(a, b) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    return a == b
 
 
 @pytest.fixture(scope="module")

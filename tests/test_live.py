@@ -9,11 +9,11 @@ import threading
 from pathlib import Path
 
 import pytest
-from foxglove_client import SUBPROTOCOLS, watch
 from mcap.reader import make_reader
 from structlog.testing import capture_logs
 
 from assets import asset, dev_overrides
+from foxglove_client import SUBPROTOCOLS, watch
 
 from rams_daemon import live
 from rams_daemon.config import LiveConfig, config_from_dict

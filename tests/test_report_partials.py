@@ -6,8 +6,9 @@ import random
 import statistics
 
 import pytest
-from fleet_data import write_fleet
 from mcap.reader import make_reader
+
+from fleet_data import same, write_fleet
 
 from rams_daemon.recording import schemas
 from rams_daemon.report import read_runs
@@ -15,16 +16,6 @@ from rams_daemon.report.matching import match_vru
 from rams_daemon.report.metrics import Histogram, swas, swas_normalised, wilson
 from rams_daemon.report.partials import ExactMoments, Segments, Series
 from rams_daemon.report.runs import DEFAULT_ACCURACY
-
-
-def same(a, b) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    return a == b
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,6 @@
 """Detection cache + sweep: the real controller over cached detections equals a full replay."""
 
 import json
-import math
 import shutil
 import subprocess
 import sys
@@ -10,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from assets import asset, dev_overrides
+from fleet_data import same
 
 from rams_daemon import load_config
 from rams_daemon.config import POLICY_NAMES, RecordingConfig
@@ -61,17 +61,6 @@ def cache_path(workdir, library):
     out = workdir / "cache.mcap"
     assert build_cache(open_input(workdir / "kitti"), library, out, input_name="kitti") == N
     return out
-
-
-def same(a, b) -> bool:
-    """Equality with NaN equal to NaN, through nested dicts and lists."""
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return True
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
-    return a == b
 
 
 def full_replay(workdir, overrides, library, policy, pressure, tmp_path):
