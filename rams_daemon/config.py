@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ConfigError
+from .filekind import file_kind
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -622,15 +623,7 @@ def read_small_file(path: str | os.PathLike[str]) -> bytes:
         if stat.S_ISCHR(st.st_mode) and os.path.exists(os.devnull) and st.st_rdev == os.stat(os.devnull).st_rdev:
             return b""
         if not stat.S_ISREG(st.st_mode):
-            kind = (
-                "a directory"
-                if stat.S_ISDIR(st.st_mode)
-                else "a FIFO"
-                if stat.S_ISFIFO(st.st_mode)
-                else "a device"
-                if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
-                else "a special file"
-            )
+            kind = file_kind(st.st_mode)
             raise ConfigError(source, [f"is {kind}, not a regular file"])
         with os.fdopen(os.dup(fd), "rb") as fh:
             raw = fh.read(MAX_FILE_BYTES + 1)

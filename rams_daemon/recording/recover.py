@@ -32,6 +32,7 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from ..errors import RecordingError, RecordingIOError
+from ..filekind import file_kind
 from . import schemas as layout
 from .dirlock import DirectoryLock
 from .messages import VERSIONS
@@ -233,15 +234,7 @@ def _open_leftover(src: Path) -> int:
     try:
         st = os.lstat(src)
         if not stat.S_ISREG(st.st_mode):
-            kind = (
-                "a directory"
-                if stat.S_ISDIR(st.st_mode)
-                else "a symlink"
-                if stat.S_ISLNK(st.st_mode)
-                else "a FIFO"
-                if stat.S_ISFIFO(st.st_mode)
-                else "not a regular file"
-            )
+            kind = file_kind(st.st_mode)
             raise RecordingError(f"{src}: is {kind}, not a recording; left untouched")
         fd = os.open(src, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)  # a FIFO must never block us
     except OSError as exc:
