@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/bench_threads.py [--rounds 5] [--frames 8] [--intra N]
 
-Each mode (per-session pools with spinning on / off, one global pool) runs in
+Each mode (per-session pools spinning always, never, or only inside a run
+(``session.force_spinning_stop``, the default), one global pool) runs in
 its own process, because ORT's global pool is created once per process; the
 modes alternate round by round so the machine's drift hits them all alike.
 Per round and tier: median bare ``session.run`` ms on preprocessed KITTI
@@ -32,21 +33,22 @@ from rams_daemon.config import InferenceConfig  # noqa: E402
 from rams_daemon.logsetup import configure  # noqa: E402
 from rams_daemon.yolo import preprocess  # noqa: E402
 
-MODES = {
-    "per-session, spinning on": ("per-session", True),
-    "per-session, spinning off": ("per-session", False),
-    "global pool (spins)": ("global", True),
+MODES = {  # name: (thread_pool, allow_spinning, spin_between_runs)
+    "per-session, spins always": ("per-session", True, True),
+    "per-session, never spins": ("per-session", False, False),
+    "per-session, spins in runs": ("per-session", True, False),
+    "global pool (spins)": ("global", True, True),
 }
 
 
-def child(mode: str, spinning: bool, intra: int, frames: int) -> dict:
+def child(mode: str, spinning: bool, between: bool, intra: int, frames: int) -> dict:
     configure("error")
     images = [
         cv2.imread(str(p)) for p in sorted(asset("data", "kitti_object", "training", "image_2").glob("*.png"))[:frames]
     ]
     lib = ModelLibrary.from_paths(
         {t: (str(p), s) for t, (p, s) in dev_models().items()},
-        InferenceConfig(thread_pool=mode, allow_spinning=spinning, intra_op_threads=intra),
+        InferenceConfig(thread_pool=mode, allow_spinning=spinning, spin_between_runs=between, intra_op_threads=intra),
     )
     blobs = {t: [preprocess(f, lib.models[t].input_size)[0].copy() for f in images] for t in Tier}
 
@@ -84,14 +86,14 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--frames", type=int, default=8, help="frames per tier and measurement")
     ap.add_argument("--intra", type=int, default=0, help="intra-op threads (0 = ORT default, one per core)")
-    ap.add_argument("--child", nargs=2, metavar=("MODE", "SPIN"), help=argparse.SUPPRESS)
+    ap.add_argument("--child", nargs=3, metavar=("MODE", "SPIN", "BETWEEN"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(child(args.child[0], args.child[1] == "1", args.intra, args.frames)))
+        print(json.dumps(child(args.child[0], args.child[1] == "1", args.child[2] == "1", args.intra, args.frames)))
         return
     results: dict[str, list[dict]] = {name: [] for name in MODES}
     for _ in range(args.rounds):
-        for name, (mode, spin) in MODES.items():
+        for name, (mode, spin, between) in MODES.items():
             out = subprocess.run(
                 [
                     sys.executable,
@@ -99,6 +101,7 @@ def main() -> None:
                     "--child",
                     mode,
                     "1" if spin else "0",
+                    "1" if between else "0",
                     "--intra",
                     str(args.intra),
                     "--frames",

@@ -109,10 +109,15 @@ def session_options(cfg: InferenceConfig) -> ort.SessionOptions:
         opts.intra_op_num_threads = cfg.intra_op_threads
     if cfg.inter_op_threads:
         opts.inter_op_num_threads = cfg.inter_op_threads
-    # Spinning worker threads of one resident session steal the cores of the next
-    # one when tiers interleave: interleaved 1.9-2.2x slower with spinning on.
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if cfg.allow_spinning else "0")
-    opts.add_session_config_entry("session.inter_op.allow_spinning", "1" if cfg.allow_spinning else "0")
+    # Spinning workers hand work over fast inside a run (10-15 % off each run),
+    # but left spinning after it they burn the cores between frames and steal
+    # those of the next resident tier (interleaved 1.9-2.2x slower). ORT's
+    # force_spinning_stop ends the spin when run() returns: the speed of
+    # spinning at the CPU cost of not spinning (docs/benchmarks.md).
+    spin = "1" if cfg.allow_spinning else "0"
+    opts.add_session_config_entry("session.intra_op.allow_spinning", spin)
+    opts.add_session_config_entry("session.inter_op.allow_spinning", spin)
+    opts.add_session_config_entry("session.force_spinning_stop", "0" if cfg.spin_between_runs else "1")
     return opts
 
 
