@@ -12,6 +12,9 @@ objects), in microseconds, with its share of the floor. On a loaded machine
 a wall-clock stage is often preempted (a time slice is 4-8 ms), so the CPU
 microseconds of preprocess and postprocess alone (``time.thread_time``, the
 same calls) are printed too: the overhead a quiet machine would see.
+The issue's floor is one global ONNX Runtime pool that spins (created once
+per process, so it runs in a child process each round, alternating with this
+one): infer/global is infer over that floor, the target <= 1.02.
 Last, the same frames through rams_daemon.prefetch.Prefetcher (letterbox of
 frame n+1 on a worker thread while n runs): wall ms per frame as the loop
 thread sees it (mean over the round: each frame's wait for its preprocessing
@@ -21,7 +24,9 @@ included), and its ratio to the floor.
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from assets import asset, dev_models  # noqa: E402
 
 from rams_daemon import ModelLibrary, Tier  # noqa: E402
+from rams_daemon.config import InferenceConfig  # noqa: E402
 from rams_daemon.logsetup import configure  # noqa: E402
 from rams_daemon.prefetch import Prefetcher  # noqa: E402
 from rams_daemon.yolo import postprocess, preprocess  # noqa: E402
@@ -46,6 +52,25 @@ def load_frames(source: str, n: int) -> list:
     return [frame] * n
 
 
+def global_floor(source: str, n: int) -> dict[str, float]:
+    """Median bare session.run ms per tier with one spinning global pool (run in a child)."""
+    frames = load_frames(source, n)
+    lib = ModelLibrary.from_paths(
+        {t: (str(p), s) for t, (p, s) in dev_models().items()}, InferenceConfig(thread_pool="global")
+    )
+    out = {}
+    for t in Tier:
+        blobs = [preprocess(f, lib.models[t].input_size)[0].copy() for f in frames]
+        lib.models[t].run(blobs[0])
+        bare = []
+        for b in blobs:
+            t0 = time.perf_counter()
+            lib.models[t].run(b)
+            bare.append((time.perf_counter() - t0) * 1e3)
+        out[t.name] = statistics.median(bare)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=7)
@@ -57,14 +82,19 @@ def main() -> None:
         help="demo clip 768x576 (default) or KITTI 000010 1242x375 (8-9 detections)",
     )
     ap.add_argument("--cv-threads", type=int, help="cv2.setNumThreads before anything runs")
+    ap.add_argument("--child-global-floor", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     configure("error")
+    if args.child_global_floor:
+        print(json.dumps(global_floor(args.source, args.frames)))
+        return
     if args.cv_threads is not None:
         cv2.setNumThreads(args.cv_threads)
     frames = load_frames(args.source, args.frames)
     lib = ModelLibrary.from_paths({t: (str(p), s) for t, (p, s) in dev_models().items()})
     blobs = {t: [preprocess(f, lib.models[t].input_size)[0].copy() for f in frames] for t in Tier}
     floor = {t: [] for t in Tier}
+    gfloor: dict[Tier, list[float]] = {t: [] for t in Tier}  # the global-pool floor, from a child process
     full = {t: [] for t in Tier}
     ahead = {t: [] for t in Tier}  # per frame on the loop thread with the Prefetcher
     split = {t: {"pre": [], "post": [], "rest": []} for t in Tier}
@@ -95,6 +125,11 @@ def main() -> None:
             pf.close()
             floor[t].append(statistics.median(bare))
             full[t].append(statistics.median(inf))
+        child = [sys.executable, __file__, "--child-global-floor", "--source", args.source]
+        child += ["--frames", str(args.frames)]
+        got = json.loads(subprocess.run(child, capture_output=True, text=True, check=True).stdout.splitlines()[-1])
+        for t in Tier:
+            gfloor[t].append(got[t.name])
     cpu = {}
     for t in Tier:  # CPU time of the two stages alone, the calls infer makes
         m, cfg = lib.models[t], lib.inference
@@ -123,15 +158,17 @@ def main() -> None:
         f"{cv2.getNumThreads()}; median [min-max] over rounds"
     )
     print(
-        "tier    floor ms             infer ms             infer/floor        pre us  post us  rest us  "
-        "overhead/floor  CPU us pre  post  prefetched ms/frame  prefetched/floor"
+        "tier    floor ms             infer ms             infer/floor        global floor ms      infer/global       "
+        "pre us  post us  rest us  overhead/floor  CPU us pre  post  prefetched ms/frame  prefetched/floor"
     )
     for t in Tier:
         ratio = [i / f for f, i in zip(floor[t], full[t])]
+        gratio = [i / g for g, i in zip(gfloor[t], full[t])]
         pre, post, rest = (statistics.median(split[t][k]) for k in ("pre", "post", "rest"))
         share = (pre + post + rest) / 1e3 / statistics.median(floor[t])
         print(
             f"{t.name:<7} {fmt(floor[t], '.1f'):<20} {fmt(full[t], '.1f'):<20} {fmt(ratio, '.3f'):<18} "
+            f"{fmt(gfloor[t], '.1f'):<20} {fmt(gratio, '.3f'):<18} "
             f"{pre:6.0f}  {post:7.0f}  {rest:7.0f}  {share:6.1%}          {cpu[t][0]:6.0f}  {cpu[t][1]:5.0f}  "
             f"{fmt(ahead[t], '.1f'):<20} {fmt([a / f for f, a in zip(floor[t], ahead[t])], '.3f')}"
         )
