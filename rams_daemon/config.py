@@ -123,6 +123,7 @@ class InferenceConfig:
     inter_op_threads: int = _f(1, lo=0, hi=256)
     allow_spinning: bool = _f(True)
     spin_between_runs: bool = _f(False)
+    overlap: bool = _f(False)
     conf_threshold: float = _f(0.25, lo=0.0, hi=1.0)
     iou_threshold: float = _f(0.45, lo=0.0, hi=1.0)
     max_detections: int = _f(300, lo=1, hi=100000)

@@ -29,7 +29,17 @@ from .controller import Controller, StepResult
 from .errors import ConfigError, RecordDirError, StopRequested
 from .logsetup import LogThrottle
 from .models import ModelLibrary
-from .pipeline import BaseSink, PipelineFrame, RecorderSink, Sinks, build_controller, policy_and_guards, run_frames
+from .pipeline import (
+    BaseSink,
+    PipelineFrame,
+    RecorderSink,
+    Sink,
+    Sinks,
+    build_controller,
+    policy_and_guards,
+    run_frames,
+)
+from .prefetch import BackgroundSink, Prefetcher
 from .pressure import PressureMonitor, PressureSampler
 from .recording import Recorder, prepare_dir, schemas
 from .recording.run import new_run
@@ -117,6 +127,7 @@ class Daemon:
         self._parts = ExitStack()  # what start() opened that shutdown() stops: monitor, capture
         self.calibration: calib.Calibration | None = None
         self.recorder: Recorder | None = None  # None: recording off (or not yet open)
+        self._background: BackgroundSink | None = None  # the recorder's sink with inference.overlap
         self.running: Running | None = None  # set once start() has built everything
         self.final_recording: Path | None = None
         self._last_status = 0.0
@@ -170,7 +181,10 @@ class Daemon:
         self.run_info = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri)
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
-            self.sinks.insert(0, RecorderSink(self.recorder))
+            recording: Sink = RecorderSink(self.recorder)
+            if cfg.inference.overlap:  # encoding and writing off the inference thread
+                recording = self._background = BackgroundSink(recording)
+            self.sinks.insert(0, recording)
         self.sinks.extend(
             s for s in (live.from_config(cfg.live, source=cfg.source.uri), metrics.from_config(cfg)) if s is not None
         )
@@ -179,9 +193,13 @@ class Daemon:
             self.event("calibration-rejected", **cal.rejected)
         self.sinks.append(self.stats)
         monitor = self._parts.enter_context(PressureMonitor(sampler, cfg.monitor.hz, on_sample=self._on_sample))
-        controller = build_controller(cfg, cal, library.infer, monitor, on_switch=self.sinks.on_switch)
+        prefetcher = Prefetcher(library, newest=not capture.lossless) if cfg.inference.overlap else None
+        infer = prefetcher.infer if prefetcher is not None else library.infer
+        controller = build_controller(cfg, cal, infer, monitor, on_switch=self.sinks.on_switch)
         self._parts.enter_context(capture)
-        self.running = Running(library, monitor, capture, controller, time.monotonic())
+        if prefetcher is not None:
+            self._parts.callback(prefetcher.close)  # stopped before the capture it reads from
+        self.running = Running(library, monitor, capture, controller, time.monotonic(), prefetcher)
         self.state = "running"
         nt.ready()
         log.info(
@@ -228,27 +246,38 @@ class Daemon:
         self.event(kind, **detail)
 
     # ------------------------------------------------------------ loop
-    def frames(self) -> Iterator[PipelineFrame]:
-        """The daemon's frame source: the newest captured frame, until stopped, the
-        duration is up or the source ends.
-        Between frames it applies a pending reload and keeps the watchdog and status going."""
-        run, opts = self.running, self.opts
-        assert run is not None
-        deadline = None if opts.duration_s is None else run.started + opts.duration_s
+    def _captured(self) -> Iterator[PipelineFrame | None]:
+        """The newest captured frame each time, None for each wait that got none;
+        ends with the source or the stop request."""
+        run = self._started()
         uri = self.cfg.source.uri
         while not self.stop_event.is_set():
+            frame = run.capture.get(timeout=0.25)
+            if frame is not None:
+                yield PipelineFrame(frame.image, frame.t, frame.seq, frame.capture_ns, source=uri)
+            elif run.capture.ended.is_set():  # ended or failed for good: exit_code() says which
+                return
+            else:
+                yield None
+
+    def frames(self) -> Iterator[PipelineFrame]:
+        """The daemon's frame source: the newest captured frame (letterboxed ahead
+        on a worker with ``inference.overlap``), until stopped, the duration is
+        up or the source ends. Between frames, on the loop thread, it applies a
+        pending reload and keeps the watchdog and status going."""
+        run, opts = self._started(), self.opts
+        deadline = None if opts.duration_s is None else run.started + opts.duration_s
+        source = self._captured() if run.prefetcher is None else run.prefetcher.frames(self._captured())
+        for frame in source:
             if self.reload_event.is_set():
                 self.reload_event.clear()
                 self.reload()
             if deadline is not None and time.monotonic() >= deadline:
                 log.info("duration reached", duration_s=opts.duration_s)
                 return
-            frame = run.capture.get(timeout=0.25)
             if frame is not None:
-                yield PipelineFrame(frame.image, frame.t, frame.seq, frame.capture_ns, source=uri)
+                yield frame
                 continue
-            if run.capture.ended.is_set():  # ended or failed for good: exit_code() says which
-                return
             if run.capture.state != "connected":
                 self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera
             self._periodic()
@@ -394,6 +423,8 @@ class Daemon:
         self._parts.close()
         run = self.running
         self.event("stop", frames=run.controller.frames if run else 0)
+        if self._background is not None:
+            self._background.flush()  # every record queued so far, before its file closes
         if self.recorder is not None:
             self.final_recording = self.recorder.close()
         if run is None:
@@ -427,6 +458,7 @@ class Running:
     capture: Capture
     controller: Controller
     started: float
+    prefetcher: Prefetcher | None = None  # inference.overlap: letterboxes frame n+1 while n runs
 
 
 def check_record_dir(path: str) -> None:

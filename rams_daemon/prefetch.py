@@ -188,11 +188,14 @@ class BackgroundSink:
     The queue is bounded and ``put`` blocks when it is full, so a recorder
     that falls behind slows the loop rather than losing records. A call that
     raises is logged and counted in ``errors``; the worker carries on.
+    ``flush()`` waits until every call so far has run (the daemon flushes
+    before it closes the recording the sink writes to).
     """
 
     def __init__(self, sink: Any, maxsize: int = 8):
         self.sink = sink
         self.errors = 0
+        self._closed = False
         self._queue: queue.Queue = queue.Queue(maxsize)
         self._thread = threading.Thread(target=self._work, name=f"rams-sink-{type(sink).__name__}", daemon=True)
         self._thread.start()
@@ -200,14 +203,16 @@ class BackgroundSink:
     def _work(self) -> None:
         while True:
             call = self._queue.get()
-            if call is None:
-                return
-            name, args = call
             try:
+                if call is None:
+                    return
+                name, args = call
                 getattr(self.sink, name)(*args)
             except Exception:
                 self.errors += 1
-                log.exception("background sink failed", sink=type(self.sink).__name__, call=name)
+                log.exception("background sink failed", sink=type(self.sink).__name__, call=call[0] if call else None)
+            finally:
+                self._queue.task_done()
 
     def on_step(self, step: Any, frame: Any) -> None:
         self._queue.put(("on_step", (step, frame)))
@@ -218,7 +223,20 @@ class BackgroundSink:
     def on_event(self, kind: str, detail: dict) -> None:
         self._queue.put(("on_event", (kind, detail)))
 
+    def on_pressure(self, sample: Any) -> None:
+        self._queue.put(("on_pressure", (sample,)))
+
+    def on_status(self, status: dict) -> None:
+        self._queue.put(("on_status", (status,)))
+
+    def flush(self) -> None:
+        if not self._closed:
+            self._queue.join()
+
     def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         self._queue.put(None)
         self._thread.join()
         self.sink.close()

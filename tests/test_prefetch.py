@@ -11,6 +11,7 @@ import pytest
 from assets import asset
 
 from rams_daemon import Tier
+from rams_daemon.pipeline import BaseSink
 from rams_daemon.prefetch import BackgroundSink, Prefetcher
 
 
@@ -133,3 +134,30 @@ def test_background_sink_keeps_order_drains_on_close_and_survives_an_error():
     assert inner.closed and bg.errors == 1
     assert [c[1] for c in inner.calls] == [0, 1, 2, 4, "NANO->MEDIUM", 5, 6, 7, "stall"]
     assert {c[2] for c in inner.calls} == {"rams-sink-Recording"}
+
+
+def test_background_sink_forwards_every_sink_call_and_flush_waits_for_them():
+    """The daemon flushes the recorder's sink before it closes the file: nothing queued may be left."""
+    seen = []
+
+    class Inner(BaseSink):
+        def on_step(self, step, frame):
+            time.sleep(0.01)
+            seen.append(("step", step))
+
+        def on_pressure(self, sample):
+            seen.append(("pressure", sample))
+
+        def on_status(self, status):
+            seen.append(("status", status["n"]))
+
+    bg = BackgroundSink(Inner(), maxsize=16)
+    for i in range(5):
+        bg.on_step(i, None)
+    bg.on_pressure("R=0.4")
+    bg.on_status({"n": 1})
+    bg.flush()
+    assert seen == [("step", i) for i in range(5)] + [("pressure", "R=0.4"), ("status", 1)]
+    bg.close()
+    bg.close()  # the daemon's Sinks.close() after its own flush and close: a no-op
+    assert bg.errors == 0

@@ -881,7 +881,19 @@ def source_commit() -> str:
             ["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=10
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            # its own outputs (written before this is asked) do not make the tree dirty
+            [
+                "git",
+                "-C",
+                str(root),
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+                "--",
+                ".",
+                ":!docs/results.md",
+                ":!docs/img",
+            ],
             capture_output=True,
             text=True,
             timeout=10,

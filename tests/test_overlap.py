@@ -1,0 +1,88 @@
+"""``inference.overlap``: the daemon letterboxes ahead and records off the loop thread, and
+records exactly what the sequential daemon records."""
+
+import json
+import threading
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from assets import asset, dev_overrides
+
+from rams_daemon.daemon import Daemon, RunOptions, effective_config
+from rams_daemon.pipeline import BaseSink
+from rams_daemon.recording import schemas
+from rams_daemon.systemd import Notifier
+
+KITTI = asset("data", "kitti_object", "training", "image_2")
+
+
+def run_daemon(tmp: Path, overlap: bool, frames: int = 8, sinks=lambda daemon: ()):
+    opts = RunOptions(
+        "/dev/null",
+        dev_overrides(tmp)
+        + ["source.realtime=false", 'calibration.mode="fixed"', f"inference.overlap={str(overlap).lower()}"],
+        source=f"dir:{KITTI}",
+        policy="safety2",
+        max_frames=frames,
+    )
+    d = Daemon(opts, effective_config(opts), Notifier(environ={}))
+    d.sinks.extend(sinks(d))
+    d.start()
+    try:
+        code = d.run()
+    finally:
+        d.shutdown()
+    return d, code
+
+
+def recorded(directory: Path):
+    inference, events = [], []
+    for f in sorted(directory.glob("rams-*.mcap")):
+        with open(f, "rb") as fh:
+            for _, ch, msg in make_reader(fh).iter_messages():
+                if ch.topic == schemas.INFERENCE:
+                    inference.append(json.loads(msg.data))
+                elif ch.topic == schemas.EVENTS:
+                    events.append(json.loads(msg.data)["kind"])
+    return inference, events
+
+
+def detections(inference):
+    return [(m["seq"], m["tier"], [(d["label"], round(d["conf"], 4)) for d in m["detections"]]) for m in inference]
+
+
+def test_overlapped_daemon_records_every_frame_with_the_sequential_detections(tmp_path):
+    seq_daemon, seq_code = run_daemon(tmp_path / "seq", overlap=False)
+    ovl_daemon, ovl_code = run_daemon(tmp_path / "ovl", overlap=True)
+    assert seq_code == ovl_code == 0
+    seq, seq_events = recorded(tmp_path / "seq" / "rec")
+    ovl, ovl_events = recorded(tmp_path / "ovl" / "rec")
+    assert [m["seq"] for m in ovl] == list(range(1, 9))  # a folder is lossless: none dropped, in order
+    assert detections(ovl) == detections(seq)
+    pf = ovl_daemon.running.prefetcher
+    assert seq_daemon.running.prefetcher is None
+    assert pf.hits >= 6 and pf.hits + pf.misses == 8  # the letterbox ran ahead on the worker
+    assert all(m["latency_ms"]["pre"] > 0 for m in ovl)  # measured where it ran
+    assert ovl_events[-1] == seq_events[-1] == "stop"  # queued records flushed before the file closed
+
+
+def test_overlapped_daemon_reloads_on_the_loop_thread(tmp_path):
+    """A reload swaps the policy under the controller: it must not run on the prefetch worker."""
+    where = []
+
+    class AskReload(BaseSink):
+        def __init__(self, daemon):
+            self.daemon = daemon
+
+        def on_step(self, step, frame):
+            if step.frame_seq == 3:
+                self.daemon.reload_event.set()
+
+        def on_event(self, kind, detail):
+            if kind == "reload":
+                where.append(threading.current_thread().name)
+
+    _, code = run_daemon(tmp_path, overlap=True, sinks=lambda d: [AskReload(d)])
+    assert code == 0
+    assert where == [threading.main_thread().name]
