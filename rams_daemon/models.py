@@ -109,7 +109,7 @@ def session_options(cfg: InferenceConfig) -> ort.SessionOptions:
         opts.intra_op_num_threads = cfg.intra_op_threads
     if cfg.inter_op_threads:
         opts.inter_op_num_threads = cfg.inter_op_threads
-    # Spinning workers hand work over fast inside a run (10-15 % off each run),
+    # Spinning workers hand work over fast inside a run (3-9 % off each run here),
     # but left spinning after it they burn the cores between frames and steal
     # those of the next resident tier (interleaved 1.9-2.2x slower). ORT's
     # force_spinning_stop ends the spin when run() returns: the speed of
