@@ -53,9 +53,10 @@ class _Prepared:
 class Prefetcher:
     """Preprocesses frame n+1 for the predicted tier while frame n runs.
 
-    Plug-in: ``controller = build_controller(..., infer=pf.infer, ...)`` and
-    ``run_frames(pf.frames(source_frames), controller, sinks)``; ``close()``
-    at the end. The iterator and ``infer`` must be used from one thread (the
+    Plug-in (``inference.overlap``: the daemon, replay):
+    ``controller = build_controller(..., infer=pf.infer, ...)`` and
+    ``run_frames(pf.ready_frames(source_frames), controller, sinks)``; ``close()``
+    (or ``with``) at the end. The iterator and ``infer`` must be used from one thread (the
     loop's).
     """
 
@@ -149,6 +150,11 @@ class Prefetcher:
             else:
                 return
 
+    def ready_frames(self, frames: Iterable[Any]) -> Iterator[Any]:
+        """:meth:`frames` without the Nones, for a loop with nothing to do
+        between frames (replay: lossless, so it waits for each one)."""
+        return (frame for frame in self.frames(frames) if frame is not None)
+
     def _take_current(self) -> _Prepared | None:
         with self._cond:
             item, self._current = self._current, None
@@ -173,6 +179,12 @@ class Prefetcher:
             return self.library.infer(tier, image)
         finally:
             self._release(item)
+
+    def __enter__(self) -> Prefetcher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def close(self) -> None:
         self._stop.set()

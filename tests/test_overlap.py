@@ -17,13 +17,13 @@ from rams_daemon.systemd import Notifier
 KITTI = asset("data", "kitti_object", "training", "image_2")
 
 
-def run_daemon(tmp: Path, overlap: bool, frames: int = 8, sinks=lambda daemon: ()):
+def run_daemon(tmp: Path, overlap: bool, frames: int = 8, policy: str = "fixed-small", sinks=lambda daemon: ()):
     opts = RunOptions(
         "/dev/null",
         dev_overrides(tmp)
         + ["source.realtime=false", 'calibration.mode="fixed"', f"inference.overlap={str(overlap).lower()}"],
         source=f"dir:{KITTI}",
-        policy="safety2",
+        policy=policy,  # a fixed tier by default: live pressure would make the two runs' tiers differ
         max_frames=frames,
     )
     d = Daemon(opts, effective_config(opts), Notifier(environ={}))
@@ -36,16 +36,30 @@ def run_daemon(tmp: Path, overlap: bool, frames: int = 8, sinks=lambda daemon: (
     return d, code
 
 
+def recorded_file(path: Path):
+    inference, events = [], []
+    with open(path, "rb") as fh:
+        for _, ch, msg in make_reader(fh).iter_messages():
+            if ch.topic == schemas.INFERENCE:
+                inference.append(json.loads(msg.data))
+            elif ch.topic == schemas.EVENTS:
+                events.append(json.loads(msg.data)["kind"])
+    return inference, events
+
+
 def recorded(directory: Path):
     inference, events = [], []
     for f in sorted(directory.glob("rams-*.mcap")):
-        with open(f, "rb") as fh:
-            for _, ch, msg in make_reader(fh).iter_messages():
-                if ch.topic == schemas.INFERENCE:
-                    inference.append(json.loads(msg.data))
-                elif ch.topic == schemas.EVENTS:
-                    events.append(json.loads(msg.data)["kind"])
+        i, e = recorded_file(f)
+        inference += i
+        events += e
     return inference, events
+
+
+def expected_misses(inference) -> int:
+    """A prefetch misses where the tier differs from the one before (the first frame is prepared for MEDIUM)."""
+    tiers = ["MEDIUM"] + [m["tier"] for m in inference]
+    return sum(a != b for a, b in zip(tiers, tiers[1:]))
 
 
 def detections(inference):
@@ -62,7 +76,7 @@ def test_overlapped_daemon_records_every_frame_with_the_sequential_detections(tm
     assert detections(ovl) == detections(seq)
     pf = ovl_daemon.running.prefetcher
     assert seq_daemon.running.prefetcher is None
-    assert pf.hits >= 6 and pf.hits + pf.misses == 8  # the letterbox ran ahead on the worker
+    assert (pf.hits, pf.misses) == (7, 1)  # the letterbox ran ahead on the worker; the first was for MEDIUM
     assert all(m["latency_ms"]["pre"] > 0 for m in ovl)  # measured where it ran
     assert ovl_events[-1] == seq_events[-1] == "stop"  # queued records flushed before the file closed
 
@@ -86,3 +100,31 @@ def test_overlapped_daemon_reloads_on_the_loop_thread(tmp_path):
     _, code = run_daemon(tmp_path, overlap=True, sinks=lambda d: [AskReload(d)])
     assert code == 0
     assert where == [threading.main_thread().name]
+
+
+def test_overlapped_replay_records_what_the_sequential_replay_records(tmp_path, library, monkeypatch):
+    """Replay honours the same switch: the input is read and letterboxed on the worker, nothing else changes."""
+    from rams_daemon import load_config
+    from rams_daemon.replay import open_input, replay, runner
+
+    used = []
+
+    class Spy(runner.Prefetcher):
+        def close(self):
+            used.append((self.hits, self.misses))
+            super().close()
+
+    monkeypatch.setattr(runner, "Prefetcher", Spy)
+    out = {}
+    for overlap in (False, True):
+        cfg = load_config("/dev/null", dev_overrides(tmp_path) + [f"inference.overlap={str(overlap).lower()}"])
+        path = tmp_path / f"overlap-{overlap}.mcap"
+        summary = replay(
+            open_input(KITTI.parent), cfg, out=path, library=library, policy="safety2", max_frames=10, progress=False
+        )
+        assert summary.frames == 10
+        out[overlap], _ = recorded_file(path)
+    assert detections(out[True]) == detections(out[False])
+    assert [m["seq"] for m in out[True]] == list(range(1, 11))
+    # safety2 switches tiers on the synthetic pressure: each switch is a miss, every other frame a hit
+    assert len(used) == 1 and used[0] == (10 - expected_misses(out[True]), expected_misses(out[True]))

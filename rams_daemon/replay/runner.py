@@ -29,6 +29,7 @@ from ..pipeline import (
     fixed_calibration,
     run_frames,
 )
+from ..prefetch import BackgroundSink, Prefetcher
 from ..pressure import PressureMonitor, PressureSampler, PressureSource
 from ..recording import Recorder, schemas
 from ..recording.run import new_run
@@ -230,8 +231,10 @@ def replay(
             lo, hi = calib.thresholds(r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
             cal = fixed_calibration(lo, hi, r_idle)
     lib = library or ModelLibrary.from_config(cfg)
+    prefetcher = Prefetcher(lib, newest=False) if cfg.inference.overlap else None  # a file: every frame, in order
     sinks = Sinks()
-    ctl = build_controller(cfg, cal, lib.infer, source, clock, policy=policy, on_switch=sinks.on_switch)
+    infer = prefetcher.infer if prefetcher is not None else lib.infer
+    ctl = build_controller(cfg, cal, infer, source, clock, policy=policy, on_switch=sinks.on_switch)
     # the policy was built from a policy name (make_policy rejects any other), so its name is one
     eff_cfg = replace(cfg, policy=replace(cfg.policy, name=cast(PolicyName, ctl.policy.name)))
     run = new_run("replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames))
@@ -241,7 +244,11 @@ def replay(
 
     rec, scratch = _output_recorder(cfg, out, header)
     recording = RecorderSink(rec, pressure_from_steps=not live)
-    sinks += [recording, ProgressSink(operator.length_hint(frames) or None, enabled=progress)]
+    # with overlap the recording is written on its own thread; sinks.close() drains it before rec.close()
+    sinks += [
+        BackgroundSink(recording) if prefetcher is not None else recording,
+        ProgressSink(operator.length_hint(frames) or None, enabled=progress),
+    ]
     if monitor is not None:
         monitor.on_sample = rec.pressure
     start = time.monotonic()
@@ -251,8 +258,10 @@ def replay(
         raise OutputError(f"{out}: cannot write the recording: {rec.degraded}")
     finished = False
     try:
-        with monitor if monitor is not None else nullcontext():
+        with monitor if monitor is not None else nullcontext(), prefetcher or nullcontext():
             feed = _pipeline_frames(frames, live)
+            if prefetcher is not None:  # letterboxed ahead on its worker
+                feed = prefetcher.ready_frames(feed)
             loop = run_frames(feed if live else frame_clock.follow(feed), ctl, sinks, max_frames=max_frames)
         finished = True
     finally:
