@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from test_recording import header  # noqa: E402
+from recording.test_writer import header  # noqa: E402
 
 from assets import asset, dev_models  # noqa: E402
 

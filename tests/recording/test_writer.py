@@ -6,10 +6,11 @@ import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+
+from assets import REPO
 
 from rams_daemon import Tier
 from rams_daemon.config import ImagesConfig, RecordingConfig
@@ -19,8 +20,6 @@ from rams_daemon.pressure import PressureSample
 from rams_daemon.recording import Recorder, messages, recover_dir, recover_file, schemas
 from rams_daemon.recording.retention import enforce_retention
 from rams_daemon.yolo import Detection
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def step(seq, tier=Tier.SMALL, stalled=False):
@@ -142,7 +141,7 @@ def test_rotation_by_duration(tmp_path):
 
 
 def test_retention_deletes_oldest_closed_never_protected(tmp_path):
-    from test_recording_safety import rams_file
+    from recording.test_safety import rams_file
 
     paths = [
         rams_file(tmp_path / f"rams-h-2026010{i}T000000000Z-0001.mcap", size=1000, age_s=10_000 - i) for i in range(5)
@@ -180,7 +179,7 @@ def test_recorder_runs_retention_on_rotation(tmp_path):
 WRITER_SCRIPT = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, {repo!r}); sys.path.insert(0, {tests!r})
-    from test_recording import step, header
+    from recording.test_writer import step, header
     from rams_daemon.config import RecordingConfig
     from rams_daemon.recording import Recorder
     rec = Recorder(RecordingConfig(dir={dir!r}, flush_interval_s=0.2), header=header).open()
@@ -282,7 +281,7 @@ def test_recover_dir_and_cli(tmp_path):
 ENOSPC_SCRIPT = textwrap.dedent("""
     import resource, sys, json, time
     sys.path.insert(0, {repo!r}); sys.path.insert(0, {tests!r})
-    from test_recording import step, header
+    from recording.test_writer import step, header
     from rams_daemon.config import RecordingConfig
     from rams_daemon.recording import Recorder
     import signal

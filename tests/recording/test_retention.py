@@ -5,14 +5,14 @@ import os
 import time
 
 import pytest
-from test_recording import header, step
-from test_recording_safety import rams_file
 
 from rams_daemon import load_config
 from rams_daemon.config import RecordingConfig, config_from_dict
 from rams_daemon.errors import ConfigError
 from rams_daemon.recording import Recorder, prepare_dir
 from rams_daemon.recording.retention import enforce_retention, vru_frames
+from recording.test_safety import rams_file
+from recording.test_writer import header, step
 
 DAY = 86400.0
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import ast
 import json
 import re
-import sys
 import time
 import typing
 from pathlib import Path
@@ -16,6 +15,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
+
+from assets import REPO
 
 from rams_daemon import Tier, calibration, load_config
 from rams_daemon.config import ImagesConfig, RecordingConfig
@@ -29,11 +30,8 @@ from rams_daemon.replay.pressure import TracePressure
 from rams_daemon.report import build_report
 from rams_daemon.report.runs import read_runs
 from rams_daemon.yolo import Detection
+from recording.test_writer import step
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_recording import step  # noqa: E402
-
-REPO = Path(__file__).resolve().parent.parent
 CAPTURE_NS = 1_765_000_000_123_456_789  # beyond 2**53: a JavaScript number would round it
 
 

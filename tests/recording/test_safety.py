@@ -19,13 +19,14 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
-from test_recording import header, step
+
+from assets import REPO
 
 from rams_daemon.config import RecordingConfig
 from rams_daemon.recording import Recorder, recover_file, schemas
 from rams_daemon.recording.retention import enforce_retention
+from recording.test_writer import header, step
 
-REPO = Path(__file__).resolve().parent.parent
 DAY = 86400.0
 
 
@@ -366,7 +367,7 @@ def test_recover_refuses_the_file_a_live_recorder_writes(tmp_path):
 FULL_SCRIPT = textwrap.dedent("""
     import resource, signal, sys, time
     sys.path.insert(0, {repo!r}); sys.path.insert(0, {tests!r})
-    from test_recording import step, header
+    from recording.test_writer import step, header
     from rams_daemon.config import RecordingConfig
     from rams_daemon.recording import Recorder
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
