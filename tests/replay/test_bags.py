@@ -5,19 +5,17 @@ a ROS 1 bag given to the tools that read RAMS recordings."""
 import sqlite3
 import subprocess
 import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from assets import asset, dev_overrides
+from assets import REPO, asset, dev_overrides
 
 from rams_daemon import load_config
 from rams_daemon.errors import DataError, SourceError
 from rams_daemon.replay import detect_format, open_input, replay
 
-REPO = Path(__file__).resolve().parent.parent
 TOPIC = "/camera/image_raw"
 
 

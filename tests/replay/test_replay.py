@@ -11,7 +11,7 @@ import cv2
 import pytest
 from mcap.reader import make_reader
 
-from assets import asset, dev_overrides
+from assets import REPO, asset, dev_overrides
 
 from rams_daemon import load_config
 from rams_daemon.config import ImagesConfig, RecordingConfig
@@ -23,7 +23,6 @@ from rams_daemon.replay import detect_format, open_input, replay
 from rams_daemon.replay.pressure import PressureSpecError, make_pressure
 from rams_daemon.report import build_report
 
-REPO = Path(__file__).resolve().parent.parent
 N = 6
 
 
