@@ -14,8 +14,8 @@ import time
 import cv2
 import numpy as np
 import pytest
+from sources.test_sources import huge_png
 from test_daemon import RAMS, frames_processed, log_events, read_recordings, start, wait_for
-from test_sources import huge_png
 
 from assets import dev_overrides
 
