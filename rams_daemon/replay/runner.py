@@ -254,6 +254,7 @@ def replay(
     start = time.monotonic()
     rec.open()
     if rec.degraded:
+        sinks.close()  # nothing was written: stop the progress bar and any background sink's thread
         discard_scratch(scratch, rec.close(), 0, out)
         raise OutputError(f"{out}: cannot write the recording: {rec.degraded}")
     finished = False
