@@ -125,9 +125,9 @@ class FusedPath:
             self.buffer.fill(PAD_VALUE)
             self.geometry = (w, h)
         top, left = int(lb.pad_y), int(lb.pad_x)
-        cv2.resize(
-            frame, (nw, nh), dst=self.buffer[0, top : top + nh, left : left + nw], interpolation=cv2.INTER_LINEAR
-        )
+        view = self.buffer[0, top : top + nh, left : left + nw]
+        resized = cv2.resize(frame, (nw, nh), dst=view, interpolation=cv2.INTER_LINEAR)
+        assert np.shares_memory(resized, self.buffer), "OpenCV allocated instead of writing into the buffer"
         return lb
 
     def run(self) -> list[np.ndarray]:
