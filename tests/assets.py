@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+RAMS = [sys.executable, "-m", "rams_daemon"]  # the CLI in a subprocess, on this interpreter
 
 
 def assets_root() -> Path | None:
@@ -59,3 +61,8 @@ def dev_overrides(tmp: Path) -> list[str]:
         "calibration.max_r_idle=1.0",
     ]
     return out
+
+
+def dev_sets(tmp: Path, *more: str) -> list[str]:
+    """The ``--set`` arguments of dev_overrides(tmp), then of ``more``."""
+    return [arg for o in [*dev_overrides(tmp), *more] for arg in ("--set", o)]

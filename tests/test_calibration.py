@@ -2,6 +2,8 @@ import json
 
 import pytest
 
+from assets import RAMS
+
 from rams_daemon import calibration as calib
 from rams_daemon.config import CalibrationConfig
 from rams_daemon.pressure import PressureSample
@@ -102,14 +104,11 @@ def test_corrupt_cache_is_ignored(tmp_path):
 
 def test_rams_calibrate_prints_and_persists(tmp_path):
     import subprocess
-    import sys
 
     state = tmp_path / "cal.json"
     res = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "rams_daemon",
+            *RAMS,
             "calibrate",
             "--config",
             "/dev/null",
@@ -475,34 +474,21 @@ def test_rams_calibrate_overwrites_refuses_busy_and_forces(monkeypatch, capsys, 
 @pytest.mark.slow
 def test_daemon_records_and_shows_a_rejected_calibration(tmp_path):
     import subprocess
-    import sys
 
     from mcap.reader import make_reader
 
-    from assets import asset, dev_overrides
+    from assets import asset, dev_sets
 
-    args = [
-        sys.executable,
-        "-m",
-        "rams_daemon",
-        "run",
-        "--config",
-        "/dev/null",
-        "--max-frames",
-        "3",
-        "--source",
-        f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
-        "--policy",
-        "fixed-nano",
-    ]
+    args = RAMS + ["run", "--config", "/dev/null", "--max-frames", "3", "--policy", "fixed-nano"]
+    args += ["--source", f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}"]
     # any real measurement is "busy" against max_theta_high 0.01: a first boot on a busy device
-    for o in dev_overrides(tmp_path) + [
+    args += dev_sets(
+        tmp_path,
         "calibration.max_theta_high=0.01",
         "source.realtime=false",
         "calibration.theta_low=0.31",
         "calibration.theta_high=0.61",
-    ]:
-        args += ["--set", o]
+    )
     res = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.stderr.count("calibration rejected") == 1
@@ -521,7 +507,7 @@ def test_daemon_records_and_shows_a_rejected_calibration(tmp_path):
     status = json.loads((tmp_path / "run" / "status.json").read_text())
     assert status["calibration_rejected"]["kept"] == "fallback"
     shown = subprocess.run(
-        [sys.executable, "-m", "rams_daemon", "status", "--runtime-dir", str(tmp_path / "run")],
+        [*RAMS, "status", "--runtime-dir", str(tmp_path / "run")],
         capture_output=True,
         text=True,
     )
@@ -551,12 +537,9 @@ def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
 
 def test_rams_calibrate_shows_progress_per_sample_and_attempt(tmp_path):
     import subprocess
-    import sys
 
     args = [
-        sys.executable,
-        "-m",
-        "rams_daemon",
+        *RAMS,
         "calibrate",
         "--config",
         "/dev/null",

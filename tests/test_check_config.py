@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from assets import dev_overrides
+from assets import dev_sets
 
 from rams_daemon import config as config_module
 from rams_daemon.cli import main
@@ -41,7 +41,7 @@ def test_a_file_that_exists_is_named(tmp_path, capsys):
 
 
 def test_models_are_loaded_by_default(tmp_path, capsys, no_default_file):
-    sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
+    sets = dev_sets(tmp_path)
     assert main(["check-config", *sets]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0] == f"no {no_default_file}; built-in defaults with --set overrides"
@@ -50,7 +50,7 @@ def test_models_are_loaded_by_default(tmp_path, capsys, no_default_file):
 
 
 def test_a_missing_or_broken_model_is_exit_78_naming_it(tmp_path, capsys, no_default_file):
-    sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
+    sets = dev_sets(tmp_path)
     gone = tmp_path / "gone.onnx"
     assert main(["check-config", *sets, "--set", f'models.small.path="{gone}"']) == 78
     err = capsys.readouterr().err

@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from assets import asset, dev_overrides
+from assets import asset, dev_sets
 
 from rams_daemon import __version__
 
@@ -34,9 +34,8 @@ def test_installed_replay_then_report(tmp_path):
         "3",
         "--pressure",
         "profile:light",
+        *dev_sets(tmp_path),
     ]
-    for o in dev_overrides(tmp_path):
-        args += ["--set", o]
     res = rams(*args)
     assert res.returncode == 0, res.stderr
     assert "replayed:  3 frames" in res.stdout

@@ -1,16 +1,14 @@
 import dataclasses
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from assets import RAMS, REPO
+
 from rams_daemon import load_config
 from rams_daemon.config import Config, config_from_dict, parse_override
 from rams_daemon.errors import ConfigError
-
-REPO = Path(__file__).resolve().parent.parent
-RAMS = [sys.executable, "-m", "rams_daemon"]
 
 
 def write(tmp_path: Path, text: str) -> Path:

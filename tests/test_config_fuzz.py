@@ -3,10 +3,10 @@ never a traceback; the cases that are invalid whatever else changed are exit 78.
 
 import os
 import subprocess
-import sys
 
 import pytest
 
+from assets import RAMS
 from config_fuzz import cases, pathological
 
 from rams_daemon.cli import main
@@ -53,7 +53,7 @@ def test_as_real_subprocesses(tmp_path):
     paths += _special_files(tmp_path)
     for path in paths:
         res = subprocess.run(
-            [sys.executable, "-m", "rams_daemon", "check-config", str(path), "--no-models"],
+            [*RAMS, "check-config", str(path), "--no-models"],
             capture_output=True,
             text=True,
             timeout=60,

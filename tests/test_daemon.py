@@ -4,25 +4,22 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
-from assets import asset, dev_overrides
+from assets import RAMS, asset, dev_sets
 
 from rams_daemon.recording import schemas
 
 pytestmark = pytest.mark.slow
-RAMS = [sys.executable, "-m", "rams_daemon"]
 
 
 def start(tmp_path, source, *extra, env=None):
     args = RAMS + ["run", "--config", "/dev/null", "--source", source]
-    for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.5", 'logging.format="json"']:
-        args += ["--set", o]
+    args += dev_sets(tmp_path, "daemon.status_interval_s=0.5", 'logging.format="json"')
     return subprocess.Popen(
         args + list(extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})}
     )
@@ -236,8 +233,7 @@ def test_sighup_applies_policy_live_and_logs_restart_needs(tmp_path):
     cfg = tmp_path / "rams.toml"
     cfg.write_text('[policy]\nname = "safety2"\n')
     args = RAMS + ["run", "--config", str(cfg), "--source", f"file:{asset('media', 'vtest.avi')}"]
-    for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.5", 'logging.format="json"']:
-        args += ["--set", o]
+    args += dev_sets(tmp_path, "daemon.status_interval_s=0.5", 'logging.format="json"')
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert wait_for(lambda: frames_processed(tmp_path) >= 3 or proc.poll() is not None, 120)
     cfg.write_text('[policy]\nname = "fixed-nano"\n[monitor]\nhz = 5.0\n')

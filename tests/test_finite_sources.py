@@ -7,9 +7,9 @@ import time
 import cv2
 import numpy as np
 import pytest
-from test_daemon import RAMS, log_events, start, stop, wait_for
+from test_daemon import log_events, start, stop, wait_for
 
-from assets import dev_overrides
+from assets import RAMS, dev_sets
 
 from rams_daemon.config import SourceConfig
 from rams_daemon.errors import NoInputError
@@ -42,7 +42,7 @@ def test_a_finite_source_that_keeps_failing_gives_up(tmp_path):
 @pytest.mark.parametrize("uri", ["file:{t}/none.avi", "dir:{t}/none"])
 def test_missing_input_is_exit_66_before_anything_loads(tmp_path, uri):
     uri = uri.format(t=tmp_path)
-    sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
+    sets = dev_sets(tmp_path)
     t0 = time.monotonic()
     res = subprocess.run(
         [*RAMS, "run", "--config", "/dev/null", "--source", uri, *sets, "--set", 'logging.format="json"'],

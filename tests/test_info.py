@@ -4,14 +4,13 @@ left as a crash, a cut or a foreign MCAP leaves them."""
 import json
 import shutil
 import subprocess
-import sys
 from collections import Counter
 from dataclasses import replace
 
 import pytest
 from mcap.reader import make_reader
 
-from assets import asset, dev_overrides
+from assets import RAMS, asset, dev_overrides
 
 from rams_daemon import load_config
 from rams_daemon.config import RecordingConfig
@@ -19,8 +18,6 @@ from rams_daemon.info import read_info, report
 from rams_daemon.pressure import PressureSample
 from rams_daemon.recording import Recorder, schemas
 from rams_daemon.replay import open_input, replay
-
-RAMS = [sys.executable, "-m", "rams_daemon"]
 
 
 @pytest.fixture(scope="module")

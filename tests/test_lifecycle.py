@@ -15,9 +15,9 @@ import cv2
 import numpy as np
 import pytest
 from sources.test_sources import huge_png
-from test_daemon import RAMS, frames_processed, log_events, read_recordings, start, wait_for
+from test_daemon import frames_processed, log_events, read_recordings, start, wait_for
 
-from assets import dev_overrides
+from assets import RAMS, dev_overrides, dev_sets
 
 pytestmark = pytest.mark.slow
 
@@ -124,9 +124,8 @@ def test_sighup_with_files_that_break_the_parser_or_loader_keeps_the_old_config(
         str(cfg),
         "--source",
         "gst:videotestsrc is-live=true ! video/x-raw,width=160,height=120,framerate=20/1",
+        *dev_sets(tmp_path, "daemon.status_interval_s=0.3", 'logging.format="json"'),
     ]
-    for o in dev_overrides(tmp_path) + ["daemon.status_interval_s=0.3", 'logging.format="json"']:
-        args += ["--set", o]
     pytest.importorskip("gi", reason="python3-gi (Debian) is needed for gst: sources")
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -402,7 +401,7 @@ def test_systemd_does_not_restart_loop_on_a_bad_record_dir(tmp_path):
 
 @pytest.mark.parametrize("uri", ["http://camera.local/stream", ""])
 def test_a_bad_source_on_the_command_line_is_a_config_error(tmp_path, uri):
-    sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
+    sets = dev_sets(tmp_path)
     res = subprocess.run(
         [*RAMS, "run", "--config", "/dev/null", "--source", uri, "--record-dir", str(tmp_path / "rec"), *sets],
         capture_output=True,

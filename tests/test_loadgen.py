@@ -1,8 +1,9 @@
 import os
 import subprocess
-import sys
 
 import pytest
+
+from assets import RAMS
 
 from rams_daemon.loadgen import LoadGenerator, LoadSpecError, parse_level, parse_steps, run_schedule
 
@@ -67,14 +68,12 @@ def test_schedule_and_cli():
     assert [r.requested for r in reports] == [0.0, level]
     assert reports[0].achieved < 0.05 and reports[1].achieved == pytest.approx(level, abs=0.25 * level)
     res = subprocess.run(
-        [sys.executable, "-m", "rams_daemon", "loadgen", "--level", "light", "--duration", "2"],
+        [*RAMS, "loadgen", "--level", "light", "--duration", "2"],
         capture_output=True,
         text=True,
     )
     assert res.returncode == 0 and "largest deviation" in res.stdout
-    bad = subprocess.run(
-        [sys.executable, "-m", "rams_daemon", "loadgen", "--level", "2"], capture_output=True, text=True
-    )
+    bad = subprocess.run([*RAMS, "loadgen", "--level", "2"], capture_output=True, text=True)
     assert bad.returncode == 64 and "within [0, 1]" in bad.stderr  # EX_USAGE
 
 
@@ -87,7 +86,7 @@ def test_workers_leave_when_the_loadgen_is_killed():
     import psutil
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rams_daemon", "loadgen", "--level", "0.2", "--duration", "120"],
+        [*RAMS, "loadgen", "--level", "0.2", "--duration", "120"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

@@ -2,7 +2,6 @@
 
 import json
 import subprocess
-import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -11,14 +10,12 @@ import pytest
 from mcap.reader import make_reader
 from prometheus_client.parser import text_string_to_metric_families
 
-from assets import asset, dev_overrides
+from assets import RAMS, asset, dev_sets
 
 from rams_daemon.config import config_from_dict
 from rams_daemon.errors import ConfigError
 from rams_daemon.metrics import MetricsSink
 from rams_daemon.recording import schemas
-
-RAMS = [sys.executable, "-m", "rams_daemon"]
 
 
 def parse(path: Path) -> dict[tuple[str, tuple], float]:
@@ -62,15 +59,15 @@ def test_textfile_of_a_real_run_agrees_with_the_run(tmp_path):
         "30",
         "--source",
         f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
+        *dev_sets(
+            tmp_path,
+            f'metrics.textfile="{prom}"',
+            "daemon.status_interval_s=0.2",
+            "source.dir_fps=15",
+            "source.loop=true",
+            'logging.format="json"',
+        ),
     ]
-    for o in dev_overrides(tmp_path) + [
-        f'metrics.textfile="{prom}"',
-        "daemon.status_interval_s=0.2",
-        "source.dir_fps=15",
-        "source.loop=true",
-        'logging.format="json"',
-    ]:
-        args += ["--set", o]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen_running = None
     while proc.poll() is None:  # rewritten while the daemon runs, not only at the end

@@ -4,10 +4,11 @@ import json
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from assets import RAMS
 
 from rams_daemon import load_config
 from rams_daemon.sources.gst import load_gst, parse_pipeline, pipeline_description
@@ -21,7 +22,7 @@ STAND_INS = {"libcamerasrc": "videotestsrc", "nvarguscamerasrc": "videotestsrc",
 @pytest.mark.parametrize("name", list(OVERLAYS))
 def test_overlays_check_config(name):
     res = subprocess.run(
-        [sys.executable, "-m", "rams_daemon", "check-config", str(OVERLAYS[name]), "--no-models"],
+        [*RAMS, "check-config", str(OVERLAYS[name]), "--no-models"],
         capture_output=True,
         text=True,
     )

@@ -2,18 +2,16 @@
 
 import shutil
 import subprocess
-import sys
 
 import cv2
 import pytest
 
-from assets import asset, dev_models
+from assets import RAMS, asset, dev_models
 
 from rams_daemon import ModelError, ModelLibrary, Tier
 from rams_daemon.quantize import calibration_images, decode_tail, quantize
 
 onnx = pytest.importorskip("onnx")
-RAMS = [sys.executable, "-m", "rams_daemon"]
 
 
 @pytest.fixture(scope="module")

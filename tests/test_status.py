@@ -1,11 +1,10 @@
 """``rams status`` on a status file it did not expect: a clear message and exit 65, never a traceback."""
 
 import subprocess
-import sys
 
 import pytest
 
-RAMS = [sys.executable, "-m", "rams_daemon"]
+from assets import RAMS
 
 CORRUPT = {
     "truncated JSON": (b'{"state": "running", "fps": 9.', "not valid JSON"),

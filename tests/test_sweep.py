@@ -3,12 +3,11 @@
 import json
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from assets import asset, dev_overrides
+from assets import RAMS, asset, dev_overrides, dev_sets
 from fleet_data import same
 
 from rams_daemon import load_config
@@ -188,13 +187,11 @@ def test_not_a_cache_is_a_clear_error(tmp_path, workdir, library):
 
 @pytest.mark.slow
 def test_cache_and_sweep_cli(workdir, tmp_path):
-    env_set = sum((["--set", o] for o in dev_overrides(tmp_path)), [])
+    env_set = dev_sets(tmp_path)
     cache = tmp_path / "c.mcap"
     res = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "rams_daemon",
+            *RAMS,
             "cache",
             str(workdir / "kitti"),
             "--out",
@@ -210,9 +207,7 @@ def test_cache_and_sweep_cli(workdir, tmp_path):
     assert res.returncode == 0, res.stderr
     res = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "rams_daemon",
+            *RAMS,
             "sweep",
             str(cache),
             "--pressure",
@@ -238,7 +233,7 @@ def test_cache_and_sweep_cli(workdir, tmp_path):
     lines = res.stdout.splitlines()
     assert len(lines) == 1 + 2 * 2 * 2 and (tmp_path / "p.png").stat().st_size > 0
     res = subprocess.run(
-        [sys.executable, "-m", "rams_daemon", "sweep", str(tmp_path / "nope.mcap"), "--pressure", "const:0.5"],
+        [*RAMS, "sweep", str(tmp_path / "nope.mcap"), "--pressure", "const:0.5"],
         capture_output=True,
         text=True,
         cwd=REPO,

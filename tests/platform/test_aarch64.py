@@ -19,7 +19,7 @@ import pytest
 from mcap.reader import make_reader
 from packaging.requirements import Requirement
 
-from assets import dev_overrides
+from assets import dev_sets
 
 from rams_daemon.boxes import iou
 from rams_daemon.recording import schemas
@@ -146,7 +146,7 @@ def test_unreachable_registry_fails_loudly(tmp_path):
 def test_cli_runs_and_pi_overlay_loads(arm_env, tmp_path):
     out = check(emulate("rams", "version"), "rams version")
     assert out.startswith("rams ")
-    sets = [a for o in dev_overrides(tmp_path) for a in ("--set", o)]
+    sets = dev_sets(tmp_path)
     out = check(emulate("rams", "check-config", "raspi/rams.toml", *sets, "--no-models"), "rams check-config")
     assert out.strip() == "raspi/rams.toml with --set overrides: OK"
     bad = emulate("rams", "check-config", "raspi/rams.toml", "--set", "inference.intra_op_threads=-1")

@@ -20,7 +20,7 @@ from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-from assets import REPO
+from assets import RAMS, REPO
 
 from rams_daemon.config import RecordingConfig
 from rams_daemon.recording import Recorder, recover_file, schemas
@@ -160,7 +160,7 @@ def test_read_error_is_an_error_and_the_original_stays(tmp_path):
         os.chmod(active, 0)
         if os.geteuid() == 0:  # root reads anything: recover as nobody
             res = subprocess.run(
-                [sys.executable, "-m", "rams_daemon", "recover", str(active)],
+                [*RAMS, "recover", str(active)],
                 capture_output=True,
                 text=True,
                 user="nobody",
@@ -293,9 +293,7 @@ def test_fifo_and_directory_leftovers_are_refused_not_hung(tmp_path):
     os.mkfifo(fifo)
     folder = tmp_path / "rams-h-x-0002.mcap.active"
     folder.mkdir()
-    res = subprocess.run(
-        [sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)], capture_output=True, text=True, timeout=60
-    )
+    res = subprocess.run([*RAMS, "recover", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert res.returncode == 65
     assert "is a FIFO" in res.stderr and "is a directory" in res.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == [fifo.name, folder.name]  # no stray file
@@ -349,9 +347,7 @@ def test_recover_refuses_the_file_a_live_recorder_writes(tmp_path):
     active = rec.active_path
     with pytest.raises(RecordingLocked, match="locked by a running RAMS recorder"):
         recover_file(active)
-    res = subprocess.run(
-        [sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)], capture_output=True, text=True, timeout=60
-    )
+    res = subprocess.run([*RAMS, "recover", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert res.returncode == 75 and "locked by a running RAMS recorder" in res.stderr
     with pytest.raises(RecordingLocked):
         Recorder(RecordingConfig(dir=str(tmp_path)), header=header).open(lock_wait_s=0)
@@ -466,27 +462,13 @@ def test_replay_never_runs_retention_on_its_out_directory(tmp_path, library):
 
 
 def test_daemon_starts_and_records_degraded_after_the_disk_filled(tmp_path, small_fs):
-    from assets import asset, dev_overrides
+    from assets import asset, dev_sets
 
     active = make_active(small_fs, n=600, chunk_size=256 * 1024, scratch=tmp_path)
     before = active.read_bytes()
     fill(small_fs)
-    args = [
-        sys.executable,
-        "-m",
-        "rams_daemon",
-        "run",
-        "--config",
-        "/dev/null",
-        "--record-dir",
-        str(small_fs),
-        "--source",
-        f"file:{asset('media', 'vtest.avi')}",
-        "--max-frames",
-        "3",
-    ]
-    for o in dev_overrides(tmp_path) + ['logging.format="json"']:
-        args += ["--set", o]
+    args = RAMS + ["run", "--config", "/dev/null", "--record-dir", str(small_fs), "--max-frames", "3"]
+    args += ["--source", f"file:{asset('media', 'vtest.avi')}", *dev_sets(tmp_path, 'logging.format="json"')]
     res = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]  # before: rc 1, ENOSPC traceback, .recovering left
     events = [json.loads(line).get("event") for line in res.stderr.splitlines() if line.startswith("{")]

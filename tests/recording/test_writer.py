@@ -10,7 +10,7 @@ import time
 import pytest
 from mcap.reader import make_reader
 
-from assets import REPO
+from assets import RAMS, REPO
 
 from rams_daemon import Tier
 from rams_daemon.config import ImagesConfig, RecordingConfig
@@ -269,9 +269,7 @@ def test_recover_dir_and_cli(tmp_path):
     good = make_recording(tmp_path).read_bytes()
     for i in range(2):
         (tmp_path / f"rams-h-x-000{i}.mcap.active").write_bytes(good[: len(good) // 2])
-    res = subprocess.run(
-        [sys.executable, "-m", "rams_daemon", "recover", str(tmp_path)], capture_output=True, text=True
-    )
+    res = subprocess.run([*RAMS, "recover", str(tmp_path)], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert res.stdout.count("messages") == 2
     assert len(list(tmp_path.glob("rams-h-x-*.mcap"))) == 2 and not list(tmp_path.glob("*.active"))

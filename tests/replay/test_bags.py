@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from assets import REPO, asset, dev_overrides
+from assets import RAMS, REPO, asset, dev_overrides
 
 from rams_daemon import load_config
 from rams_daemon.errors import DataError, SourceError
@@ -222,7 +222,7 @@ def test_ros1_bag_given_to_the_report_and_info_is_not_a_rams_recording(frame, tm
         build_report([bag])
     for cmd in (
         [sys.executable, str(REPO / "tools" / "swas_report.py"), str(bag)],
-        [sys.executable, "-m", "rams_daemon", "info", str(bag)],
+        [*RAMS, "info", str(bag)],
     ):
         res = subprocess.run(cmd, capture_output=True, text=True)
         assert res.returncode == 65 and "not a RAMS recording" in res.stderr

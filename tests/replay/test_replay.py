@@ -11,7 +11,7 @@ import cv2
 import pytest
 from mcap.reader import make_reader
 
-from assets import REPO, asset, dev_overrides
+from assets import REPO, asset, dev_overrides, dev_sets
 
 from rams_daemon import load_config
 from rams_daemon.config import ImagesConfig, RecordingConfig
@@ -328,9 +328,8 @@ def test_replay_cli(kitti, tmp_path):
         "4",
         "--pressure",
         "profile:light",
+        *dev_sets(tmp_path),
     ]
-    for o in dev_overrides(tmp_path):
-        args += ["--set", o]
     res = subprocess.run(args, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert "replayed:  4 frames" in res.stdout and len(list((tmp_path / "o").glob("rams-*.mcap"))) == 1

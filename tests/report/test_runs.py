@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from assets import asset, dev_overrides
+from assets import RAMS, asset, dev_overrides, dev_sets
 
 from rams_daemon.config import load_config
 from rams_daemon.recording import Recorder, schemas
@@ -113,26 +113,15 @@ def test_files_without_a_run_id_are_still_read(tmp_path):
 
 def test_daemon_recording_carries_its_run(tmp_path):
     import subprocess
-    import sys
 
-    args = [
-        sys.executable,
-        "-m",
-        "rams_daemon",
+    args = RAMS + [
         "run",
         "--config",
         "/dev/null",
         "--source",
         f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
-        "--max-frames",
-        "3",
-        "--policy",
-        "fixed-nano",
-        "--set",
-        "source.realtime=false",
     ]
-    for o in dev_overrides(tmp_path):
-        args += ["--set", o]
+    args += ["--max-frames", "3", "--policy", "fixed-nano", "--set", "source.realtime=false", *dev_sets(tmp_path)]
     res = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-3000:]
     (path,) = sorted((tmp_path / "rec").glob("rams-*.mcap"))

@@ -4,18 +4,16 @@ by rosbags' AnyReader with nothing but the bag (no RAMS types, no vision_msgs in
 import base64
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
-from assets import asset, dev_overrides
+from assets import RAMS, asset, dev_sets
 
 from rams_daemon.recording import schemas
 
 pytestmark = pytest.mark.slow
-RAMS = [sys.executable, "-m", "rams_daemon"]
 
 
 @pytest.fixture(scope="module")
@@ -29,13 +27,8 @@ def recording(tmp_path_factory):
         f"file:{asset('media', 'vtest.avi')}",
         "--max-frames",
         "8",
+        *dev_sets(tmp, "recording.images.enabled=true", "recording.images.rate_hz=1000.0", "source.realtime=false"),
     ]
-    for o in dev_overrides(tmp) + [
-        "recording.images.enabled=true",
-        "recording.images.rate_hz=1000.0",
-        "source.realtime=false",
-    ]:
-        args += ["--set", o]
     res = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     files = sorted((tmp / "rec").glob("rams-*.mcap"))
