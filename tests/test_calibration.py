@@ -555,7 +555,13 @@ def test_rams_calibrate_shows_progress_per_sample_and_attempt(tmp_path):
         "--set",
         "calibration.max_r_idle=1.0",
     ]
-    res = subprocess.run(args + ["--progress"], capture_output=True, text=True)
+    # On a quiet host five samples can be identical (std 0.0, not noisy): a real, duty-cycled load varies them
+    load = subprocess.Popen([*RAMS, "loadgen", "--level", "0.3", "--duration", "60"], stdout=subprocess.DEVNULL)
+    try:
+        res = subprocess.run(args + ["--progress"], capture_output=True, text=True)
+    finally:
+        load.terminate()
+        load.wait(timeout=30)
     assert res.returncode == 0, res.stderr
     assert "calibrating: 100%" in res.stderr and "5/5" in res.stderr and "R=0." in res.stderr
     assert "calibrating (attempt 2/2): 100%" in res.stderr  # before: nothing for the whole 6 s
