@@ -160,7 +160,7 @@ def numpy_costs(lib: ModelLibrary, tier: Tier, frames: list[np.ndarray]) -> dict
     m = lib.models[tier]
     pre, resize, amax = [], [], []
     for f in frames * 3:
-        out = m.run(m.buffer.blob)
+        m.run(m.buffer.blob)
         t0 = time.perf_counter()
         m.buffer.fill(f)
         pre.append(time.perf_counter() - t0)
@@ -244,7 +244,12 @@ def main() -> None:
                         lb = fused.fill(f)
                         out = fused.run()[0]
                         postprocess(
-                            out, lb, m.names, conf_threshold=cfg.conf_threshold, iou_threshold=cfg.iou_threshold
+                            out,
+                            lb,
+                            m.names,
+                            conf_threshold=cfg.conf_threshold,
+                            iou_threshold=cfg.iou_threshold,
+                            max_detections=cfg.max_detections,
                         )
                     ms.append((time.perf_counter() - t0) * 1e3)
                 (floor[t] if mode == "floor" else timed[t][mode]).append(statistics.median(ms))
