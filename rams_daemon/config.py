@@ -124,6 +124,8 @@ class InferenceConfig:
     allow_spinning: bool = _f(True)
     spin_between_runs: bool = _f(False)
     overlap: bool = _f(False)
+    layout: Literal["auto", "letterbox", "fold"] = _f("auto")
+    fold_overlap: float = _f(0.10, lo=0.0, hi=0.5)
     conf_threshold: float = _f(0.25, lo=0.0, hi=1.0)
     iou_threshold: float = _f(0.45, lo=0.0, hi=1.0)
     max_detections: int = _f(300, lo=1, hi=100000)

@@ -178,7 +178,7 @@ class Daemon:
             on_state=self._on_source_state,
         )
         self._check_stop()
-        self.run_info = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri)
+        self.run_info = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri, inference=cfg.inference)
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
             recording: Sink = RecorderSink(self.recorder)
@@ -409,7 +409,9 @@ class Daemon:
             self.recorder.reconfigure(new.recording)
         self.cfg = replace(old, policy=new.policy, recording=new.recording)
         if new.policy != old.policy:  # what follows is another run (the report keeps it apart)
-            self.run_info = new_run("daemon", pressure="live", policy=new.policy, source=old.source.uri)
+            self.run_info = new_run(
+                "daemon", pressure="live", policy=new.policy, source=old.source.uri, inference=old.inference
+            )
             if self.recorder:
                 self.recorder.write(schemas.CONFIG, self._header()[schemas.CONFIG])
         log.info("configuration reloaded", applied=applied, needs_restart=restart)

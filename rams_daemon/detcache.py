@@ -66,6 +66,7 @@ def _result_dict(res: InferenceResult) -> dict:
     return {
         "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
         "frame_size": list(res.frame_size),
+        "strips": res.strips,
         "detections": [d.to_dict() for d in res.detections],
     }
 
@@ -112,6 +113,8 @@ def build_cache(
                     "conf_threshold": library.inference.conf_threshold,
                     "iou_threshold": library.inference.iou_threshold,
                     "max_detections": library.inference.max_detections,
+                    "layout": library.inference.layout,
+                    "fold_overlap": library.inference.fold_overlap,
                 },
             }
             writer.add_message(channels[HEADER], 0, json.dumps(header).encode(), 0)
@@ -162,6 +165,7 @@ def _frame(d: dict, tiers: list[Tier]) -> CachedFrame:
             [Detection(x["label"], x["class_id"], x["conf"], tuple(x["box"])) for x in dets],
             Latency(lat["pre"], lat["infer"], lat["post"]),
             tuple(r["frame_size"]),
+            r.get("strips", 1),  # caches made before the fold letterboxed every frame
         )
         detections[tier] = dets
     return CachedFrame(d["seq"], d["t"], d["source"], d["name"], size, d["gt"], results, detections)

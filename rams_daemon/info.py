@@ -62,6 +62,7 @@ class RecordingInfo:
     messages: int = 0
     topics: Counter = field(default_factory=Counter)
     tiers: Counter = field(default_factory=Counter)
+    strips: Counter = field(default_factory=Counter)  # frames per input layout: 1 letterboxed, 2-3 folded
     switches: int = 0  # tier changes (the first tier of a file is not one)
     stalled_frames: int = 0
     stall_episodes: int = 0
@@ -86,7 +87,7 @@ class RecordingInfo:
         self.files += o.files
         self.bytes += o.bytes
         self.messages += o.messages
-        for name in ("topics", "tiers", "events"):
+        for name in ("topics", "tiers", "strips", "events"):
             getattr(self, name).update(getattr(o, name))
         for name in ("switches", "stalled_frames", "stall_episodes", "probes", "vru_frames", "bad_records"):
             setattr(self, name, getattr(self, name) + getattr(o, name))
@@ -114,6 +115,7 @@ class RecordingInfo:
             "topics": dict(sorted(self.topics.items())),
             "frames": self.frames,
             "tiers": {t: self.tiers.get(t, 0) for t in TIERS},
+            "strips": {str(k): n for k, n in sorted(self.strips.items())},
             "switches": self.switches,
             "stalled_frames": self.stalled_frames,
             "stall_episodes": self.stall_episodes,
@@ -154,6 +156,7 @@ def _add(info: RecordingInfo, topic: str, d: dict, state: dict) -> None:
     if topic == schemas.INFERENCE:
         tier = d["tier"]
         info.tiers[tier] += 1
+        info.strips[d.get("strips", 1)] += 1  # files before the fold letterboxed every frame
         if state.get("tier") not in (None, tier):
             info.switches += 1
         state["tier"] = tier
@@ -178,7 +181,7 @@ def _add(info: RecordingInfo, topic: str, d: dict, state: dict) -> None:
     elif topic == schemas.CONFIG:
         recorded = d.get("run")
         fields: dict[str, Any] = recorded if isinstance(recorded, dict) else {}
-        run = {k: fields[k] for k in ("id", "kind", "pressure", "source") if isinstance(fields.get(k), str)}
+        run = {k: fields[k] for k in ("id", "kind", "pressure", "source", "layout") if isinstance(fields.get(k), str)}
         policy = d["config"].get("policy", {}).get("name")
         if isinstance(policy, str):
             run["policy"] = policy
@@ -279,6 +282,13 @@ def _mix(tiers: Counter) -> str:
     return ", ".join(f"{t} {tiers[t]} ({tiers[t] / n:.0%})" for t in TIERS if tiers.get(t))
 
 
+def _layouts(strips: Counter) -> str:
+    """Frames per input layout: ``letterboxed 10, folded in 2 strips 365``."""
+    return ", ".join(
+        f"{'letterboxed' if k == 1 else f'folded in {k} strips'} {n}" for k, n in sorted(strips.items())
+    )
+
+
 def _when(unix: object) -> str:
     if isinstance(unix, (int, float)) and not isinstance(unix, bool) and 0 < unix < 2**62 / 1e9:
         return _iso(int(unix * 1e9)) or "?"  # (never None for a number)
@@ -318,6 +328,8 @@ def describe(info: RecordingInfo, title: str | None = None) -> str:
     for topic, n in sorted(info.topics.items()):
         lines.append(f"    {topic:<{width}}  {n:>8}")
     row("frames", f"{info.frames}: {_mix(info.tiers)}" + (f"; {info.vru_frames} with a VRU" if info.frames else ""))
+    if info.frames:
+        row("input", _layouts(info.strips))
     row("switches", str(info.switches))
     row("stalls", f"{info.stall_episodes} ({info.stalled_frames} frames on the fail-safe tier)")
     row("probes", str(info.probes))

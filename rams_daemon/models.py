@@ -16,7 +16,7 @@ from .errors import ModelError
 from .onnx_runtime import onnxruntime as ort
 from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
-from .yolo import Detection, Letterbox, letterbox, parse_names, postprocess, preprocess
+from .yolo import Detection, Letterbox, choose_strips, letterbox, parse_names, postprocess, preprocess
 
 log = structlog.get_logger(__name__)
 
@@ -40,6 +40,7 @@ class InferenceResult:
     detections: list[Detection]
     latency_ms: Latency
     frame_size: tuple[int, int]  # (width, height)
+    strips: int = 1  # the input layout: 1 letterboxed, 2-3 folded (yolo.Letterbox)
 
 
 def choose_providers(
@@ -124,23 +125,37 @@ def session_options(cfg: InferenceConfig) -> ort.SessionOptions:
 class InputBuffer:
     """One reusable model input: the NCHW blob, the resized frame, and the
     frame geometry whose padding the blob already holds (a fixed camera's
-    padding never changes, so only the image area is rewritten)."""
+    padding never changes, so only the image area is rewritten).
 
-    def __init__(self, size: int):
-        self.size = size
+    The input layout (``inference.layout``: letterbox, fold or auto) is chosen
+    once per frame geometry, so every tier of one camera folds alike.
+    """
+
+    def __init__(self, size: int, layout: str = "letterbox", overlap: float = 0.0):
+        self.size, self.layout, self.overlap = size, layout, overlap
         self.blob = np.empty((1, 3, size, size), np.float32)
         self.geometry: tuple[int, int] | None = None
+        self.strips = 1
         self.resized: np.ndarray | None = None  # uint8 HWC
 
     def fill(self, frame_bgr: np.ndarray) -> Letterbox:
-        """Letterbox ``frame_bgr`` into the blob; returns its geometry."""
+        """Letterbox (or fold) ``frame_bgr`` into the blob; returns its geometry."""
         geometry = (frame_bgr.shape[1], frame_bgr.shape[0])
         same = geometry == self.geometry
         if not same:
-            _, nw, nh = letterbox(geometry[0], geometry[1], self.size)
+            self.strips = choose_strips(geometry[0], geometry[1], self.layout, self.overlap)
+            _, nw, nh = letterbox(geometry[0], geometry[1], self.size, self.strips, self.overlap)
             self.resized = np.empty((nh, nw, 3), np.uint8)
             self.geometry = None  # until the padding of the new geometry is written
-        _, lb = preprocess(frame_bgr, self.size, self.blob, padded=same, resized=self.resized)
+        _, lb = preprocess(
+            frame_bgr,
+            self.size,
+            self.blob,
+            padded=same,
+            resized=self.resized,
+            strips=self.strips,
+            overlap=self.overlap,
+        )
         self.geometry = geometry
         return lb
 
@@ -179,7 +194,11 @@ class TierModel:
             )
         self.providers = self.session.get_providers()
         self.input_size = cfg.input_size
-        self.buffer = InputBuffer(cfg.input_size)  # the one infer() fills, on the calling thread
+        self.buffer = self.new_buffer()  # the one infer() fills, on the calling thread
+
+    def new_buffer(self) -> InputBuffer:
+        """An input buffer of this tier's size and the configured layout."""
+        return InputBuffer(self.input_size, self.inference.layout, self.inference.fold_overlap)
 
     def run(self, blob: np.ndarray) -> np.ndarray:
         out: np.ndarray = self.session.run(None, {self.input_name: blob})[0]
@@ -253,7 +272,8 @@ class ModelLibrary:
             max_detections=cfg.max_detections,
         )
         t3 = time.perf_counter()
-        return InferenceResult(tier, dets, Latency(pre_ms, (t2 - t1) * 1e3, (t3 - t2) * 1e3), (lb.width, lb.height))
+        latency = Latency(pre_ms, (t2 - t1) * 1e3, (t3 - t2) * 1e3)
+        return InferenceResult(tier, dets, latency, (lb.width, lb.height), lb.strips)
 
 
 def check_models(config: Config) -> list[str]:

@@ -66,9 +66,7 @@ class Prefetcher:
         self.idle_s = idle_s
         self.predicted = first_tier if first_tier is not None else max(library.tiers)
         self.hits = self.misses = self.superseded = 0
-        self._free = {
-            t: [InputBuffer(m.input_size) for _ in range(BUFFERS_PER_TIER)] for t, m in library.models.items()
-        }
+        self._free = {t: [m.new_buffer() for _ in range(BUFFERS_PER_TIER)] for t, m in library.models.items()}
         self._cond = threading.Condition()
         self._slot: _Prepared | None = None
         self._current: _Prepared | None = None  # handed to the loop, not yet run
@@ -82,7 +80,7 @@ class Prefetcher:
         with self._cond:
             free = self._free[tier]
             # three per tier cover the slot, the loop's frame and the one being filled
-            return free.pop() if free else InputBuffer(self.library.models[tier].input_size)
+            return free.pop() if free else self.library.models[tier].new_buffer()
 
     def _release(self, item: _Prepared | None) -> None:
         if item is not None and item.buffer is not None:

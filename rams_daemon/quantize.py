@@ -18,9 +18,10 @@ from pathlib import Path
 
 import cv2
 
+from .config import InferenceConfig
 from .errors import ModelError
+from .models import InputBuffer
 from .onnx_runtime import onnxruntime as ort
-from .yolo import preprocess
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 METHODS = ("minmax", "entropy", "percentile")
@@ -67,6 +68,8 @@ class FrameReader:
 
     def __init__(self, images: Sequence[Path], input_name: str, size: int):
         self.images, self.input_name, self.size = list(images), input_name, size
+        defaults = InferenceConfig()  # the daemon's default layout: wide frames folded as they will be
+        self._buffer = InputBuffer(size, defaults.layout, defaults.fold_overlap)
         self._range = (0, len(self.images))
         self._it: Iterator[dict] = self._feeds()
 
@@ -82,7 +85,8 @@ class FrameReader:
             frame = cv2.imread(str(path))
             if frame is None:
                 raise ModelError(f"calibration image cannot be read: {path}")
-            yield {self.input_name: preprocess(frame, self.size)[0]}
+            self._buffer.fill(frame)
+            yield {self.input_name: self._buffer.blob.copy()}
 
     def get_next(self) -> dict | None:
         return next(self._it, None)

@@ -1,12 +1,14 @@
-"""Reference detections of every dev tier on the shared frames, and how to compare them.
+"""Reference detections of every dev tier on the shared frames, per input layout, and how to compare them.
 
-The fixture ``tests/data/reference_detections.json`` was written by this module
-from the code *before* the performance work of issue 18, so every optimisation
-of preprocessing, session options or postprocessing is checked against what the
-original pipeline detected. Regenerate only for a deliberate change of what is
-detected (a new model, new thresholds), never to make a speed change pass:
+``tests/data/reference_detections.json`` (the letterbox layout) was written by
+this module from the code *before* the thread-pool and pre/postprocessing
+optimisations, so every optimisation is checked against what the original
+pipeline detected; ``reference_detections_fold.json`` holds what the fold
+detected when it was introduced. Regenerate only for a deliberate change of
+what is detected (a new model, new thresholds, a new fold rule), never to make
+a speed change pass:
 
-    .venv/bin/python tests/reference_detections.py --write
+    .venv/bin/python tests/reference_detections.py --write letterbox|fold
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import cv2
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from assets import asset, dev_models  # noqa: E402
 
-FIXTURE = Path(__file__).resolve().parent / "data" / "reference_detections.json"
+DATA = Path(__file__).resolve().parent / "data"
+FIXTURES = {"letterbox": DATA / "reference_detections.json", "fold": DATA / "reference_detections_fold.json"}
 KITTI_FRAMES = ("000000", "000001", "000002", "000003", "000005", "000007", "000008", "000010")
 # The daemon's thresholds, and a low confidence floor that sends many more
 # overlapping candidates through NMS.
@@ -87,28 +90,32 @@ def differences(
 
 
 def main() -> None:
-    if sys.argv[1:] != ["--write"]:
-        sys.exit("usage: reference_detections.py --write")
+    if len(sys.argv) != 3 or sys.argv[1] != "--write" or sys.argv[2] not in FIXTURES:
+        sys.exit("usage: reference_detections.py --write letterbox|fold")
+    layout = sys.argv[2]
     from rams_daemon import ModelLibrary
     from rams_daemon.config import InferenceConfig
 
     paths = {t: (str(p), s) for t, (p, s) in dev_models().items()}
     doc: dict = {"models": {t.name: Path(p).name for t, (p, _) in paths.items()}, "settings": {}}
     for setting, conf in SETTINGS.items():
-        cfg = InferenceConfig(conf_threshold=conf)
+        cfg = InferenceConfig(conf_threshold=conf, layout=layout)
         doc["settings"][setting] = {
             "conf_threshold": cfg.conf_threshold,
             "iou_threshold": cfg.iou_threshold,
             "detections": detect_all(ModelLibrary.from_paths(paths, cfg)),
         }
-    FIXTURE.parent.mkdir(exist_ok=True)
+    if layout != "letterbox":  # the letterbox file predates layouts: no key means letterbox
+        doc["layout"] = layout
+    fixture = FIXTURES[layout]
+    fixture.parent.mkdir(exist_ok=True)
     text = json.dumps(doc, indent=1)
     text = re.sub(r"\{\s+(\"label[^}]*?)\s+\}", lambda m: "{" + re.sub(r"\s+", " ", m.group(1)) + "}", text)
-    FIXTURE.write_text(text + "\n")
+    fixture.write_text(text + "\n")
     for setting, per in doc["settings"].items():
         n = sum(len(v) for tier in per["detections"].values() for v in tier.values())
         print(f"{setting}: {n} detections")
-    print(f"wrote {FIXTURE}")
+    print(f"wrote {fixture}")
 
 
 if __name__ == "__main__":

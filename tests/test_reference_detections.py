@@ -1,22 +1,24 @@
-"""Every tier detects on the shared frames what the pre-optimisation pipeline detected."""
+"""Every tier detects on the shared frames what the reference pipeline detected, in each input layout."""
 
 import json
 
 import pytest
 
 from assets import dev_models
-from reference_detections import FIXTURE, detect_all, differences
+from reference_detections import FIXTURES, detect_all, differences
 
 from rams_daemon import ModelLibrary
 from rams_daemon.config import InferenceConfig
 
-REFERENCE = json.loads(FIXTURE.read_text())
+REFERENCES = {layout: json.loads(path.read_text()) for layout, path in FIXTURES.items()}
+CASES = [(layout, setting) for layout, ref in REFERENCES.items() for setting in sorted(ref["settings"])]
 
 
-@pytest.fixture(scope="module", params=sorted(REFERENCE["settings"]))
+@pytest.fixture(scope="module", params=CASES, ids=[f"{layout}-{setting}" for layout, setting in CASES])
 def setting(request):
-    ref = REFERENCE["settings"][request.param]
-    cfg = InferenceConfig(conf_threshold=ref["conf_threshold"], iou_threshold=ref["iou_threshold"])
+    layout, name = request.param
+    ref = REFERENCES[layout]["settings"][name]
+    cfg = InferenceConfig(conf_threshold=ref["conf_threshold"], iou_threshold=ref["iou_threshold"], layout=layout)
     lib = ModelLibrary.from_paths({t: (str(p), s) for t, (p, s) in dev_models().items()}, cfg)
     return ref, detect_all(lib)
 

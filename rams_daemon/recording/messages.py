@@ -112,6 +112,7 @@ class Inference(TypedDict):
     source: str
     frame_w: Pixels
     frame_h: Pixels
+    strips: NotRequired[Annotated[int, Meta(ge=1, le=3)]]  # the input layout: 1 letterboxed, 2-3 folded
     tier: TierName
     policy: str
     R: float | None
@@ -177,6 +178,8 @@ class RunInfo(TypedDict):
     pressure: str
     source: NotRequired[str]
     policy: dict[str, Any]
+    layout: NotRequired[Literal["auto", "letterbox", "fold"]]  # inference.layout of the run
+    fold_overlap: NotRequired[Annotated[float, Meta(ge=0.0, le=0.5)]]
     host: NotRequired[str]  # the device (fleet reports group by it; also in the file name)
 
 
@@ -411,6 +414,7 @@ def inference(step: Any, *, source: str, capture_ns: int, inference_ns: int) -> 
         "source": source,
         "frame_w": w,
         "frame_h": h,
+        "strips": res.strips,
         "tier": step.tier.name,
         "policy": step.policy,
         "R": None if step.stalled or step.pressure is None else step.pressure.r,

@@ -14,8 +14,9 @@ import uuid
 from typing import Any
 
 
-def new_run(kind: str, *, pressure: str, policy: Any, source: str) -> dict[str, Any]:
-    """A fresh run description; ``policy`` is the effective PolicyConfig (name and options)."""
+def new_run(kind: str, *, pressure: str, policy: Any, source: str, inference: Any) -> dict[str, Any]:
+    """A fresh run description; ``policy`` is the effective PolicyConfig (name and options),
+    ``inference`` the InferenceConfig whose input layout the run used."""
     return {
         "id": uuid.uuid4().hex,
         "kind": kind,
@@ -23,5 +24,7 @@ def new_run(kind: str, *, pressure: str, policy: Any, source: str) -> dict[str, 
         "pressure": pressure,
         "source": source,
         "policy": dataclasses.asdict(policy),
+        "layout": inference.layout,
+        "fold_overlap": inference.fold_overlap,
         "host": socket.gethostname(),
     }  # the device, for fleet reports (also in the file name)

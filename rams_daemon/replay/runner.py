@@ -237,7 +237,9 @@ def replay(
     ctl = build_controller(cfg, cal, infer, source, clock, policy=policy, on_switch=sinks.on_switch)
     # the policy was built from a policy name (make_policy rejects any other), so its name is one
     eff_cfg = replace(cfg, policy=replace(cfg.policy, name=cast(PolicyName, ctl.policy.name)))
-    run = new_run("replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames))
+    run = new_run(
+        "replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames), inference=cfg.inference
+    )
 
     def header() -> dict[str, Any]:
         return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run}}

@@ -338,15 +338,23 @@ def _relevant(policy: dict) -> dict[str, object]:
     return keep
 
 
+def _layout(run: dict) -> str:
+    """The run's input layout, with the overlap where it folds (``letterbox`` for files before layouts)."""
+    layout = run.get("layout", "letterbox")
+    return layout if layout == "letterbox" else f"{layout}:{run.get('fold_overlap', 0):g}"
+
+
 def label_runs(runs: list[RunStats]) -> None:
     """Name each run by what differs: ``safety2 +probe @ profile:heavy``.
 
     Policy and extras always; an option only where runs of the same policy
-    differ in it; pressure and source only where runs differ in them (source
+    differ in it; the input layout where runs differ in it; pressure and
+    source only where runs differ in them (source
     when nothing else tells runs apart); a short run id as a last resort.
     """
     pressures = {r.run.get("pressure") for r in runs}
     sources = {r.source for r in runs}
+    layouts = {_layout(r.run) for r in runs}
     for r in runs:
         pol = r.run.get("policy") or {}
         head = " ".join([r.policy] + _extras(pol))
@@ -356,6 +364,8 @@ def label_runs(runs: list[RunStats]) -> None:
             for k, v in _relevant(pol).items()
             if k not in _FLAG_KEYS and len({repr(o.get(k)) for o in same}) > 1
         ]
+        if len(layouts) > 1:
+            diff.append(f"layout={_layout(r.run)}")
         where = []
         if len(pressures) > 1 and r.run.get("pressure"):
             where.append(r.run["pressure"])

@@ -40,7 +40,7 @@ def real_header() -> dict:
     cal = calibration.Calibration(
         0.05, 0.15, 0.30, 60, 0.01, 0.04, 0.06, "pi5", time.time(), ("cpu", "mem"), "measured"
     )
-    run = new_run("daemon", pressure="live", policy=cfg.policy, source="v4l2:///dev/video0")
+    run = new_run("daemon", pressure="live", policy=cfg.policy, source="v4l2:///dev/video0", inference=cfg.inference)
     return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": cfg.to_dict(), "run": run}}
 
 

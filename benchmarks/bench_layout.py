@@ -1,0 +1,140 @@
+"""Input layouts side by side: letterbox vs fold (per overlap) vs auto, on labelled KITTI frames.
+
+    .venv/bin/python benchmarks/bench_layout.py accuracy [--frames N] [--overlaps 0,0.05,0.1]
+    .venv/bin/python benchmarks/bench_layout.py latency [--rounds R] [--frames N]
+    .venv/bin/python benchmarks/bench_layout.py vtest [--frames N]
+
+``accuracy``: every dev tier over ``kitti_object_eval`` (375 frames, 1,097 VRU
+boxes) per layout: VRU recall with its Wilson 95 % interval, TP / FP,
+precision, AP50 for person, cyclist and car (from the detections at the
+library's confidence floor), measured with tier_accuracy.measure (the
+report's own matching). ``latency``: ``library.infer`` per frame, letterbox
+and fold in alternating rounds on the same frames; prints the fold/letterbox
+ratio of the round medians per tier (min, median, max over rounds).
+``vtest``: on the 768x576 demo clip auto must detect exactly what letterbox does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import cv2
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from assets import asset, dev_models  # noqa: E402
+
+from rams_daemon import ModelLibrary, Tier  # noqa: E402
+from rams_daemon.config import InferenceConfig  # noqa: E402
+from rams_daemon.logsetup import configure  # noqa: E402
+from rams_daemon.replay.kitti import kitti_object  # noqa: E402
+from rams_daemon.tier_accuracy import measure  # noqa: E402
+
+DEFAULT_OVERLAP = InferenceConfig().fold_overlap
+
+
+def library(layout: str, overlap: float = DEFAULT_OVERLAP) -> ModelLibrary:
+    paths = {t: (str(p), s) for t, (p, s) in dev_models().items()}
+    return ModelLibrary.from_paths(paths, InferenceConfig(layout=layout, fold_overlap=overlap))
+
+
+def eval_frames(n: int | None) -> list:
+    frames = list(kitti_object(asset("data", "kitti_object_eval", "training"), 10.0))
+    return frames[:n] if n else frames
+
+
+def accuracy(args: argparse.Namespace) -> None:
+    frames = eval_frames(args.frames)
+    n_vru = sum(o.vru for f in frames for o in f.gt)
+    print(f"kitti_object_eval: {len(frames)} frames, {n_vru} VRU boxes; IoU >= 0.5, conf >= 0.25\n")
+    print(
+        "| tier | layout | VRU recall [95 % CI] | TP / FP | precision | AP50 person | AP50 cyclist | AP50 car |"
+        " mean ms |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    configs = [("letterbox", DEFAULT_OVERLAP), ("auto", DEFAULT_OVERLAP)]
+    configs += [("fold", float(v)) for v in args.overlaps.split(",")]
+    for layout, overlap in configs:
+        results = measure(library(layout, overlap), frames)
+        name = layout if layout == "letterbox" else f"{layout} {overlap:g}"
+        for tier, acc in results.items():
+            s = acc.summary()
+            lo, hi = s["vru_recall_ci95"]
+            ap = s["ap50"]
+            print(
+                f"| {tier.name} | {name} | {s['vru_recall']:.3f} [{lo:.3f}, {hi:.3f}] | {s['vru_tp']} / {s['vru_fp']} |"
+                f" {s['vru_precision']:.3f} | {ap['person']:.3f} | {ap['cyclist']:.3f} | {ap['car']:.3f} |"
+                f" {s['latency_ms_mean']:.1f} |",
+                flush=True,
+            )
+
+
+def latency(args: argparse.Namespace) -> None:
+    images = [f.image for f in eval_frames(args.frames)]
+    libs = {"letterbox": library("letterbox"), "fold": library("fold")}
+    for lib in libs.values():  # settle caches and clocks
+        for t in Tier:
+            for im in images[:3]:
+                lib.infer(t, im)
+    ratios: dict[Tier, list[float]] = {t: [] for t in Tier}
+    pre: dict[str, dict[Tier, list[float]]] = {k: {t: [] for t in Tier} for k in libs}
+    for r in range(args.rounds):
+        order = list(libs) if r % 2 == 0 else list(reversed(libs))
+        for tier in Tier:
+            med = {}
+            for name in order:
+                times = []
+                for im in images:
+                    t0 = time.perf_counter()
+                    res = libs[name].infer(tier, im)
+                    times.append((time.perf_counter() - t0) * 1e3)
+                    pre[name][tier].append(res.latency_ms.pre)
+                med[name] = statistics.median(times)
+            ratios[tier].append(med["fold"] / med["letterbox"])
+    print(f"library.infer, fold / letterbox, medians of {len(images)} KITTI frames, {args.rounds} alternating rounds")
+    print("| tier | ratio min | median | max | pre ms letterbox | pre ms fold |")
+    print("|---|---|---|---|---|---|")
+    for tier in Tier:
+        rs = ratios[tier]
+        print(
+            f"| {tier.name} | {min(rs):.3f} | {statistics.median(rs):.3f} | {max(rs):.3f} |"
+            f" {statistics.median(pre['letterbox'][tier]):.2f} | {statistics.median(pre['fold'][tier]):.2f} |"
+        )
+
+
+def vtest(args: argparse.Namespace) -> None:
+    cap = cv2.VideoCapture(str(asset("media", "vtest.avi")))
+    libs = {"letterbox": library("letterbox"), "auto": library("auto")}
+    same = total = 0
+    for _ in range(args.frames):
+        ok, im = cap.read()
+        if not ok:
+            break
+        for tier in Tier:
+            a, b = (libs[k].infer(tier, im) for k in ("letterbox", "auto"))
+            total += 1
+            same += a.detections == b.detections and b.strips == 1
+    print(f"vtest.avi: auto == letterbox on {same} of {total} (frame, tier) pairs")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers(dest="mode", required=True)
+    a = sub.add_parser("accuracy")
+    a.add_argument("--frames", type=int, default=0, help="first N frames only (0: all 375)")
+    a.add_argument("--overlaps", default="0,0.05,0.1,0.15,0.2")
+    lat = sub.add_parser("latency")
+    lat.add_argument("--rounds", type=int, default=6)
+    lat.add_argument("--frames", type=int, default=20)
+    v = sub.add_parser("vtest")
+    v.add_argument("--frames", type=int, default=200)
+    args = ap.parse_args()
+    configure("warning")
+    {"accuracy": accuracy, "latency": latency, "vtest": vtest}[args.mode](args)
+
+
+if __name__ == "__main__":
+    main()
