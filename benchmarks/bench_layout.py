@@ -12,6 +12,8 @@ report's own matching). ``latency``: ``library.infer`` per frame, letterbox
 and fold in alternating rounds on the same frames; prints the fold/letterbox
 ratio of the round medians per tier (min, median, max over rounds).
 ``vtest``: on the 768x576 demo clip auto must detect exactly what letterbox does.
+``picture``: docs/img/fold.png, one KITTI frame as NANO's letterboxed and folded
+input, each with the VRU boxes NANO found, drawn back on the frame.
 """
 
 from __future__ import annotations
@@ -120,6 +122,41 @@ def vtest(args: argparse.Namespace) -> None:
     print(f"vtest.avi: auto == letterbox on {same} of {total} (frame, tier) pairs")
 
 
+def _draw(image, boxes, colour):
+    for x1, y1, x2, y2 in boxes:
+        cv2.rectangle(image, (round(x1), round(y1)), (round(x2), round(y2)), colour, 2)
+
+
+def picture(args: argparse.Namespace) -> None:
+    """The tier input each layout gives NANO, and what NANO finds in it, in frame pixels."""
+    import numpy as np
+
+    from rams_daemon.vru import VRU_LABELS
+
+    frame = next(f for f in eval_frames(None) if f.name == args.frame)
+    size = 320
+    panels = []
+    for layout in ("letterbox", "fold"):
+        lib = library(layout)
+        res = lib.infer(Tier.NANO, frame.image)
+        model = lib.models[Tier.NANO]
+        blob = model.buffer.blob[0]  # the input infer() just filled: RGB, [0, 1], CHW
+        tensor = np.ascontiguousarray((blob[::-1].transpose(1, 2, 0) * 255).astype(np.uint8))
+        tensor = cv2.resize(tensor, (2 * size, 2 * size), interpolation=cv2.INTER_NEAREST)
+        vru = [d.box for d in res.detections if d.label in VRU_LABELS]
+        shown = frame.image.copy()
+        _draw(shown, [o.box for o in frame.gt if o.vru], (0, 200, 0))
+        _draw(shown, vru, (0, 0, 255))
+        scale = 2 * size / shown.shape[1]
+        shown = cv2.resize(shown, (2 * size, round(shown.shape[0] * scale)))
+        title = f"{layout}: {len(vru)} VRU boxes (red), ground truth green"
+        cv2.putText(tensor, title, (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2)
+        panels.append(np.vstack([tensor, shown]))
+    out = Path(args.out)
+    cv2.imwrite(str(out), np.hstack([panels[0], np.full((panels[0].shape[0], 8, 3), 255, np.uint8), panels[1]]))
+    print(f"wrote {out}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="mode", required=True)
@@ -131,9 +168,12 @@ def main() -> None:
     lat.add_argument("--frames", type=int, default=20)
     v = sub.add_parser("vtest")
     v.add_argument("--frames", type=int, default=200)
+    pic = sub.add_parser("picture")
+    pic.add_argument("--frame", default="000103.jpg", help="a frame of kitti_object_eval")
+    pic.add_argument("--out", default=str(Path(__file__).resolve().parent.parent / "docs" / "img" / "fold.png"))
     args = ap.parse_args()
     configure("warning")
-    {"accuracy": accuracy, "latency": latency, "vtest": vtest}[args.mode](args)
+    {"accuracy": accuracy, "latency": latency, "vtest": vtest, "picture": picture}[args.mode](args)
 
 
 if __name__ == "__main__":

@@ -132,3 +132,69 @@ def test_a_person_across_the_seam_is_found_once(libraries, name, box):
             assert len(found) == 1, f"{tier.name}, {where}: {len(found)} boxes {found}"
             if tier is Tier.MEDIUM:
                 assert iou(found[0], reference) >= 0.8, f"{where}: {found[0]} vs {reference}"
+
+
+def test_auto_on_the_demo_clip_is_the_letterbox_exactly(libraries):
+    capture = cv2.VideoCapture(str(asset("media", "vtest.avi")))  # 768x576: one strip is the best fit
+    auto = ModelLibrary.from_paths({t: (str(p), s) for t, (p, s) in dev_models().items()}, InferenceConfig())
+    for _ in range(3):
+        ok, image = capture.read()
+        assert ok
+        for tier in Tier:
+            got, expected = auto.infer(tier, image), libraries["letterbox"].infer(tier, image)
+            assert got.strips == 1 and got.detections == expected.detections
+
+
+@pytest.mark.slow
+def test_daemon_replay_and_cache_detect_the_same_on_folded_frames(tmp_path, library):
+    """One frame, one layout: the same boxes whichever front door it came through."""
+    import json
+
+    from mcap.reader import make_reader
+
+    from assets import dev_overrides
+
+    from rams_daemon.daemon import Daemon, RunOptions, effective_config
+    from rams_daemon.detcache import build_cache, load_cache
+    from rams_daemon.recording import schemas
+    from rams_daemon.replay import open_input, replay
+    from rams_daemon.systemd import Notifier
+
+    kitti = tmp_path / "kitti"
+    (kitti / "image_2").mkdir(parents=True)
+    (kitti / "label_2").mkdir()
+    source = asset("data", "kitti_object", "training")
+    for name in ("000000", "000011", "000015"):  # pedestrians, one of them near the seam
+        (kitti / "image_2" / f"{name}.png").write_bytes((source / "image_2" / f"{name}.png").read_bytes())
+        (kitti / "label_2" / f"{name}.txt").write_bytes((source / "label_2" / f"{name}.txt").read_bytes())
+
+    def recorded(paths):
+        out = []
+        for path in paths:
+            with open(path, "rb") as fh:
+                out += [
+                    json.loads(m.data) for _, ch, m in make_reader(fh).iter_messages() if ch.topic == schemas.INFERENCE
+                ]
+        return [(m["strips"], m["detections"]) for m in sorted(out, key=lambda m: m["seq"])]
+
+    overrides = dev_overrides(tmp_path) + ["source.realtime=false", 'calibration.mode="fixed"']
+    opts = RunOptions("/dev/null", overrides, source=f"dir:{kitti / 'image_2'}", policy="fixed-medium", max_frames=3)
+    daemon = Daemon(opts, effective_config(opts), Notifier(environ={}))
+    daemon.start()
+    try:
+        daemon.run()
+    finally:
+        daemon.shutdown()
+    from_daemon = recorded(sorted((tmp_path / "rec").glob("rams-*.mcap")))
+
+    cfg = effective_config(opts)
+    replay(open_input(kitti), cfg, out=tmp_path / "replay.mcap", policy="fixed-medium", library=library)
+    from_replay = recorded([tmp_path / "replay.mcap"])
+
+    build_cache(open_input(kitti), library, tmp_path / "cache.mcap")
+    cached = load_cache(tmp_path / "cache.mcap")
+    from_cache = [(f.results[Tier.MEDIUM].strips, f.detections[Tier.MEDIUM]) for f in cached.frames]
+
+    assert [strips for strips, _ in from_daemon] == [2, 2, 2]
+    assert from_daemon == from_replay == from_cache
+    assert any(d["label"] == "person" for _, dets in from_daemon for d in dets)
