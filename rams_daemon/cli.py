@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -30,6 +31,17 @@ def _delegated(name: str) -> Callable[[list[str]], int]:
     from .report.cli import main as report_main
 
     return report_main
+
+
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer of at least 1 (a usage error otherwise)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected 1 or more, got {value}")
+    return value
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -125,6 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="activation range calibration (default minmax)",
     )
     q.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    pr = msub.add_parser(
+        "profile",
+        help="measure each configured tier's accuracy on labelled frames (the SWAS weights, models.accuracy_file)",
+    )
+    _config_args(pr)
+    pr.add_argument("--labels", required=True, type=Path, metavar="DIR", help="KITTI object layout (image_2, label_2)")
+    pr.add_argument("--out", type=Path, metavar="FILE.json", help="write the tier-accuracy file here (default: stdout)")
+    pr.add_argument("--frames", type=_positive_int, metavar="N", help="the first N frames only")
 
     sub.add_parser("version", help="print the version")
     COMMANDS.update(add_sweep_commands(sub))
@@ -309,13 +329,49 @@ def cmd_loadgen(args: argparse.Namespace) -> int:
 
 
 def cmd_models(args: argparse.Namespace) -> int:
+    _setup_logging("warning")
+    if args.models_command == "profile":
+        return _profile_models(args)
     from .quantize import quantize
 
-    _setup_logging("warning")
     summary = quantize(
         Path(args.model), Path(args.calib), Path(args.out), max_frames=args.frames, method=args.method, force=args.force
     )
     print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _profile_models(args: argparse.Namespace) -> int:
+    from itertools import islice
+
+    from .errors import NoInputError, OutputError
+    from .models import ModelLibrary
+    from .replay.kitti import kitti_object
+    from .tier_accuracy import measure, profile
+    from .tier_profile import write_profile
+
+    cfg = load_config(args.config, args.overrides)
+    if args.out is not None and not os.access(args.out.parent, os.W_OK):  # before minutes of inference
+        raise OutputError(f"{args.out}: cannot create: {args.out.parent} is not a writable directory")
+    frames = kitti_object(args.labels, 10.0)
+    if frames.labels is None:
+        raise NoInputError(f"{args.labels}: no label_2 folder; profiling needs labelled frames")
+    library = ModelLibrary.from_config(cfg)
+    results = measure(library, islice(frames, args.frames), vru_conf=cfg.policy.vru_conf)
+    doc = profile(library, results, labels=str(args.labels))
+    print(f"{doc['frames']} frames, {doc['vru_boxes']} VRU boxes, layout {cfg.inference.layout}", file=sys.stderr)
+    for name, t in doc["tiers"].items():
+        lo, hi = t["vru_recall_ci95"]
+        print(
+            f"{name:<6} accuracy (mAP50) {t['accuracy']:.3f}  VRU recall {t['vru_recall']:.3f} [{lo:.3f}, {hi:.3f}]"
+            f"  precision {t['vru_precision']:.3f}  AP50 VRU {t['ap50_vru']:.3f}  {t['latency_ms_mean']:.1f} ms",
+            file=sys.stderr,
+        )
+    if args.out is None:
+        print(json.dumps(doc, indent=2, allow_nan=False))
+    else:
+        write_profile(doc, args.out)
+        print(f"wrote {args.out}; point models.accuracy_file at it", file=sys.stderr)
     return 0
 
 

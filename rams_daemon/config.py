@@ -107,6 +107,7 @@ class ModelsConfig:
     nano: ModelConfig = _model("yolov8n-320.onnx", 320, 0.372)
     small: ModelConfig = _model("yolov8n-416.onnx", 416, 0.448)
     medium: ModelConfig = _model("yolov8n-640.onnx", 640, 0.503)
+    accuracy_file: str = _f("", path=True)
 
 
 @dataclass(frozen=True)
@@ -582,9 +583,28 @@ def config_from_dict(data: dict[str, Any], source: str = "<dict>", base_dir: Pat
     cfg: Config = _build(Config, data, "", base_dir, problems)
     if not problems:
         _cross_checks(cfg, problems)
+    if not problems and cfg.models.accuracy_file:
+        cfg = _measured_accuracies(cfg, data, problems)
     if problems:
         raise ConfigError(source, problems)
     return cfg
+
+
+def _measured_accuracies(cfg: Config, data: dict[str, Any], problems: list[str]) -> Config:
+    """Each tier's accuracy from ``models.accuracy_file``, unless the file sets ``models.<tier>.accuracy`` itself."""
+    from .tier_profile import read_accuracies
+
+    models = cfg.models
+    tiers = {f.name: getattr(models, f.name) for f in dataclasses.fields(models) if f.name != "accuracy_file"}
+    measured, found = read_accuracies(models.accuracy_file, {k: (m.path, m.input_size) for k, m in tiers.items()})
+    problems += found
+    given = data.get("models", {})
+    updated = {
+        k: dataclasses.replace(m, accuracy=measured[k])
+        for k, m in tiers.items()
+        if k in measured and "accuracy" not in given.get(k, {})
+    }
+    return dataclasses.replace(cfg, models=dataclasses.replace(models, **updated))
 
 
 def load_config(path: str | os.PathLike[str] | None = None, overrides: Sequence[str] = ()) -> Config:

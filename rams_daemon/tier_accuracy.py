@@ -6,19 +6,27 @@ every tier of a :class:`~rams_daemon.models.ModelLibrary` over labelled frames
 (KITTI layout) and counts VRU recall and precision at the VRU confidence floor,
 and AP at IoU 0.5 per KITTI benchmark class (Car, Pedestrian, Cyclist) from the
 detections the library returns (those at or above its ``conf_threshold``).
+
+``rams models profile`` writes the result as a tier-accuracy file
+(tier_profile.py, ``models.accuracy_file``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+import socket
+import time
+from pathlib import Path
 
 from .models import ModelLibrary
 from .report.matching import match
 from .report.metrics import APAccumulator, DetectionCounts, Moments
 from .report.runs import frame_matches
+from .tier_profile import PROFILE_KIND, PROFILE_VERSION, WEIGHT
 from .tiers import Tier
 from .vru import VRU_LABELS, is_vru_gt
 
@@ -100,3 +108,36 @@ def measure(
             res = library.infer(tier, frame.image)
             out[tier].add(gt, [d.to_dict() for d in res.detections], res.latency_ms.total, vru_conf)
     return out
+
+
+def profile(library: ModelLibrary, results: Mapping[Tier, TierAccuracy], *, labels: str) -> dict[str, Any]:
+    """The tier-accuracy document of one measurement: per tier its model, its accuracy and the figures behind it."""
+    inf = library.inference
+    first = next(iter(results.values()))
+    tiers = {}
+    for tier, acc in results.items():
+        model = library.models[tier]
+        summary = acc.summary()
+        tiers[tier.name] = {
+            "model": Path(model.cfg.path).name,
+            "input_size": model.input_size,
+            "accuracy": summary[WEIGHT],
+            **summary,
+        }
+    return {
+        "kind": PROFILE_KIND,
+        "version": PROFILE_VERSION,
+        "weight": WEIGHT,
+        "measured_unix": time.time(),
+        "host": socket.gethostname(),
+        "labels": labels,
+        "frames": first.frames,
+        "vru_boxes": first.vru.tp + first.vru.fn,
+        "inference": {
+            "layout": inf.layout,
+            "fold_overlap": inf.fold_overlap,
+            "conf_threshold": inf.conf_threshold,
+            "iou_threshold": inf.iou_threshold,
+        },
+        "tiers": tiers,
+    }
