@@ -178,7 +178,9 @@ class Daemon:
             on_state=self._on_source_state,
         )
         self._check_stop()
-        self.run_info = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri, inference=cfg.inference)
+        self.run_info = new_run(
+            "daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri, inference=cfg.inference
+        )
         if cfg.recording.enabled:
             self.recorder = Recorder(cfg.recording, header=self._header, on_event=self._on_rec_event).open()
             recording: Sink = RecorderSink(self.recorder)

@@ -14,13 +14,12 @@ detections the library returns (those at or above its ``conf_threshold``).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
-from typing import Any
-
 import socket
 import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from .models import ModelLibrary
 from .report.matching import match
