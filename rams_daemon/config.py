@@ -34,13 +34,25 @@ MAX_FILE_BYTES = 1024 * 1024  # a configuration is a few KiB; more is a mistake 
 MAX_DEPTH = 16  # tables and arrays; the deepest key is 3 tables down
 INT64 = (-(2**63), 2**63 - 1)  # TOML integers are 64-bit; larger ones must be refused
 SOURCE_SCHEMES = ("v4l2://", "gst:", "rtsp://", "rtsps://", "file:", "dir:")
+# A recording file starts with one chunk holding the schema of every topic and the calibration
+# and configuration messages: about 21 KiB before compression with the defaults (a long source
+# URI or fallback list adds to it). A limit below that rotates after every message; 64 KiB
+# leaves room for a large configuration and for the data chunks written after it.
+MIN_FILE_BYTES = 64 * 1024
 
 
 def _f(
-    default: Any, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False, path: bool = False
+    default: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    path: bool = False,
+    why: str = "",
 ) -> Any:
-    """A field with a default, an optional range and a 'resolve as path' flag."""
-    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "path": path}
+    """A field with a default, an optional range (``why``: the reason for it, told with a
+    value outside it) and a 'resolve as path' flag."""
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "path": path, "why": why}
     if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
         # a copy per instance: one shared list would let any config change every other one
         return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
@@ -104,9 +116,10 @@ def _model(name: str, size: int, acc: float) -> Any:
 
 @dataclass(frozen=True)
 class ModelsConfig:
-    nano: ModelConfig = _model("yolov8n-320.onnx", 320, 0.372)
-    small: ModelConfig = _model("yolov8n-416.onnx", 416, 0.448)
-    medium: ModelConfig = _model("yolov8n-640.onnx", 640, 0.503)
+    # accuracy: the dev tiers' mAP50 measured by rams models profile (etc/tier-accuracy.json)
+    nano: ModelConfig = _model("yolov8n-320.onnx", 320, 0.286)
+    small: ModelConfig = _model("yolov8n-416.onnx", 416, 0.319)
+    medium: ModelConfig = _model("yolov8n-640.onnx", 640, 0.356)
     accuracy_file: str = _f("", path=True)
 
 
@@ -236,7 +249,12 @@ class ImagesConfig:
 class RecordingConfig:
     enabled: bool = _f(True)
     dir: str = _f("/var/lib/rams/recordings", path=True)
-    max_file_bytes: int = _f(64 * 1024 * 1024, lo=4096)
+    max_file_bytes: int = _f(
+        64 * 1024 * 1024,
+        lo=MIN_FILE_BYTES,
+        why="every file starts with the schemas of all topics and the calibration and configuration "
+        "(about 21 KiB before compression); a smaller limit would start a new file at every message",
+    )
     max_file_s: float = _f(600.0, lo=1.0)
     flush_interval_s: float = _f(1.0, lo=0.0, lo_open=True, hi=3600.0)
     fsync_interval_s: float = _f(5.0, lo=0.0, hi=3600.0)
@@ -268,6 +286,8 @@ class LiveConfig:
     port: int = _f(8765, lo=0, hi=65535)
     image_rate_hz: float = _f(2.0, lo=0.0, hi=100.0)
     image_quality: int = _f(70, lo=1, hi=100)
+    max_clients: int = _f(4, lo=1, hi=64)
+    client_queue_kib: int = _f(1024, lo=64, hi=65536)
 
 
 @dataclass(frozen=True)
@@ -365,7 +385,8 @@ def _check_range(value: Any, meta: Mapping[str, Any], key: str, problems: list[s
         left = "(" if meta.get("lo_open") else "["
         lo_s = "-inf" if lo is None else f"{lo:g}"
         hi_s = "inf" if hi is None else f"{hi:g}"
-        problems.append(f"{key}: {show(value)} is out of range, expected a value in {left}{lo_s}, {hi_s}]")
+        why = f": {meta['why']}" if meta.get("why") else ""
+        problems.append(f"{key}: {show(value)} is out of range, expected a value in {left}{lo_s}, {hi_s}]{why}")
         return False
     return True
 
@@ -495,9 +516,10 @@ def _sink_checks(cfg: Config, problems: list[str]) -> None:
     if live.enabled:
         try:
             import foxglove  # noqa: F401  (the live view's WebSocket server)
+            import websockets  # noqa: F401  (and the relay in front of it)
         except ImportError:
             problems.append(
-                "live.enabled: the live view needs the foxglove-sdk package, which is not "
+                "live.enabled: the live view needs the foxglove-sdk and websockets packages, which are not "
                 "installed: pip install 'rams-daemon[live]' (or set live.enabled = false)"
             )
     if cfg.metrics.textfile and not cfg.metrics.textfile.endswith(".prom"):

@@ -28,6 +28,8 @@ START_NS = 1_780_000_000 * 10**9  # 2026-05-28, a fixed day so file days are sta
 LATENCY = {Tier.NANO: 18.0, Tier.SMALL: 31.0, Tier.MEDIUM: 72.0}
 TIERS = list(Tier)
 
+RECORDED_ACCURACY = {"NANO": 0.372, "SMALL": 0.448, "MEDIUM": 0.503}  # the tiers' weights the fleet records
+
 
 def _frame(rng: random.Random, seq: int, tier: Tier, t: float):
     """(ground truth or None, detections) of one frame."""
@@ -74,7 +76,7 @@ def write_host_day(
     }
     config = {
         "config": {
-            "models": {"nano": {"accuracy": 0.372}, "small": {"accuracy": 0.448}, "medium": {"accuracy": 0.503}},
+            "models": {t.lower(): {"accuracy": a} for t, a in RECORDED_ACCURACY.items()},
             "policy": {"name": "safety2", "vru_conf": 0.25},
         },
         "run": run,

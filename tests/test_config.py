@@ -7,7 +7,7 @@ import pytest
 from assets import RAMS, REPO
 
 from rams_daemon import load_config
-from rams_daemon.config import Config, config_from_dict, parse_override
+from rams_daemon.config import Config, ModelsConfig, config_from_dict, parse_override
 from rams_daemon.errors import ConfigError
 
 
@@ -203,7 +203,8 @@ def test_version_command():
 
 def test_partial_tier_table_keeps_that_tiers_defaults(tmp_path):
     cfg = load_config(write(tmp_path, '[models.nano]\npath = "/m/n.onnx"\n[models.medium]\naccuracy = 0.6\n'))
-    assert (cfg.models.nano.path, cfg.models.nano.input_size, cfg.models.nano.accuracy) == ("/m/n.onnx", 320, 0.372)
+    nano = cfg.models.nano
+    assert (nano.path, nano.input_size, nano.accuracy) == ("/m/n.onnx", 320, ModelsConfig().nano.accuracy)
     assert (cfg.models.medium.input_size, cfg.models.medium.accuracy) == (640, 0.6)
     assert cfg.models.small.input_size == 416
 

@@ -106,3 +106,17 @@ def test_measure_skips_unlabelled_frames_and_counts_the_labelled(kitti, library)
     unlabelled = [type(f)(f.image, f.t, f.source, f.name, None) for f in frames]
     results = measure(library, frames + unlabelled, tiers=[Tier.NANO])
     assert list(results) == [Tier.NANO] and results[Tier.NANO].frames == 3
+
+
+def test_default_weights_are_the_shipped_measurement_of_the_dev_tiers():
+    """etc/tier-accuracy.json is `rams models profile` on kitti_object_eval; the built-in accuracies are its figures."""
+    from assets import REPO
+
+    from rams_daemon.config import ModelsConfig
+    from rams_daemon.tier_profile import read_accuracies
+
+    models = ModelsConfig()
+    tiers = {t.key: (getattr(models, t.key).path, getattr(models, t.key).input_size) for t in Tier}
+    measured, problems = read_accuracies(str(REPO / "etc" / "tier-accuracy.json"), tiers)
+    assert problems == []
+    assert {k: round(v, 3) for k, v in measured.items()} == {t.key: getattr(models, t.key).accuracy for t in Tier}

@@ -8,14 +8,13 @@ import statistics
 import pytest
 from mcap.reader import make_reader
 
-from fleet_data import same, write_fleet
+from fleet_data import RECORDED_ACCURACY, same, write_fleet
 
 from rams_daemon.recording import schemas
 from rams_daemon.report import read_runs
 from rams_daemon.report.matching import match_vru
 from rams_daemon.report.metrics import Histogram, swas, swas_normalised, wilson
 from rams_daemon.report.partials import ExactMoments, Segments, Series
-from rams_daemon.report.runs import DEFAULT_ACCURACY
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +89,7 @@ def test_figures_equal_a_direct_computation(fleet):
         s = one[run_id].summary()
         lat = [sum(d["latency_ms"].values()) for d, _ in msgs]
         tiers = [d["tier"] for d, _ in msgs]
-        acc = [DEFAULT_ACCURACY[t] for t in tiers]
+        acc = [RECORDED_ACCURACY[t] for t in tiers]
         assert s["N"] == len(msgs)
         assert s["latency_ms"]["mean"] == pytest.approx(statistics.fmean(lat), rel=1e-15)
         assert s["latency_ms"]["sd"] == pytest.approx(statistics.stdev(lat), rel=1e-12)
@@ -104,7 +103,7 @@ def test_figures_equal_a_direct_computation(fleet):
         labelled = [(d, g) for d, g in msgs if g is not None]
         v_star = [any(o["label"] in ("person", "cyclist") and not o["ignore"] for o in g) for _, g in labelled]
         assert s["swas_oracle"] == pytest.approx(
-            swas([DEFAULT_ACCURACY[d["tier"]] for d, _ in labelled], v_star), rel=1e-12
+            swas([RECORDED_ACCURACY[d["tier"]] for d, _ in labelled], v_star), rel=1e-12
         )
         assert s["switches"] == sum(a != b for a, b in zip(tiers, tiers[1:]))
         assert s["stalls"] == sum(d["stalled"] for d, _ in msgs)

@@ -69,7 +69,7 @@ def test_main_row_cells(summaries):
     assert row["N"] == "4" and row["N/S/M %"] == "50 / 0 / 50"
     assert row["lat mean"] == "25.0" and row["sw/inf"] == "0.500"  # NANO>MEDIUM, MEDIUM>NANO: 2 of 4
     assert row["stalls"] == "0" and row["drops"] == "0"
-    assert row["a_bar"] == f"{(0.372 + 0.503) / 2:.3f}"
+    assert row["a_bar"] == f"{(DEFAULT_ACCURACY['NANO'] + DEFAULT_ACCURACY['MEDIUM']) / 2:.3f}"
     assert row["VRU recall"] == "0.500" and row["frame miss"] == "0.500"
     # weighted by the fixed runs' recall (0 for NANO, 1 for MEDIUM) at the 50/50 mix
     assert summaries[2]["weighted_recall_ref"] == "fixed" and row["w. recall"] == "0.500"
