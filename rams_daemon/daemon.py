@@ -128,6 +128,7 @@ class Daemon:
         self.calibration: calib.Calibration | None = None
         self.recorder: Recorder | None = None  # None: recording off (or not yet open)
         self._background: BackgroundSink | None = None  # the recorder's sink with inference.overlap
+        self.live: live.LiveSink | None = None  # [live] on and its address bound
         self.running: Running | None = None  # set once start() has built everything
         self.final_recording: Path | None = None
         self._last_status = 0.0
@@ -187,9 +188,9 @@ class Daemon:
             if cfg.inference.overlap:  # encoding and writing off the inference thread
                 recording = self._background = BackgroundSink(recording)
             self.sinks.insert(0, recording)
-        self.sinks.extend(
-            s for s in (live.from_config(cfg.live, source=cfg.source.uri), metrics.from_config(cfg)) if s is not None
-        )
+        self.live = live.from_config(cfg.live, source=cfg.source.uri)
+        self.sinks.extend(s for s in (self.live, metrics.from_config(cfg)) if s is not None)
+        self.sinks.on_header(self._header())
         self.event("start", policy=cfg.policy.name, source=cfg.source.uri)
         if cal.rejected:
             self.event("calibration-rejected", **cal.rejected)
@@ -218,6 +219,8 @@ class Daemon:
             raise StopRequested("stop requested during start-up")
 
     def _header(self) -> dict[str, dict]:
+        """The messages every recording file starts with, and the sinks' header (the live view
+        latches them): produced here only, so whatever must not leave the device is removed here."""
         assert self.calibration is not None
         return {
             schemas.CALIBRATION: self.calibration.to_dict(),
@@ -349,6 +352,7 @@ class Daemon:
             "source_waiting": run.capture.waiting(),
             "source_errors": run.capture.read_errors,
             "status_interval_s": self.cfg.daemon.status_interval_s,
+            "live": self.live.stats() if self.live else None,
         }
 
     def _periodic(self) -> None:
@@ -416,6 +420,8 @@ class Daemon:
             )
             if self.recorder:
                 self.recorder.write(schemas.CONFIG, self._header()[schemas.CONFIG])
+        if applied:
+            self.sinks.on_header(self._header())
         log.info("configuration reloaded", applied=applied, needs_restart=restart)
         self.event("reload", applied=applied, needs_restart=restart)
 

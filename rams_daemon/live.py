@@ -6,11 +6,17 @@ client subscribes to its channel (``has_sinks``): a server nobody watches
 costs the frame loop one check per channel. JPEG frames are encoded on a
 worker thread at ``live.image_rate_hz``, the newest frame winning, so a
 subscriber never slows inference by the encoder's time.
+
+foxglove-sdk's server listens on a loopback port only; the viewers connect to
+the relay (live_relay.py) on ``live.bind:live.port``, which takes either name
+of the protocol, limits and queues each viewer, and never lets one hold a stop.
 """
 
 from __future__ import annotations
 
 import ipaddress
+import logging
+import re
 import threading
 import time
 from typing import Any
@@ -21,6 +27,7 @@ import structlog
 from .config import LiveConfig
 from .controller import StepResult, TierSwitch
 from .errors import UnavailableError
+from .logsetup import LogThrottle
 from .pipeline import BaseSink, PipelineFrame
 from .pressure import PressureSample
 from .recording import messages, schemas
@@ -28,7 +35,25 @@ from .recording.messages import encode
 
 log = structlog.get_logger(__name__)
 
-TOPICS = (schemas.IMAGE, schemas.ANNOTATIONS, schemas.INFERENCE, schemas.PRESSURE, schemas.TIER_SWITCH, schemas.EVENTS)
+TOPICS = (
+    schemas.IMAGE,
+    schemas.ANNOTATIONS,
+    schemas.INFERENCE,
+    schemas.PRESSURE,
+    schemas.TIER_SWITCH,
+    schemas.EVENTS,
+    schemas.CALIBRATION,
+    schemas.CONFIG,
+)
+NEWEST_ONLY = (schemas.IMAGE, schemas.ANNOTATIONS)  # a viewer behind gets the newest frame, not a backlog
+LATCHED = (schemas.CALIBRATION, schemas.CONFIG)  # a viewer that subscribes gets the last one at once
+# The SDK's own per-client queue (messages; it drops the oldest when full). The relay reads it
+# as fast as it comes, so it stays near empty: this bounds only a relay starved of CPU.
+SDK_BACKLOG = 64
+# close(): the relay's sockets, then the SDK's server, each given this long (whatever the viewers do).
+STOP_STEP_S = 0.6
+# The SDK's Rust loggers (forwarded to Python's logging by pyo3-log), routed through structlog.
+SDK_LOGGERS = ("foxglove", "tungstenite", "tokio_tungstenite")
 
 
 def is_loopback(host: str) -> bool:
@@ -38,16 +63,53 @@ def is_loopback(host: str) -> bool:
 def _sdk() -> Any:
     try:
         import foxglove
+        import websockets  # noqa: F401  (live_relay.py)
     except ImportError:
-        raise UnavailableError("live.enabled needs the foxglove-sdk package: pip install 'rams-daemon[live]'") from None
+        raise UnavailableError(
+            "live.enabled needs the foxglove-sdk and websockets packages: pip install 'rams-daemon[live]'"
+        ) from None
     return foxglove
 
 
+class SdkLog(logging.Handler):
+    """The SDK's log records as structlog lines (JSON in the journal), each message pattern
+    (digits masked: one line per client address would be a flood) once per 10 s, with the
+    number held back."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self._throttles: dict[tuple[str, str], LogThrottle] = {}
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        key = (record.name, re.sub(r"\d+", "N", text)[:200])
+        if key not in self._throttles and len(self._throttles) >= 256:
+            self._throttles.clear()
+        held = self._throttles.setdefault(key, LogThrottle()).allow()
+        if held is not None:
+            level = "error" if record.levelno >= logging.ERROR else "warning"
+            getattr(log, level)("live view server: " + text[:2000], sdk_logger=record.name, not_logged=held)
+
+
+def route_sdk_logs() -> None:
+    """Once per process: the SDK's loggers at WARNING (the records below never cross into
+    Python), through :class:`SdkLog` only (Python's last-resort handler would print plain text)."""
+    for name in SDK_LOGGERS:
+        logger = logging.getLogger(name)
+        if not any(isinstance(h, SdkLog) for h in logger.handlers):
+            logger.addHandler(SdkLog())
+        logger.setLevel(logging.WARNING)
+        logger.propagate = False
+
+
 class LiveSink(BaseSink):
-    """Publishes every step, switch, pressure sample and event to the WebSocket clients."""
+    """Publishes every step, switch, pressure sample, event and header to the WebSocket clients."""
 
     def __init__(self, cfg: LiveConfig, *, source: str):
         foxglove = _sdk()
+        from .live_relay import Relay
+
+        route_sdk_logs()  # before the server starts: pyo3-log caches the levels it sees
         self.cfg, self.source = cfg, source
         self.context = foxglove.Context()  # its own: nothing else logged in-process reaches the clients
         self.channels: dict[str, Any] = {}
@@ -59,8 +121,28 @@ class LiveSink(BaseSink):
                 message_encoding="json",
                 context=self.context,
             )
-        self.server = foxglove.start_server(name="rams", host=cfg.bind, port=cfg.port, context=self.context)
-        self.port = self.server.port
+        self._latched: dict[str, bytes] = {}
+        self.server = foxglove.start_server(
+            name="rams",
+            host="127.0.0.1",
+            port=0,
+            context=self.context,
+            server_listener=_latch(self),
+            message_backlog_size=SDK_BACKLOG,
+        )
+        self.relay = Relay(
+            cfg.bind,
+            cfg.port,
+            self.server.port,
+            max_clients=cfg.max_clients,
+            queue_bytes=cfg.client_queue_kib * 1024,
+            newest_only={self.channels[t].id() for t in NEWEST_ONLY},
+        )
+        try:
+            self.port = self.relay.start()
+        except BaseException:
+            self._stop_server()
+            raise
         if is_loopback(cfg.bind):
             log.info(
                 "live view listening",
@@ -85,9 +167,20 @@ class LiveSink(BaseSink):
     def _publish(self, topic: str, payload: dict, log_time_ns: int | None = None) -> None:
         channel = self.channels[topic]
         if channel.has_sinks():
-            if not schemas.TOPICS[topic].foxglove:  # as the recorder writes it
-                payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
-            channel.log(encode(payload), log_time=log_time_ns if log_time_ns is not None else time.time_ns())
+            channel.log(
+                self._encode(topic, payload), log_time=log_time_ns if log_time_ns is not None else time.time_ns()
+            )
+
+    @staticmethod
+    def _encode(topic: str, payload: dict) -> bytes:
+        if not schemas.TOPICS[topic].foxglove:  # as the recorder writes it
+            payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
+        return encode(payload)
+
+    def stats(self) -> dict[str, int]:
+        """Viewers connected, served since start, refused (``live.max_clients``), and messages
+        dropped for viewers that fell behind (the daemon's status, ``live``)."""
+        return self.relay.stats()
 
     # ------------------------------------------------------------ sink
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
@@ -130,11 +223,36 @@ class LiveSink(BaseSink):
     def on_event(self, kind: str, detail: dict[str, Any]) -> None:
         self._publish(schemas.EVENTS, {"kind": kind, "t": time.monotonic(), "detail": detail})
 
+    def on_header(self, messages: dict[str, dict]) -> None:
+        for topic, payload in messages.items():
+            if topic in LATCHED:
+                self._latched[topic] = data = self._encode(topic, dict(payload))
+                if self.channels[topic].has_sinks():
+                    self.channels[topic].log(data, log_time=time.time_ns())
+
+    def resend_latched(self, topic: str) -> None:
+        """A viewer subscribed to ``topic``: the last header message, at once (the viewers
+        already subscribed get it once more)."""
+        data = self._latched.get(topic)
+        if data is not None:
+            self.channels[topic].log(data, log_time=time.time_ns())
+
     def close(self) -> None:
+        """Within about 2 s whatever the viewers do: the relay aborts their sockets, so the
+        SDK's server has none left to wait for; a stop that still hangs is left behind."""
         self._closing = True
         self._wake.set()
-        self._worker.join(timeout=5)
-        self.server.stop()
+        relay_done = self.relay.close(STOP_STEP_S)
+        self._worker.join(timeout=STOP_STEP_S / 2)
+        server_done = self._stop_server()
+        if not (relay_done and server_done):
+            log.warning("live view did not stop in time, left behind", relay=relay_done, server=server_done)
+
+    def _stop_server(self) -> bool:
+        stopper = threading.Thread(target=self.server.stop, name="rams-live-stop", daemon=True)
+        stopper.start()
+        stopper.join(STOP_STEP_S)
+        return not stopper.is_alive()
 
     # ------------------------------------------------------------ images
     def _image_loop(self) -> None:
@@ -167,12 +285,24 @@ class LiveSink(BaseSink):
         self._publish(schemas.ANNOTATIONS, dict(messages.image_annotations(detections, stamp)), capture_ns)
 
 
+def _latch(sink: LiveSink) -> Any:
+    """The SDK's server listener: a subscription to a latched channel gets its last message."""
+    from foxglove.websocket import ServerListener
+
+    class Latch(ServerListener):  # the protocol's no-op defaults for every other call
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            if channel.topic in LATCHED:
+                sink.resend_latched(channel.topic)
+
+    return Latch()
+
+
 def from_config(cfg: LiveConfig, *, source: str) -> LiveSink | None:
     """The live sink, or None when it is off or its address cannot be bound (recording goes on)."""
     if not cfg.enabled:
         return None
     try:
         return LiveSink(cfg, source=source)
-    except RuntimeError as exc:  # the SDK's FoxgloveError: address in use, not an address of this host
+    except (OSError, RuntimeError) as exc:  # address in use, not an address of this host; the SDK's FoxgloveError
         log.error("live view not started, recording goes on without it", bind=cfg.bind, port=cfg.port, error=str(exc))
         return None

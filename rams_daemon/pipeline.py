@@ -63,6 +63,8 @@ class Sink(Protocol):
 
     def on_status(self, status: dict[str, Any]) -> None: ...
 
+    def on_header(self, messages: dict[str, dict[str, Any]]) -> None: ...
+
     def close(self) -> None: ...
 
 
@@ -83,6 +85,10 @@ class BaseSink:
 
     def on_status(self, status: dict[str, Any]) -> None:
         """The daemon's status (Daemon.status()) every daemon.status_interval_s."""
+
+    def on_header(self, messages: dict[str, dict[str, Any]]) -> None:
+        """The messages each recording file starts with ({topic: payload}: calibration, the
+        effective configuration), at start and again whenever they change."""
 
     def close(self) -> None:
         pass
@@ -113,6 +119,9 @@ class Sinks(list[Sink]):
 
     def on_status(self, status: dict[str, Any]) -> None:
         self._each("on_status", status)
+
+    def on_header(self, messages: dict[str, dict[str, Any]]) -> None:
+        self._each("on_header", messages)
 
     def close(self) -> None:
         self._each("close")

@@ -239,6 +239,9 @@ class BackgroundSink:
     def on_status(self, status: dict) -> None:
         self._queue.put(("on_status", (status,)))
 
+    def on_header(self, messages: dict) -> None:
+        self._queue.put(("on_header", (messages,)))
+
     def flush(self) -> None:
         if not self._closed:
             self._queue.join()
