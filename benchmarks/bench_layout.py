@@ -10,7 +10,9 @@ precision, AP50 for person, cyclist and car (from the detections at the
 library's confidence floor), measured with tier_accuracy.measure (the
 report's own matching). ``latency``: ``library.infer`` per frame, letterbox
 and fold in alternating rounds on the same frames; prints the fold/letterbox
-ratio of the round medians per tier (min, median, max over rounds).
+ratio of the round medians per tier (min, median, max over rounds); ``--cpu``
+times one intra-op thread by its CPU clock, which other jobs on a shared
+machine barely move.
 ``vtest``: on the 768x576 demo clip auto must detect exactly what letterbox does.
 ``picture``: docs/img/fold.png, one KITTI frame as NANO's letterboxed and folded
 input, each with the VRU boxes NANO found, drawn back on the frame.
@@ -38,9 +40,9 @@ from rams_daemon.tier_accuracy import measure  # noqa: E402
 DEFAULT_OVERLAP = InferenceConfig().fold_overlap
 
 
-def library(layout: str, overlap: float = DEFAULT_OVERLAP) -> ModelLibrary:
+def library(layout: str, overlap: float = DEFAULT_OVERLAP, intra: int = 0) -> ModelLibrary:
     paths = {t: (str(p), s) for t, (p, s) in dev_models().items()}
-    return ModelLibrary.from_paths(paths, InferenceConfig(layout=layout, fold_overlap=overlap))
+    return ModelLibrary.from_paths(paths, InferenceConfig(layout=layout, fold_overlap=overlap, intra_op_threads=intra))
 
 
 def eval_frames(n: int | None) -> list:
@@ -76,7 +78,9 @@ def accuracy(args: argparse.Namespace) -> None:
 
 def latency(args: argparse.Namespace) -> None:
     images = [f.image for f in eval_frames(args.frames)]
-    libs = {"letterbox": library("letterbox"), "fold": library("fold")}
+    intra = 1 if args.cpu else 0
+    libs = {"letterbox": library("letterbox", intra=intra), "fold": library("fold", intra=intra)}
+    clock = time.thread_time if args.cpu else time.perf_counter
     for lib in libs.values():  # settle caches and clocks
         for t in Tier:
             for im in images[:3]:
@@ -90,13 +94,14 @@ def latency(args: argparse.Namespace) -> None:
             for name in order:
                 times = []
                 for im in images:
-                    t0 = time.perf_counter()
+                    t0 = clock()
                     res = libs[name].infer(tier, im)
-                    times.append((time.perf_counter() - t0) * 1e3)
+                    times.append((clock() - t0) * 1e3)
                     pre[name][tier].append(res.latency_ms.pre)
                 med[name] = statistics.median(times)
             ratios[tier].append(med["fold"] / med["letterbox"])
-    print(f"library.infer, fold / letterbox, medians of {len(images)} KITTI frames, {args.rounds} alternating rounds")
+    what = "CPU time of the calling thread, 1 intra-op thread" if args.cpu else "wall time"
+    print(f"library.infer {what}, fold / letterbox, medians of {len(images)} KITTI frames, {args.rounds} rounds")
     print("| tier | ratio min | median | max | pre ms letterbox | pre ms fold |")
     print("|---|---|---|---|---|---|")
     for tier in Tier:
@@ -166,6 +171,11 @@ def main() -> None:
     lat = sub.add_parser("latency")
     lat.add_argument("--rounds", type=int, default=6)
     lat.add_argument("--frames", type=int, default=20)
+    lat.add_argument(
+        "--cpu",
+        action="store_true",
+        help="one intra-op thread, timed by the thread's CPU clock: the cost, robust to other load on the machine",
+    )
     v = sub.add_parser("vtest")
     v.add_argument("--frames", type=int, default=200)
     pic = sub.add_parser("picture")

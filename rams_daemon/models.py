@@ -16,7 +16,16 @@ from .errors import ModelError
 from .onnx_runtime import onnxruntime as ort
 from .tensorrt import TRT_PROVIDER, engine_cache_dir, provider_options, tensorrt_version
 from .tiers import Tier
-from .yolo import Detection, Letterbox, choose_strips, letterbox, parse_names, postprocess, preprocess
+from .yolo import (
+    Detection,
+    Letterbox,
+    choose_strips,
+    letterbox,
+    parse_names,
+    postprocess,
+    preprocess,
+    stack_shape,
+)
 
 log = structlog.get_logger(__name__)
 
@@ -144,8 +153,8 @@ class InputBuffer:
         same = geometry == self.geometry
         if not same:
             self.strips = choose_strips(geometry[0], geometry[1], self.layout, self.overlap)
-            _, nw, nh = letterbox(geometry[0], geometry[1], self.size, self.strips, self.overlap)
-            self.resized = np.empty((nh, nw, 3), np.uint8)
+            lb, nw, nh = letterbox(geometry[0], geometry[1], self.size, self.strips, self.overlap)
+            self.resized = np.empty(stack_shape(lb, nw, nh, self.size), np.uint8)
             self.geometry = None  # until the padding of the new geometry is written
         _, lb = preprocess(
             frame_bgr,

@@ -189,6 +189,11 @@ def letterbox(width: int, height: int, size: int, strips: int = 1, overlap: floa
     return Letterbox(scale, float(left), float(top), width, height, strips, sw, sh, offsets), nw, nh
 
 
+def stack_shape(lb: Letterbox, nw: int, nh: int, size: int) -> tuple[int, int, int]:
+    """The uint8 HWC buffer ``preprocess`` resizes into: the frame's, or the fold's full-width stack."""
+    return (nh, size, 3) if lb.strips > 1 else (nh, nw, 3)
+
+
 def preprocess(
     frame_bgr: np.ndarray,
     size: int,
@@ -206,19 +211,27 @@ def preprocess(
     so a caller can reuse one buffer per model; ``padded=True`` says it
     already holds the padding of this frame geometry, so only the image area
     is written (the padding of a fixed camera never changes). ``resized``, a
-    uint8 HWC buffer of the resized stack's shape, saves the resize its
-    allocation.
+    uint8 HWC buffer of :func:`stack_shape`, saves the resize its allocation
+    (and, with ``padded``, holds the fold's side padding already).
     """
     h, w = frame_bgr.shape[:2]
     lb, nw, nh = letterbox(w, h, size, strips, overlap)
-    if resized is None or resized.shape != (nh, nw, 3):
-        resized = None
+    shape = stack_shape(lb, nw, nh, size)
+    if resized is None or resized.shape != shape:
+        resized, padded = None, False
+    top, left = int(lb.pad_y), int(lb.pad_x)
     if strips > 1:
-        image = np.empty((nh, nw, 3), np.uint8) if resized is None else resized
+        # The stack is as wide as the input, its side columns already the padding,
+        # so the normalising copies below write whole rows (about twice as fast).
+        image = np.empty(shape, np.uint8) if resized is None else resized
+        if not padded:
+            image[:, :left].fill(PAD_VALUE)
+            image[:, left + nw :].fill(PAD_VALUE)
         sh = lb.strip_height
         for i, x0 in enumerate(lb.offsets):  # each strip straight into its rows of the stack
-            rows = image[i * sh : (i + 1) * sh]
+            rows = image[i * sh : (i + 1) * sh, left : left + nw]
             cv2.resize(frame_bgr[:, x0 : x0 + lb.strip_width], (nw, sh), dst=rows, interpolation=cv2.INTER_LINEAR)
+        nw, left = size, 0
     elif (nw, nh) == (w, h):
         image = frame_bgr
     elif resized is not None:
@@ -226,7 +239,6 @@ def preprocess(
     else:
         image = cv2.resize(frame_bgr, (nw, nh), interpolation=cv2.INTER_LINEAR)
     blob = np.empty((1, 3, size, size), np.float32) if out is None else out
-    top, left = int(lb.pad_y), int(lb.pad_x)
     if out is None or not padded:  # only the padding strips: the image area is written below
         pad = PAD_VALUE / 255.0
         blob[0, :, :top].fill(pad)

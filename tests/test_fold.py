@@ -198,3 +198,16 @@ def test_daemon_replay_and_cache_detect_the_same_on_folded_frames(tmp_path, libr
     assert [strips for strips, _ in from_daemon] == [2, 2, 2]
     assert from_daemon == from_replay == from_cache
     assert any(d["label"] == "person" for _, dets in from_daemon for d in dets)
+
+
+def test_a_reused_folded_input_equals_a_fresh_one_across_geometry_changes():
+    from rams_daemon.models import InputBuffer
+
+    rng = np.random.default_rng(5)
+    a = rng.integers(0, 255, (375, 1242, 3), np.uint8)
+    b = rng.integers(0, 255, (370, 1224, 3), np.uint8)
+    buffer = InputBuffer(320, "auto", OVERLAP)
+    for frame in (a, a, b, b, a):  # new geometry, the same again (padding kept), and back
+        buffer.fill(frame)
+        fresh, lb = preprocess(frame, 320, strips=2, overlap=OVERLAP)
+        assert buffer.strips == lb.strips == 2 and np.array_equal(buffer.blob, fresh)
