@@ -1,15 +1,22 @@
-"""structlog set-up: JSON lines off a TTY (journald), readable console output on one."""
+"""structlog set-up: JSON lines off a TTY (journald), readable console output on one.
+
+To the journal each line starts with its syslog priority (``<4>`` for a
+warning), so journald files it at that level instead of all at ``info``.
+"""
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
 import time
 from typing import Any
 
 import numpy as np
 import structlog
+
+from . import redact
 
 _LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
 
@@ -25,6 +32,31 @@ def json_default(obj: Any) -> Any:
     return str(obj)
 
 
+# syslog(3) priorities by log method: journald files a line prefixed "<N>" at priority N
+_PRIORITIES = {"critical": 2, "exception": 3, "error": 3, "warning": 4, "warn": 4, "info": 6, "debug": 7}
+
+
+def to_journal(stream: Any, environ: Any = None) -> bool:
+    """True when ``stream`` is the journal's stdout stream: systemd sets ``JOURNAL_STREAM`` to its
+    ``device:inode`` (a stream redirected elsewhere, e.g. to a file by a test, keeps the variable)."""
+    value = (os.environ if environ is None else environ).get("JOURNAL_STREAM", "")
+    try:
+        st = os.fstat(stream.fileno())
+    except (AttributeError, OSError, ValueError):
+        return False
+    return value == f"{st.st_dev}:{st.st_ino}"
+
+
+def with_priority(renderer: Any) -> Any:
+    """``renderer`` whose lines start with the journal's ``<N>`` priority prefix (systemd's
+    ``SyslogLevelPrefix=yes``, the default), so ``journalctl -p warning`` finds the warnings."""
+
+    def render(logger: Any, method: str, event_dict: dict[str, Any]) -> str:
+        return f"<{_PRIORITIES.get(method, 6)}>{renderer(logger, method, event_dict)}"
+
+    return render
+
+
 def configure(level: str = "info", fmt: str = "auto", stream: Any = None) -> None:
     """Configure structlog for the process; ``fmt`` is auto, json or console."""
     stream = stream or sys.stderr
@@ -35,12 +67,15 @@ def configure(level: str = "info", fmt: str = "auto", stream: Any = None) -> Non
         renderer = structlog.processors.JSONRenderer(serializer=json.dumps, default=json_default)
     else:
         renderer = structlog.dev.ConsoleRenderer(colors=False)
+    if to_journal(stream):
+        renderer = with_priority(renderer)
     structlog.configure(
         processors=[
             structlog.contextvars.merge_contextvars,
             structlog.processors.add_log_level,
             structlog.processors.TimeStamper(fmt="iso", utc=True),
             structlog.processors.format_exc_info,
+            redact.structlog_processor,  # after the traceback is text: its messages may hold a URI
             renderer,
         ],
         wrapper_class=structlog.make_filtering_bound_logger(_LEVELS[level]),

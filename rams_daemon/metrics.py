@@ -37,7 +37,7 @@ log = structlog.get_logger(__name__)
 
 # Inference wall time, seconds: a Pi 5 NANO takes ~20 ms, a loaded MEDIUM can take a second.
 LATENCY_BUCKETS = (0.005, 0.01, 0.02, 0.035, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3, 0.5, 0.75, 1.0, 2.0, 5.0)
-SOURCE_STATES = ("connecting", "connected", "reconnecting", "ended", "failed")
+SOURCE_STATES = ("connecting", "connected", "stalled", "reconnecting", "ended", "failed")
 DAEMON_STATES = ("starting", "running", "stopping", "stopped")
 
 
@@ -67,7 +67,8 @@ class StatusCollector:
             ("rams_probes", "probes", "Probe frames run on a higher tier"),
             ("rams_dropped_frames", "dropped", "Camera frames dropped before inference (the loop was busy)"),
             ("rams_frame_errors", "frame_errors", "Frames that failed and were skipped"),
-            ("rams_source_errors", "source_errors", "Frame source read errors"),
+            ("rams_source_errors", "source_errors", "Frame source errors: failed reads and stalls"),
+            ("rams_source_stalls", "source_stalls", "Times the source stalled (connected, no frame)"),
         ):
             yield CounterMetricFamily(name, doc, value=st.get(key) or 0)
         rec = st["recording"]
@@ -83,14 +84,28 @@ class StatusCollector:
             "1 while recording is degraded (write errors, disk full), 0 when healthy or off",
             value=1 if rec["degraded"] else 0,
         )
+        for key, name, doc in (
+            ("free_bytes", "rams_storage_free_bytes", "Free space on the recording filesystem (bytes)"),
+            ("fs_bytes", "rams_storage_size_bytes", "Size of the recording filesystem (bytes)"),
+        ):
+            if rec.get(key) is not None:
+                yield GaugeMetricFamily(name, doc, value=rec[key])
+        yield CounterMetricFamily(
+            "rams_retention_deleted_files",
+            "Recording files retention deleted (age, byte budget, free-space floor)",
+            value=rec.get("deleted_files") or 0,
+        )
         if st["R"] is not None:
             yield GaugeMetricFamily(
-                "rams_pressure", "Resource-pressure index R(t) of the last step (0 idle .. 1 saturated)", value=st["R"]
+                "rams_pressure_ratio",
+                "Resource-pressure index R(t) of the last step (0 idle .. 1 saturated)",
+                value=st["R"],
             )
-        yield GaugeMetricFamily("rams_fps", "Frames per second over the last 64 frames", value=st["fps"])
         for key in ("theta_low", "theta_high"):
             if st.get(key) is not None:
-                yield GaugeMetricFamily(f"rams_calibration_{key}", f"Calibrated threshold {key} on R", value=st[key])
+                yield GaugeMetricFamily(
+                    f"rams_calibration_{key}_ratio", f"Calibrated threshold {key} on R(t)", value=st[key]
+                )
         yield GaugeMetricFamily(
             "rams_calibration_rejected",
             "1 when the last calibration was refused and fallback or previous thresholds are in force",
@@ -100,12 +115,13 @@ class StatusCollector:
             "rams_source_state", "State of the frame source", value=_states(st["source_state"], SOURCE_STATES)
         )
         yield StateSetMetricFamily("rams_state", "State of the daemon", value=_states(st["state"], DAEMON_STATES))
-        yield StateSetMetricFamily(
-            "rams_tier", "Tier of the last step", value=_states(st["tier"], tuple(t.name for t in Tier))
-        )
+        tier = GaugeMetricFamily("rams_tier", "1 for the tier of the last step, 0 for the others", labels=["tier"])
+        for t in Tier:  # the label every tier metric uses, not a state set's own (rams_tier="...")
+            tier.add_metric([t.name], 1 if st["tier"] == t.name else 0)
+        yield tier
         yield InfoMetricFamily(
-            "rams",
-            "The running daemon",
+            "rams_build",
+            "The running daemon: version, policy and source (its password masked)",
             value={"version": __version__, "policy": str(st["policy"]), "source": str(st["source"])},
         )
 

@@ -102,14 +102,18 @@ def test_textfile_of_a_real_run_agrees_with_the_run(tmp_path):
     assert samples[("rams_frame_errors_total", ())] == 0
     assert samples[("rams_recording_messages_total", ())] == messages  # every message recorded, once
     assert samples[("rams_recording_degraded", ())] == 0
-    assert samples[("rams_calibration_theta_low", ())] == calibration["theta_low"]
-    assert samples[("rams_calibration_theta_high", ())] == calibration["theta_high"]
-    assert samples[("rams_pressure", ())] == status["R"]
+    assert samples[("rams_calibration_theta_low_ratio", ())] == calibration["theta_low"]
+    assert samples[("rams_calibration_theta_high_ratio", ())] == calibration["theta_high"]
+    assert samples[("rams_pressure_ratio", ())] == status["R"]
+    assert 0 < samples[("rams_storage_free_bytes", ())] <= samples[("rams_storage_size_bytes", ())]
+    assert samples[("rams_retention_deleted_files_total", ())] == 0
     assert by_label(samples, "rams_state", "rams_state") == {"starting": 0, "running": 0, "stopping": 0, "stopped": 1}
     assert by_label(samples, "rams_source_state", "rams_source_state")["connected"] == 1
     last = inference[-1]["tier"]
-    assert by_label(samples, "rams_tier", "rams_tier")[last] == 1
-    info = [dict(labels) for (n, labels), v in samples.items() if n == "rams_info"]
+    assert by_label(samples, "rams_tier", "tier") == {t: int(t == last) for t in ("NANO", "SMALL", "MEDIUM")}
+    tier_labels = {k for (n, labels) in samples if n.startswith("rams_") for k, _ in labels if "tier" in k}
+    assert tier_labels == {"tier"}  # one label name for the tier in every metric
+    info = [dict(labels) for (n, labels), v in samples.items() if n == "rams_build_info"]
     assert info and info[0]["policy"] == "safety2" and info[0]["source"].startswith("dir:")
     assert seen_running[("rams_recording_bytes", ())] > 0  # the file being written, mid-run
 
@@ -124,3 +128,46 @@ def test_textfile_must_be_a_prom_file():
     assert config_from_dict({}).metrics.textfile == ""  # off by default
     with pytest.raises(ConfigError, match=r"metrics.textfile: .*\*.prom"):
         config_from_dict({"metrics": {"textfile": "/var/lib/node_exporter/textfile/rams.txt"}})
+
+
+NODE_EXPORTER = next(
+    (p for p in ("/usr/bin/prometheus-node-exporter", "/usr/bin/node_exporter") if Path(p).exists()), None
+)
+
+
+@pytest.mark.skipif(NODE_EXPORTER is None, reason="node_exporter is not installed (tools/bootstrap.sh installs it)")
+def test_node_exporter_serves_the_textfile_through_the_documented_link(tmp_path):
+    """docs/metrics.md's set-up with Debian's node_exporter: one textfile directory, a link to /run/rams."""
+    import socket
+    import urllib.request
+
+    status = {
+        "state": "running", "tier": "NANO", "policy": "safety2", "source": "dir:/x", "R": 0.3, "theta_low": 0.1,
+        "theta_high": 0.2, "tier_counts": {"NANO": 4}, "switches": 0, "stalls": 0, "dropped": 0, "probes": 0,
+        "frame_errors": 0, "source_errors": 0, "source_state": "connected", "calibration_rejected": None,
+        "recording": {"messages": 9, "dropped": 0, "bytes": 10, "degraded": None, "free_bytes": 5, "fs_bytes": 9},
+    }  # fmt: skip
+    run, textfiles = tmp_path / "run", tmp_path / "textfile"
+    run.mkdir()
+    textfiles.mkdir()
+    MetricsSink(str(run / "rams.prom")).on_status(status)
+    (textfiles / "rams.prom").symlink_to(run / "rams.prom")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    args = [NODE_EXPORTER, f"--web.listen-address=127.0.0.1:{port}", f"--collector.textfile.directory={textfiles}"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                text = urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5).read().decode()
+                break
+            except OSError:
+                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
+                time.sleep(0.2)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert "node_textfile_scrape_error 0" in text
+    assert 'rams_frames_total{tier="NANO"} 4' in text and "rams_pressure_ratio 0.3" in text

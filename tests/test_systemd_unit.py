@@ -24,7 +24,6 @@ SYSTEM_ONLY = (
     "PrivateUsers=",
     "StateDirectory=",
     "RuntimeDirectory=",
-    "LogsDirectory=",
     "DevicePolicy=",
     "DeviceAllow=",
     "PrivateNetwork=",
@@ -167,3 +166,15 @@ def test_watchdog_restarts_a_silent_daemon(tmp_path):
     pid2 = out.split("PID2:")[1].split()[0]
     assert int(out.split("NRESTARTS:")[1].split()[0]) >= 1, out + (log.read_text() if log.exists() else "")
     assert pid1 != pid2  # a SIGSTOPped daemon sends no WATCHDOG=1: only the watchdog restarts it
+
+
+def test_unit_orders_what_it_wants_and_nothing_it_cannot_use():
+    """Wants= without After= orders nothing; network.target means nothing with PrivateNetwork=yes."""
+    directives = [line.split("=", 1) for line in UNIT.read_text().splitlines() if "=" in line and line[0] != "#"]
+    values = {}
+    for key, value in directives:
+        values.setdefault(key.strip(), []).extend(value.split())
+    assert set(values["Wants"]) <= set(values["After"])
+    assert "PrivateNetwork" in values and values["PrivateNetwork"] == ["yes"]
+    assert not {"network.target", "network-online.target"} & set(values.get("After", []) + values.get("Wants", []))
+    assert "LogsDirectory" not in values  # logs go to the journal; an empty /var/log/rams misleads

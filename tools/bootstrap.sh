@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up this checkout: system packages (GStreamer, python3-gi, systemd tools),
+# Set up this checkout: system packages (GStreamer, python3-gi, systemd tools, node_exporter),
 # then .venv from Debian's python3 with --system-site-packages (so `gi` is
 # importable), then RAMS itself with its cpu and test extras. Safe to re-run.
 set -euo pipefail
@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 PKGS=(python3 python3-venv python3-gi gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0
       gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-tools
-      systemd dbus util-linux)
+      systemd dbus util-linux prometheus-node-exporter)
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
