@@ -52,9 +52,12 @@ def test_models_are_loaded_by_default(tmp_path, capsys, no_default_file):
 def test_a_missing_or_broken_model_is_exit_78_naming_it(tmp_path, capsys, no_default_file):
     sets = dev_sets(tmp_path)
     gone = tmp_path / "gone.onnx"
-    assert main(["check-config", *sets, "--set", f'models.small.path="{gone}"']) == 78
-    err = capsys.readouterr().err
+    config = tmp_path / "rams.toml"
+    config.write_text("")
+    assert main(["check-config", str(config), *sets, "--set", f'models.small.path="{gone}"']) == 78
+    out, err = capsys.readouterr()
     assert f"models.small.path: tier SMALL: model file not found: {gone}" in err
+    assert "OK" not in out  # one verdict: the error, not "OK" first
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"not a model")
     assert main(["check-config", *sets, "--set", f'models.medium.path="{junk}"']) == 78
