@@ -42,13 +42,20 @@ log = structlog.get_logger(__name__)
 SDK_SUBPROTOCOL = Subprotocol("foxglove.sdk.v1")
 # The same protocol under its two names: foxglove-sdk's, and the one older clients offer.
 SUBPROTOCOLS = (SDK_SUBPROTOCOL, Subprotocol("foxglove.websocket.v1"))
-MESSAGE_DATA = 0x01  # binary opcode: subscription id (u32 LE), log time (u64 LE), payload
 OTHER_DATA = -1  # Outbox key of a message of a channel that is not newest-frame-only
+# A viewer whose socket takes nothing for this long is disconnected: it holds a live.max_clients
+# slot, and neither TCP (a full receive window is probed for ever) nor a WebSocket ping (queued
+# behind the data it does not read) would ever end it.
+STALLED_S = 30.0
 Message = str | bytes
 
 
 class OutboxFull(RamsError):
     """A viewer's control messages alone (advertise, status) exceed its queue: it is disconnected."""
+
+
+class ViewerStalled(RamsError):
+    """A viewer's socket took nothing for STALLED_S: it is disconnected."""
 
 
 class Outbox:
@@ -281,7 +288,7 @@ class Relay:
                     task.cancel()
                 await asyncio.gather(*pending, return_exceptions=True)
                 why = next((f"{type(e).__name__}: {e}" for e in (t.exception() for t in done) if e), why)
-        except (OSError, InvalidHandshake, TimeoutError) as exc:
+        except (OSError, InvalidHandshake, asyncio.TimeoutError) as exc:
             why = f"the live view's server cannot be reached: {exc}"
         finally:
             del self._clients[conn]
@@ -310,6 +317,7 @@ class Relay:
         with suppress(ConnectionClosed):  # a socket closed: the viewer left
             async for message in up:
                 key: int | None = None
+                # messageData (opcode 1): subscription id (u32 LE), log time (u64 LE), payload
                 if isinstance(message, bytes) and message[:1] == b"\x01" and len(message) >= 5:
                     sub = int.from_bytes(message[1:5], "little")
                     key = sub if sub in newest else OTHER_DATA
@@ -318,7 +326,12 @@ class Relay:
     async def _to_client(self, conn: ServerConnection, outbox: Outbox) -> None:
         with suppress(ConnectionClosed):  # a socket closed: the viewer left
             while True:
-                await conn.send(await outbox.get())  # waits while the socket's buffer is full
+                message = await outbox.get()
+                try:  # send() waits while the socket's buffer is full
+                    await asyncio.wait_for(conn.send(message), STALLED_S)
+                except asyncio.TimeoutError:  # TimeoutError from Python 3.11 on
+                    conn.transport.abort()  # a frame cut short: no close handshake either
+                    raise ViewerStalled(f"read nothing for {STALLED_S:g} s") from None
 
 
 def _peer(conn: ServerConnection) -> str:

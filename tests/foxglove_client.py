@@ -43,6 +43,7 @@ class Session:
     server_info: dict = field(default_factory=dict)
     channels: dict[int, dict] = field(default_factory=dict)  # channel id -> advertised channel
     messages: dict[str, list[tuple[int, Any]]] = field(default_factory=dict)  # topic -> [(log_time, payload)]
+    arrivals: list[tuple[str, int]] = field(default_factory=list)  # (topic, log_time) of each, in order
     counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -86,6 +87,7 @@ async def watch(
             session.counts[topic] = session.counts.get(topic, 0) + 1
             if keep:
                 session.messages.setdefault(topic, []).append((log_time, json.loads(raw[_HEADER.size :])))
+                session.arrivals.append((topic, log_time))
     return session
 
 
