@@ -75,10 +75,10 @@ def format_status(status: dict[str, Any], now: float | None = None) -> str:
         f"fps:        {status.get('fps', 0):.2f}   frames {status.get('frames', 0)}",
         f"pressure:   R={_fmt(status.get('R'))}  thresholds {_fmt(status.get('theta_low'))}"
         f" / {_fmt(status.get('theta_high'))}",
-        f"tiers:      {status.get('tier_counts', {})}",
+        f"tiers:      {_mix(status.get('tier_counts') or {})}",
         f"drops:      {status.get('dropped', 0)}   stalls {status.get('stalls', 0)}"
         f"   frame errors {status.get('frame_errors', 0)}",
-        f"recording:  {rec.get('file')} ({rec.get('bytes', 0)} bytes)"
+        f"recording:  {rec.get('file') or '-'} ({_size(rec.get('bytes') or 0)})"
         f"{'  DEGRADED: ' + rec['degraded'] if rec.get('degraded') else ''}",
         f"source:     {status.get('source_state')}  {status.get('source')}   errors {status.get('source_errors', 0)}",
         *([f"            {status['source_waiting']}"] if status.get("source_waiting") else []),
@@ -95,3 +95,17 @@ def format_status(status: dict[str, Any], now: float | None = None) -> str:
 
 def _fmt(x: Any) -> str:
     return "-" if x is None else f"{x:.3f}"
+
+
+def _mix(counts: dict[str, Any]) -> str:
+    """``NANO 12 (10%), SMALL 88 (73%), ...`` in tier order (a dict's repr is not for people)."""
+    total = sum(n for n in counts.values() if isinstance(n, int))
+    if not total:
+        return "-"
+    order = ["NANO", "SMALL", "MEDIUM"]
+    names = sorted(counts, key=lambda t: order.index(t) if t in order else len(order))
+    return ", ".join(f"{t} {counts[t]} ({counts[t] / total:.0%})" for t in names if counts[t])
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n / 1024:.1f} KiB" if n >= 1024 else f"{n} bytes"

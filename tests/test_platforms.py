@@ -105,10 +105,17 @@ def test_install_into_scratch_paths_and_verify_unit(tmp_path):
         f"{t}/units",
         "--statedir",
         f"{t}/var/lib/rams",
+        "--bindir",
+        f"{t}/bin",
     ]
-    res = install(*args)
+    models = t / "models"
+    models.mkdir()
+    (models / "yolov8n-320.onnx").write_bytes(b"onnx")
+    res = install(*args, "--models", str(models))
     assert res.returncode == 0, res.stderr[-3000:]
     assert "systemctl daemon-reload && systemctl enable --now rams" in res.stdout
+    assert (t / "bin" / "rams").resolve() == (t / "opt/rams/venv/bin/rams").resolve()  # on PATH
+    assert f"1 model(s) from {models} copied" in res.stdout and "put the tier models" not in res.stdout
     unit = t / "units" / "rams.service"
     assert f"ExecStart={t}/opt/rams/venv/bin/rams run --config {t}/etc/rams.toml" in unit.read_text()
     assert (t / "etc" / "rams.toml").read_text() == OVERLAYS["raspi"].read_text()
@@ -127,6 +134,7 @@ def test_install_into_scratch_paths_and_verify_unit(tmp_path):
     (rec / "rams-h-x-0001.mcap").write_bytes(b"x")
     assert install("--uninstall", *args[2:]).returncode == 0
     assert not (t / "opt/rams").exists() and not unit.exists() and (rec / "rams-h-x-0001.mcap").exists()
+    assert not (t / "bin" / "rams").is_symlink()
     assert install("--uninstall", "--purge", *args[2:]).returncode == 0
     assert not (t / "var/lib/rams").exists() and not (t / "etc" / "rams.toml").exists()
 
@@ -187,6 +195,7 @@ def test_install_with_destdir(tmp_path):
     assert "ExecStart=/opt/rams/venv/bin/rams run --config /etc/rams.toml" in unit  # final paths inside
     assert (root / "etc/rams.toml").read_text() == OVERLAYS["jetson"].read_text()
     assert (root / "opt/rams/venv/bin/rams").exists() and (root / "var/lib/rams/models").is_dir()
+    assert os.readlink(root / "usr/local/bin/rams") == "/opt/rams/venv/bin/rams"  # the final path
     # the scripts run from /opt/rams once the staged tree is in place: no file names the staging root
     assert (root / "opt/rams/venv/bin/rams").read_text().splitlines()[0] == "#!/opt/rams/venv/bin/python"
     assert files_naming(root, str(root)) == []  # before: every script's shebang, pyvenv.cfg, each .pyc

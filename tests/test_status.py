@@ -57,3 +57,41 @@ def test_status_file_written_by_the_daemon_still_formats(tmp_path):
     text = format_status(read_status(tmp_path))
     assert "NANO" in text and "DEGRADED: OSError" in text
     assert rams_status(tmp_path, "--json").returncode == 0
+
+
+@pytest.mark.slow
+def test_after_a_stop_status_shows_the_closed_file_and_the_tier_mix_and_the_stop_event_the_final_counts(tmp_path):
+    import json
+
+    from mcap.reader import make_reader
+
+    from assets import asset, dev_sets
+
+    run = subprocess.run(
+        RAMS
+        + ["run", "--config", "/dev/null", *dev_sets(tmp_path, "source.realtime=false", "policy.name='fixed-small'")]
+        + ["--source", f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}", "--max-frames", "6"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    res = rams_status(tmp_path / "run")
+    status = json.loads((tmp_path / "run" / "status.json").read_text())
+    closed = status["recording"]["file"]
+    size = (tmp_path / "rec" / closed.rsplit("/", 1)[1]).stat().st_size
+    assert status["state"] == "stopped" and status["recording"]["bytes"] == size > 0
+    assert f"{closed} ({size / 1024:.1f} KiB)" in res.stdout
+    assert "tiers:      SMALL 6 (100%)" in res.stdout and "{" not in res.stdout
+    with open(closed, "rb") as fh:
+        events = [json.loads(m.data) for _, ch, m in make_reader(fh).iter_messages() if ch.topic == "/rams/events"]
+    stop = next(e["detail"] for e in events if e["kind"] == "stop")
+    assert stop == {
+        "frames": 6,
+        "tier_counts": {"SMALL": 6},
+        "switches": status["switches"],
+        "stalls": status["stalls"],
+        "dropped": status["dropped"],
+        "frame_errors": 0,
+    }
+    assert "R_idle not measured" not in run.stdout and "nan" not in run.stdout

@@ -2,7 +2,7 @@
 # Install RAMS as a systemd service.
 #
 #   sudo tools/install.sh [--platform generic|raspi|jetson] [--prefix /opt/rams]
-#                         [--sysconfdir /etc] [--unitdir /etc/systemd/system]
+#                         [--sysconfdir /etc] [--unitdir /etc/systemd/system] [--bindir /usr/local/bin]
 #                         [--statedir /var/lib/rams] [--models DIR] [--system-packages]
 #                         [--ort-wheel onnxruntime_gpu-*.whl]
 #   sudo tools/install.sh --uninstall [--purge]        (recordings are kept unless --purge)
@@ -18,6 +18,7 @@
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 platform=generic prefix=/opt/rams sysconfdir=/etc unitdir=/etc/systemd/system statedir=/var/lib/rams
+bindir=/usr/local/bin  # where the `rams` link goes, so the command is on PATH
 models="" system_packages=0 uninstall=0 purge=0 ort_wheel=""
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -25,6 +26,7 @@ while [ $# -gt 0 ]; do
     --prefix) prefix=$2; shift 2 ;;
     --sysconfdir) sysconfdir=$2; shift 2 ;;
     --unitdir) unitdir=$2; shift 2 ;;
+    --bindir) bindir=$2; shift 2 ;;
     --statedir) statedir=$2; shift 2 ;;
     --models) models=$2; shift 2 ;;
     --ort-wheel) ort_wheel=$2; shift 2 ;;
@@ -78,6 +80,10 @@ if [ $uninstall = 1 ]; then
   fi
   if [ -z "$D" ] && command -v systemctl >/dev/null && [ -d /run/systemd/system ]; then
     systemctl disable --now rams.service 2>/dev/null || true
+  fi
+  link=$D$bindir/rams
+  if [ -L "$link" ] && [ "$(readlink -- "$link")" = "$prefix/venv/bin/rams" ]; then
+    rm -f -- "$link"  # only our own link: a `rams` of something else stays
   fi
   rm -rf -- "$p" "$unit"
   if [ $purge = 1 ]; then
@@ -169,17 +175,22 @@ if [ -e "$D$sysconfdir/rams.toml" ]; then
 else
   install -m 644 "$overlay" "$D$sysconfdir/rams.toml"
 fi
+models_note="put the tier models in $statedir/models (names in $sysconfdir/rams.toml)"
 if [ -n "$models" ]; then
   install -m 644 "$models"/*.onnx "$D$statedir/models/"
+  models_note="$(cd "$models" && ls -- *.onnx | wc -l) model(s) from $models copied into $statedir/models"
 fi
+install -d "$D$bindir"
+ln -sfn "$prefix/venv/bin/rams" "$D$bindir/rams"  # the final path, also under DESTDIR
 # the models may come later (and under DESTDIR the configured paths are not there yet)
 "$py" -m rams_daemon check-config --no-models "$D$sysconfdir/rams.toml" >/dev/null
 
 cat <<TXT
 RAMS installed for $platform.
-  models:      put the tier models in $statedir/models (names in $sysconfdir/rams.toml)
-  config:      $sysconfdir/rams.toml   (check: $prefix/venv/bin/rams check-config)
+  models:      $models_note
+  command:     $bindir/rams -> $prefix/venv/bin/rams
+  config:      $sysconfdir/rams.toml   (check: rams check-config)
   start:       systemctl daemon-reload && systemctl enable --now rams
-  state:       $prefix/venv/bin/rams status      logs: journalctl -u rams
+  state:       rams status      logs: journalctl -u rams
   recordings:  $statedir/recordings   (rams recover PATH fixes files left by a crash)
 TXT

@@ -9,17 +9,23 @@ these definitions; docs/recording.md describes them (a test keeps it true).
 A channel's layout version is its ``schema_version`` metadata (files without
 it are version 1). Version 2 writes wall-clock times as ``{sec, nsec}``, as
 Foxglove's own schemas do: a nanosecond integer (~1.8e18) is rounded by any
-JavaScript reader. Version 1 files are decoded into the version 2 layout.
+JavaScript reader. Version 3 leaves an absent value (a field typed ``X | None``)
+out of the message instead of writing ``null``: the JSON Schema reader of
+Foxglove and Lichtblick has no nullable type, so a schema that allows ``null``
+makes the whole topic unreadable there. Decoding fills the left-out fields back
+in as None, and older files (with ``null``) read the same, so readers see one
+layout whatever the file's version.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Any, Literal, TypedDict
+from typing import TYPE_CHECKING, Annotated, Any, Literal, TypedDict, get_args
 
 import msgspec
 from mcap.decoder import DecoderFactory as McapDecoderFactory
@@ -29,15 +35,15 @@ from ..errors import DataError
 from ..logsetup import json_default
 
 if sys.version_info >= (3, 11):
-    from typing import NotRequired
-else:  # pragma: no cover - Python 3.10
-    from typing_extensions import NotRequired
+    from typing import NotRequired, get_type_hints
+else:  # pragma: no cover - Python 3.10 (typing's get_type_hints keeps typing_extensions' NotRequired)
+    from typing_extensions import NotRequired, get_type_hints
 
 if TYPE_CHECKING:
     from mcap.records import Channel, Schema
 
-SCHEMA_VERSION = 2
-VERSIONS = (1, 2)
+SCHEMA_VERSION = 3
+VERSIONS = (1, 2, 3)
 PROFILE = "rams"
 LIBRARY = "rams-daemon"  # the MCAP header's library field starts with this in every RAMS file
 
@@ -115,11 +121,12 @@ class Inference(TypedDict):
     strips: NotRequired[Annotated[int, Meta(ge=1, le=3)]]  # the input layout: 1 letterboxed, 2-3 folded
     tier: TierName
     policy: str
-    R: float | None
+    R: NotRequired[float | None]  # None (left out) on a stall
     stalled: bool
     probe: bool
     latency_ms: Latency
     detections: list[Detection]
+    n_detections: NotRequired[Count]  # len(detections), for plots (viewers' message paths have no length)
     vru: bool
 
 
@@ -132,8 +139,8 @@ class Pressure(TypedDict):
     R: Unit
     c: Unit
     m: Unit
-    T: Annotated[float, Meta(ge=-273.0, le=1000.0)] | None
-    b: Unit | None
+    T: NotRequired[Annotated[float, Meta(ge=-273.0, le=1000.0)] | None]
+    b: NotRequired[Unit | None]
     available: list[str]
     cpu_source: str
     throttled: NotRequired[Int | None]
@@ -144,9 +151,9 @@ TierSwitch = TypedDict(
     {
         "schema_version": NotRequired[int],
         "t": float,
-        "from": TierName | None,
+        "from": NotRequired[TierName | None],
         "to": TierName,
-        "R": float | None,
+        "R": NotRequired[float | None],
         "reason": SwitchReason,
     },
 )
@@ -157,13 +164,13 @@ class Calibration(TypedDict):
     """``/rams/calibration``: calibration.Calibration.to_dict, at the start of every file."""
 
     schema_version: NotRequired[int]
-    r_idle: float | None
+    r_idle: NotRequired[float | None]
     theta_low: float
     theta_high: float
     n: int
     std: float
-    min: float | None
-    max: float | None
+    min: NotRequired[float | None]
+    max: NotRequired[float | None]
     host: str
     time_unix: float
     signals: list[str]
@@ -282,7 +289,7 @@ class _Detail(TypedDict, total=False):
 EVENT_KINDS: dict[str, tuple[str, type]] = {
     # kind: (its detail, documented in docs/recording.md; the type the decoder checks it against)
     "start": ("policy, source", _Detail),
-    "stop": ("frames", _Detail),
+    "stop": ("frames, tier_counts, switches, stalls, dropped, frame_errors (the run's final counts)", _Detail),
     "stall": ("seq, stalls", _Detail),
     "throttle": ("flags (hex of the Pi firmware get_throttled bits), state", _Detail),
     "source-connected": ("uri", _Detail),
@@ -377,10 +384,15 @@ def _same(t: type) -> dict[int, type]:
     return {v: t for v in VERSIONS}
 
 
+def nullable(tp: type) -> tuple[str, ...]:
+    """The fields of a definition that may be None: left out of version 3 messages, None when decoded."""
+    return tuple(k for k, hint in get_type_hints(tp).items() if type(None) in get_args(hint))
+
+
 TOPICS: dict[str, Topic] = {
     t.topic: t
     for t in (
-        Topic(INFERENCE, "rams.Inference", {1: InferenceV1, 2: Inference}, _upgrade_inference),
+        Topic(INFERENCE, "rams.Inference", {1: InferenceV1, 2: Inference, 3: Inference}, _upgrade_inference),
         Topic(PRESSURE, "rams.Pressure", _same(Pressure)),
         Topic(TIER_SWITCH, "rams.TierSwitch", _same(TierSwitch)),
         Topic(CALIBRATION, "rams.Calibration", _same(Calibration)),
@@ -397,8 +409,19 @@ TOPICS: dict[str, Topic] = {
 _encoder = msgspec.json.Encoder(enc_hook=json_default)
 
 
+def _absent(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and not math.isfinite(value))
+
+
 def encode(payload: Any) -> bytes:
-    """Compact JSON; a NaN or infinity (a sensor's "no reading") is written as null."""
+    """Compact JSON of a message; a field that is None, NaN or infinite (a sensor's "no reading") is left out.
+
+    Only the message's own fields: the viewers' schema reader has no nullable type, and every
+    nullable field of the layout is at the top. Inside free-form objects (``config``, an event's
+    ``detail``) a None or NaN stays, as ``null``.
+    """
+    if isinstance(payload, dict):
+        payload = {k: v for k, v in payload.items() if not _absent(v)}
     return _encoder.encode(payload)
 
 
@@ -422,6 +445,7 @@ def inference(step: Any, *, source: str, capture_ns: int, inference_ns: int) -> 
         "probe": bool(getattr(step, "probe", False)),
         "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
         "detections": [d.to_dict() for d in res.detections],
+        "n_detections": len(res.detections),
         "vru": step.vru,
     }
 
@@ -528,6 +552,7 @@ class Decoder:
         self.topic, self.version = topic, version
         self._decoder: msgspec.json.Decoder[Any] = msgspec.json.Decoder(spec.versions[version])
         self._upgrade = spec.upgrade if version != SCHEMA_VERSION else None
+        self._nullable = nullable(spec.versions[version])  # left out when None (version 3), null before
 
     def __call__(self, data: bytes) -> Any:
         try:
@@ -542,6 +567,8 @@ class Decoder:
             kind = EVENT_KINDS.get(d["kind"])
             if kind is not None and kind[1] is not _Detail:
                 _check(self.topic, d["detail"], kind[1], "detail")
+        for k in self._nullable:
+            d.setdefault(k, None)
         return self._upgrade(d) if self._upgrade else d
 
 
