@@ -11,6 +11,12 @@ class RamsError(Exception):
     exit_code = exitcodes.EX_SOFTWARE
 
 
+class UsageError(RamsError):
+    """A command-line value that cannot work, found after parsing (e.g. too many workers): exit 64."""
+
+    exit_code = exitcodes.EX_USAGE
+
+
 class ConfigError(RamsError):
     """The configuration is invalid; ``problems`` lists every problem found."""
 
@@ -100,6 +106,7 @@ class OutputError(RamsError):
 
 
 class UnavailableError(RamsError):
-    """An optional part is not installed (e.g. matplotlib for --plots): exit EX_UNAVAILABLE (69)."""
+    """An optional part is not installed (matplotlib for --plots), or a service does not answer
+    (a Dask scheduler): exit EX_UNAVAILABLE (69)."""
 
     exit_code = exitcodes.EX_UNAVAILABLE
