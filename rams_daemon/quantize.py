@@ -16,12 +16,12 @@ import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-import cv2
-
 from .config import InferenceConfig
 from .errors import ModelError
+from .imagefile import read_image
 from .models import InputBuffer
 from .onnx_runtime import onnxruntime as ort
+from .outputs import check_output_file
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 METHODS = ("minmax", "entropy", "percentile")
@@ -82,9 +82,9 @@ class FrameReader:
 
     def _feeds(self) -> Iterator[dict]:
         for path in self.images[self._range[0] : self._range[1]]:
-            frame = cv2.imread(str(path))
+            frame, why = read_image(path)  # only regular files: a FIFO cannot block the calibration
             if frame is None:
-                raise ModelError(f"calibration image cannot be read: {path}")
+                raise ModelError(f"calibration image cannot be read: {path}: {why}")
             self._buffer.fill(frame)
             yield {self.input_name: self._buffer.blob.copy()}
 
@@ -135,8 +135,12 @@ def quantize(
         ) from None
     if method not in METHODS:
         raise ModelError(f"unknown calibration method {method!r} (one of {', '.join(METHODS)})")
-    if not model.is_file():
-        raise ModelError(f"model file not found: {model}")
+    try:
+        if not model.is_file():
+            raise ModelError(f"model file not found: {model}")
+    except OSError as exc:  # EACCES on a parent
+        raise ModelError(f"cannot read model {model}: {exc.strerror or exc}") from None
+    check_output_file(out, "--out")  # a folder that cannot take it: 73 now, not after the calibration
     if out.exists() and not force:
         raise ModelError(f"{out} exists; pass --force to replace it")
     try:

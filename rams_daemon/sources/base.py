@@ -26,7 +26,12 @@ class Frame:
 
 
 class FrameSource(Protocol):
-    """A camera, pipeline, file or folder. ``read()`` returns None at a normal end."""
+    """A camera, pipeline, file or folder. ``read()`` returns None at a normal end.
+
+    A source may also have ``frame_interval_s``: the seconds it expects between
+    frames (its pacing), None when it does not know; Capture's stall watchdog
+    reads it with getattr, so a source without it gets the watchdog's floor.
+    """
 
     @property
     def uri(self) -> str: ...  # read-only here: a plain attribute or a property both satisfy it
@@ -63,10 +68,23 @@ class Capture:
     after that many failed attempts in a row; a finite source (a file, a folder
     without loop) gets ``FINITE_ATTEMPTS`` when it is 0: a file that failed that
     often will not heal. Only a finite source that ends cleanly is ``ended``.
+
+    A read that neither returns nor raises (a driver or a network mount that
+    hangs, a pacing sleep gone wrong) cannot be interrupted from here, so
+    :meth:`check_stall`, called by the consumer while it waits, watches it:
+    once a read of a connected source has delivered nothing for
+    :meth:`stall_after_s` the state is ``stalled`` (one source error, one
+    ``stalled`` state change for the sinks) until a frame arrives, which makes
+    it ``connected`` again. The bound is ``STALL_INTERVALS`` expected frame
+    intervals (a few slow reads are ordinary, ten missed frames are not), at
+    least ``stall_floor_s``: a camera's start-up, a keyframe on a slow card and
+    the 2 s GStreamer pull timeout stay below it, and systemd's 30 s watchdog
+    well above it, so the status says why before the watchdog acts.
     """
 
     SKIPS_BEFORE_RECONNECT = 10
     FINITE_ATTEMPTS = 3
+    STALL_INTERVALS = 10
 
     def __init__(
         self,
@@ -78,6 +96,8 @@ class Capture:
         max_attempts: int = 0,
         healthy_after_s: float = 10.0,
         on_state: Callable[[str, dict], None] | None = None,
+        stall_floor_s: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
     ):
         self.source = source
         self.lossless = source.lossless if lossless is None else lossless
@@ -85,11 +105,16 @@ class Capture:
         self.max_attempts = max_attempts
         self.healthy_after_s = healthy_after_s
         self.on_state = on_state
+        self.stall_floor_s = stall_floor_s
+        self.clock = clock  # the stall watchdog's time (injected by tests)
         self.state = "connecting"
         self.produced = 0
         self.dropped = 0
         self.read_errors = 0
         self.reconnects = 0
+        self.stalls = 0
+        self._reading_since: float | None = None  # clock() when the read in progress began
+        self._state_lock = threading.Lock()
         self.ended = threading.Event()
         self._cond = threading.Condition()
         self._slot: Frame | None = None
@@ -134,12 +159,41 @@ class Capture:
             self._cond.notify_all()
             return frame
 
-    def _set_state(self, state: str, **detail: object) -> None:
-        if state != self.state:
+    def _set_state(self, state: str, *, only_from: str | None = None, **detail: object) -> bool:
+        """Change to ``state`` (only from ``only_from`` when given; the capture thread and
+        the stall watchdog both change it) and tell the log and ``on_state``."""
+        with self._state_lock:
+            if state == self.state or (only_from is not None and self.state != only_from):
+                return False
             self.state = state
-            log.info("source state", state=state, uri=self.source.uri, **detail)
-            if self.on_state:
-                self.on_state(state, dict(detail, uri=self.source.uri))
+        log.info("source state", state=state, uri=self.source.uri, **detail)
+        if self.on_state:
+            self.on_state(state, dict(detail, uri=self.source.uri))
+        return True
+
+    @property
+    def errors(self) -> int:
+        """Source errors: reads that failed or raised, and stalls (each thread counts its own)."""
+        return self.read_errors + self.stalls
+
+    def stall_after_s(self) -> float:
+        """How long one read may deliver nothing before the source counts as stalled."""
+        interval = getattr(self.source, "frame_interval_s", None) or 0.0
+        return max(self.stall_floor_s, self.STALL_INTERVALS * interval)
+
+    def check_stall(self) -> bool:
+        """The stall watchdog, for the consumer to call while it waits; True while stalled."""
+        since = self._reading_since
+        if since is not None and self.state == "connected":
+            waited, limit = self.clock() - since, self.stall_after_s()
+            if waited >= limit and self._set_state(
+                "stalled", only_from="connected", no_frame_s=round(waited, 1), stall_after_s=limit
+            ):
+                self.stalls += 1
+                log.warning(
+                    "source stalled: no frame", uri=self.source.uri, no_frame_s=round(waited, 1), stall_after_s=limit
+                )
+        return self.state == "stalled"
 
     def _put(self, image: np.ndarray) -> None:
         self.produced += 1
@@ -199,6 +253,9 @@ class Capture:
 
     def waiting(self) -> str | None:
         """``waiting for source ...`` (for STATUS= and ``rams status``) while none is delivering, else None."""
+        since = self._reading_since
+        if self.state == "stalled" and since is not None:
+            return f"waiting for source {self.source.uri} (stalled: no frame for {self.clock() - since:.0f} s)"
         if self.state not in ("connecting", "reconnecting"):
             return None
         text = f"waiting for source {self.source.uri}"
@@ -222,6 +279,7 @@ class Capture:
         flowing_since: float | None = None
         skips = 0
         while not self._stop.is_set():
+            started = self._reading_since = self.clock()
             try:
                 image = self.source.read()
             except SourceError as exc:
@@ -242,6 +300,10 @@ class Capture:
                 if skips >= self.SKIPS_BEFORE_RECONNECT:
                     return f"{skips} reads in a row raised, last: {describe(exc)}"
                 continue
+            finally:
+                self._reading_since = None
+            if self.state == "stalled":  # the read came back after all
+                self._set_state("connected", only_from="stalled", after_s=round(self.clock() - started, 1))
             if image is None:
                 return None if self.source.finite else "end of stream"
             skips = 0

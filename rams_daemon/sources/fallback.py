@@ -30,6 +30,10 @@ class FallbackSource:
     def lossless(self) -> bool:
         return self.current.lossless
 
+    @property
+    def frame_interval_s(self) -> float | None:
+        return getattr(self.current, "frame_interval_s", None)
+
     def open(self) -> None:
         errors = []
         for src in self.sources:

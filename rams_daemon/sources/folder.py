@@ -5,11 +5,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 import structlog
 
 from ..errors import SourceError
+from ..imagefile import read_image
 from ..logsetup import LogThrottle
 
 log = structlog.get_logger(__name__)
@@ -25,7 +25,9 @@ class DirSource:
     """Images in name order at ``fps`` (when ``realtime``); unreadable images are skipped and counted.
 
     An image the decoder raises on (a header claiming more than
-    CV_IO_MAX_IMAGE_PIXELS) is unreadable like any other. A whole pass over
+    CV_IO_MAX_IMAGE_PIXELS) is unreadable like any other, and so is a FIFO, a
+    device or a directory with an image's name: only regular files are opened
+    (imagefile.py), so none of them can block the capture. A whole pass over
     the folder that yields no frame raises SourceError, so the capture backs
     off instead of spinning over the same broken files.
     """
@@ -77,12 +79,13 @@ class DirSource:
             self._next = max(self._next + 1.0 / self.fps, time.monotonic() - 1.0 / self.fps)
         return image
 
+    @property
+    def frame_interval_s(self) -> float | None:
+        """The pacing interval (None unpaced): the stall watchdog's expectation."""
+        return 1.0 / self.fps if self.realtime else None
+
     def _decode(self, path: Path) -> np.ndarray | None:
-        try:
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            error = "not a readable image"
-        except Exception as exc:  # cv2.error: oversized header, decoder assertion
-            image, error = None, f"{type(exc).__name__}: {exc}"
+        image, error = read_image(path)
         if image is None:
             self.skipped += 1
             held = self._skip_log.allow()

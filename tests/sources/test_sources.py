@@ -1,3 +1,4 @@
+import threading
 import time
 
 import numpy as np
@@ -318,3 +319,132 @@ def test_rtsp_closed_port_reconnects_with_exponential_backoff():
     src = open_source(f"rtsp://127.0.0.1:{port}/stream")
     delays, _ = gst_reconnect_delays(src, 5.0, initial_backoff_s=0.2, max_backoff_s=0.8)
     assert delays[:3] == [0.2, 0.4, 0.8]
+
+
+def release_fifo(path):
+    """Let a reader blocked in open() of the FIFO ``path`` go (a writer opens and closes it)."""
+    import os
+
+    try:
+        os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+    except OSError:  # ENXIO: nobody is waiting on it
+        pass
+
+
+def test_dir_source_skips_a_fifo_instead_of_blocking_on_it(tmp_path):
+    import os
+
+    import cv2
+    from structlog.testing import capture_logs
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((5, 5, 3), np.uint8))
+    os.mkfifo(tmp_path / "b.png")
+    cv2.imwrite(str(tmp_path / "c.png"), np.ones((5, 5, 3), np.uint8))
+    with capture_logs() as logs:
+        cap = Capture(DirSource(str(tmp_path), realtime=False), lossless=True).start()
+        try:
+            frames = [cap.get(30.0), cap.get(30.0)]
+            assert cap.ended.wait(30.0)
+        finally:
+            release_fifo(tmp_path / "b.png")
+            cap.stop()
+    assert [f.image[0, 0, 0] for f in frames if f is not None] == [0, 1]  # before: stuck opening b.png
+    assert cap.state == "ended" and cap.source.skipped == 1
+    (skip,) = [e for e in logs if e["event"] == "unreadable image skipped"]
+    assert skip["path"].endswith("b.png") and skip["error"] == "is a FIFO, not a regular file"
+
+
+def absurd_fps_video(path, frames=30):
+    """A real MJPEG AVI written at 10 fps whose stream header then claims 1/2^31 fps
+    (dwRate 1, dwScale 2^31): what OpenCV reports for it is 4.66e-10."""
+    import struct
+
+    import cv2
+
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (64, 48))
+    for i in range(frames):
+        writer.write(np.full((48, 64, 3), i * 8, np.uint8))
+    writer.release()
+    data = bytearray(path.read_bytes())
+    strh = data.index(b"strh")
+    assert data[strh + 8 : strh + 12] == b"vids"
+    struct.pack_into("<II", data, strh + 8 + 20, 2**31, 1)  # AVISTREAMHEADER dwScale, dwRate
+    path.write_bytes(bytes(data))
+    cap = cv2.VideoCapture(str(path))
+    assert 0 < cap.get(cv2.CAP_PROP_FPS) < 1e-9  # the container really says so
+    cap.release()
+    return path
+
+
+def test_video_with_an_absurd_frame_rate_is_read_at_the_decode_rate(tmp_path):
+    from structlog.testing import capture_logs
+
+    video = absurd_fps_video(tmp_path / "absurd.avi")
+    with capture_logs() as logs:
+        cap = Capture(FileSource(str(video), loop=True, realtime=True), lossless=False).start()
+        try:
+            got = [cap.get(30.0) for _ in range(5)]
+        finally:
+            cap.stop()
+    assert all(f is not None for f in got)  # before: the second read slept for 68 years
+    assert cap.source.frame_interval_s is None  # unknown: the stall watchdog uses its floor
+    warnings = [e for e in logs if e["event"].startswith("video frame rate unknown or out of range")]
+    assert len(warnings) == 1 and warnings[0]["fps"] < 1e-9  # once, though every loop reopens the file
+    paced = FileSource(str(video), realtime=True, fps=20.0)  # source.fps paces it instead
+    paced.open()
+    assert paced.frame_interval_s == pytest.approx(0.05)
+    paced.close()
+
+
+class GatedSource:
+    """A source whose reads wait on ``gate``: a driver read that hangs until released."""
+
+    uri = "test:gated"
+    finite = False
+    lossless = False
+
+    def __init__(self, frame_interval_s=None):
+        self.frame_interval_s = frame_interval_s
+        self.gate = threading.Event()
+        self.reading = threading.Event()
+        self.reads = 0
+
+    def open(self):
+        pass
+
+    def read(self):
+        self.reads += 1
+        if self.reads > 1:
+            self.reading.set()
+            self.gate.wait()
+        return np.full((2, 2, 3), self.reads % 256, np.uint8)
+
+    def close(self):
+        self.gate.set()
+
+
+def test_capture_reports_a_read_that_never_returns_as_stalled():
+    now = [100.0]
+    states = []
+    src = GatedSource(frame_interval_s=2.0)  # 10 intervals = 20 s, above the 5 s floor
+    cap = Capture(src, on_state=lambda s, d: states.append((s, d)), clock=lambda: now[0]).start()
+    try:
+        assert cap.get(30.0) is not None and src.reading.wait(30.0)  # the second read hangs
+        assert cap.stall_after_s() == 20.0
+        now[0] += 19.9
+        assert not cap.check_stall() and cap.state == "connected" and cap.errors == 0
+        now[0] += 0.1
+        assert cap.check_stall() and cap.state == "stalled"
+        assert cap.check_stall() and cap.stalls == 1 and cap.errors == 1  # one stall, counted once
+        assert cap.waiting() == "waiting for source test:gated (stalled: no frame for 20 s)"
+        stalled = [d for s, d in states if s == "stalled"]
+        assert stalled == [{"no_frame_s": 20.0, "stall_after_s": 20.0, "uri": "test:gated"}]
+        src.gate.set()  # the read comes back: connected again
+        assert cap.get(30.0) is not None
+        assert [s for s, _ in states] == ["connected", "stalled", "connected"]
+        assert cap.waiting() is None
+    finally:
+        src.gate.set()
+        cap.stop()
+    floor = Capture(GatedSource(frame_interval_s=0.01), stall_floor_s=5.0)
+    assert floor.stall_after_s() == 5.0 and Capture(GatedSource()).stall_after_s() == 5.0
