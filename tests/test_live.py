@@ -471,7 +471,7 @@ def test_a_viewer_joining_late_gets_the_calibration_and_the_configuration(shared
     assert cfg["config"]["live"]["enabled"] and cfg["run"]["policy"] and cfg["schema_version"] == schemas.SCHEMA_VERSION
 
 
-VIEWER = REPO / "tests" / "viewer"
+VIEWER_BUILD = REPO / ".cache" / "foxglove-viewer"  # where .ci/run sets the viewer up for every test
 
 
 def needs(tool: str) -> None:
@@ -487,10 +487,11 @@ def test_foxglove_studio_lists_the_live_topics_and_shows_the_image_with_its_boxe
     """Foxglove Studio 1.48 (what Lichtblick forked), offline in headless Chromium, on the live view,
     with an Image panel synchronized to its annotations; read from the DOM, the screenshot kept."""
     tool = asset("tools", "foxglove-viewer")
-    for name in ("node", "npm", "chromium"):
+    for name in ("node", "npm"):
         needs(name)
-    build = VIEWER / "build"  # the Studio bundle and puppeteer-core: ~10 s the first time
+    build = VIEWER_BUILD  # the Studio bundle and puppeteer-core (~10 s), chromium when root and missing
     subprocess.run(["bash", str(tool / "setup.sh"), str(build)], check=True, capture_output=True, timeout=900)
+    needs("chromium")
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
@@ -499,7 +500,7 @@ def test_foxglove_studio_lists_the_live_topics_and_shows_the_image_with_its_boxe
     url = f"http://127.0.0.1:{port}/index.html?ds=foxglove-websocket&ds.url={shared_run.url}&layoutId=rams-sync"
     try:
         res = subprocess.run(
-            ["node", str(VIEWER / "live_view.js"), url, str(shot), "150000", *live.TOPICS],
+            ["node", str(NODE / "studio_live_view.js"), url, str(shot), "150000", *live.TOPICS],
             env={**os.environ, "NODE_PATH": str(build / "host" / "node_modules")},
             capture_output=True,
             text=True,

@@ -29,4 +29,8 @@ if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c "import sys; sys.exit(0 if
   "$PY" -m venv --system-site-packages .venv
 fi
 .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[cpu,test]"
+# the npm client the live view's tests run (@foxglove/ws-protocol, pinned in tests/node)
+if command -v npm >/dev/null; then
+  npm ci --prefix tests/node --silent --no-audit --no-fund
+fi
 echo "bootstrap: ready ($(.venv/bin/rams version))" >&2

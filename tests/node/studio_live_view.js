@@ -2,7 +2,7 @@
 // loads URL, waits until every TOPIC is listed with a message count, takes OUT.png, then opens the
 // Problems tab and prints one JSON line: {topics: {topic: {count, text}}, problems, consoleProblems, ...}.
 //
-//   NODE_PATH=VIEWER/host/node_modules node tests/viewer/live_view.js URL OUT.png TIMEOUT_MS TOPIC...
+//   NODE_PATH=VIEWER/host/node_modules node tests/node/studio_live_view.js URL OUT.png TIMEOUT_MS TOPIC...
 const puppeteer = require("puppeteer-core");
 
 (async () => {
