@@ -11,9 +11,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from . import __version__
+from .command import Parser, count, seconds, stdout_guard
 from .config import POLICY_NAMES, load_config
 from .errors import RamsError
-from .exitcodes import EX_DATAERR, EX_INTERRUPTED, EX_NOT_RUNNING, EX_SOFTWARE, EX_TEMPFAIL
+from .exitcodes import EX_DATAERR, EX_INTERRUPTED, EX_IOERR, EX_NOT_RUNNING, EX_SOFTWARE, EX_TEMPFAIL
 from .sweep_cli import add_commands as add_sweep_commands
 
 # Commands with their own parser (also run as tools/replay.py and tools/swas_report.py).
@@ -57,7 +58,7 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rams", description="RAMS perception appliance")
+    parser = Parser(prog="rams", description="RAMS perception appliance")  # usage errors exit 64
     parser.add_argument("--version", action="version", version=f"rams {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -66,8 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--source", metavar="URI", help="v4l2:///dev/videoN, gst:PIPELINE, file:PATH, dir:PATH")
     p.add_argument("--record-dir", metavar="DIR", help="where MCAP recordings go")
     p.add_argument("--policy", choices=POLICY_NAMES)
-    p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long")
-    p.add_argument("--max-frames", type=int, metavar="N", help="stop after N processed frames")
+    p.add_argument("--duration", type=seconds, metavar="SECONDS", help="stop after this long (> 0)")
+    p.add_argument("--max-frames", type=count, metavar="N", help="stop after N processed frames (>= 1)")
 
     p = sub.add_parser("calibrate", help="re-measure idle pressure, print and save the thresholds")
     _config_args(p)
@@ -121,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--level", default="moderate", help="0..1 or idle|light|moderate|heavy|burst (default moderate)")
     g.add_argument("--steps", help="seconds:level,... e.g. 0:0,5:0.8,15:0")
-    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="total seconds (default 10)")
+    p.add_argument("--duration", type=seconds, default=10.0, metavar="S", help="total seconds (default 10)")
 
     p = sub.add_parser("models", help="model tools")
     msub = p.add_subparsers(dest="models_command", required=True)
@@ -129,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("model", metavar="MODEL.onnx")
     q.add_argument("--calib", required=True, metavar="DIR", help="calibration images (png/jpg), real frames")
     q.add_argument("--out", required=True, metavar="OUT.onnx")
-    q.add_argument("--frames", type=int, metavar="N", help="use at most N images (default all)")
+    q.add_argument("--frames", type=count, metavar="N", help="use at most N images (default all)")
     q.add_argument(
         "--method",
         default="minmax",
@@ -263,7 +264,13 @@ def cmd_recover(args: argparse.Namespace) -> int:
     total, code = 0, 0
     for raw in args.paths:
         path = Path(raw)
-        for file in leftovers(path) if path.is_dir() else [path]:
+        try:
+            files = leftovers(path) if path.is_dir() else [path]
+        except OSError as exc:  # EACCES: a parent that may not be searched, a folder that may not be read
+            print(f"error: {path}: cannot read: {exc.strerror or exc}", file=sys.stderr)
+            code = code or EX_IOERR
+            continue
+        for file in files:
             try:
                 rep = recover_file(file)
             except RecordingError as exc:
@@ -290,6 +297,9 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """Exit 0 (warnings name inputs that did not read to their end), 65 not a recording, 73 OUT exists."""
+    from .outputs import check_output_dir
+
+    check_output_dir(args.ros2, "--ros2", new=True)  # a bag directory that cannot be created: 73 at once
     from .ros2.export import export_ros2
 
     _setup_logging("warning")
@@ -389,6 +399,7 @@ COMMANDS = {
 }
 
 
+@stdout_guard  # `rams info DIR | head`: exit 141, no traceback (command.py)
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in DELEGATED_HELP:
@@ -401,6 +412,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.exit_code
     except KeyboardInterrupt:
         return EX_INTERRUPTED
+    except BrokenPipeError:  # stdout's reader has gone: stdout_guard ends quietly
+        raise
     except Exception:  # a bug: the traceback, and 70 rather than Python's 1
         traceback.print_exc()
         return EX_SOFTWARE

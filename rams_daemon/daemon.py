@@ -119,6 +119,7 @@ class Daemon:
         self.reload_event = threading.Event()
         self.frame_errors = 0
         self._frame_error_log = LogThrottle()
+        self._status_error_log = LogThrottle(60.0)
         self._dropped_reported = 0
         self._throttled: int | None = None
         self.state = "starting"
@@ -283,8 +284,11 @@ class Daemon:
             if frame is not None:
                 yield frame
                 continue
-            if run.capture.state != "connected":
+            run.capture.check_stall()  # a read that never returns: status, event, source error
+            if run.capture.state in ("connecting", "reconnecting"):
                 self.notifier.watchdog()  # loop alive, waiting on a reconnecting camera
+            # a connected or stalled source that delivers nothing gets no WATCHDOG=1: systemd
+            # restarts the daemon, the one way past a read that cannot be interrupted
             self._periodic()
 
     def run(self) -> int:
@@ -350,7 +354,8 @@ class Daemon:
             "source": self.cfg.source.uri,
             "source_state": run.capture.state,
             "source_waiting": run.capture.waiting(),
-            "source_errors": run.capture.read_errors,
+            "source_errors": run.capture.errors,
+            "source_stalls": run.capture.stalls,
             "status_interval_s": self.cfg.daemon.status_interval_s,
             "live": self.live.stats() if self.live else None,
         }
@@ -369,8 +374,12 @@ class Daemon:
         )
         try:
             write_status(self.cfg.daemon.runtime_dir, st)
-        except OSError as exc:
-            log.warning("cannot write status file", dir=self.cfg.daemon.runtime_dir, error=str(exc))
+        except OSError as exc:  # `rams status` goes blind, perception goes on; one line a minute
+            held = self._status_error_log.allow()
+            if held is not None:
+                log.warning(
+                    "cannot write status file", dir=self.cfg.daemon.runtime_dir, error=str(exc), not_logged=held
+                )
         self.sinks.on_status(st)
         dropped = st["dropped"]
         if dropped > self._dropped_reported:
@@ -476,13 +485,14 @@ def check_record_dir(path: str) -> None:
 
     Done before anything else at start-up: a directory that can never hold a
     recording (a regular file, a parent that is a file, a read-only
-    filesystem, no permission) is RecordDirError, exit 73, not a restart loop.
-    One that goes bad later only degrades recording (see Recorder).
+    filesystem, no permission, a parent that may not be searched) is
+    RecordDirError, exit 73, not a restart loop. One that goes bad later
+    only degrades recording (see Recorder).
     """
     where = Path(path)
-    if where.exists() and not where.is_dir():
-        raise RecordDirError(f"recording.dir {path}: not a directory")
     try:
+        if where.exists() and not where.is_dir():
+            raise RecordDirError(f"recording.dir {path}: not a directory")
         where.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".rams-probe-", dir=where)
         os.close(fd)

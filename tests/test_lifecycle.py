@@ -17,7 +17,7 @@ import pytest
 from sources.test_sources import huge_png
 from test_daemon import frames_processed, log_events, read_recordings, start, wait_for
 
-from assets import RAMS, dev_overrides, dev_sets
+from assets import RAMS, asset, dev_overrides, dev_sets
 
 pytestmark = pytest.mark.slow
 
@@ -411,3 +411,104 @@ def test_a_bad_source_on_the_command_line_is_a_config_error(tmp_path, uri):
     assert res.returncode == 78, res.stderr[-2000:]  # before: validated too late, then a source failure
     assert "source.uri" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "rec").exists() or not list((tmp_path / "rec").glob("*.mcap*"))
+
+
+def test_record_dir_below_a_parent_that_may_not_be_searched(tmp_path):
+    import pwd
+    import shutil
+    import tempfile
+
+    if os.geteuid() != 0:
+        pytest.skip("needs root to run the daemon as another user")
+    base = tempfile.mkdtemp(prefix="rams-perm-")  # 0700, owned by root: nobody may not search it
+    try:
+        target = os.path.join(base, "recordings")
+        res = run_with_record_dir(tmp_path, target, as_user=pwd.getpwnam("nobody").pw_uid)
+        assert_cantcreat(res, target, "Permission denied")  # before: PermissionError traceback, exit 70
+    finally:
+        shutil.rmtree(base)
+
+
+def test_status_dir_that_cannot_be_written_is_one_warning_not_one_per_status(tmp_path):
+    (tmp_path / "plain").write_text("a regular file where the runtime directory's parent should be")
+    proc = start(
+        tmp_path,
+        f"dir:{asset('data', 'kitti_object', 'training', 'image_2')}",
+        "--set",
+        f'daemon.runtime_dir="{tmp_path / "plain" / "run"}"',
+        "--set",
+        "daemon.status_interval_s=0.1",
+        "--set",
+        "source.loop=true",
+        "--max-frames",
+        "20",
+    )
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-3000:]
+    warnings = [e for e in log_events(err) if e.get("event") == "cannot write status file"]
+    assert len(warnings) == 1 and "Not a directory" in warnings[0]["error"]  # before: one every 0.1 s
+
+
+# ------------------------------------------------------------ sources that would block or stall the loop
+
+
+def test_fifo_in_an_image_folder_is_skipped_not_waited_on(tmp_path):
+    from sources.test_sources import release_fifo
+
+    folder = image_dir(tmp_path / "img", ["ok", "ok", "ok"])
+    os.mkfifo(folder / "001b.png")  # sorts between two images
+    proc = start(tmp_path, f"dir:{folder}", "--set", "source.realtime=false")
+    try:
+        out, err = proc.communicate(timeout=180)  # before: 1 frame, then blocked opening the FIFO forever
+    finally:
+        release_fifo(folder / "001b.png")
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err[-3000:]
+    _, inference = read_recordings(tmp_path / "rec")
+    assert len(inference) == 3
+    (skip,) = [e for e in log_events(err) if e.get("event") == "unreadable image skipped"]
+    assert skip["path"].endswith("001b.png") and skip["error"] == "is a FIFO, not a regular file"
+
+
+def test_video_with_an_absurd_frame_rate_is_processed_and_says_so(tmp_path):
+    from sources.test_sources import absurd_fps_video
+
+    video = absurd_fps_video(tmp_path / "absurd.avi")
+    proc = start(tmp_path, f"file:{video}", "--set", "source.loop=true", "--max-frames", "12", "--duration", "60")
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-3000:]
+    _, inference = read_recordings(tmp_path / "rec")
+    assert len(inference) == 12  # before: one frame in 60 s, then the duration ended the run
+    events = log_events(err)
+    (warning,) = [e for e in events if e.get("event", "").startswith("video frame rate unknown or out of range")]
+    assert warning["fps"] < 1e-9 and warning["level"] == "warning"
+    assert not any(e.get("event") == "duration reached" for e in events)
+
+
+# ------------------------------------------------------------ run limits are usage errors
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--duration", "-5"], "argument --duration: expected a finite number > 0, got '-5'"),
+        (["--duration", "nan"], "argument --duration: expected a finite number > 0, got 'nan'"),
+        (["--duration", "0"], "argument --duration: expected a finite number > 0, got '0'"),
+        (["--max-frames", "-1"], "argument --max-frames: expected a whole number >= 1, got '-1'"),
+        (["--max-frames", "0"], "argument --max-frames: expected a whole number >= 1, got '0'"),
+    ],
+    ids=["duration-negative", "duration-nan", "duration-zero", "max-frames-negative", "max-frames-zero"],
+)
+def test_run_limits_that_cannot_work_are_usage_errors_before_anything_starts(tmp_path, args, message):
+    folder = image_dir(tmp_path / "img", ["ok"])
+    res = subprocess.run(
+        [*RAMS, "run", "--config", "/dev/null", "--source", f"dir:{folder}", *args, *dev_sets(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,  # before: --duration nan ran until killed, -5 and -1 ran and exited 75
+    )
+    assert res.returncode == 64, res.stderr[-2000:]  # EX_USAGE
+    assert res.stderr.strip().splitlines() == [f"rams run: error: {message} (see rams run -h)"]
+    assert not (tmp_path / "rec").exists()  # nothing started: no recording directory

@@ -70,3 +70,71 @@ def test_stuck_inference_stops_the_pings(tmp_path):
     assert not [t for t in pings if stuck_at + 0.3 < t < stuck_at + 1.0]  # silent while stuck
     assert any(t > stuck_at + 1.0 for t in pings)  # and back once frames flow again
     assert sent[-1][1] == "STOPPING=1"
+
+
+@pytest.mark.slow
+def test_a_stalled_source_is_in_status_and_events_and_the_pings_stop(tmp_path):
+    """A read that hangs (a driver, a network mount): the daemon says so, counts it, tells the
+    sinks, and sends no WATCHDOG=1, so systemd restarts it; frames again make it connected."""
+    import json
+
+    from mcap.reader import make_reader
+    from test_daemon import wait_for
+
+    from rams_daemon.recording import schemas
+
+    sent = []
+    notifier = Notifier(
+        environ={"NOTIFY_SOCKET": "/x", "WATCHDOG_USEC": "100000"}, send=lambda m: sent.append((time.monotonic(), m))
+    )
+    opts = RunOptions(
+        "/dev/null",
+        dev_overrides(tmp_path) + ['calibration.mode="fixed"', "source.loop=true", "daemon.status_interval_s=0.1"],
+        source=f"file:{asset('media', 'vtest.avi')}",
+        policy="fixed-nano",
+    )
+    d = Daemon(opts, effective_config(opts), notifier)
+    d.start()
+    d.capture.stall_floor_s = 0.5  # the 5 s floor, shortened: 10 of vtest.avi's 0.1 s intervals rule
+    source, gate = d.capture.source, threading.Event()
+    gate.set()
+    real_read = source.read
+
+    def read():
+        gate.wait()
+        return real_read()
+
+    source.read = read
+    runner = threading.Thread(target=d.run)
+    runner.start()
+    status = tmp_path / "run" / "status.json"
+    try:
+        assert wait_for(lambda: d.controller.frames >= 3, 120)
+        gate.clear()  # the next read hangs
+        assert wait_for(lambda: '"source_state": "stalled"' in status.read_text(), 60)
+        st = json.loads(status.read_text())
+        assert st["source_stalls"] == 1 and st["source_errors"] >= 1
+        assert st["source_waiting"].startswith(f"waiting for source file:{asset('media', 'vtest.avi')} (stalled")
+        frames = d.controller.frames
+        assert wait_for(lambda: time.sleep(1.0) or d.controller.frames == frames, 60)  # the last frame is done
+        quiet_from = time.monotonic()
+        time.sleep(1.0)
+        assert not [t for t, m in sent if m == "WATCHDOG=1" and t > quiet_from]  # systemd's watchdog will fire
+    finally:
+        gate.set()
+    assert wait_for(lambda: d.controller.frames > frames + 2, 60)
+    assert d.capture.state == "connected" and d.capture.stalls == 1
+    d.stop_event.set()
+    runner.join(30)
+    d.shutdown()
+    events = []
+    for path in sorted((tmp_path / "rec").glob("rams-*.mcap")):
+        with open(path, "rb") as fh:
+            events += [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=[schemas.EVENTS])]
+    kinds = [e["kind"] for e in events]
+    assert kinds.count("source-stalled") == 1  # the sinks were told once
+    (stalled,) = [e for e in events if e["kind"] == "source-stalled"]
+    limit = d.capture.stall_after_s()
+    assert limit == pytest.approx(1.0) and stalled["detail"]["stall_after_s"] == limit
+    assert stalled["detail"]["no_frame_s"] >= limit
+    assert "source-connected" in kinds[kinds.index("source-stalled") :]  # and when frames came back
