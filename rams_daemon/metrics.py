@@ -95,6 +95,19 @@ class StatusCollector:
             "Recording files retention deleted (age, byte budget, free-space floor)",
             value=rec.get("deleted_files") or 0,
         )
+        viewers = st.get("live")
+        if viewers:  # [live] on
+            yield GaugeMetricFamily("rams_live_clients", "Live-view viewers connected", value=viewers["clients"])
+            yield CounterMetricFamily(
+                "rams_live_dropped_messages",
+                "Live-view messages dropped for viewers reading slower than the daemon sends (images first)",
+                value=viewers["dropped"],
+            )
+            yield CounterMetricFamily(
+                "rams_live_refused_clients",
+                "Live-view connections refused because live.max_clients viewers were connected",
+                value=viewers["refused"],
+            )
         if st["R"] is not None:
             yield GaugeMetricFamily(
                 "rams_pressure_ratio",

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from prometheus_client.parser import text_string_to_metric_families
 from structlog.testing import capture_logs
 
 from assets import RAMS, REPO, asset, dev_overrides, dev_sets
@@ -319,7 +320,8 @@ def reset(sock: socket.socket) -> None:
 @pytest.mark.slow
 @needs_sdk
 def test_viewers_beyond_max_clients_are_refused_and_a_stalled_one_has_its_drops_counted(tmp_path):
-    with rams_live(tmp_path, "live.max_clients=2", "live.client_queue_kib=64") as run:
+    prom = tmp_path / "rams.prom"
+    with rams_live(tmp_path, "live.max_clients=2", "live.client_queue_kib=64", f'metrics.textfile="{prom}"') as run:
         held = [stall(run.url, [schemas.IMAGE, schemas.INFERENCE]) for _ in range(2)]
         with pytest.raises(ConnectionError, match="503"):
             stall(run.url, [schemas.INFERENCE])
@@ -329,6 +331,9 @@ def test_viewers_beyond_max_clients_are_refused_and_a_stalled_one_has_its_drops_
             return st.get("clients") == 2 and st.get("refused", 0) >= 1 and st.get("dropped", 0) > 0
 
         wait_for(counted, 120, "drops in the status")
+        wait_for(lambda: prom.exists() and "rams_live_clients 2" in prom.read_text(), 30, "the metrics")
+        samples = {s.name: s.value for f in text_string_to_metric_families(prom.read_text()) for s in f.samples}
+        assert samples["rams_live_refused_clients_total"] >= 1 and samples["rams_live_dropped_messages_total"] > 0
         reset(held.pop())  # a slot frees when a viewer leaves
         wait_for(lambda: (run.status().get("live") or {}).get("clients") == 1, 60, "the viewer to be gone")
         got = asyncio.run(watch(run.url, lambda s: s.counts.get(schemas.INFERENCE, 0) >= 3, 60, keep=False))
