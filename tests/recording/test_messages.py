@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from assets import REPO
+from viewer.subset import unreadable
 
 from rams_daemon import Tier, calibration, load_config
 from rams_daemon.config import ImagesConfig, RecordingConfig
@@ -74,9 +75,9 @@ def write_every_channel(path: Path) -> Path:
 
 
 def undeclared(value, schema, path=""):
-    """Keys of ``value`` that its schema does not declare (a free-form object declares everything)."""
+    """Keys of ``value`` that its schema does not declare (a free-form object, ``properties: {}``, declares all)."""
     out = []
-    if isinstance(value, dict) and "properties" in schema:
+    if isinstance(value, dict) and schema.get("properties"):
         for k, v in value.items():
             if k not in schema["properties"]:
                 out.append(f"{path}{k}")
@@ -108,12 +109,14 @@ def test_every_channel_round_trips_through_the_codec_and_validates(tmp_path):
         **messages.inference(
             step(1), source="v4l2:///dev/video0", capture_ns=CAPTURE_NS, inference_ns=CAPTURE_NS + 5_000_000
         ),
-        "schema_version": 2,
+        "schema_version": 3,
     }
+    assert inf["n_detections"] == len(inf["detections"]) == 1
     assert messages.ns_of(inf["capture_time"]) == CAPTURE_NS  # exact, where a float would not be
+    # an absent value is left out of the message and decoded as None
     assert seen[schemas.INFERENCE][1]["R"] is None and seen[schemas.INFERENCE][1]["stalled"] is True
     assert [p["throttled"] for p in seen[schemas.PRESSURE]] == [0x50005, None]
-    assert seen[schemas.PRESSURE][1]["T"] is None  # a NaN reading is written as null
+    assert seen[schemas.PRESSURE][1]["T"] is None  # a NaN reading, left out
     assert seen[schemas.TIER_SWITCH][0]["from"] is None and seen[schemas.TIER_SWITCH][1]["reason"] == "stall"
     assert seen[schemas.GROUND_TRUTH][0]["name"] == "000042"
     assert seen[schemas.GROUND_TRUTH][0]["objects"][1] == {
@@ -178,11 +181,31 @@ def test_rams_schemas_are_generated_from_the_typed_definitions(tmp_path):
         schema = embedded[spec.schema_name]
         assert schema == schemas.generate(topic)
         assert set(schema["properties"]) == {"schema_version", *typing.get_type_hints(spec.type)}
-        assert schema["properties"]["schema_version"] == {"const": messages.SCHEMA_VERSION}
+        assert schema["properties"]["schema_version"] == {"type": "integer", "const": messages.SCHEMA_VERSION}
     gt = embedded["rams.GroundTruth"]["properties"]
     assert gt["name"] == {"type": "string"} and "ignore" in gt["objects"]["items"]["properties"]
     assert embedded["rams.Inference"]["properties"]["capture_time"]["required"] == ["nsec", "sec"]
-    assert embedded["rams.TierSwitch"]["properties"]["to"]["enum"] == ["NANO", "SMALL", "MEDIUM"]
+    assert embedded["rams.TierSwitch"]["properties"]["to"] == {"type": "string", "enum": ["NANO", "SMALL", "MEDIUM"]}
+    # a nullable field is typed and optional: the writer leaves a None out
+    assert embedded["rams.TierSwitch"]["properties"]["from"]["type"] == "string"
+    assert "from" not in embedded["rams.TierSwitch"]["required"] and "R" not in embedded["rams.Inference"]["required"]
+
+
+def test_every_schema_a_recording_embeds_is_in_the_subset_the_viewers_read(tmp_path):
+    """One field the viewers' reader rejects makes its whole topic unreadable in Foxglove and Lichtblick."""
+    path = write_every_channel(tmp_path)
+    with open(path, "rb") as fh:
+        embedded = {s.name: json.loads(s.data) for s in make_reader(fh).get_summary().schemas.values()}
+    assert len(embedded) == len(messages.TOPICS)
+    for name, schema in embedded.items():
+        assert unreadable(schema) == [], name
+
+
+def test_encode_leaves_out_absent_values_but_keeps_them_inside_free_form_objects():
+    assert messages.encode({"R": None, "T": float("nan"), "b": float("inf"), "c": 0.5}) == b'{"c":0.5}'
+    assert messages.encode({"kind": "x", "detail": {"r_idle": None, "v": float("nan")}}) == (
+        b'{"kind":"x","detail":{"r_idle":null,"v":null}}'
+    )
 
 
 # ----------------------------------------------------------------- version 1 files
@@ -299,11 +322,62 @@ def test_version_1_files_are_read_in_the_current_layout(tmp_path, metadata):
     assert [f.image.shape for f in RamsFrames([path])] == [(8, 8, 3)]
 
 
+# ----------------------------------------------------------------- version 2 files: null for an absent value
+V2_NULLS = {
+    schemas.INFERENCE: {
+        **{k: v for k, v in V1_INFERENCE.items() if k not in ("capture_ns", "inference_ns")},
+        "schema_version": 2,
+        "capture_time": messages.time_of(CAPTURE_NS),
+        "inference_time": messages.time_of(CAPTURE_NS + 9),
+        "R": None,
+        "stalled": True,
+    },
+    schemas.PRESSURE: {
+        "schema_version": 2,
+        **{"seq": 1, "t": 5.0, "R": 0.4, "c": 0.5, "m": 0.2, "T": None, "b": None, "throttled": None},
+        **{"available": ["cpu", "mem"], "cpu_source": "system"},
+    },
+    schemas.TIER_SWITCH: {"schema_version": 2, "t": 5.0, "from": None, "to": "MEDIUM", "R": None, "reason": "stall"},
+    schemas.CALIBRATION: {
+        "schema_version": 2,
+        **{"r_idle": None, "theta_low": 0.15, "theta_high": 0.3, "n": 0, "std": 0.0, "min": None, "max": None},
+        **{"host": "h", "time_unix": 1.0, "signals": ["cpu"], "mode": "fixed", "attempts": 0},
+    },
+}
+
+
+def test_version_2_files_with_null_values_read_as_the_left_out_values_of_version_3(tmp_path):
+    path = tmp_path / "v2.mcap"
+    with open(path, "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="rams", library="rams-daemon 0.2")
+        for i, (topic, payload) in enumerate(V2_NULLS.items()):
+            schema = schemas.generate(topic, 2)
+            jsonschema.Draft202012Validator(schema).validate(payload)  # a restored version 2 schema fits its nulls
+            sid = w.register_schema(messages.TOPICS[topic].schema_name, "jsonschema", json.dumps(schema).encode())
+            ch = w.register_channel(topic, "json", sid, metadata={"schema_version": "2"})
+            w.add_message(ch, log_time=i, data=json.dumps(payload).encode(), publish_time=i)
+        w.finish()
+    with open(path, "rb") as fh:
+        old = {
+            ch.topic: d
+            for _, ch, _, d in make_reader(fh, decoder_factories=[messages.DecoderFactory()]).iter_decoded_messages()
+        }
+    for topic, payload in V2_NULLS.items():
+        left_out = {k: v for k, v in payload.items() if v is not None}
+        assert old[topic] == messages.Decoder(topic)(messages.encode({**left_out, "schema_version": 3})) | {
+            "schema_version": 2
+        }
+    assert old[schemas.PRESSURE]["T"] is None and old[schemas.TIER_SWITCH]["from"] is None
+    trace = TracePressure(path, clock=lambda: 0.0)
+    assert [s.temp_c for s in trace.samples] == [None] and trace.calibration["r_idle"] is None
+
+
 def test_a_newer_layout_version_is_refused_naming_it(tmp_path):
     path = v1_file(tmp_path / "v9.mcap", "9")
     summaries, files, _ = build_report([path])
     assert files[0]["skipped"] == 3 and summaries == []  # config and two inferences
-    assert files[0]["skipped_first"] == f"{schemas.CONFIG}: unknown schema_version 9 (this RAMS reads (1, 2))"
+    assert files[0]["skipped_first"] == f"{schemas.CONFIG}: unknown schema_version 9 (this RAMS reads (1, 2, 3))"
 
 
 @pytest.mark.parametrize(

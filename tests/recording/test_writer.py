@@ -96,7 +96,7 @@ def test_stalled_step_records_no_pressure(tmp_path):
     final = rec.close()
     with open(final, "rb") as fh:
         ((_, _, m),) = make_reader(fh).iter_messages(topics=[schemas.INFERENCE])
-    assert json.loads(m.data)["R"] is None and json.loads(m.data)["stalled"]
+    assert "R" not in json.loads(m.data) and json.loads(m.data)["stalled"]  # absent: left out
 
 
 def test_images_and_annotations_rate_limited(tmp_path):
@@ -332,7 +332,7 @@ def test_other_compressions_round_trip(tmp_path, compression):
     assert {c.compression for c in chunks} == {"" if compression == "none" else compression}
 
 
-def test_a_non_finite_reading_is_recorded_as_null_not_dropped(tmp_path):
+def test_a_non_finite_reading_is_left_out_not_dropped(tmp_path):
     rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=header).open()
     rec.pressure(PressureSample(1, 0.1, float("nan"), 0.3, 0.1, float("inf"), None, ("cpu", "mem"), "system"))
     rec.event("probe", value=float("-inf"))
@@ -342,4 +342,4 @@ def test_a_non_finite_reading_is_recorded_as_null_not_dropped(tmp_path):
         raw = [m.data for _, _, m in make_reader(fh).iter_messages(topics=[schemas.PRESSURE, schemas.EVENTS])]
     assert all(b"NaN" not in d and b"Infinity" not in d for d in raw)
     pressure = json.loads(raw[0])
-    assert pressure["R"] is None and pressure["T"] is None and pressure["c"] == 0.3
+    assert "R" not in pressure and "T" not in pressure and pressure["c"] == 0.3
