@@ -3,8 +3,9 @@
 Per file: health, duration, messages per topic, tier mix, switches, stalls,
 probes, R, calibration and events by kind; for a directory one line per file
 and the totals. Health is what a user must act on: a ``.mcap.active`` file no
-recorder holds is a crash leftover (``rams recover``), a closed file that does
-not read to its end is damaged and named as such.
+recorder holds is a crash leftover (``rams recover``); a closed file that does
+not read to its end, or whose bytes fail a CRC, is damaged, with each damaged
+chunk named by its byte offset (recording/read.py).
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from .errors import DataError, NoInputError, RamsError, RecordingLocked
-from .recording import schemas
-from .recording.read import RecordingDamaged, messages
+from .recording import damage, schemas
+from .recording.read import RecordingReader
 from .recording.writer import ACTIVE_SUFFIX
 
 DAMAGED_SUFFIX = ".damaged"  # rams recover keeps an incompletely recovered original under this name
@@ -75,6 +76,8 @@ class RecordingInfo:
     runs: list = field(default_factory=list)  # distinct run descriptions (/rams/config "run")
     bad_records: int = 0
     bad_first: str | None = None
+    damaged_chunks: int = 0  # chunks skipped because they do not verify (CRC, structure)
+    damage: list[str] = field(default_factory=list)  # every damaged place, by byte offset
     files: int = 1
     recorded_s: float = 0.0  # seconds covered by the files themselves (totals leave out the gaps)
 
@@ -89,8 +92,17 @@ class RecordingInfo:
         self.messages += o.messages
         for name in ("topics", "tiers", "strips", "events"):
             getattr(self, name).update(getattr(o, name))
-        for name in ("switches", "stalled_frames", "stall_episodes", "probes", "vru_frames", "bad_records"):
+        for name in (
+            "switches",
+            "stalled_frames",
+            "stall_episodes",
+            "probes",
+            "vru_frames",
+            "bad_records",
+            "damaged_chunks",
+        ):
             setattr(self, name, getattr(self, name) + getattr(o, name))
+        self.damage += [f"{o.path.name}: {d}" for d in o.damage]
         self.r.merge(o.r)
         self.r_frames.merge(o.r_frames)
         self.calibrations += [c for c in o.calibrations if c not in self.calibrations]
@@ -128,6 +140,8 @@ class RecordingInfo:
             "runs": self.runs,
             "bad_records": self.bad_records,
             "bad_first": self.bad_first,
+            "damaged_chunks": self.damaged_chunks,
+            "damage": self.damage,
         }
 
 
@@ -152,7 +166,7 @@ def _writer_alive(directory: Path) -> bool:
 
 
 def _add(info: RecordingInfo, topic: str, d: dict, state: dict) -> None:
-    """Count one decoded message; fields outside report/records.py's checks are type-checked here."""
+    """Count one message the codec decoded (and checked, field by field)."""
     if topic == schemas.INFERENCE:
         tier = d["tier"]
         info.tiers[tier] += 1
@@ -190,7 +204,11 @@ def _add(info: RecordingInfo, topic: str, d: dict, state: dict) -> None:
 
 
 def read_info(path: Path) -> RecordingInfo:
-    """The figures of one recording; its health says whether it is closed, a leftover, or damaged."""
+    """The figures of one recording; its health says whether it is closed, a leftover, or damaged.
+
+    Every chunk's CRC is checked (recording/read.py): a changed byte makes the
+    file ``damaged``, with the damaged chunks named and skipped, never ``closed``.
+    """
     info = RecordingInfo(path)
     try:
         info.bytes = path.stat().st_size
@@ -198,19 +216,22 @@ def read_info(path: Path) -> RecordingInfo:
         raise NoInputError(f"{path}: cannot read: {exc.strerror or exc}") from None
     name = path.name
     state: dict = {}
-    try:
-        for rec in messages(path):
-            info.messages += 1
-            info.topics[rec.topic] += 1
-            info.start_ns = rec.log_time if info.start_ns is None else min(info.start_ns, rec.log_time)
-            info.end_ns = rec.log_time if info.end_ns is None else max(info.end_ns, rec.log_time)
-            if rec.data is None:
-                info.bad_records += 1
-                info.bad_first = info.bad_first or rec.error
-                continue
-            _add(info, rec.topic, rec.data, state)
-    except RecordingDamaged as exc:
-        info.health, info.note = DAMAGED, f"{exc.reason}; {exc.read} messages readable before it"
+    reader = RecordingReader(path)  # DataError for a file that is not a RAMS recording
+    for topic, log_time, d, error in reader.messages():
+        info.messages += 1
+        info.topics[topic] += 1
+        info.start_ns = log_time if info.start_ns is None else min(info.start_ns, log_time)
+        info.end_ns = log_time if info.end_ns is None else max(info.end_ns, log_time)
+        if d is None:
+            info.bad_records += 1
+            info.bad_first = info.bad_first or error
+            continue
+        _add(info, topic, d, state)
+    info.damaged_chunks = reader.damaged_chunks
+    info.damage = [str(d) for d in reader.damage]
+    found = "; ".join(x for x in (damage.summary(reader.damage), reader.cut) if x)
+    if found:
+        info.health, info.note = DAMAGED, f"{found}; {info.messages} messages readable"
     if info.start_ns is not None and info.end_ns is not None:  # both set by the same message
         info.recorded_s = (info.end_ns - info.start_ns) / 1e9
     if name.endswith(ACTIVE_SUFFIX + DAMAGED_SUFFIX):
@@ -218,12 +239,14 @@ def read_info(path: Path) -> RecordingInfo:
         info.note = (
             "the original of a partial recovery, kept by rams recover; its readable messages are in the .mcap beside it"
         )
-    elif name.endswith(ACTIVE_SUFFIX):
+    elif name.endswith(ACTIVE_SUFFIX):  # it has no footer yet: only damage in its chunks is news
+        chunks = damage.summary(reader.damage)
         if _writer_alive(path.parent):
             info.health, info.note = RECORDING, "being written by a running recorder"
         else:
             info.health = NOT_CLOSED
             info.note = f"not closed (the recorder stopped uncleanly): run rams recover {path.parent}"
+        info.note += f"; {chunks}" if chunks else ""
     return info
 
 

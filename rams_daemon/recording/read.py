@@ -1,98 +1,169 @@
-"""Stream the decoded messages of one RAMS recording, for the tools that read it (info, export).
+"""Read a RAMS recording: the one iterator every tool uses, CRC-checked and decoded by the layout's codec.
 
-Decoding lives in this one function (``decoded``) so the tools share it: the
-topics the report checks go through report/records.py field by field, the
-others are parsed as JSON objects. A record that does not decode is yielded
-with its reason rather than raised, so a tool counts it and goes on; damage
-that ends the file (a truncated tail, a bad chunk) raises ``RecordingDamaged``
-after every message before it has been yielded.
+``RecordingReader(path).messages(topics, start, stop, on_damage=...)`` is for a
+RAMS recording what mcap's ``make_reader(f).iter_decoded_messages(topics=...)``
+and rosbags' ``AnyReader.messages(connections, start, stop)`` are for theirs:
+the report, ``rams info``, ``rams export``, replay (recorded frames, pressure
+traces), the detection cache and the sweep all read through it, so they agree
+on what a damaged file holds.
+
+- Only what is asked for is decoded: a topic outside ``topics`` costs its
+  share of the walk and nothing more. Each channel's decoder comes from
+  ``decoders`` (by default the codec: msgspec decoders typed per topic and
+  layout version, which check every field while they decode, in C).
+- A message that does not match its layout is yielded with ``data=None`` and
+  the reason in ``error``, so a tool counts it and goes on.
+- Damage (walk.py: a chunk whose CRC fails, a record that does not parse, the
+  data section's or the summary's CRC) goes to ``on_damage`` (damage.py); by
+  default it is skipped and listed in ``damage``. A file that ends before its
+  footer (``cut``) is not damage: a recorder's active file and a crash
+  leftover end that way; a tool that expects a closed file says so.
 """
 
 from __future__ import annotations
 
-import base64
-import binascii
-import json
-import struct
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+import os
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-from ..errors import DataError
-from . import messages as messages_codec
-from . import schemas
-from .messages import BadRecord
+import msgspec
+from mcap.records import Channel, Schema
+
+from ..errors import DataError, NoInputError, RecordingIOError
+from . import messages as codec
+from .container import require_rams_recording
+from .damage import Damage, OnDamage, RecordingDamaged
+from .walk import Walk
+
+Decode = Callable[[Any], Any]
+DecoderFor = Callable[[Channel, "Schema | None"], "Decode | None"]  # may raise DataError: the channel is unreadable
 
 
-class RecordingDamaged(DataError):
-    """A recording cannot be read to its end; ``read`` messages came before the damage."""
-
-    def __init__(self, path: Path, read: int, reason: str):
-        self.path, self.read, self.reason = path, read, reason
-        super().__init__(f"{path}: damaged after {read} messages ({reason})")
-
-
-@dataclass(frozen=True, slots=True)
-class Record:
+class Record(NamedTuple):
     topic: str
     log_time: int  # ns since the epoch
-    data: dict[str, Any] | None  # None: it did not decode, ``error`` says why
+    data: Any  # the decoded message; None when it did not decode (``error`` says why); bytes without a decoder
     error: str | None = None
 
 
-def decoded(topic: str, raw: bytes, decoder: Callable[[bytes], Any] | None = None) -> dict[str, Any]:
-    """The checked object of one message: through the codec's ``decoder`` for a RAMS
-    channel, else parsed as a JSON object; raises BadRecord (a DataError)."""
-    if decoder is not None:
-        checked: dict[str, Any] = decoder(raw)
-        return checked
-    try:
-        d = json.loads(raw)
-    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise BadRecord(f"{topic}: not JSON ({type(exc).__name__})") from None
-    if not isinstance(d, dict):
-        raise BadRecord(f"{topic}: not a JSON object")
-    return d
+class RecordingReader:
+    """One RAMS recording, read in file order (a file that is not one is refused when opened).
 
+    After :meth:`messages` has run: ``count`` messages were walked (every
+    topic, whatever the filters), ``damage`` lists what did not verify,
+    ``cut`` says why the file ends before its footer (None: it does not),
+    ``closed`` is True when the footer and every CRC were read and verified.
+    """
 
-def image_bytes(d: dict[str, Any]) -> bytes:
-    """The encoded image (JPEG) of a decoded ``/camera/image/compressed`` message
-    (the codec decodes the base64 to bytes; a plain JSON dict still holds the string)."""
-    data = d.get("data")
-    if isinstance(data, bytes):
-        return data
-    try:
-        return base64.b64decode(data, validate=True)  # type: ignore[arg-type]
-    except (TypeError, ValueError, binascii.Error) as exc:
-        raise BadRecord(f"{schemas.IMAGE}: data is not base64 ({type(exc).__name__})") from None
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        profile: str = codec.PROFILE,
+        kind: str = "a RAMS recording",
+        validate_crcs: bool = True,
+    ):
+        self.path = Path(path)
+        require_rams_recording(self.path, profile, kind)  # another RAMS layout (the cache) names its own
+        self.validate_crcs = validate_crcs
+        self.count = 0
+        self.damage: list[Damage] = []
+        self.cut: str | None = None
+        self.closed = False
 
+    @property
+    def damaged_chunks(self) -> int:
+        """Chunks (or regions that held one) skipped as damaged."""
+        return sum(d.chunk for d in self.damage)
 
-def messages(path: Path) -> Iterator[Record]:
-    """Every message of ``path`` in file order; refuses files that are not RAMS recordings."""
-    from mcap.reader import NonSeekingReader
+    def messages(
+        self,
+        topics: Iterable[str] | None = None,
+        start: int | None = None,
+        stop: int | None = None,
+        *,
+        on_damage: OnDamage = "skip",
+        decoders: DecoderFor | None = None,
+    ) -> Iterator[Record]:
+        """The messages on ``topics`` (all when None) with ``start <= log_time < stop`` (ns), decoded."""
+        wanted = None if topics is None else frozenset(topics)
+        rams_topics = frozenset(codec.TOPICS) if wanted is None else wanted & codec.TOPICS.keys()
+        decoder_for = decoders or codec.Decoders(rams_topics).for_channel
+        n = 0
 
-    from ..report.records import require_rams_recording
+        def damaged(damage: Damage) -> None:
+            if on_damage == "raise":
+                raise RecordingDamaged(self.path, n, damage)
+            if callable(on_damage):
+                on_damage(damage)
 
-    require_rams_recording(path)
-    n = 0
-    decoders = messages_codec.Decoders()
-    try:
-        with open(path, "rb") as fh:
-            for schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
+        try:
+            fd = os.open(self.path, os.O_RDONLY | os.O_NONBLOCK)
+        except OSError as exc:
+            raise NoInputError(f"{self.path}: cannot read: {exc.strerror or exc}") from None
+        walk = Walk(fd, os.fstat(fd).st_size, validate_crcs=self.validate_crcs, on_damage=damaged)
+        self.damage = walk.damage
+        by_id: dict[int, _Entry | None] = {}
+        generation = 0
+        timed = start is not None or stop is not None
+        lo = -1 if start is None else start
+        hi = 2**64 if stop is None else stop
+        try:
+            for cid, _seq, log_time, _pub, data in walk.messages():
                 n += 1
+                if walk.generation != generation:
+                    by_id.clear()
+                    generation = walk.generation
                 try:
-                    decoder = decoders.for_channel(channel, schema)
-                    yield Record(channel.topic, msg.log_time, decoded(channel.topic, msg.data, decoder))
-                except DataError as exc:
-                    yield Record(channel.topic, msg.log_time, None, str(exc))
-    except OSError as exc:
-        raise RecordingDamaged(path, n, f"read error: {exc.strerror or exc}") from None
-    except Exception as exc:  # mcap raises its own types (and struct.error) on a cut or bad record
-        if isinstance(exc, DataError):
-            raise
-        from mcap.exceptions import EndOfFile
+                    entry = by_id[cid]
+                except KeyError:
+                    entry = by_id[cid] = self._entry(walk, cid, wanted, decoder_for)
+                if entry is None or (timed and not lo <= log_time < hi):
+                    continue
+                topic, fast, decode, error = entry
+                if fast is not None:
+                    try:
+                        d = fast(data)
+                    except msgspec.MsgspecError:
+                        d, error = None, _error(decode, data)
+                    except DataError as exc:
+                        d, error = None, str(exc)
+                elif error is None:
+                    d = data  # a channel without a decoder: its bytes
+                else:
+                    d = None
+                yield _tuple(Record, (topic, log_time, d, error))
+        except RecordingIOError as exc:  # EIO and the like: what was read stays read
+            walk.cut = str(exc)
+        finally:
+            os.close(fd)
+            self.count, self.closed = n, walk.closed and not walk.damage
+            ended = walk.at_end or walk.damage  # damage that ends the walk speaks for itself
+            self.cut = walk.cut or (None if ended else "the file ends without its footer (not closed)")
 
-        cut = isinstance(exc, (EndOfFile, struct.error))
-        reason = "the file ends inside a record (cut short)" if cut else f"{type(exc).__name__}: {exc}"
-        raise RecordingDamaged(path, n, reason) from None
+    @staticmethod
+    def _entry(walk: Walk, cid: int, wanted: frozenset[str] | None, decoder_for: DecoderFor) -> _Entry | None:
+        """How to yield a channel's messages; None: not wanted (or its channel record was lost)."""
+        channel = walk.channels.get(cid)
+        if channel is None or (wanted is not None and channel.topic not in wanted):
+            return None
+        try:
+            decode = decoder_for(channel, walk.schemas.get(channel.schema_id))
+        except DataError as exc:  # e.g. a layout version this RAMS does not know
+            return channel.topic, None, None, str(exc)
+        return channel.topic, decode, decode, None
+
+
+def _error(decode: Decode | None, data: bytes) -> str:
+    """Why ``data`` does not decode, in the codec's words (msgspec's own error names no topic)."""
+    try:
+        if decode is not None:
+            decode(data)
+    except (DataError, msgspec.MsgspecError) as exc:
+        return str(exc)
+    return "does not decode"
+
+
+_tuple = tuple.__new__  # builds a Record without NamedTuple's Python-level __new__ (once per message)
+_Entry = tuple[str, "Decode | None", "Decode | None", "str | None"]  # topic, fast decoder, checked decoder, error

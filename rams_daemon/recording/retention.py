@@ -20,7 +20,6 @@ from __future__ import annotations
 import os
 import shutil
 import stat
-import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,37 +28,9 @@ from typing import Any, TypedDict
 
 from mcap.reader import make_reader
 
-from . import schemas
+from .container import written_by_rams
 
-MAGIC = b"\x89MCAP0\r\n"
-_HEADER = 0x01
 VRU_METADATA = "rams.retention"  # metadata record {"vru_frames": "N"} written when a file is closed
-
-
-def written_by_rams(path: Path) -> bool:
-    """True when ``path`` is a regular file (not a symlink) whose MCAP header names RAMS."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
-    except OSError:
-        return False
-    try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return False
-        head = os.pread(fd, 4096, 0)
-    except OSError:
-        return False
-    finally:
-        os.close(fd)
-    try:
-        if head[:8] != MAGIC or head[8] != _HEADER:
-            return False
-        (n,) = struct.unpack_from("<I", head, 17)
-        profile = head[21 : 21 + n].decode()
-        (m,) = struct.unpack_from("<I", head, 21 + n)
-        library = head[25 + n : 25 + n + m].decode()
-    except (IndexError, struct.error, UnicodeDecodeError):
-        return False
-    return profile == schemas.PROFILE and library.startswith(schemas.LIBRARY)
 
 
 def vru_frames(path: Path) -> int | None:

@@ -1,17 +1,29 @@
-"""Matching detections to ground truth at IoU >= 0.5 (greedy, one-to-one, by confidence)."""
+"""Matching detections to ground truth at IoU >= 0.5 (greedy, one-to-one, by confidence).
+
+:func:`frame_match` scores one labelled frame the three ways the report needs
+(class-agnostic VRU, and per class for AP) from one IoU matrix of all its
+detections against all its objects, so no pair's overlap is computed twice.
+The matrix is numpy's for crowded frames and plain Python's for the usual few
+boxes, where numpy's per-call cost is larger than the arithmetic (both give
+the same float64 values, operation for operation). :func:`match` is the same
+greedy rule on box lists, for callers that have no frame.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from operator import itemgetter
 
 from ..boxes import Box, iou
-from ..vru import CLASS_DETS, VRU_LABELS, is_vru_gt
+from ..vru import CLASS_DETS, VRU_GT_CLASSES, VRU_LABELS
 
-__all__ = ["Box", "iou", "match", "match_class", "match_vru"]
+__all__ = ["Box", "frame_counts", "frame_match", "iou", "iou_matrix", "match", "match_class", "match_vru"]
+
+NUMPY_PAIRS = 64  # from this many (detection, object) pairs on, the matrix is built with numpy
 
 
-@dataclass
+@dataclass(slots=True)
 class FrameMatch:
     tp: int = 0
     fp: int = 0
@@ -27,46 +39,135 @@ def match(
     """Greedy one-to-one matching of ``(conf, box)`` detections, highest confidence first.
 
     A detection takes the unmatched ground-truth box it overlaps most (IoU >=
-    threshold). One that matches nothing but overlaps an ignore (DontCare)
-    region at IoU >= threshold is ignored; otherwise it is a false positive.
-    Ties in confidence keep input order.
+    threshold; of equal overlaps, the later box). One that matches nothing but
+    overlaps an ignore (DontCare) region at IoU >= threshold is ignored;
+    otherwise it is a false positive. Ties in confidence keep input order.
     """
-    out = FrameMatch()
-    taken = [False] * len(gt_boxes)
-    for conf, box in sorted(dets, key=lambda d: -d[0]):
+    ordered = sorted(dets, key=lambda d: -d[0])
+    boxes = list(gt_boxes) + list(ignore_boxes)
+    m = iou_matrix([b for _c, b in ordered], boxes)
+    n = len(gt_boxes)
+    ranked = [(c, i) for i, (c, _b) in enumerate(ordered)]
+    return FrameMatch(*_greedy(m, ranked, range(n), range(n, len(boxes)), iou_threshold))
+
+
+def iou_matrix(dets: Sequence[Box], gts: Sequence[Box]) -> list[list[float]]:
+    """``[[iou(d, g) for g in gts] for d in dets]``, through numpy when there are many pairs."""
+    if len(dets) * len(gts) < NUMPY_PAIRS:
+        return [[iou(d, g) for g in gts] for d in dets]
+    import numpy as np
+
+    a = np.asarray(dets, dtype=np.float64)
+    b = np.asarray(gts, dtype=np.float64)
+    ix = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    iy = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    inter = ix * iy
+    area_a = np.maximum(0.0, a[:, 2] - a[:, 0]) * np.maximum(0.0, a[:, 3] - a[:, 1])
+    area_b = np.maximum(0.0, b[:, 2] - b[:, 0]) * np.maximum(0.0, b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    ok = (ix > 0) & (iy > 0) & (union > 0)
+    out: list[list[float]] = np.where(ok, inter / np.where(ok, union, 1.0), 0.0).tolist()
+    return out
+
+
+Counts = tuple[int, int, int, int, list[tuple[float, bool]]]  # tp, fp, fn, ignored, scored (FrameMatch's fields)
+
+
+def _greedy(
+    m: Mapping[int, list[float]] | Sequence[list[float]],
+    dets: list[tuple[float, int]],
+    gts: Sequence[int],
+    ignore: Sequence[int],
+    iou_threshold: float,
+) -> Counts:
+    """:func:`match`'s rule on rows of ``m``: ``dets`` (conf, row) in confidence order, ``gts`` and
+    ``ignore`` the columns that are objects and DontCare regions."""
+    if not dets:
+        return 0, 0, len(gts), 0, []
+    if not gts and not ignore:
+        return 0, len(dets), 0, 0, [(c, False) for c, _i in dets]
+    tp = fp = ignored = 0
+    scored: list[tuple[float, bool]] = []
+    taken: set[int] = set()
+    for conf, i in dets:
+        row = m[i]
         best, best_iou = -1, iou_threshold
-        for j, g in enumerate(gt_boxes):
-            if not taken[j]:
-                v = iou(box, g)
+        for j in gts:
+            if j not in taken:
+                v = row[j]
                 if v >= best_iou:
                     best, best_iou = j, v
         if best >= 0:
-            taken[best] = True
-            out.tp += 1
-            out.scored.append((conf, True))
-        elif any(iou(box, ig) >= iou_threshold for ig in ignore_boxes):
-            out.ignored += 1
+            taken.add(best)
+            tp += 1
+            scored.append((conf, True))
+        elif any(row[k] >= iou_threshold for k in ignore):
+            ignored += 1
         else:
-            out.fp += 1
-            out.scored.append((conf, False))
-    out.fn = taken.count(False)
+            fp += 1
+            scored.append((conf, False))
+    return tp, fp, len(gts) - tp, ignored, scored
+
+
+_CLASS_OF = {label: cls for cls, labels in CLASS_DETS.items() for label in labels}  # detector label -> class
+assert tuple(CLASS_DETS) == VRU_GT_CLASSES and len(_CLASS_OF) == len(VRU_LABELS)  # one class per label
+
+
+def frame_counts(
+    gt: Sequence[dict], detections: Sequence[dict], conf_floor: float = 0.25, iou_threshold: float = 0.5
+) -> list[Counts]:
+    """A labelled frame's matches as :data:`Counts`: class-agnostic VRU, then each class of CLASS_DETS.
+
+    One pass sorts the frame's objects and detections into the three matchings,
+    and the overlaps of the detections that take part are computed once.
+    """
+    ignore: list[int] = []
+    vru_gts: list[int] = []
+    gts: dict[str, list[int]] = {cls: [] for cls in CLASS_DETS}
+    for j, o in enumerate(gt):
+        if o.get("ignore"):
+            ignore.append(j)
+        else:
+            found = gts.get(o["label"])
+            if found is not None:
+                found.append(j)
+                vru_gts.append(j)
+    vru_dets: list[tuple[float, int]] = []
+    dets: dict[str, list[tuple[float, int]]] = {cls: [] for cls in CLASS_DETS}
+    taking: list[int] = []  # the detections that take part, in index order
+    for i, d in enumerate(detections):
+        cls = _CLASS_OF.get(d["label"])
+        if cls is not None:
+            taking.append(i)
+            dets[cls].append((d["conf"], i))
+            if d["conf"] >= conf_floor:
+                vru_dets.append((d["conf"], i))
+    m: dict[int, list[float]] | list[list[float]] = {}
+    if taking and gt:
+        rows = iou_matrix([detections[i]["box"] for i in taking], [o["box"] for o in gt])
+        m = dict(zip(taking, rows))
+    key = itemgetter(0)  # sorted(reverse=True) is stable: equal confidences keep input order
+    out = [_greedy(m, sorted(vru_dets, key=key, reverse=True), vru_gts, ignore, iou_threshold)]
+    for cls, ranked in dets.items():
+        out.append(_greedy(m, sorted(ranked, key=key, reverse=True), gts[cls], ignore, iou_threshold))
     return out
+
+
+def frame_match(
+    gt: Sequence[dict], detections: Sequence[dict], conf_floor: float = 0.25, iou_threshold: float = 0.5
+) -> tuple[FrameMatch, dict[str, FrameMatch]]:
+    """A labelled frame's class-agnostic VRU match and its per-class matches (for AP)."""
+    vru, *classes = frame_counts(gt, detections, conf_floor, iou_threshold)
+    return FrameMatch(*vru), {cls: FrameMatch(*c) for cls, c in zip(CLASS_DETS, classes)}
 
 
 def match_vru(
     gt: Sequence[dict], detections: Sequence[dict], conf_floor: float = 0.25, iou_threshold: float = 0.5
 ) -> FrameMatch:
     """Class-agnostic VRU matching of recorded detections against recorded ground truth."""
-    gts = [o["box"] for o in gt if is_vru_gt(o["label"], o.get("ignore", False))]
-    ignore = [o["box"] for o in gt if o.get("ignore")]
-    dets = [(d["conf"], d["box"]) for d in detections if d["label"] in VRU_LABELS and d["conf"] >= conf_floor]
-    return match(gts, ignore, dets, iou_threshold)
+    return frame_match(gt, detections, conf_floor, iou_threshold)[0]
 
 
 def match_class(cls: str, gt: Sequence[dict], detections: Sequence[dict], iou_threshold: float = 0.5) -> FrameMatch:
     """Per-class matching (``person`` or ``cyclist``) for AP."""
-    gts = [o["box"] for o in gt if o["label"] == cls and not o.get("ignore")]
-    ignore = [o["box"] for o in gt if o.get("ignore")]
-    labels = CLASS_DETS[cls]
-    dets = [(d["conf"], d["box"]) for d in detections if d["label"] in labels]
-    return match(gts, ignore, dets, iou_threshold)
+    return frame_match(gt, detections, 0.0, iou_threshold)[1][cls]

@@ -67,6 +67,14 @@ class Histogram:
         self.bins[i] += 1
         self.n += 1
 
+    def add_many(self, xs: Iterable[float]) -> None:
+        """``add`` of every value."""
+        lo, log_r, top, bins = self.lo, self.log_r, len(self.bins) - 1, self.bins
+        found = [0 if x <= lo else min(top, int(math.log(x / lo) / log_r) + 1) for x in xs]
+        for i in found:
+            bins[i] += 1
+        self.n += len(found)
+
     def merge(self, other: Histogram) -> None:
         if (self.lo, self.log_r, len(self.bins)) != (other.lo, other.log_r, len(other.bins)):
             raise ValueError("histograms with different bins do not merge")

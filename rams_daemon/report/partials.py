@@ -10,6 +10,8 @@ keeps the earliest point per power-of-two time bucket.
 from __future__ import annotations
 
 import math
+import operator
+from collections.abc import Iterable, Sequence
 
 SCALE_BITS = 80  # sums in units of 2**-80: exact for every value above 2**-28 (~4e-9)
 _S1 = float(2**SCALE_BITS)
@@ -32,6 +34,12 @@ class ExactMoments:
         self.n += 1
         self.s1 += int(x * _S1)  # scaling by a power of two is exact; int() drops bits below 2**-80
         self.s2 += int(x * x * _S2)
+
+    def add_many(self, xs: Sequence[float]) -> None:
+        """``add`` of every value: the same integers, summed in C."""
+        self.n += len(xs)
+        self.s1 += sum(map(int, map(_S1.__mul__, xs)))
+        self.s2 += sum(map(int, map(_S2.__mul__, map(operator.mul, xs, xs))))
 
     def merge(self, other: ExactMoments) -> None:
         self.n += other.n
@@ -81,6 +89,18 @@ class Series:
             if len(self.buckets) > self.limit:
                 self._coarsen(self.shift + 1)
 
+    def add_many(self, points: Iterable[SeriesPoint]) -> None:
+        """``add`` of every point (a later point never displaces an earlier one in its bucket)."""
+        buckets = self.buckets
+        for p in points:
+            b = p[0] >> self.shift
+            cur = buckets.get(b)
+            if cur is None or (cur[0] >= p[0] and _key(p) < _key(cur)):
+                buckets[b] = p
+                if len(buckets) > self.limit:
+                    self._coarsen(self.shift + 1)
+                    buckets = self.buckets
+
     def _coarsen(self, shift: int) -> None:
         while True:
             out: dict[int, SeriesPoint] = {}
@@ -129,6 +149,18 @@ class Segments:
             if tier != piece[1]:
                 piece[2] += 1
             piece[1] = tier
+
+    def add_many(self, tiers: Sequence[str]) -> None:
+        """``add`` of every tier, in order."""
+        if not tiers:
+            return
+        inside = sum(map(operator.ne, tiers, tiers[1:]))
+        piece = self.pieces.get(self.key)
+        if piece is None:
+            self.pieces[self.key] = [tiers[0], tiers[-1], inside]
+        else:
+            piece[2] += inside + (tiers[0] != piece[1])
+            piece[1] = tiers[-1]
 
     def rekey(self, key: tuple) -> None:
         """Place a fresh single-file partial at ``key`` (e.g. its file's index in the input)."""

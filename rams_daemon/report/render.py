@@ -189,6 +189,12 @@ def markdown(summaries: list[dict], files: list[dict]) -> str:
     if bad:
         parts += ["", "## Truncated files (messages before the damage were counted)", ""]
         parts += [f"- {f['path']}: {f['messages']} messages read; {f['truncated']}" for f in bad]
+    damaged = [f for f in files if f.get("damage")]
+    if damaged:
+        parts += ["", "## Damaged files (chunks that fail their CRC are skipped; their messages are not counted)", ""]
+        parts += [
+            f"- {f['path']}: {f['damaged_chunks']} damaged chunk(s) skipped; {'; '.join(f['damage'])}" for f in damaged
+        ]
     skipped = [f for f in files if f.get("skipped")]
     if skipped:
         parts += ["", "## Skipped records (not the RAMS layout; not counted)", ""]

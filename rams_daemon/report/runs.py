@@ -11,17 +11,16 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from itertools import compress
 from pathlib import Path
 
-from mcap.reader import NonSeekingReader
-
 from ..config import ModelsConfig, PolicyConfig
-from ..recording import schemas
-from ..recording.messages import ns_of
+from ..recording import messages
+from ..recording.damage import Damage
+from ..recording.read import RecordingReader
 from ..tiers import Tier
-from ..vru import CLASS_DETS, is_vru_gt
-from . import records
-from .matching import FrameMatch, match_class, match_vru
+from ..vru import CLASS_DETS, VRU_GT_CLASSES, is_vru_gt
+from .matching import Counts, FrameMatch, frame_counts, frame_match
 from .metrics import DetectionCounts, Histogram
 from .partials import ExactMoments, Segments, Series
 
@@ -31,23 +30,72 @@ DEFAULT_VRU_CONF = PolicyConfig().vru_conf
 SERIES_POINTS = 2000  # kept for R(t)/tier plots, decimated by doubling the stride
 
 
+TOPICS = frozenset({messages.INFERENCE, messages.GROUND_TRUTH, messages.CONFIG, messages.EVENTS})  # what it reads
+BATCH = 4096  # frames scored together (bounded, so memory does not grow with the file)
+
+
 @dataclass
 class FileReport:
     path: Path
     messages: int = 0
-    truncated: str | None = None
-    skipped: int = 0  # records that do not match the layout (records.py), first reason below
+    truncated: str | None = None  # the file ends before its footer: why
+    skipped: int = 0  # records that do not match the layout (the codec's checks), first reason below
     skipped_first: str | None = None
+    damaged_chunks: int = 0  # chunks skipped because they do not verify (their messages are not counted)
+    damage: list[str] = field(default_factory=list)  # each damaged place, by byte offset
 
-    def skip(self, exc: records.BadRecord) -> None:
+    def skip(self, reason: str) -> None:
         self.skipped += 1
         if self.skipped_first is None:
-            self.skipped_first = str(exc)
+            self.skipped_first = reason
+
+    def damaged(self, damage: list[Damage]) -> None:
+        self.damaged_chunks = sum(d.chunk for d in damage)
+        self.damage = [str(d) for d in damage]
 
 
 def frame_matches(gt: list[dict], dets: list[dict], vru_conf: float) -> tuple[FrameMatch, dict[str, FrameMatch]]:
     """A frame's VRU match and per-class matches (for AP): what RunStats adds per labelled frame."""
-    return match_vru(gt, dets, vru_conf), {cls: match_class(cls, gt, dets) for cls in CLASS_DETS}
+    return frame_match(gt, dets, vru_conf)
+
+
+def _latency(lat: dict | None) -> float:
+    """A frame's total latency (older layouts may leave parts out)."""
+    lat = lat or {}
+    return float(lat.get("pre", 0.0)) + float(lat.get("infer", 0.0)) + float(lat.get("post", 0.0))
+
+
+class _Truth:
+    """The matches of a batch's labelled frames of one tier, summed (what add_matches adds per frame)."""
+
+    __slots__ = ("frames", "tp", "fp", "fn", "gt_frames", "missed", "scored", "npos")
+
+    def __init__(self) -> None:
+        self.frames = self.tp = self.fp = self.fn = self.gt_frames = self.missed = 0
+        self.scored: dict[str, list[tuple[float, bool]]] = {cls: [] for cls in CLASS_DETS}
+        self.npos = dict.fromkeys(CLASS_DETS, 0)
+
+    def add(self, v_star: bool, counts: list[Counts]) -> None:
+        vru, *classes = counts
+        self.frames += 1
+        self.tp += vru[0]
+        self.fp += vru[1]
+        self.fn += vru[2]
+        if v_star:
+            self.gt_frames += 1
+            self.missed += vru[0] == 0
+        for cls, c in zip(CLASS_DETS, classes):
+            self.scored[cls] += c[4]
+            self.npos[cls] += c[0] + c[2]
+
+    def add_to(self, counts: DetectionCounts) -> None:
+        counts.tp += self.tp
+        counts.fp += self.fp
+        counts.fn += self.fn
+        counts.gt_frames += self.gt_frames
+        counts.missed_frames += self.missed
+        for cls in CLASS_DETS:
+            counts.ap[cls].add(self.scored[cls], self.npos[cls])
 
 
 @dataclass
@@ -106,7 +154,7 @@ class RunStats:
         self.stalls += bool(msg.get("stalled"))
         self.by_vru[tier, v] += 1
         t = msg.get("capture_time")
-        ns = ns_of(t) if t else 0
+        ns = messages.ns_of(t) if t else 0
         self.plot.add(ns, msg.get("R"), tier)
         if self.first_ns is None or ns < self.first_ns:
             self.first_ns = ns
@@ -119,8 +167,57 @@ class RunStats:
         self.by_gt_vru[tier, v_star] += 1
         self.add_matches(tier, v_star, *(matches or frame_matches(gt, msg.get("detections", []), self.vru_conf)))
 
+    def add_frames(self, frames: list[tuple[dict, list[dict] | None]]) -> None:
+        """What :meth:`add` does for each (message, ground truth) in order, in passes over the
+        batch that run mostly in C (the counts and exact sums come out the same)."""
+        msgs = [m for m, _ in frames]
+        tiers = [m["tier"] for m in msgs]
+        totals = [
+            lat["pre"] + lat["infer"] + lat["post"] if len(lat := m.get("latency_ms") or {}) == 3 else _latency(lat)
+            for m in msgs
+        ]
+        times = [t["sec"] * 1_000_000_000 + t["nsec"] if (t := m.get("capture_time")) else 0 for m in msgs]
+        self.n += len(msgs)
+        self.tiers.update(tiers)
+        self.latency.add_many(totals)
+        self.latency_hist.add_many(totals)
+        for tier in dict.fromkeys(tiers):
+            tl = self.tier_latency.get(tier)
+            if tl is None:
+                tl = self.tier_latency[tier] = ExactMoments()
+            tl.add_many(list(compress(totals, map(tier.__eq__, tiers))))
+        self.segments.add_many(tiers)
+        self.stalls += sum(1 for m in msgs if m.get("stalled"))
+        self.by_vru.update(zip(tiers, [bool(m.get("vru")) for m in msgs]))
+        self.plot.add_many(zip(times, [m.get("R") for m in msgs], tiers))
+        lo, hi = min(times), max(times)
+        if self.first_ns is None or lo < self.first_ns:
+            self.first_ns = lo
+        if self.last_ns is None or hi > self.last_ns:
+            self.last_ns = hi
+        vru_conf = self.vru_conf
+        truth: dict[str, _Truth] = {}  # per tier: the labelled frames' counts, added once per batch
+        for (m, gt), tier in zip(frames, tiers):
+            if gt is not None:
+                v_star = any(o["label"] in VRU_GT_CLASSES and not o.get("ignore") for o in gt)
+                self.by_gt_vru[tier, v_star] += 1
+                t = truth.get(tier)
+                if t is None:
+                    t = truth[tier] = _Truth()
+                t.add(v_star, frame_counts(gt, m.get("detections", []), vru_conf))
+        for tier, t in truth.items():
+            self.gt_n += t.frames
+            tier_counts = self.per_tier.get(tier)
+            if tier_counts is None:
+                tier_counts = self.per_tier[tier] = DetectionCounts()
+            for counts in (self.all_det, tier_counts):
+                t.add_to(counts)
+
     def add_matches(self, tier: str, v_star: bool, m: FrameMatch, by_class: dict[str, FrameMatch]) -> None:
-        for counts in (self.all_det, self.per_tier.setdefault(tier, DetectionCounts())):
+        tier_counts = self.per_tier.get(tier)
+        if tier_counts is None:
+            tier_counts = self.per_tier[tier] = DetectionCounts()
+        for counts in (self.all_det, tier_counts):
             counts.tp += m.tp
             counts.fp += m.fp
             counts.fn += m.fn
@@ -240,60 +337,64 @@ def _accuracies(config: dict) -> dict[str, float]:
 def read_runs(
     paths: Iterable[Path], beta: float = 2.0, accuracy: dict[str, float] | None = None
 ) -> tuple[dict, list[FileReport]]:
-    """Stream every file once, in order; tolerate truncation (reported per file).
+    """Stream every file once, in order; damage and truncation are reported per file.
 
     Runs are keyed by run id (or (policy, source) for files without one) and
     labelled by :func:`label_runs`. Accuracy proxies come from each file's
     ``/rams/config`` unless ``accuracy`` is given.
     """
     runs: dict = {}
-    files: list[FileReport] = []
-    for path in paths:
-        records.require_rams_recording(path)
-        rep = FileReport(path)
-        files.append(rep)
-        acc = dict(accuracy) if accuracy else dict(DEFAULT_ACCURACY)
-        vru_conf = DEFAULT_VRU_CONF
-        run_info: dict = {}
-        pending_gt: dict[int, list[dict]] = {}
-        current: RunStats | None = None
-        decoders = records.decoders()
-        try:
-            with open(path, "rb") as fh:
-                for schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                    rep.messages += 1
-                    topic = channel.topic
-                    try:
-                        decode = decoders.for_channel(channel, schema)
-                        if decode is None:
-                            continue
-                        d = decode(msg.data)
-                    except records.BadRecord as exc:
-                        rep.skip(exc)
-                        continue
-                    if topic == schemas.INFERENCE:
-                        policy, source = d["policy"], d["source"]
-                        key = run_info["id"] if run_info.get("id") else (policy, source)
-                        run = runs.get(key)
-                        if run is None:
-                            run = runs[key] = RunStats(policy, source, acc, beta, vru_conf, run=run_info)
-                        run.add(d, pending_gt.pop(d["seq"], None))
-                        current = run
-                    elif topic == schemas.GROUND_TRUTH:
-                        pending_gt[d["seq"]] = d["objects"]
-                    elif topic == schemas.CONFIG:
-                        run_info = d.get("run") or {}
-                        if not accuracy:
-                            cfg = d["config"]
-                            acc = _accuracies(cfg)
-                            vru_conf = float(cfg.get("policy", {}).get("vru_conf", DEFAULT_VRU_CONF))
-                    elif topic == schemas.EVENTS:
-                        if d.get("kind") == "dropped-frames" and current is not None:
-                            current.dropped += int(d.get("detail", {}).get("count", 0))
-        except Exception as exc:  # truncated or corrupt: keep every message read before it
-            rep.truncated = f"{type(exc).__name__}: {exc}"
+    files = [read_file(path, runs, beta, accuracy) for path in paths]
     label_runs(list(runs.values()))
     return runs, files
+
+
+def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, float] | None = None) -> FileReport:
+    """Add one file's frames to ``runs`` (created as they appear); returns what was read of it."""
+    reader = RecordingReader(path)
+    rep = FileReport(path)
+    acc = dict(accuracy) if accuracy else dict(DEFAULT_ACCURACY)
+    vru_conf = DEFAULT_VRU_CONF
+    run_info: dict = {}
+    run_id = None
+    pending_gt: dict[int, list[dict]] = {}
+    current: RunStats | None = None
+    batch: list[tuple[dict, list[dict] | None]] = []
+    for topic, _t, d, error in reader.messages(TOPICS):
+        if d is None:
+            rep.skip(error or "")
+        elif topic == messages.INFERENCE:
+            key = run_id or (d["policy"], d["source"])
+            run: RunStats | None = runs.get(key)
+            if run is None:
+                run = RunStats(d["policy"], d["source"], acc, beta, vru_conf, run=run_info)
+                runs[key] = run
+            if run is not current:
+                if batch and current is not None:
+                    current.add_frames(batch)
+                batch = []
+                current = run
+            batch.append((d, pending_gt.pop(d["seq"], None)))
+            if len(batch) == BATCH:
+                run.add_frames(batch)
+                batch = []
+        elif topic == messages.GROUND_TRUTH:
+            pending_gt[d["seq"]] = d["objects"]
+        elif topic == messages.CONFIG:
+            run_info = d.get("run") or {}
+            run_id = run_info.get("id") or None
+            if not accuracy:
+                cfg = d["config"]
+                acc = _accuracies(cfg)
+                vru_conf = float(cfg.get("policy", {}).get("vru_conf", DEFAULT_VRU_CONF))
+        elif topic == messages.EVENTS:
+            if d.get("kind") == "dropped-frames" and current is not None:
+                current.dropped += int(d.get("detail", {}).get("count", 0))
+    if batch and current is not None:
+        current.add_frames(batch)
+    rep.messages, rep.truncated = reader.count, reader.cut
+    rep.damaged(reader.damage)
+    return rep
 
 
 # ---------------------------------------------------------------- labels

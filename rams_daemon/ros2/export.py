@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, NoInputError, OutputError
-from ..recording import schemas
+from ..recording import damage, schemas
+from ..recording.container import require_rams_recording
 from ..recording.messages import encode, ns_of
-from ..recording.read import RecordingDamaged, image_bytes, messages
-from ..report.records import require_rams_recording
+from ..recording.read import RecordingReader
 from . import typestore
 
 DETECTIONS = "/rams/detections"
@@ -51,7 +51,8 @@ class ExportSummary:
     messages: dict[str, int] = field(default_factory=dict)  # per bag topic
     skipped: int = 0  # records that did not decode or do not fit their ROS type
     skipped_first: str = ""
-    damaged: list[str] = field(default_factory=list)  # inputs that did not read to their end
+    damaged: list[str] = field(default_factory=list)  # inputs that are damaged or do not read to their end
+    damaged_chunks: int = 0  # chunks skipped because they do not verify: none of their messages is exported
 
     def skip(self, reason: str) -> None:
         self.skipped += 1
@@ -62,6 +63,8 @@ class ExportSummary:
         lines += [f"  {t:<28} {n:>8}" for t, n in sorted(self.messages.items())]
         if self.skipped:
             lines.append(f"  {self.skipped} record(s) skipped, first: {self.skipped_first}")
+        if self.damaged:
+            lines.append(f"  {self.damaged_chunks} damaged chunk(s) skipped; {len(self.damaged)} input(s) damaged")
         return "\n".join(lines)
 
 
@@ -131,7 +134,7 @@ class _Builder:
         return self.t["sensor_msgs/msg/CompressedImage"](
             header=self.header(cap, str(d.get("frame_id") or FRAME_ID)),
             format=str(d.get("format", "jpeg")),
-            data=np.frombuffer(image_bytes(d), np.uint8),
+            data=np.frombuffer(d["data"], np.uint8),
         )
 
     def switch(self, d: dict, ns: int):
@@ -209,32 +212,34 @@ def export_ros2(paths: Iterable[Path], out: Path, storage: str = "mcap", distro:
     try:
         for f in files:
             summary.inputs += 1
-            try:
-                for rec in messages(f):
-                    if rec.topic not in TOPICS:
-                        continue
-                    if rec.data is None:
-                        summary.skip(f"{f}: {rec.error}")
-                        continue
-                    d, ns = rec.data, rec.log_time
-                    topic, msgtype = TOPICS[rec.topic]
-                    try:
-                        if rec.topic == schemas.INFERENCE:
-                            put(DETECTIONS, msgtype, build.detections(d, ns), ns)
-                            put(TIER, "rams_msgs/msg/TierState", build.tier(d, ns), ns)
-                        elif rec.topic == schemas.IMAGE:
-                            put(topic, msgtype, build.image(d, ns), ns)
-                        elif rec.topic == schemas.TIER_SWITCH:
-                            put(topic, msgtype, build.switch(d, ns), ns)
-                        elif rec.topic == schemas.PRESSURE:
-                            put(topic, msgtype, build.pressure(d, ns), ns)
-                        else:
-                            put(topic, msgtype, build.string(encode(d).decode()), ns)
-                    except (KeyError, TypeError, ValueError, OverflowError, struct.error, DataError) as exc:
-                        # a field the layout lets be absent or wider than the ROS type holds
-                        summary.skip(f"{f}: {rec.topic}: {type(exc).__name__}: {exc}")
-            except RecordingDamaged as exc:
-                summary.damaged.append(f"{exc}; the messages before it are exported")
+            reader = RecordingReader(f)
+            for topic, ns, d, error in reader.messages(TOPICS):
+                if d is None:
+                    summary.skip(f"{f}: {error}")
+                    continue
+                bag_topic, msgtype = TOPICS[topic]
+                try:
+                    if topic == schemas.INFERENCE:
+                        put(DETECTIONS, msgtype, build.detections(d, ns), ns)
+                        put(TIER, "rams_msgs/msg/TierState", build.tier(d, ns), ns)
+                    elif topic == schemas.IMAGE:
+                        put(bag_topic, msgtype, build.image(d, ns), ns)
+                    elif topic == schemas.TIER_SWITCH:
+                        put(bag_topic, msgtype, build.switch(d, ns), ns)
+                    elif topic == schemas.PRESSURE:
+                        put(bag_topic, msgtype, build.pressure(d, ns), ns)
+                    else:
+                        put(bag_topic, msgtype, build.string(encode(d).decode()), ns)
+                except (KeyError, TypeError, ValueError, OverflowError, struct.error, DataError) as exc:
+                    # a field the layout lets be absent or wider than the ROS type holds
+                    summary.skip(f"{f}: {topic}: {type(exc).__name__}: {exc}")
+            summary.damaged_chunks += reader.damaged_chunks
+            if reader.damage:
+                summary.damaged.append(f"{f}: {damage.summary(reader.damage)}; every other message is exported")
+            if reader.cut:
+                summary.damaged.append(
+                    f"{f}: damaged after {reader.count} messages ({reader.cut}); the messages before it are exported"
+                )
     finally:
         writer.close()
     return summary
