@@ -24,26 +24,35 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cv2
-import numpy as np
 import structlog
 from mcap._chunk_builder import ChunkBuilder
 from mcap.records import Channel, Message
 from mcap.writer import CompressionType, Writer
 
 from ..config import RecordingConfig
+from ..errors import RecordingError
 from . import messages, schemas
 from .dirlock import DirectoryLock
 from .messages import encode
 from .retention import VRU_METADATA, age_limits, enforce_retention
 
+if TYPE_CHECKING:
+    import numpy as np
+
 log = structlog.get_logger(__name__)
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 ACTIVE_SUFFIX = ".active"
+# The latest time a recording holds: the layout's {sec, nsec} ends at sec 2**32 - 1 (2106-02-07T06:28:15Z),
+# before MCAP's uint64 log times do. A message timed outside [0, LAST_NS] is refused, not written.
+LAST_NS = 2**32 * 1_000_000_000 - 1
 _VERSIONED = frozenset(t for t, spec in schemas.TOPICS.items() if not spec.foxglove)  # carry schema_version
+
+
+class RecordingTimeError(RecordingError):
+    """A message timed before 1970 or after LAST_NS: the file cannot hold it (exit 65)."""
 
 
 def file_name(host: str, start_unix: float, seq: int) -> str:
@@ -114,7 +123,10 @@ class _OpenFile:
     def __init__(self, path: Path, compression: str, chunk_size: int):
         self.path = path
         self.fh = open(path, "xb")
-        self.writer: Writer = _ChunkWriter(self.fh, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        # the data section's CRC covers what the chunks' own CRCs do not (headers, message indexes)
+        self.writer: Writer = _ChunkWriter(
+            self.fh, chunk_size=chunk_size, compression=_COMPRESSION[compression], enable_data_crcs=True
+        )
         self.writer.start(profile=schemas.PROFILE, library=schemas.LIBRARY)
         self.channels: dict[str, int] = {}
         for topic in schemas.SCHEMAS:
@@ -199,6 +211,7 @@ class Recorder:
         self.on_event = on_event
         self.stats = RecorderStats()
         self.degraded: str | None = None
+        self._degraded_event: tuple[int, dict[str, Any]] | None = None  # written into the next file that opens
         self._lock = threading.RLock()
         self._file: _OpenFile | None = None
         self._seq = 0
@@ -278,6 +291,10 @@ class Recorder:
         if self.degraded:
             log.info("recording resumed", path=str(self._file.path))
             self.degraded = None
+            if self._degraded_event is not None:  # emitted while nothing could be written: this file carries it
+                at_ns, payload = self._degraded_event
+                self._degraded_event = None
+                self._write(schemas.EVENTS, payload, log_time_ns=at_ns)
             self._emit("recording-resumed", {"path": str(self._file.path)})
         self._last_flush = self._last_fsync = time.monotonic()
         log.info("recording file opened", path=str(self._file.path))
@@ -312,6 +329,9 @@ class Recorder:
         reason = f"{type(exc).__name__}: {exc.strerror or exc}"
         if not self.degraded:
             log.error("recording degraded", error=reason, errno=exc.errno)
+            detail = {"error": reason, "errno": exc.errno}
+            event = {"kind": "recording-degraded", "t": time.monotonic(), "detail": detail}
+            self._degraded_event = (self.clock_ns(), event)  # its start time and reason, for the next file
         self.degraded = reason
         self._retry_at = time.monotonic() + self.cfg.retry_s
         self._retention()
@@ -354,6 +374,8 @@ class Recorder:
     def _write(self, topic: str, payload: Any, log_time_ns: int | None = None) -> None:
         assert self._file is not None
         now = self.clock_ns() if log_time_ns is None else log_time_ns
+        if not 0 <= now <= LAST_NS:  # checked before the chunk holds it: its index could not be written
+            raise RecordingTimeError(f"{topic}: log time {now} ns is outside what a recording holds (0..{LAST_NS})")
         if topic in _VERSIONED:
             payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
         if topic == schemas.INFERENCE and payload.get("vru"):
@@ -378,6 +400,10 @@ class Recorder:
                 self._maybe_flush_or_rotate()
             except OSError as exc:
                 self._fail(exc)
+                self.stats.dropped += 1
+                return False
+            except RecordingTimeError as exc:
+                log.error("message not recorded", error=str(exc))
                 self.stats.dropped += 1
                 return False
             return True
@@ -468,6 +494,8 @@ class Recorder:
         icfg = self.cfg.images
         if not icfg.enabled or t - self._last_image < 1.0 / icfg.rate_hz:
             return False
+        import cv2  # here, not at import: the readers of recordings import this package without OpenCV's start-up
+
         ok, jpg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, icfg.quality])
         if not ok:
             return False
