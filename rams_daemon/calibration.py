@@ -26,6 +26,7 @@ import structlog
 from .atomicfile import write_atomic
 from .config import CalibrationConfig, check_value, read_small_file
 from .errors import CalibrationError, ConfigError, StopRequested
+from .exitcodes import EX_TEMPFAIL
 from .pressure import PressureSample
 
 log = structlog.get_logger(__name__)
@@ -37,7 +38,8 @@ class Calibration:
 
     ``r_idle``, ``min`` and ``max`` are NaN when nothing was measured (fixed,
     fallback) and null in JSON. ``mode``: measured, cached, fixed, fallback,
-    forced (``rams calibrate --force``) or replay. ``rejected`` describes a busy
+    forced (a busy measurement used on purpose: ``--force``), replay or given
+    (an R_idle given on the command line: ``rams-experiments --r-idle``). ``rejected`` describes a busy
     measurement refused in favour of this result (for the calibration-rejected
     event); it is not part of the persisted or recorded form.
     """
@@ -204,6 +206,34 @@ def busy_reason(cal: Calibration, cfg: CalibrationConfig) -> str | None:
     if not cal.r_idle < cfg.max_r_idle:
         return f"R_idle {cal.r_idle:.3f} >= max_r_idle {cfg.max_r_idle:g}"
     return None
+
+
+class CalibrationBusy(CalibrationError):
+    """A calibration asked for on purpose shows a busy device (exit 75: try again later).
+
+    ``calibration`` is the refused result, ``reason`` the limit it broke."""
+
+    exit_code = EX_TEMPFAIL
+
+    def __init__(self, calibration: Calibration, reason: str, message: str | None = None):
+        self.calibration, self.reason = calibration, reason
+        super().__init__(message or f"result refused, the device is busy ({reason})")
+
+
+def vet(cal: Calibration, cfg: CalibrationConfig, *, force: bool = False) -> Calibration:
+    """The rule for a calibration someone asked for (`rams calibrate`, `rams-experiments`): ``cal`` if
+    the device was idle; a busy one only with ``force``, marked ``mode = "forced"``; else CalibrationBusy.
+
+    The daemon's :func:`accept` keeps earlier thresholds instead; here nothing earlier stands in, and
+    thresholds measured on a busy device would pass for an idle baseline (the busy load then reads as
+    idle, and heavier loads clip at R = 1 into one tier)."""
+    reason = busy_reason(cal, cfg)
+    if reason is None:
+        return cal
+    if not force:
+        raise CalibrationBusy(cal, reason)
+    log.warning("calibration: using a result taken on a busy device, as forced", reason=reason)
+    return replace(cal, mode="forced")
 
 
 def save(cal: Calibration, path: str | os.PathLike[str]) -> None:

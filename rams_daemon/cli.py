@@ -185,18 +185,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     ccfg = cfg.calibration
     if ccfg.mode == "fixed":
         ccfg = replace(ccfg, mode="boot")
-    cal = _calibrate_with_progress(sampler.sample, ccfg, cfg.monitor.hz, args.progress)
-    busy = calibration.busy_reason(cal, ccfg)
-    if busy and not args.force:
-        print(json.dumps(cal.to_dict(), indent=2))
+    measured = _calibrate_with_progress(sampler.sample, ccfg, cfg.monitor.hz, args.progress)
+    try:
+        cal = calibration.vet(measured, ccfg, force=args.force)
+    except calibration.CalibrationBusy as busy:
+        print(json.dumps(measured.to_dict(), indent=2))
         print(
-            f"error: result refused, the device is busy ({busy}); {ccfg.state_file} is unchanged. "
+            f"error: {busy}; {ccfg.state_file} is unchanged. "
             "Stop the load and retry, or use --force if this device's idle really is that high.",
             file=sys.stderr,
         )
         return EX_TEMPFAIL
-    if busy:
-        cal = replace(cal, mode="forced")
     if not args.no_save:
         try:
             calibration.save(cal, ccfg.state_file)

@@ -35,6 +35,28 @@ def test_thresholds_from_idle_mean_discarding_warmup():
     assert cal.signals == ("cpu", "mem") and cal.host == "h"
 
 
+def test_r_idle_is_the_mean_of_skewed_samples_not_their_median():
+    """Skewed idle samples (one spike among quiet ones) tell the mean (eq. cal) from the median."""
+    cfg = CalibrationConfig(n_idle=5, retries=0, max_std=1.0)
+    cal = calib.calibrate(scripted([0.9, 0.10, 0.10, 0.10, 0.10, 0.60]), cfg, 10.0, sleep=no_sleep, host="h")
+    assert cal.r_idle == pytest.approx(0.2)  # the median would be 0.10
+    assert (cal.theta_low, cal.theta_high) == (pytest.approx(0.3), pytest.approx(0.45))
+
+
+def test_vet_passes_an_idle_result_refuses_a_busy_one_and_marks_a_forced_one():
+    cfg = CalibrationConfig(n_idle=3, retries=0)
+    idle = calib.calibrate(scripted([0.0, 0.1, 0.1, 0.1]), cfg, 10.0, sleep=no_sleep, host="h")
+    assert calib.vet(idle, cfg) is idle and calib.vet(idle, cfg, force=True) is idle
+    busy = calib.calibrate(scripted([0.0, 0.8, 0.8, 0.8]), cfg, 10.0, sleep=no_sleep, host="h")
+    with pytest.raises(calib.CalibrationBusy) as err:
+        calib.vet(busy, cfg)
+    assert err.value.exit_code == 75 and err.value.calibration is busy
+    assert err.value.reason == "theta_high 1.050 >= max_theta_high 0.95"
+    assert str(err.value) == "result refused, the device is busy (theta_high 1.050 >= max_theta_high 0.95)"
+    forced = calib.vet(busy, cfg, force=True)
+    assert forced.mode == "forced" and forced.r_idle == busy.r_idle and forced.theta_high == busy.theta_high
+
+
 def test_sleeps_one_period_per_sample():
     slept = []
     calib.calibrate(scripted([0.1] * 7), CalibrationConfig(n_idle=6, retries=0), 10.0, sleep=slept.append)
@@ -535,35 +557,24 @@ def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
             make_pressure(spec, 0.0, 0.5, clock=lambda: 0.0)
 
 
-def test_rams_calibrate_shows_progress_per_sample_and_attempt(tmp_path):
-    import subprocess
+def test_rams_calibrate_shows_progress_per_sample_and_attempt(monkeypatch, capsys, tmp_path):
+    """In-process with scripted samples that vary, so that both attempts are noisy whatever the host's load."""
+    import rams_daemon.cli
+    import rams_daemon.pressure
+    from rams_daemon.cli import main
 
-    args = [
-        *RAMS,
-        "calibrate",
-        "--config",
-        "/dev/null",
-        "--no-save",
-        "--set",
-        "calibration.n_idle=5",
-        "--set",
-        "calibration.retries=1",
-        "--set",
-        "calibration.max_std=0.0",  # every attempt counts as noisy: both are shown
-        "--set",
-        "calibration.max_theta_high=2.0",
-        "--set",
-        "calibration.max_r_idle=1.0",
-    ]
-    # On a quiet host five samples can be identical (std 0.0, not noisy): a real, duty-cycled load varies them
-    load = subprocess.Popen([*RAMS, "loadgen", "--level", "0.3", "--duration", "60"], stdout=subprocess.DEVNULL)
-    try:
-        res = subprocess.run(args + ["--progress"], capture_output=True, text=True)
-    finally:
-        load.terminate()
-        load.wait(timeout=30)
-    assert res.returncode == 0, res.stderr
-    assert "calibrating: 100%" in res.stderr and "5/5" in res.stderr and "R=0." in res.stderr
-    assert "calibrating (attempt 2/2): 100%" in res.stderr  # before: nothing for the whole 6 s
-    quiet = subprocess.run(args, capture_output=True, text=True)  # not a terminal: no bar by default
-    assert quiet.returncode == 0 and "calibrating" not in quiet.stderr
+    monkeypatch.setattr(rams_daemon.cli, "_setup_logging", lambda *a: None)
+    monkeypatch.setattr(rams_daemon.pressure, "PressureSampler", _FakeSampler)
+    monkeypatch.setattr(calib.time, "sleep", no_sleep)
+    args = ["calibrate", "--config", "/dev/null", "--no-save"]
+    for key in ("n_idle=5", "retries=1", "max_std=0.0", "max_theta_high=2.0", "max_r_idle=1.0"):
+        args += ["--set", f"calibration.{key}"]  # max_std 0: every attempt counts as noisy, both are shown
+    attempt = [0.5, 0.10, 0.12, 0.10, 0.12, 0.10]  # a discarded warm-up, then five samples
+    monkeypatch.setattr(_FakeSampler, "values", attempt * 2)
+    assert main(args + ["--progress"]) == 0
+    err = capsys.readouterr().err
+    assert "calibrating: 100%" in err and "5/5" in err and "R=0.100" in err
+    assert "calibrating (attempt 2/2): 100%" in err  # before: nothing for the whole 6 s
+    monkeypatch.setattr(_FakeSampler, "values", attempt * 2)
+    assert main(args) == 0  # not a terminal: no bar by default
+    assert "calibrating" not in capsys.readouterr().err
