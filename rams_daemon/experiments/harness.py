@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import random
@@ -41,13 +42,17 @@ def find_assets() -> Path:
     raise RamsError("shared assets not found: set $RAMS_ASSETS or put them at ../shared")
 
 
-def dev_config(assets: Path, overrides: Sequence[str] = ()) -> Config:
-    sets = [
+def dev_sets(assets: Path) -> list[str]:
+    """The ``--set`` overrides that point the tiers at the dev models (a sweep loads its config from them)."""
+    return [
         f'models.nano.path="{assets}/models/yolov8n-320.onnx"',
         f'models.small.path="{assets}/models/yolov8n-416.onnx"',
         f'models.medium.path="{assets}/models/yolov8n-640.onnx"',
     ]
-    return load_config("/dev/null", sets + list(overrides))
+
+
+def dev_config(assets: Path, overrides: Sequence[str] = ()) -> Config:
+    return load_config("/dev/null", dev_sets(assets) + list(overrides))
 
 
 @dataclass(frozen=True)
@@ -56,10 +61,18 @@ class Frame:
     gt: list[dict] | None  # recorded-format ground truth, or None
 
 
-def kitti_frames(assets: Path, n: int | None = None) -> list[Frame]:
-    seq = kitti_object(assets / "data" / "kitti_object" / "training", 10.0)
-    out = [Frame(f.image, [o.to_dict() for o in f.gt] if f.gt is not None else None) for f in seq]
-    return out[:n] if n else out
+DEV = "kitti_object"  # the 50 labelled dev frames (30 VRU boxes)
+EVAL = "kitti_object_eval"  # 375 more labelled frames (1,097 VRU boxes), for tight intervals
+
+
+def kitti_root(assets: Path, split: str) -> Path:
+    return assets / "data" / split / "training"
+
+
+def kitti_frames(assets: Path, n: int | None = None, split: str = DEV) -> list[Frame]:
+    """The first ``n`` frames of a shared KITTI object set (all: None), decoded into memory."""
+    seq = itertools.islice(kitti_object(kitti_root(assets, split), 10.0), n or None)
+    return [Frame(f.image, [o.to_dict() for o in f.gt] if f.gt is not None else None) for f in seq]
 
 
 def clip_frames(assets: Path, n: int) -> list[Frame]:
