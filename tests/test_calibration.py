@@ -305,7 +305,7 @@ def test_replay_of_bad_and_extended_traces(tmp_path, library):
 # ---------------------------------------------------------------- issue 12 item 16: no NaN in JSON
 
 
-def test_fixed_mode_writes_null_not_nan(tmp_path):
+def test_fixed_mode_leaves_the_unmeasured_values_out_not_nan(tmp_path):
     from mcap.reader import make_reader
 
     from rams_daemon.config import RecordingConfig
@@ -322,8 +322,8 @@ def test_fixed_mode_writes_null_not_nan(tmp_path):
     def refuse(name):
         raise AssertionError(f"{name} is not JSON")
 
-    assert json.loads(raw[0], parse_constant=refuse)["r_idle"] is None
-    assert encode({"R": float("nan")}) == b'{"R":null}'  # the recorder never writes invalid JSON
+    assert "r_idle" not in json.loads(raw[0], parse_constant=refuse)
+    assert encode({"R": float("nan")}) == b"{}"  # the recorder never writes invalid JSON
 
 
 def test_state_file_never_holds_nan(tmp_path):
@@ -525,7 +525,7 @@ def test_daemon_records_and_shows_a_rejected_calibration(tmp_path):
     rejected = [e["detail"] for e in events if e["kind"] == "calibration-rejected"]
     assert len(rejected) == 1 and rejected[0]["kept"] == "fallback" and rejected[0]["max_theta_high"] == 0.01
     assert rejected[0]["theta_high"] >= 0.25 and rejected[0]["theta_high_in_force"] == 0.61
-    assert cals[0]["mode"] == "fallback" and cals[0]["r_idle"] is None and cals[0]["theta_high"] == 0.61
+    assert cals[0]["mode"] == "fallback" and "r_idle" not in cals[0] and cals[0]["theta_high"] == 0.61
     status = json.loads((tmp_path / "run" / "status.json").read_text())
     assert status["calibration_rejected"]["kept"] == "fallback"
     shown = subprocess.run(
