@@ -134,6 +134,37 @@ def test_the_controller_runs_on_the_frames_clock():
     assert seen == [(pytest.approx(0.1 * i), pytest.approx(0.1 * i), False) for i in (1, 2, 3)]
 
 
+class LaggingPressure:
+    """A monitor whose newest sample is always ``age`` s old on the controller's clock (R 0.9: NANO)."""
+
+    def __init__(self, clock, age):
+        self.clock, self.age, self.seq = clock, age, 0
+
+    def latest(self):
+        self.seq += 1
+        return PressureSample(self.seq, self.clock() - self.age, 0.9, 0.9, 0.0, None, None, ("cpu",), "test")
+
+
+def lagging_run(age):
+    """Ten frames at 10 fps through the controller built from the default config, the monitor lagging."""
+    cfg = Config()
+    assert (cfg.monitor.hz, cfg.monitor.stall_tolerance) == (10.0, 2.0)  # a stall: no sample for 2 / 10 s
+    clock = FrameClock()
+    ctl = build_controller(cfg, CAL, infer, LaggingPressure(clock, age), clock, policy="fixed-nano")
+    seen = []
+    sink = Collect()
+    sink.on_step = lambda step, frame: seen.append((step.tier, step.stalled))
+    run_frames(clock.follow(frames(10)), ctl, [sink])
+    return seen
+
+
+def test_the_configured_stall_rule_is_stall_tolerance_monitor_intervals():
+    """build_controller's wiring: samples 0.15 s old are fresh enough (1.5 intervals), 0.25 s old are a
+    stall on every frame (2.5 intervals), at monitor.hz 10 and stall_tolerance 2."""
+    assert lagging_run(0.15) == [(Tier.NANO, False)] * 10
+    assert lagging_run(0.25) == [(Tier.MEDIUM, True)] * 10
+
+
 def test_sinks_fan_out_events_and_close_each():
     a, b = Collect(), Collect()
     sinks = Sinks([a, Raises(), b])
