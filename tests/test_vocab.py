@@ -49,7 +49,8 @@ def test_replay_ground_truth_and_report_agree_on_what_a_vru_is(label, ignore, vr
 def test_report_accuracy_defaults_are_the_configurations():
     models = Config().models
     expected = {t.name: getattr(models, t.key).accuracy for t in Tier}
-    assert runs.DEFAULT_ACCURACY == expected
+    # pinned by value: DEFAULT_ACCURACY is built from the same dataclass, so comparing the two alone proves nothing
+    assert runs.DEFAULT_ACCURACY == {"NANO": 0.286, "SMALL": 0.319, "MEDIUM": 0.356} == expected
     # a recording whose /rams/config names no accuracy gets the same
     assert runs._accuracies({"models": {}}) == expected
     assert runs.DEFAULT_VRU_CONF == Config().policy.vru_conf

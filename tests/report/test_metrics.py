@@ -148,11 +148,12 @@ def test_run_stats_swas_oracle_and_switches():
     run.add(_msg(1, "NANO", False), [person])  # GT VRU missed
     run.add(_msg(2, "MEDIUM", True, [{"label": "person", "conf": 0.8, "box": [0, 0, 10, 30]}]), [person])
     run.add(_msg(3, "MEDIUM", False, stalled=True), [])
+    run.add(_msg(4, "MEDIUM", False), None)  # no labels: in SWAS, not in SWAS*
     s = run.summary()
-    assert s["N"] == 3 and s["switches"] == 1 and s["stalls"] == 1
-    assert s["swas"] == pytest.approx((0.372 + 0.503 * 3 + 0.503) / 9)
-    assert s["swas_oracle"] == pytest.approx((0.372 * 3 + 0.503 * 3 + 0.503) / 9)
-    assert s["a_bar"] == pytest.approx((0.372 + 0.503 * 2) / 3)
+    assert s["N"] == 4 and s["gt_frames"] == 3 and s["switches"] == 1 and s["stalls"] == 1
+    assert s["swas"] == pytest.approx((0.372 + 0.503 * 3 + 0.503 + 0.503) / 12)
+    assert s["swas_oracle"] == pytest.approx((0.372 * 3 + 0.503 * 3 + 0.503) / 9)  # over the 3 labelled frames
+    assert s["a_bar"] == pytest.approx((0.372 + 0.503 * 3) / 4)
     assert s["vru"]["recall"] == 0.5 and s["vru"]["frame_miss_rate"] == 0.5
     assert s["per_tier"]["NANO"]["recall"] == 0.0 and s["per_tier"]["MEDIUM"]["recall"] == 1.0
     assert s["latency_ms"]["mean"] == 12.0
