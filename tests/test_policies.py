@@ -211,6 +211,31 @@ def test_safety2_uses_largest_box_of_the_frame():
     assert p.a_vru == pytest.approx(90000)
 
 
+def test_safety2_differs_from_safety_by_the_exact_tier_sequence():
+    """Heavy pressure (base NANO); a near VRU, a far one, then none: safety locks SMALL throughout,
+    safety2 locks MEDIUM while the most recent VRU frame was near, SMALL once it is far, both release."""
+    script = [  # (t, detections of that step's inference)
+        (0.0, [person(box=(0, 0, 200, 200))]),  # 40000 px: near (area_threshold 8000)
+        (0.1, []),
+        (0.2, [person(box=(0, 0, 20, 40))]),  # 800 px: far
+        (0.3, []),
+        (0.6, []),
+        (0.8, []),  # 0.6 s after the last VRU: released
+    ]
+
+    def tiers(name):
+        extra = {"area_threshold": 8000} if name == "safety2" else {}
+        p = make_policy(name, LO, HI, hysteresis=1, window_s=0.5, **extra)
+        out = []
+        for i, (t, dets) in enumerate(script, 1):
+            out.append(p.select_tier(sample(i, 0.9, t=t)).name[0])
+            p.observe(dets, t=t, frame_size=(1242, 375))
+        return "".join(out)
+
+    assert tiers("safety") == "NSSSSN"
+    assert tiers("safety2") == "NMMSSN"
+
+
 @pytest.mark.parametrize(
     "name, tier", [("fixed-nano", Tier.NANO), ("fixed-small", Tier.SMALL), ("fixed-medium", Tier.MEDIUM)]
 )

@@ -95,12 +95,48 @@ def test_real_sampler_reads_cpu():
     assert sample.cpu_source == "external"
 
 
-def test_monitor_thread_samples_at_rate():
-    s = PressureSampler(MonitorConfig(), cpu=FixedCpu(0.1), temp=None, battery=lambda: None)
+class SimulatedTime:
+    """The monitor thread's clock and its stop event on simulated time: each wait moves the clock on by
+    the delay asked for, and the event is set once the clock reaches ``end`` (the run's length)."""
+
+    def __init__(self, end):
+        self.now, self.end, self.stopped, self.waits = 0.0, end, False, []
+
+    def monotonic(self):
+        return self.now
+
+    def is_set(self):
+        return self.stopped
+
+    def clear(self):
+        self.stopped = False
+
+    def set(self):
+        self.stopped = True
+
+    def wait(self, delay):
+        self.waits.append(delay)
+        self.now += delay
+        self.stopped = self.stopped or self.now >= self.end - 1e-9
+        return self.stopped
+
+
+def test_monitor_thread_samples_at_rate(monkeypatch):
+    import types
+
+    import rams_daemon.pressure
+
+    sim = SimulatedTime(end=0.5)
+    monkeypatch.setattr(rams_daemon.pressure, "time", types.SimpleNamespace(monotonic=sim.monotonic))
+    s = PressureSampler(MonitorConfig(), cpu=FixedCpu(0.1), temp=None, battery=lambda: None, clock=sim.monotonic)
     seen = []
-    mon = PressureMonitor(s, hz=50.0, on_sample=seen.append).start()
-    time.sleep(0.5)
+    mon = PressureMonitor(s, hz=50.0, on_sample=seen.append)
+    mon._stop = sim
+    mon.start()
+    mon._thread.join(timeout=10)
     mon.stop()
-    assert 10 <= len(seen) <= 30
+    assert len(seen) == 25  # 0.5 s at 50 Hz: at 0, 0.02, ..., 0.48
+    assert [x.t for x in seen] == pytest.approx([0.02 * i for i in range(25)])
+    assert sim.waits == pytest.approx([0.02] * 25)  # one period each, none skipped or doubled
     assert mon.latest().seq == seen[-1].seq
-    assert [x.seq for x in seen] == list(range(1, len(seen) + 1))
+    assert [x.seq for x in seen] == list(range(1, 26))
