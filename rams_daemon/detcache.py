@@ -17,20 +17,27 @@ import sys
 import tempfile
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, TypedDict
 
-from mcap.reader import NonSeekingReader
+import msgspec
+import structlog
 from mcap.writer import CompressionType, Writer
 
 from .errors import DataError, NoInputError, OutputError
 from .models import InferenceResult, Latency, ModelLibrary
+from .recording import messages
+from .recording.read import RecordingReader
 from .tiers import Tier
 from .yolo import Detection
+
+log = structlog.get_logger(__name__)
 
 HEADER = "/rams/cache/header"
 FRAME = "/rams/cache/frame"
 SCHEMA_VERSION = 1
+PROFILE = "rams-cache"  # the MCAP profile build_cache writes
 
 
 class CacheError(DataError):
@@ -55,6 +62,7 @@ class CachedFrame:
 class DetectionCache:
     header: dict
     frames: list[CachedFrame]
+    damage: list[str] = field(default_factory=list)  # damaged places skipped when it was read (by byte offset)
 
     @property
     def tiers(self) -> list[Tier]:
@@ -171,35 +179,75 @@ def _frame(d: dict, tiers: list[Tier]) -> CachedFrame:
     return CachedFrame(d["seq"], d["t"], d["source"], d["name"], size, d["gt"], results, detections)
 
 
+class _CachedResultFields(TypedDict):
+    latency_ms: messages.Latency
+    frame_size: list[int]
+    detections: list[messages.Detection]
+
+
+class _CachedResult(_CachedResultFields, total=False):
+    strips: int  # caches made before the fold lack it
+
+
+class _CachedFrame(TypedDict):
+    """A ``/rams/cache/frame`` message, typed as the recording layout types its parts (checked in C)."""
+
+    seq: int
+    t: float
+    source: str
+    name: str
+    frame_size: list[int]
+    gt: list[messages.GroundTruthObject] | None
+    tiers: dict[str, _CachedResult]
+
+
+_DECODERS = {HEADER: msgspec.json.Decoder(dict[str, Any]).decode, FRAME: msgspec.json.Decoder(_CachedFrame).decode}
+
+
 def load_cache(path: Path) -> DetectionCache:
-    """Read a whole cache; a file that is not one, or is damaged, is a :class:`CacheError`."""
+    """Read a whole cache; a file that is not one, or a record that does not decode, is a :class:`CacheError`.
+
+    Read like a recording (recording/read.py): every chunk's CRC is checked and
+    a damaged chunk is skipped, named in ``damage`` and in a warning; the cache
+    then holds the frames of the chunks that verify.
+    """
     if not path.is_file():
         raise NoInputError(f"{path}: no such file")
     header: dict | None = None
     frames: list[CachedFrame] = []
     try:
-        with open(path, "rb") as fh:
-            for _s, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                if channel.topic == HEADER:
-                    header = json.loads(msg.data)
-                    if header.get("schema_version") != SCHEMA_VERSION:
-                        raise CacheError(
-                            f"{path}: cache schema {header.get('schema_version')}, "
-                            f"this rams reads {SCHEMA_VERSION}; rebuild it with `rams cache`"
-                        )
-                    tiers = [Tier[name] for name in header["tiers"]]
-                elif channel.topic == FRAME:
-                    if header is None:
-                        raise CacheError(f"{path}: frame before the cache header")
-                    frames.append(_frame(json.loads(msg.data), tiers))
-    except CacheError:
-        raise
-    except OSError as exc:
-        raise NoInputError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except Exception as exc:  # not MCAP, truncated, or a record missing a field
-        raise CacheError(f"{path}: not a readable detection cache ({type(exc).__name__}: {exc})") from None
+        reader = RecordingReader(path, profile=PROFILE, kind="a detection cache")
+    except DataError as exc:
+        raise CacheError(f"{exc} (make one with `rams cache`)") from None
+    for topic, _t, d, error in reader.messages({HEADER, FRAME}, decoders=lambda ch, _s: _DECODERS.get(ch.topic)):
+        if d is None:
+            raise CacheError(f"{path}: not a readable detection cache ({error})")
+        if topic == HEADER:
+            header = d
+            if header.get("schema_version") != SCHEMA_VERSION:
+                raise CacheError(
+                    f"{path}: cache schema {header.get('schema_version')}, "
+                    f"this rams reads {SCHEMA_VERSION}; rebuild it with `rams cache`"
+                )
+            try:
+                tiers = [Tier[name] for name in header["tiers"]]
+            except (KeyError, TypeError) as exc:
+                raise CacheError(f"{path}: not a readable detection cache (tiers: {exc})") from None
+        elif header is None:
+            raise CacheError(f"{path}: frame before the cache header")
+        else:
+            try:
+                frames.append(_frame(d, tiers))
+            except KeyError as exc:
+                raise CacheError(f"{path}: not a readable detection cache (a frame lacks tier {exc})") from None
+    damage = [str(x) for x in reader.damage] + ([reader.cut] if reader.cut else [])
+    if damage:
+        log.warning("detection cache damaged: its frames there are skipped", path=str(path), damage=damage)
     if header is None:
-        raise CacheError(f"{path}: no {HEADER}: not a detection cache (make one with `rams cache`)")
+        raise CacheError(
+            f"{path}: no {HEADER}: not a detection cache (make one with `rams cache`)"
+            + (f"; {'; '.join(damage)}" if damage else "")
+        )
     if not frames:
-        raise CacheError(f"{path}: the cache holds no frames")
-    return DetectionCache(header, frames)
+        raise CacheError(f"{path}: the cache holds no frames" + (f"; {'; '.join(damage)}" if damage else ""))
+    return DetectionCache(header, frames, damage)

@@ -78,6 +78,7 @@ class DeviceDay:
     dropped: int = 0
     truncated_files: int = 0
     skipped_records: int = 0
+    damaged_chunks: int = 0  # skipped: they do not verify (CRC), their frames are not counted
     vru_frames: int = 0
 
     def merge(self, other: DeviceDay) -> DeviceDay:
@@ -90,6 +91,7 @@ class DeviceDay:
         self.dropped += other.dropped
         self.truncated_files += other.truncated_files
         self.skipped_records += other.skipped_records
+        self.damaged_chunks += other.damaged_chunks
         self.vru_frames += other.vru_frames
         return self
 
@@ -114,7 +116,14 @@ def file_partial(path: str, index: int, beta: float = 2.0, accuracy: dict[str, f
     first = min((r.first_ns for r in runs_list if r.first_ns is not None), default=None)
     host = host_of(p, runs_list[0].run if runs_list else {})
     day = datetime.fromtimestamp(first / 1e9, timezone.utc).strftime("%Y-%m-%d") if first is not None else "?"
-    dev = DeviceDay(host, day, files=1, truncated_files=int(bool(files[0].truncated)), skipped_records=files[0].skipped)
+    dev = DeviceDay(
+        host,
+        day,
+        files=1,
+        truncated_files=int(bool(files[0].truncated)),
+        skipped_records=files[0].skipped,
+        damaged_chunks=files[0].damaged_chunks,
+    )
     for r in runs_list:
         dev.hours += ((r.last_ns - r.first_ns) / HOURS_NS) if r.first_ns is not None else 0.0
         dev.frames += r.n
@@ -201,6 +210,7 @@ FLEET_COLUMNS = [
     "dropped frames",
     "truncated files",
     "skipped records",
+    "damaged chunks",
     "VRU frames",
 ]
 
@@ -220,6 +230,7 @@ def _row(d: DeviceDay) -> list[str]:
         str(d.dropped),
         str(d.truncated_files),
         str(d.skipped_records),
+        str(d.damaged_chunks),
         str(d.vru_frames),
     ]
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import structlog
 
-from ..errors import SourceError
+from ..errors import DataError, SourceError
 from ..recording import messages
 from .frames import ReplayFrame
 
@@ -184,39 +184,51 @@ class BagFrames:
 
 
 class RamsFrames:
-    """JPEG frames recorded on ``/camera/image/compressed`` (schemas.IMAGE) in RAMS recordings."""
+    """JPEG frames recorded on ``/camera/image/compressed`` (schemas.IMAGE) in RAMS recordings.
+
+    Read through the recordings' one reader (recording/read.py): a damaged chunk
+    is skipped, counted in ``damaged_chunks`` and named in a warning, and the
+    replay goes on with the frames after it.
+    """
 
     def __init__(self, paths: list[Path]):
         self.paths = paths
         self.skipped = 0
+        self.damaged_chunks = 0
+        self.damage: list[str] = []  # each damaged place (and a cut end) of the inputs, by path and byte
 
     def __iter__(self) -> Iterator[ReplayFrame]:
-        from mcap.reader import NonSeekingReader
+        from ..recording import damage
+        from ..recording.read import RecordingReader
 
         t0 = None
         found = False
         for path in self.paths:
-            decoders = messages.Decoders({messages.IMAGE})
-            with open(path, "rb") as fh:
+            try:
+                reader = RecordingReader(path)
+            except DataError as exc:  # another tool's .mcap beside the recordings
+                log.warning("not a RAMS recording, skipped", path=str(path), error=str(exc))
+                continue
+            for _topic, log_time, d, error in reader.messages({messages.IMAGE}):
+                found = True
+                t0 = log_time if t0 is None else t0
                 try:
-                    for schema, channel, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                        decode = decoders.for_channel(channel, schema)
-                        if decode is None:
-                            continue
-                        found = True
-                        t0 = msg.log_time if t0 is None else t0
-                        try:
-                            buf = np.frombuffer(decode(msg.data)["data"], np.uint8)
-                            image = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-                            if image is None:
-                                raise ValueError("undecodable JPEG")
-                        except (ValueError, messages.BadRecord, cv2.error) as exc:
-                            self.skipped += 1
-                            log.warning("unreadable recorded frame skipped", path=str(path), error=str(exc))
-                            continue
-                        yield ReplayFrame(image, (msg.log_time - t0) / 1e9, str(path), str(msg.log_time), None)
-                except Exception as exc:  # truncated recording: keep the frames read so far
-                    log.warning("recording truncated", path=str(path), error=str(exc))
+                    if d is None:
+                        raise ValueError(error)
+                    image = cv2.imdecode(np.frombuffer(d["data"], np.uint8), cv2.IMREAD_COLOR)
+                    if image is None:
+                        raise ValueError("undecodable JPEG")
+                except (ValueError, cv2.error) as exc:
+                    self.skipped += 1
+                    log.warning("unreadable recorded frame skipped", path=str(path), error=str(exc))
+                    continue
+                yield ReplayFrame(image, (log_time - t0) / 1e9, str(path), str(log_time), None)
+            self.damaged_chunks += reader.damaged_chunks
+            self.damage += [f"{path}: {d}" for d in reader.damage] + ([f"{path}: {reader.cut}"] if reader.cut else [])
+            if reader.damage:
+                log.warning("damaged recording: frames skipped", path=str(path), damage=damage.summary(reader.damage))
+            if reader.cut:
+                log.warning("recording truncated", path=str(path), error=reader.cut)
         if not found:
             raise SourceError(
                 f"{', '.join(map(str, self.paths))}: no {messages.IMAGE} frames "

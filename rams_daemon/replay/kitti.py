@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+import time
 from collections import defaultdict
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -118,8 +119,9 @@ def read_image(path: Path):
         return None
 
 
-def read_timestamps(path: Path) -> list[float]:
-    """``timestamps.txt`` of a raw drive: one ``YYYY-MM-DD HH:MM:SS.fffffffff`` per line, in order."""
+def read_timestamps(path: Path, max_span_s: float = math.inf) -> list[float]:
+    """``timestamps.txt`` of a raw drive: one ``YYYY-MM-DD HH:MM:SS.fffffffff`` per line, in order,
+    none more than ``max_span_s`` after the first (a replay records them from now on: see kitti_raw)."""
     out: list[float] = []
     for no, line in enumerate(read_text(path).splitlines(), 1):
         text = line.strip()
@@ -135,8 +137,20 @@ def read_timestamps(path: Path) -> list[float]:
             ) from None
         if out and t < out[-1]:
             raise DataError(f"{path}:{no}: timestamp {text!r} is earlier than the line before")
+        if out and t - out[0] > max_span_s:
+            raise DataError(
+                f"{path}:{no}: timestamp {text!r} is {t - out[0]:.0f} s after the first; the replay records "
+                f"frames from now on and a recording holds times up to 2106-02-07 ({max_span_s:.0f} s from now)"
+            )
         out.append(t)
     return out
+
+
+def replay_span_s() -> float:
+    """How many seconds after its first frame a replay starting now can record (the writer's LAST_NS)."""
+    from ..recording.writer import LAST_NS
+
+    return (LAST_NS - time.time_ns()) / 1e9
 
 
 def _images(folder: Path) -> list[Path]:
@@ -191,7 +205,7 @@ def kitti_raw(root: Path, fps: float) -> ImageSequence:
     stamps = None
     ts_file = root / "image_02" / "timestamps.txt"
     if ts_file.is_file():
-        parsed = read_timestamps(ts_file)
+        parsed = read_timestamps(ts_file, replay_span_s())
         if len(parsed) >= len(images):
             stamps = [p - parsed[0] for p in parsed[: len(images)]]
     labels = None

@@ -10,16 +10,15 @@ from __future__ import annotations
 import bisect
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import structlog
-from mcap.reader import NonSeekingReader
 
 from ..calibration import Calibration
-from ..errors import CalibrationError, RamsError
+from ..errors import CalibrationError, DataError, NoInputError, RamsError
 from ..loadgen import PROFILES, LoadSpecError, parse_steps
 from ..pressure import PressureSample, PressureSource
-from ..recording import messages
+from ..recording import damage, messages
+from ..recording.read import RecordingReader
 
 log = structlog.get_logger(__name__)
 
@@ -68,28 +67,26 @@ class TracePressure:
         self.calibration: dict | None = None
         self.calibration_problem: str | None = None
         self.skipped = 0
+        self.damaged_chunks = 0
+        self.damage: list[str] = []  # each damaged place (and a cut end), by byte offset
         problems: list[str] = []
-        decoders = messages.Decoders({messages.PRESSURE, messages.CALIBRATION})
         try:
-            with open(path, "rb") as fh:
-                for schema, ch, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                    if ch.topic == messages.PRESSURE:
-                        sample = _sample(decoders.for_channel(ch, schema), msg.data, problems)
-                        if sample is None:
-                            self.skipped += 1
-                        else:
-                            self.samples.append(sample)
-                    elif (
-                        ch.topic == messages.CALIBRATION
-                        and self.calibration is None
-                        and self.calibration_problem is None
-                    ):
-                        self._read_calibration(path, decoders.for_channel(ch, schema), msg.data)
-        except OSError as exc:
-            raise PressureSpecError(f"{path}: cannot read pressure trace: {exc.strerror}") from None
-        except Exception as exc:  # truncated: keep what was read
-            if not self.samples:
-                raise PressureSpecError(f"{path}: no readable {messages.PRESSURE} samples ({exc})") from None
+            reader = RecordingReader(path)
+            for topic, _t, d, error in reader.messages({messages.PRESSURE, messages.CALIBRATION}):
+                if topic == messages.PRESSURE:
+                    sample = _sample(d, error, problems)
+                    if sample is None:
+                        self.skipped += 1
+                    else:
+                        self.samples.append(sample)
+                elif self.calibration is None and self.calibration_problem is None:
+                    self._read_calibration(path, d, error)
+        except (DataError, NoInputError) as exc:
+            raise PressureSpecError(f"cannot read pressure trace: {exc}") from None
+        self.damaged_chunks = reader.damaged_chunks
+        self.damage = [str(d) for d in reader.damage] + ([reader.cut] if reader.cut else [])
+        if reader.damage:  # the samples of a damaged chunk are missing: the replay sees a monitor gap there
+            log.warning("trace: damaged chunks skipped", path=str(path), damage=damage.summary(reader.damage))
         if self.skipped:
             log.warning(
                 f"trace: skipped invalid {messages.PRESSURE} samples",
@@ -105,10 +102,12 @@ class TracePressure:
         self.t0 = self.samples[0].t
         self._times = [s.t - self.t0 for s in self.samples]
 
-    def _read_calibration(self, path: Path, decode: Any, data: bytes) -> None:
+    def _read_calibration(self, path: Path, d: dict | None, error: str | None) -> None:
         try:
-            self.calibration = Calibration.from_dict(decode(data), f"{path}: {messages.CALIBRATION}").to_dict()
-        except (messages.BadRecord, CalibrationError) as exc:
+            if d is None:
+                raise CalibrationError(error or "does not decode")
+            self.calibration = Calibration.from_dict(d, f"{path}: {messages.CALIBRATION}").to_dict()
+        except CalibrationError as exc:
             self.calibration_problem = str(exc)[:300]
             log.warning(
                 "trace: ignoring its recorded calibration, using thresholds from --r-idle and the config",
@@ -124,12 +123,10 @@ class TracePressure:
         return PressureSample(s.seq, s.t - self.t0, s.r, s.cpu, s.mem, s.temp_c, s.battery, s.available, s.cpu_source)
 
 
-def _sample(decode: Any, data: bytes, problems: list[str]) -> PressureSample | None:
-    """One recorded sample, or None (its problem appended) when the codec refuses it."""
-    try:
-        d = decode(data)
-    except messages.BadRecord as exc:
-        problems.append(str(exc)[:300])
+def _sample(d: dict | None, error: str | None, problems: list[str]) -> PressureSample | None:
+    """One recorded sample, or None (its problem appended) when the codec refused it."""
+    if d is None:
+        problems.append((error or "does not decode")[:300])
         return None
     return PressureSample(
         d["seq"],

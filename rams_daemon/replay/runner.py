@@ -17,7 +17,7 @@ import structlog
 
 from .. import calibration as calib
 from ..config import Config, PolicyName
-from ..errors import NoInputError, OutputError, SourceError
+from ..errors import DataError, NoInputError, OutputError, SourceError
 from ..models import ModelLibrary
 from ..pipeline import (
     FrameClock,
@@ -32,12 +32,14 @@ from ..pipeline import (
 from ..prefetch import BackgroundSink, Prefetcher
 from ..pressure import PressureMonitor, PressureSampler, PressureSource
 from ..recording import Recorder, schemas
+from ..recording.container import is_rams_recording
 from ..recording.run import new_run
+from ..recording.writer import LAST_NS
 from .bags import BagFrames, RamsFrames
 from .frames import ReplayFrame
 from .kitti import detect_kitti, kitti_object, kitti_raw, kitti_tracking
 from .pressure import TracePressure, make_pressure
-from .scratch import discard_scratch
+from .scratch import discard_scratch, partial_path
 
 log = structlog.get_logger(__name__)
 
@@ -70,7 +72,7 @@ def _bag_file(path: Path) -> str | None:
 def _mcap_file(path: Path) -> str | None:
     if not (path.is_file() and path.suffix == ".mcap"):
         return None
-    return "rams" if _is_rams_recording(path) else "rosbag"
+    return "rams" if is_rams_recording(path) else "rosbag"  # a RAMS header, else a ROS 2 bag's file
 
 
 def _kitti_folder(path: Path) -> str | None:
@@ -91,18 +93,6 @@ def detect_format(path: Path) -> str:
         if fmt:
             return fmt
     raise SourceError(f"{path}: cannot tell the input format; name it with --format ({', '.join(FORMATS)})")
-
-
-def _is_rams_recording(path: Path) -> bool:
-    from mcap.reader import NonSeekingReader
-
-    try:
-        with open(path, "rb") as fh:
-            for record in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                return record[1].topic in schemas.SCHEMAS  # any topic of the RAMS layout
-    except Exception:
-        return False
-    return False
 
 
 def open_input(
@@ -128,6 +118,7 @@ def open_input(
 class ReplaySummary:
     frames: int
     skipped: int
+    damaged_chunks: int  # of recorded input (RAMS recordings): chunks that did not verify, skipped
     seconds: float
     tier_counts: dict[str, int]
     switches: int
@@ -189,12 +180,17 @@ def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Path | N
 
 def _pipeline_frames(frames: Iterable[ReplayFrame], live: bool) -> Iterator[PipelineFrame]:
     """Replayed frames as the loop takes them: ``capture_ns`` is the frame's time from
-    now; the controller's time is the frame's own, or the monotonic clock (live pressure)."""
+    now; the controller's time is the frame's own, or the monotonic clock (live pressure).
+    A frame timed beyond what a recording holds ends the replay (DataError, exit 65)."""
     base_ns = time.time_ns()
     for n, f in enumerate(frames, 1):
-        yield PipelineFrame(
-            f.image, time.monotonic() if live else f.t, n, base_ns + int(f.t * 1e9), f.source, f.name, f.gt
-        )
+        capture_ns = base_ns + int(f.t * 1e9)
+        if not base_ns <= capture_ns <= LAST_NS:
+            raise DataError(
+                f"{f.source} {f.name}: frame time {f.t:.0f} s after the first is beyond what a recording "
+                f"holds from now on (at most {(LAST_NS - base_ns) / 1e9:.0f} s)"
+            )
+        yield PipelineFrame(f.image, time.monotonic() if live else f.t, n, capture_ns, f.source, f.name, f.gt)
 
 
 def replay(
@@ -260,6 +256,7 @@ def replay(
         discard_scratch(scratch, rec.close(), 0, out)
         raise OutputError(f"{out}: cannot write the recording: {rec.degraded}")
     finished = False
+    final: Path | None = None
     try:
         with monitor if monitor is not None else nullcontext(), prefetcher or nullcontext():
             feed = _pipeline_frames(frames, live)
@@ -268,17 +265,25 @@ def replay(
             loop = run_frames(feed if live else frame_clock.follow(feed), ctl, sinks, max_frames=max_frames)
         finished = True
     finally:
-        sinks.close()
-        final = rec.close()
-        if not finished:
-            discard_scratch(scratch, final, ctl.frames, out)
+        try:
+            sinks.close()
+        finally:
+            try:
+                final = rec.close()  # a close that fails leaves the file .active: discard_scratch recovers it
+            finally:
+                if not finished or final is None:
+                    discard_scratch(scratch, final, ctl.frames, out)
     outputs = sorted(Path(rec.dir).glob("rams-*.mcap"))
     if scratch is not None:
-        if final is not None:
-            try:
-                os.replace(final, out)
-            except OSError as exc:  # keep the scratch folder: it holds the only copy
-                raise OutputError(f"{out}: cannot write: {exc.strerror or exc}; the replay is in {final}") from None
+        if final is None:
+            raise OutputError(
+                f"{out}: the recording could not be closed ({rec.degraded or 'write error'}); "
+                f"what was replayed is in {partial_path(out)}"
+            )
+        try:
+            os.replace(final, out)
+        except OSError as exc:  # keep the scratch folder: it holds the only copy
+            raise OutputError(f"{out}: cannot write: {exc.strerror or exc}; the replay is in {final}") from None
         shutil.rmtree(scratch, ignore_errors=True)
         outputs = [out]
     if rec.stats.dropped:
@@ -289,6 +294,7 @@ def replay(
     return ReplaySummary(
         loop.frames,
         getattr(frames, "skipped", 0),
+        getattr(frames, "damaged_chunks", 0),
         time.monotonic() - start,
         {t.name: c for t, c in sorted(ctl.tier_counts.items())},
         ctl.switches,
@@ -306,7 +312,8 @@ def format_summary(s: ReplaySummary) -> str:
         [
             f"replayed:  {s.frames} frames in {s.seconds:.1f} s"
             f" ({s.frames / s.seconds if s.seconds else 0:.1f} frames/s),"
-            f" {s.skipped} unreadable skipped, {s.gt_frames} with ground truth",
+            f" {s.skipped} unreadable skipped, {s.gt_frames} with ground truth"
+            + (f", {s.damaged_chunks} damaged input chunk(s) skipped" if s.damaged_chunks else ""),
             f"policy:    {s.policy}   pressure {s.pressure}",
             f"tiers:     {mix}; switches {s.switches}, stalls {s.stalls}",
             f"output:    {', '.join(map(str, s.outputs))}",

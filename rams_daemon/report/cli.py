@@ -101,4 +101,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"warning: skipped {f['skipped']} bad record(s) in {f['path']}; first: {f['skipped_first']}",
                 file=sys.stderr,
             )
+        if f["damage"]:
+            print(
+                f"warning: {f['path']}: {f['damaged_chunks']} damaged chunk(s) skipped, not counted "
+                f"({'; '.join(f['damage'])})",
+                file=sys.stderr,
+            )
     return 0

@@ -11,7 +11,7 @@ import cv2
 import pytest
 from mcap.reader import make_reader
 
-from assets import REPO, asset, dev_overrides, dev_sets
+from assets import RAMS, REPO, asset, dev_overrides, dev_sets
 
 from rams_daemon import load_config
 from rams_daemon.config import ImagesConfig, RecordingConfig
@@ -124,6 +124,25 @@ def test_kitti_raw_with_timestamps(kitti, cfg, library, tmp_path):
     assert [round(f.t, 3) for f in frames] == [0.0, 0.104, 0.208]
     s, t = run(iter(frames), cfg, library, tmp_path, policy="fixed-nano")
     assert s.frames == 3 and s.gt_frames == 0
+
+
+def test_kitti_raw_timestamps_beyond_what_a_recording_holds_are_refused_by_line(kitti, tmp_path):
+    data = tmp_path / "drive" / "image_02" / "data"
+    data.mkdir(parents=True)
+    for i, p in enumerate(frames_of(kitti, 3)):
+        shutil.copy(p, data / f"{i:010d}.png")
+    stamps = data.parent / "timestamps.txt"
+    stamps.write_text("1970-01-01 00:00:00.000000000\n2011-09-26 13:02:26.068700000\n9999-12-31 23:59:59.999999999\n")
+    out = tmp_path / "out" / "run.mcap"
+    res = subprocess.run(
+        [*RAMS, "replay", str(tmp_path / "drive"), "--out", str(out), "--policy", "fixed-nano", *dev_sets(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 65, res.stderr  # before: struct.error in the MCAP writer, exit 1
+    assert f"{stamps}:3: timestamp '9999-12-31 23:59:59.999999999' is " in res.stderr and "Traceback" not in res.stderr
+    assert not out.parent.exists() or not any(out.parent.iterdir())  # no .rams-replay-* folder, no output
 
 
 def _image_msg(typestore, img, compressed, stamp):

@@ -1,5 +1,7 @@
 """A failed `rams replay --out RUN.mcap` leaves no hidden .rams-replay-* folder, and loses no replayed frame."""
 
+from dataclasses import replace
+
 import pytest
 from mcap.reader import make_reader
 
@@ -53,3 +55,26 @@ def test_a_partial_never_replaces_an_existing_file(tmp_path, library):
     assert (tmp_path / "run.partial.mcap").read_bytes() == b"the user's"
     (kept,) = tmp_path.glob(".rams-replay-*/rams-*.mcap")  # the only copy stays where it was
     assert inference_count(kept) == 2
+
+
+class JumpsPastTheEnd:
+    """The real KITTI frames, the last one timed 200 years after the first (a recording ends in 2106)."""
+
+    def __init__(self, n):
+        self.frames, self.n = open_input(asset("data", "kitti_object", "training")), n
+
+    def __iter__(self):
+        for i, frame in enumerate(self.frames):
+            if i == self.n:
+                yield replace(frame, t=200 * 365.25 * 86400.0)
+                return
+            yield frame
+
+
+def test_a_frame_timed_beyond_what_a_recording_holds_ends_the_replay_with_a_partial(tmp_path, library):
+    cfg = load_config("/dev/null", dev_overrides(tmp_path))
+    out = tmp_path / "out" / "run.mcap"
+    with pytest.raises(DataError, match="beyond what a recording holds"):  # before: struct.error at close
+        replay(JumpsPastTheEnd(3), cfg, out=out, policy="fixed-nano", library=library, progress=False)
+    assert sorted(p.name for p in out.parent.iterdir()) == ["run.partial.mcap"]
+    assert inference_count(out.parent / "run.partial.mcap") == 3
