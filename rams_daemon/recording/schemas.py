@@ -92,9 +92,11 @@ def _inline(node: Any, defs: dict[str, Any], nulls: bool) -> Any:
         out = {"type": _json_type(out["enum"]), **out}
     alts = out.get("anyOf")
     if alts and not nulls:
-        (other,) = (a for a in alts if a != {"type": "null"})  # only ``X | None`` is generated
+        others = [a for a in alts if a != {"type": "null"}]
+        if len(others) != 1:
+            raise ValueError(f"a union other than X | None has no place in the viewers' subset: {alts}")
         out.pop("anyOf")
-        out.update(other)
+        out.update(others[0])
     if out.get("type") == "object":
         out.setdefault("properties", {})  # a free-form object (``config``, ``detail``)
     return out
