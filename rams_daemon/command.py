@@ -67,6 +67,11 @@ def count(text: str) -> int:
     return n
 
 
+class StdoutClosed(BaseException):
+    """stdout's reader has gone, raised by a writer that runs inside handlers of every
+    Exception (a sink in the frame loop): not an Exception, so it reaches stdout_guard."""
+
+
 def stdout_guard(main: Callable[..., int]) -> Callable[..., int]:
     """``main`` that returns EX_BROKEN_PIPE, without a traceback, when stdout's reader has gone.
 
@@ -82,7 +87,7 @@ def stdout_guard(main: Callable[..., int]) -> Callable[..., int]:
             finally:  # also on argparse's SystemExit after --help
                 if sys.stdout is not None:
                     sys.stdout.flush()
-        except BrokenPipeError:
+        except (BrokenPipeError, StdoutClosed):
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())  # what is left to flush at exit goes nowhere
             os.close(devnull)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import IO, Any
 
 from .calibration import Calibration
+from .command import StdoutClosed
 from .config import Config
 from .controller import StepResult
 from .errors import TraceError
@@ -148,7 +149,16 @@ class TraceRows(BaseSink):
 
 
 def jsonl_printer(fh: IO[str]) -> Callable[[dict], None]:
-    return lambda row: print(json.dumps(row), file=fh, flush=True)
+    """One JSON line per row; a reader that has gone ends the run (the printer is a sink,
+    whose exceptions the frame loop would log and go on from, once per step)."""
+
+    def emit(row: dict) -> None:
+        try:
+            print(json.dumps(row), file=fh, flush=True)
+        except BrokenPipeError:
+            raise StdoutClosed from None
+
+    return emit
 
 
 def run_trace(

@@ -424,7 +424,7 @@ def test_replay_skips_an_image_opencv_refuses_and_counts_it(tmp_path):
 def test_replay_refuses_bad_numbers_on_the_command_line(tmp_path, args, message):
     res = replay_tool(kitti_object_dir(tmp_path / "in", label=None), "--out", tmp_path / "o.mcap", *args)
     no_traceback(res)
-    assert res.returncode == 2 and message in res.stderr
+    assert res.returncode == 64 and message in res.stderr  # EX_USAGE (argparse's own code was 2)
 
 
 GOOD_STEP = b'{"t": 0, "pressure": 0.1}\n'
@@ -505,3 +505,88 @@ def test_replay_never_replaces_an_existing_out_file_unless_asked(tmp_path):
     assert res.returncode == EX_CANTCREAT and f"{out}: exists" in res.stderr and "--overwrite" in res.stderr
     assert out.read_bytes() == b"an earlier replay, kept"  # before: silently replaced
     assert not list(tmp_path.glob(".rams-replay-*"))
+
+
+def test_replay_skips_a_fifo_among_the_images_instead_of_blocking(tmp_path):
+    from sources.test_sources import release_fifo
+
+    from assets import dev_overrides
+
+    root = tmp_path / "in"
+    image(root / "image_2" / "000000.png")
+    os.mkfifo(root / "image_2" / "000001.png")
+    image(root / "image_2" / "000002.png")
+    try:
+        res = replay_tool(
+            root, "--out", tmp_path / "out.mcap", "--pressure", "const:0.1", overrides=dev_overrides(tmp_path)
+        )  # before: blocked opening the FIFO until the timeout
+    finally:
+        release_fifo(root / "image_2" / "000001.png")
+    no_traceback(res)
+    assert res.returncode == 0, res.stderr
+    assert "replayed:  2 frames" in res.stdout and "1 unreadable skipped" in res.stdout
+
+
+def test_export_into_a_folder_below_a_regular_file_is_cantcreat(tmp_path):
+    from rams_daemon.exitcodes import EX_CANTCREAT
+
+    path = record(tmp_path / "rec", [(schemas.INFERENCE, inference(1))])
+    (tmp_path / "plain").write_text("kept\n")
+    bag = tmp_path / "plain" / "bag"
+    res = subprocess.run(
+        [sys.executable, "-m", "rams_daemon", "export", str(path), "--ros2", str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    no_traceback(res)
+    assert res.returncode == EX_CANTCREAT  # before: "plain: no such directory", which it is not
+    assert res.stderr.strip().splitlines() == [
+        f"error: {tmp_path / 'plain'}: exists and is not a directory (--ros2 {bag})"
+    ]
+
+
+def as_nobody(*args) -> subprocess.CompletedProcess:
+    """A ``rams`` command run as the unprivileged user nobody."""
+    import pwd
+
+    uid = pwd.getpwnam("nobody").pw_uid
+
+    def drop():
+        os.setgroups([])
+        os.setgid(uid)
+        os.setuid(uid)
+
+    return subprocess.run(
+        [sys.executable, "-m", "rams_daemon", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=drop,
+        cwd=REPO,
+    )
+
+
+@pytest.mark.parametrize(
+    "args, code, message",
+    [
+        (["recover", "{d}/x.mcap.active"], 74, "error: {d}/x.mcap.active: cannot read: Permission denied"),
+        (["report", "{d}/x.mcap"], 66, "error: {d}/x.mcap: cannot read: Permission denied"),
+        (["sweep", "{d}/c.mcap", "--pressure", "const:0.5"], 66, "error: {d}/c.mcap: cannot read: Permission denied"),
+    ],
+    ids=["recover", "report", "sweep"],
+)
+def test_inputs_below_a_folder_that_may_not_be_searched_are_one_line_errors(args, code, message):
+    import shutil
+    import tempfile
+
+    if os.geteuid() != 0:
+        pytest.skip("needs root to run the command as another user")
+    locked = tempfile.mkdtemp(prefix="rams-locked-")  # 0700, owned by root
+    try:
+        res = as_nobody(*[a.format(d=locked) for a in args])
+    finally:
+        shutil.rmtree(locked)
+    no_traceback(res)  # before: PermissionError tracebacks, exit 70 or 1
+    assert res.returncode == code, res.stderr
+    assert [ln for ln in res.stderr.splitlines() if "onnxruntime" not in ln] == [message.format(d=locked)]

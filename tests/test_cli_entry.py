@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from assets import asset, dev_sets
+from assets import REPO, asset, dev_sets
 
 from rams_daemon import __version__
 
@@ -55,3 +55,47 @@ def test_installed_replay_trace_and_errors(tmp_path):
     missing = rams("report", tmp_path / "none.mcap")
     assert missing.returncode == 66 and "no such file or directory" in missing.stderr
     assert rams("replay", "--help").stdout.startswith("usage: rams replay")
+
+
+def closed_stdout(cmd):
+    """Run ``cmd`` with a stdout whose reader has gone before it writes (``| head`` after its
+    first line, ``| true``): the return code and stderr."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    proc.stdout.close()  # the reader goes away before the first write
+    err = proc.stderr.read()
+    return proc.wait(timeout=300), err
+
+
+def test_a_closed_stdout_ends_every_printing_command_quietly(tmp_path):
+    from assets import RAMS as MODULE
+
+    from rams_daemon.config import RecordingConfig
+    from rams_daemon.recording import Recorder, schemas
+
+    rec = Recorder(RecordingConfig(dir=str(tmp_path / "rec"), budget_bytes=0, min_free_bytes=0), header=dict).open()
+    for seq in range(1, 4):
+        rec.write(schemas.EVENTS, {"kind": "start", "t": float(seq), "detail": {}})
+    rec.close()
+    trace = tmp_path / "t.jsonl"
+    trace.write_text("".join(f'{{"t": {i / 10}, "pressure": 0.5}}\n' for i in range(2000)))
+    commands = {
+        "info": [*MODULE, "info", tmp_path / "rec"],
+        "version": [*MODULE, "version"],
+        "help": [*MODULE, "--help"],
+        "replay trace": [*MODULE, "replay", "trace", trace, "--policy", "threshold", "--r-idle", "0.05"],
+        "tools/replay.py": [
+            sys.executable,
+            REPO / "tools" / "replay.py",
+            "trace",
+            trace,
+            "--policy",
+            "safety2",
+            "--r-idle",
+            "0.05",
+        ],
+        "report": [sys.executable, REPO / "tools" / "swas_report.py", tmp_path / "rec"],
+    }
+    for name, cmd in commands.items():
+        code, err = closed_stdout([str(c) for c in cmd])
+        assert code == 141, (name, code, err)  # 128 + SIGPIPE, as a shell reports cat; before: 70 or 1
+        assert "Traceback" not in err and "Exception ignored" not in err and "BrokenPipe" not in err, (name, err)

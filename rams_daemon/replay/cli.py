@@ -16,11 +16,11 @@ pressure/detection trace without models and prints one JSON object per step.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
 from ..calibration import thresholds
+from ..command import Parser, count, number, stdout_guard
 from ..config import POLICY_NAMES, load_config
 from ..errors import RamsError
 from ..exitcodes import EX_DATAERR, EX_NOINPUT
@@ -41,42 +41,16 @@ def _frame_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WxH, e.g. 1242x375, got {text!r}") from None
 
 
-def _number(lo: float, hi: float = math.inf, *, lo_open: bool = False):
-    """An argparse type: a finite number in [lo, hi] (or (lo, hi]); NaN and inf are refused."""
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            v = math.nan
-        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
-            interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
-            raise argparse.ArgumentTypeError(f"expected a finite number in {interval}, got {text!r}")
-        return v
-
-    return parse
-
-
-def _count(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return n
-
-
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="PATH", help="configuration (default: built-in defaults)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
 
 
 def trace_main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="rams replay trace")
+    p = Parser(prog="rams replay trace")
     p.add_argument("trace", help="JSONL trace file ('-' for stdin)")
     p.add_argument("--policy", required=True, choices=POLICY_NAMES)
-    p.add_argument("--r-idle", type=_number(0.0, 1.0), required=True, help="idle pressure; thresholds = X + deltas")
+    p.add_argument("--r-idle", type=number(0.0, 1.0), required=True, help="idle pressure; thresholds = X + deltas")
     p.add_argument("--frame-size", type=_frame_size, default=(1242, 375), metavar="WxH")
     _common(p)
     args = p.parse_args(argv)
@@ -110,9 +84,7 @@ def trace_main(argv: list[str]) -> int:
 def replay_main(argv: list[str]) -> int:
     from . import FORMATS, format_summary, open_input, replay
 
-    p = argparse.ArgumentParser(
-        prog="rams replay", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = Parser(prog="rams replay", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", type=Path)
     p.add_argument("--out", type=Path, required=True, help="an .mcap file, or a directory for rotated files")
     p.add_argument("--format", choices=FORMATS)
@@ -131,13 +103,11 @@ def replay_main(argv: list[str]) -> int:
         help="live, const:R, profile:idle|light|moderate|heavy|burst|steps:0:0,5:0.8, "
         "or trace:RECORDING.mcap (default profile:moderate)",
     )
+    p.add_argument("--r-idle", type=number(0.0, 1.0), default=0.05, help="idle R for synthetic pressure (default 0.05)")
     p.add_argument(
-        "--r-idle", type=_number(0.0, 1.0), default=0.05, help="idle R for synthetic pressure (default 0.05)"
+        "--fps", type=number(0.0, 1e6, lo_open=True), default=10.0, help="frame rate when the input has no timestamps"
     )
-    p.add_argument(
-        "--fps", type=_number(0.0, 1e6, lo_open=True), default=10.0, help="frame rate when the input has no timestamps"
-    )
-    p.add_argument("--max-frames", type=_count)
+    p.add_argument("--max-frames", type=count)
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
     _common(p)
@@ -169,6 +139,7 @@ def replay_main(argv: list[str]) -> int:
     return 0
 
 
+@stdout_guard
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "trace":

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-import cv2
-
 from ..errors import DataError, SourceError
+from ..filekind import NotRegularFile, read_regular
+from ..imagefile import read_image as decode_image
 from .frames import GTObject, ReplayFrame
 
 # KITTI types -> RAMS ground-truth labels. DontCare marks ignore regions.
@@ -25,8 +25,12 @@ def gt_object(kitti_type: str, box: tuple[float, float, float, float]) -> GTObje
 
 
 def read_text(path: Path) -> str:
-    """A KITTI text file (plain ASCII); other bytes are a DataError naming the file and line."""
-    data = path.read_bytes()
+    """A KITTI text file (plain ASCII); other bytes are a DataError naming the file and line.
+    A FIFO or a device is refused, never waited on (filekind.read_regular)."""
+    try:
+        data = read_regular(path)
+    except NotRegularFile as exc:
+        raise DataError(f"{path}: {exc}") from None
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -111,12 +115,9 @@ class ImageSequence:
 
 
 def read_image(path: Path):
-    """BGR image, or None when unreadable; OpenCV raises (not returns None) for a header
-    that claims more than CV_IO_MAX_IMAGE_PIXELS, and that is one bad frame too."""
-    try:
-        return cv2.imread(str(path), cv2.IMREAD_COLOR)
-    except cv2.error:
-        return None
+    """BGR image, or None when unreadable: not an image, a header that claims more than
+    CV_IO_MAX_IMAGE_PIXELS, or not a regular file (a FIFO would block a plain open)."""
+    return decode_image(path)[0]
 
 
 def read_timestamps(path: Path, max_span_s: float = math.inf) -> list[float]:

@@ -19,6 +19,7 @@ from .. import calibration as calib
 from ..config import Config, PolicyName
 from ..errors import DataError, NoInputError, OutputError, SourceError
 from ..models import ModelLibrary
+from ..outputs import check_output_dir, check_output_file
 from ..pipeline import (
     FrameClock,
     PipelineFrame,
@@ -134,19 +135,12 @@ def _writes_one_file(out: Path) -> bool:
 
 
 def prepare_output(out: Path, overwrite: bool = False) -> None:
-    """Create the folder ``out`` needs before any work, so a bad ``--out`` fails in a second,
-    not after the whole replay; an existing file is replaced only when asked (``overwrite``)."""
-    if _writes_one_file(out) and (out.exists() or out.is_symlink()) and not overwrite:
-        raise OutputError(f"{out}: exists; choose another --out or pass --overwrite to replace it")
-    folder = out.parent if _writes_one_file(out) else out
-    existing = next(p for p in (folder, *folder.parents) if p.exists() or p == p.parent)
-    if not existing.is_dir():
-        raise OutputError(f"{existing}: exists and is not a directory (--out {out})")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        tempfile.TemporaryFile(dir=folder).close()
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot create: {exc.strerror or exc}") from None
+    """Check ``--out`` before any work (outputs.py): a file ``OUT.mcap`` (an existing one is
+    replaced only when asked, ``overwrite``) or a directory for rotated files, created now."""
+    if _writes_one_file(out):
+        check_output_file(out, "--out", overwrite=overwrite)
+    else:
+        check_output_dir(out, "--out")
 
 
 def _source_name(frames: Iterable[ReplayFrame]) -> str:
