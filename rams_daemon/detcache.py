@@ -27,6 +27,7 @@ from mcap.writer import CompressionType, Writer
 
 from .errors import DataError, NoInputError, OutputError
 from .models import InferenceResult, Latency, ModelLibrary
+from .outputs import check_output_file
 from .recording import messages
 from .recording.read import RecordingReader
 from .tiers import Tier
@@ -94,10 +95,8 @@ def build_cache(
     Written to a scratch file renamed over ``out`` at the end: an interrupted
     run never leaves a cache that looks complete.
     """
-    if (out.exists() or out.is_symlink()) and not overwrite:
-        raise OutputError(f"{out}: exists; choose another --out or pass --overwrite to replace it")
+    check_output_file(out, "--out", overwrite=overwrite)  # a directory, a file not to replace: before any frame
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
         fd, scratch = tempfile.mkstemp(prefix=".rams-cache-", suffix=".mcap", dir=out.parent)
     except OSError as exc:
         raise OutputError(f"{out}: cannot create: {exc.strerror or exc}") from None
@@ -211,8 +210,11 @@ def load_cache(path: Path) -> DetectionCache:
     a damaged chunk is skipped, named in ``damage`` and in a warning; the cache
     then holds the frames of the chunks that verify.
     """
-    if not path.is_file():
-        raise NoInputError(f"{path}: no such file")
+    try:
+        if not path.is_file():
+            raise NoInputError(f"{path}: no such file")
+    except OSError as exc:  # EACCES on a parent
+        raise NoInputError(f"{path}: cannot read: {exc.strerror or exc}") from None
     header: dict | None = None
     frames: list[CachedFrame] = []
     try:

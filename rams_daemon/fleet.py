@@ -3,7 +3,8 @@
 Dask (``pip install 'rams-daemon[fleet]'``) is imported only when a scheduler
 is named, so the daemon and the default in-process paths never need it.
 ``local:N`` starts a LocalCluster of N single-threaded worker processes; any
-other value is the address of an existing scheduler (``tcp://host:8786``).
+other value is the address of an existing scheduler (``tcp://host:8786``);
+scheduler.py checks both before any work.
 One task per file (report) or per configuration (sweep); results are merged as
 they complete, so the client holds one partial per run and a worker one file.
 """
@@ -18,8 +19,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import UnavailableError
+from .errors import UnavailableError, UsageError
 from .report.runs import FileReport, label_runs, read_runs
+from .scheduler import Scheduler, parse_spec
 
 if TYPE_CHECKING:  # imported where used: a Dask worker loads them only for a sweep
     from .detcache import DetectionCache
@@ -30,27 +32,38 @@ FILE_NAME = re.compile(r"^rams-(?P<host>.+)-(?P<stamp>\d{8}T\d{6}\d{3}Z)-(?P<seq
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str) -> Iterator:
-    """A distributed Client for ``local:N`` or an address; closed (and the cluster stopped) on exit."""
+def dask_client(scheduler: str | Scheduler) -> Iterator:
+    """A distributed Client for ``local:N`` or an address; closed (and the cluster stopped) on exit.
+
+    A scheduler that does not answer within its timeout is UnavailableError
+    (exit 69, one line), not Dask's traceback after its own 30 s default.
+    """
+    if not isinstance(scheduler, Scheduler):
+        try:
+            scheduler = Scheduler(parse_spec(scheduler))
+        except ValueError as exc:
+            raise UsageError(f"--scheduler: {exc}") from None
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
         raise UnavailableError("--scheduler needs Dask: pip install 'rams-daemon[fleet]'") from None
-    if scheduler.startswith("local:"):
-        try:
-            n = int(scheduler[6:])
-        except ValueError:
-            n = 0
-        if n < 1:
-            raise UnavailableError(f"--scheduler {scheduler}: expected local:N with N >= 1 workers")
+    n = scheduler.workers
+    if n is not None:
         with (
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
             Client(cluster) as client,
         ):
             yield client
-    else:
-        with Client(scheduler) as client:
-            yield client
+        return
+    try:
+        remote = Client(scheduler.spec, timeout=scheduler.timeout_s)
+    except OSError as exc:  # Dask's connect timeout is an OSError, so is an unresolvable name
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if isinstance(exc, TimeoutError) or text.startswith("Timed out"):
+            text = f"no answer within {scheduler.timeout_s:g} s (--scheduler-timeout)"
+        raise UnavailableError(f"cannot reach the Dask scheduler at {scheduler.spec}: {text}") from None
+    with remote as client:
+        yield client
 
 
 # ---------------------------------------------------------------- report
@@ -157,7 +170,10 @@ class FleetReport:
 
 
 def fleet_report(
-    paths: Sequence[Path], beta: float = 2.0, accuracy: dict[str, float] | None = None, scheduler: str | None = None
+    paths: Sequence[Path],
+    beta: float = 2.0,
+    accuracy: dict[str, float] | None = None,
+    scheduler: str | Scheduler | None = None,
 ) -> FleetReport:
     """Every file read once (in-process, or one Dask task per file), partials merged as they arrive.
 
@@ -271,7 +287,7 @@ def fleet_json(report: FleetReport) -> dict:
     }
 
 
-def fleet_command(paths: Sequence[Path], beta: float, scheduler: str | None, as_json: bool) -> int:
+def fleet_command(paths: Sequence[Path], beta: float, scheduler: str | Scheduler | None, as_json: bool) -> int:
     """``--fleet``: print the fleet tables (Markdown, or JSON with the runs' summaries)."""
     import json
 
@@ -305,7 +321,7 @@ def _sweep_task(cache_path: str, index: int, point, kw: dict) -> tuple[int, dict
     return index, row(res), res.tiers
 
 
-def sweep_on_dask(scheduler: str, cache_path: Path, pts: Sequence, **kw) -> list[dict]:
+def sweep_on_dask(scheduler: str | Scheduler, cache_path: Path, pts: Sequence, **kw) -> list[dict]:
     """One task per configuration; rows in the order of ``pts`` (the cache must be readable
     at the same path on every worker: a shared file system on a real cluster)."""
     from dask.distributed import as_completed

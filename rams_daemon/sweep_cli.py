@@ -3,23 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
+from . import scheduler
+from .command import count, number
 from .config import POLICY_NAMES, load_config
+from .outputs import check_output_file
 
 EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
-
-
-def _fraction(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
-    return v
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -35,8 +27,10 @@ def add_commands(sub) -> dict:
     p.add_argument("--format", help="input format (default: detected)")
     p.add_argument("--topic", help="image topic of a bag")
     p.add_argument("--sequence", help="KITTI tracking sequence (default: the first)")
-    p.add_argument("--fps", type=float, default=10.0, help="frame rate when the input has no timestamps")
-    p.add_argument("--max-frames", type=int, metavar="N")
+    p.add_argument(
+        "--fps", type=number(0.0, 1e6, lo_open=True), default=10.0, help="frame rate when the input has no timestamps"
+    )
+    p.add_argument("--max-frames", type=count, metavar="N")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
     _config_args(p)
@@ -58,18 +52,13 @@ def add_commands(sub) -> dict:
         help="a config key and its values (repeatable: the cartesian product)",
     )
     p.add_argument("--policy", action="append", choices=POLICY_NAMES, help="repeatable (default: every policy)")
-    p.add_argument("--r-idle", type=_fraction, default=0.05, help="idle R for synthetic pressure (0.05)")
-    p.add_argument("--beta", type=float, default=2.0, help="VRU weight in SWAS (default 2)")
+    p.add_argument("--r-idle", type=number(0.0, 1.0), default=0.05, help="idle R for synthetic pressure (0.05)")
+    p.add_argument("--beta", type=number(0.0), default=2.0, help="VRU weight in SWAS (default 2)")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--json", action="store_true")
     fmt.add_argument("--csv", action="store_true")
     p.add_argument("--plot", type=Path, metavar="PNG", help="write the latency/SWAS* Pareto plot (matplotlib)")
-    p.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="local:N|ADDRESS",
-        help="run on Dask (pip install 'rams-daemon[fleet]'); default in-process",
-    )
+    scheduler.add_arguments(p)
     _config_args(p)
     return {"cache": cmd_cache, "sweep": cmd_sweep}
 
@@ -86,6 +75,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
     from .replay import open_input
 
     _quiet()
+    check_output_file(args.out, "--out", overwrite=args.overwrite)  # before the models load and every frame runs
     cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
     frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence)
     show = sys.stderr.isatty() if args.progress is None else args.progress
@@ -108,14 +98,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .detcache import load_cache
 
     _quiet()
+    sched = scheduler.from_args(args)  # too many local workers: 64, before any work
+    if args.plot:
+        check_output_file(args.plot, "--plot")  # before the sweep, not after it has been printed
     cache = load_cache(args.cache)
     pts = sweep.points(args.policy or list(POLICY_NAMES), sweep.parse_grid(args.grid), args.pressure)
     load_config(args.config or EMPTY_CONFIG, args.overrides)  # a bad base config fails before any work
     kw = dict(config=args.config, overrides=args.overrides, r_idle=args.r_idle, beta=args.beta)
-    if args.scheduler:
+    if sched is not None:
         from .fleet import sweep_on_dask
 
-        rows = sweep_on_dask(args.scheduler, args.cache, pts, **kw)
+        rows = sweep_on_dask(sched, args.cache, pts, **kw)
     else:
         rows = sweep.sweep_rows(sweep.run_sweep(cache, pts, **kw))
     if args.json:

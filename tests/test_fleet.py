@@ -132,3 +132,58 @@ def test_daemon_and_default_paths_never_import_dask(fleet):
         cwd=REPO,
     )
     assert "UnavailableError" in res.stdout and "rams-daemon[fleet]" in res.stdout
+
+
+def closed_port() -> int:
+    """A port on 127.0.0.1 that nothing listens on."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def fleet_command(command, fleet, cache_path, *args):
+    """``rams report`` over two recordings or ``rams sweep`` over the cache, with ``args``."""
+    from assets import RAMS
+
+    target = [*map(str, fleet[:2])] if command == "report" else [str(cache_path), "--pressure", "const:0.5"]
+    return subprocess.run([*RAMS, command, *target, *args], capture_output=True, text=True, timeout=300, cwd=REPO)
+
+
+@pytest.mark.parametrize("command", ["report", "sweep"])
+def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_69(command, fleet, cache_path):
+    pytest.importorskip("dask.distributed")
+    address = f"tcp://127.0.0.1:{closed_port()}"
+    res = fleet_command(command, fleet, cache_path, "--scheduler", address, "--scheduler-timeout", "2")
+    assert res.returncode == 69, res.stderr  # EX_UNAVAILABLE; before: two tracebacks after 30 s, exit 1 or 70
+    assert res.stderr.strip().splitlines() == [
+        f"error: cannot reach the Dask scheduler at {address}: no answer within 2 s (--scheduler-timeout)"
+    ]
+    assert res.stdout == ""
+
+
+@pytest.mark.parametrize("command", ["report", "sweep"])
+@pytest.mark.parametrize("spec", ["bogus", "local:0", "local:two", "tcp://host"])
+def test_a_scheduler_that_is_not_one_is_a_usage_error(command, spec, fleet, cache_path):
+    res = fleet_command(command, fleet, cache_path, "--scheduler", spec)
+    assert res.returncode == 64, res.stderr  # EX_USAGE; before: a ValueError traceback
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith(f"rams {command}: error: argument --scheduler: expected local:N") and repr(spec) in line
+
+
+@pytest.mark.parametrize("command", ["report", "sweep"])
+def test_more_local_workers_than_two_per_core_need_force(command, fleet, cache_path):
+    import os
+
+    cores = len(os.sched_getaffinity(0))
+    n = 2 * cores + 1
+    res = fleet_command(command, fleet, cache_path, "--scheduler", f"local:{n}")
+    assert res.returncode == 64, res.stderr  # before: n worker processes started (local:999: hundreds)
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith(f"error: --scheduler local:{n}: {n} worker processes on {cores} core(s)")
+    assert "pass --force" in line and res.stdout == ""
+    from rams_daemon.scheduler import Scheduler, check_workers
+
+    check_workers(Scheduler(f"local:{n}"), force=True)  # --force lets them start
+    check_workers(Scheduler(f"local:{2 * cores}"))  # two per core need nothing

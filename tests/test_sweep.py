@@ -239,3 +239,32 @@ def test_cache_and_sweep_cli(workdir, tmp_path):
         cwd=REPO,
     )
     assert res.returncode == 66 and "nope.mcap" in res.stderr
+
+
+def rams_cli(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([*RAMS, *map(str, args)], capture_output=True, text=True, timeout=600, cwd=REPO)
+
+
+def test_sweep_plot_that_cannot_be_written_fails_before_the_sweep(cache_path, tmp_path):
+    plot = cache_path / "pareto.png"  # below a regular file
+    res = rams_cli("sweep", cache_path, "--pressure", "const:0.5", "--policy", "safety2", "--plot", plot)
+    assert res.returncode == 73, res.stderr  # EX_CANTCREAT; before: the whole sweep printed, then FileExistsError, 70
+    assert res.stdout == ""
+    assert res.stderr.strip().splitlines() == [f"error: {cache_path}: exists and is not a directory (--plot {plot})"]
+    assert rams_cli("sweep", cache_path, "--pressure", "const:0.5", "--plot", tmp_path).returncode == 73  # a folder
+
+
+def test_cache_out_that_is_a_directory_is_refused_before_any_frame(workdir, tmp_path):
+    res = rams_cli("cache", workdir / "kitti", "--out", tmp_path, "--overwrite", *dev_sets(tmp_path / "w"))
+    assert res.returncode == 73, res.stderr  # before: every frame through every tier, then IsADirectoryError, 70
+    assert res.stderr.strip().splitlines() == [f"error: {tmp_path}: is a directory; --out names the file to write"]
+    assert not list(tmp_path.glob(".rams-cache-*"))
+
+
+@pytest.mark.parametrize("fps", ["0", "-1", "nan"])
+def test_cache_fps_that_cannot_be_a_rate_is_a_usage_error(workdir, tmp_path, fps):
+    res = rams_cli("cache", workdir / "kitti", "--out", tmp_path / "c.mcap", "--fps", fps, *dev_sets(tmp_path / "w"))
+    assert res.returncode == 64, res.stderr  # EX_USAGE; before: ZeroDivisionError (0) or a cache of nonsense times
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith(f"rams cache: error: argument --fps: expected a finite number in (0, 1e+06], got '{fps}'")
+    assert not (tmp_path / "c.mcap").exists()
