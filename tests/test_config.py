@@ -358,3 +358,42 @@ def test_absurd_override_values_are_strings_then_validated():
     assert parse_override("a.b=" + "1" * 5000)[1] == "1" * 5000
     with pytest.raises(ConfigError, match="calibration.n_idle: expected an integer"):
         load_config("/dev/null", ["calibration.n_idle=" + "1" * 5000])
+
+
+def test_a_file_size_limit_below_what_a_file_starts_with_is_refused_with_the_reason(tmp_path):
+    res = subprocess.run(
+        RAMS + ["check-config", "/dev/null", "--no-models", "--set", "recording.max_file_bytes=4096"],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 78, res.stderr  # before: accepted, and a file was started at every message
+    (problem,) = [line for line in res.stderr.splitlines() if line.startswith("  - ")]
+    assert problem.startswith("  - recording.max_file_bytes: 4096 is out of range, expected a value in [65536, inf]: ")
+    assert "a new file at every message" in problem
+
+
+def test_the_file_size_bound_holds_what_the_writer_starts_every_file_with(tmp_path):
+    """The bound is measured, not guessed: a new file's first chunk (the schemas of every topic,
+    the calibration, the whole default configuration) uncompressed, with room to spare."""
+    from rams_daemon.calibration import fixed_calibration
+    from rams_daemon.config import MIN_FILE_BYTES, RecordingConfig
+    from rams_daemon.recording import Recorder, schemas
+    from rams_daemon.recording.run import new_run
+
+    cfg = Config()
+    cal = fixed_calibration(cfg.calibration, "host")
+    run = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri, inference=cfg.inference)
+
+    def header():
+        return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": cfg.to_dict(), "run": run}}
+
+    rec = Recorder(
+        RecordingConfig(dir=str(tmp_path), compression="none", budget_bytes=0, min_free_bytes=0), header=header
+    )
+    rec.open()
+    try:
+        first = rec.active_bytes
+    finally:
+        rec.close()
+    assert 10_000 < first < MIN_FILE_BYTES / 2  # about 21 KiB: the bound leaves a large configuration room
+    assert load_config("/dev/null", [f"recording.max_file_bytes={MIN_FILE_BYTES}"]).recording.max_file_bytes
