@@ -1,4 +1,4 @@
-"""Fail-safe frames of a healthy monitor on a loaded machine (issue 13 item 2).
+"""Fail-safe frames of a healthy monitor on a loaded machine.
 
     .venv/bin/python benchmarks/bench_failsafe.py [--seconds 600] [--level heavy] [--fps 10]
 

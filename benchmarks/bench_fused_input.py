@@ -1,4 +1,4 @@
-"""Issue 18's last untried candidate: normalise/transpose folded into the graph (uint8 input).
+"""Normalise and transpose folded into the graph (a uint8 input), against NumPy's normalise (not kept).
 
     .venv/bin/python benchmarks/bench_fused_input.py [--rounds 7] [--frames 10] [--source demo|kitti]
 

@@ -6,9 +6,9 @@ Per round and tier: t, t, other, t on a preprocessed KITTI frame; the second
 run of t is "alone", the fourth "interleaved" (right after another tier),
 so each ratio compares two runs that saw the same machine a few ms apart.
 Printed per tier: interleaved/alone, median [min-max] over rounds, and
-whether the median is within 1.05. This was a test until issue 18's rule
-"no timed tests"; tests/test_thread_pool.py now checks the configuration
-this figure depends on (no spinning per-session pool).
+whether the median is within 1.05. Timing is not asserted by the tests
+(a shared machine makes it flaky); tests/test_thread_pool.py checks the
+configuration this figure depends on (no spinning per-session pool).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 
 The daemon runs in-process on the demo clip (looping, real-time 10 fps,
 recording on, safety2), with the malloc settings of ``rams run`` unless
---no-malloc-pin (the state before issue 18). RSS is sampled every 10 s;
+--no-malloc-pin (glibc's own mmap threshold). RSS is sampled every 10 s;
 growth per hour is the least-squares slope over the samples after the first
 --fit-after minutes (warm-up), printed with its intercept and residual spread.
 """
@@ -55,7 +55,7 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--fit-after", type=float, default=1.0, metavar="MIN", help="warm-up left out of the fit")
     ap.add_argument("--csv", type=Path, help="write the RSS samples (seconds, MiB) here")
-    ap.add_argument("--no-malloc-pin", action="store_true", help="glibc defaults, as before issue 18")
+    ap.add_argument("--no-malloc-pin", action="store_true", help="glibc defaults (no pinned mmap threshold)")
     args = ap.parse_args()
     configure("error")
     if not args.no_malloc_pin:

@@ -95,7 +95,7 @@ def no_traceback(res: subprocess.CompletedProcess) -> None:
 
 NAN, BIG = float("nan"), 1e308
 BAD_RECORDS = {
-    # the nine crafted recordings of issue 12 that crashed the report
+    # nine crafted recordings that once crashed the report
     "source-int": (schemas.INFERENCE, inference(2, source=5), "source"),
     "tier-unknown": (schemas.INFERENCE, inference(2, tier="XYZ"), "tier"),
     "policy-int": (schemas.INFERENCE, inference(2, policy=7), "policy"),

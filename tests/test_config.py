@@ -209,7 +209,7 @@ def test_partial_tier_table_keeps_that_tiers_defaults(tmp_path):
     assert cfg.models.small.input_size == 416
 
 
-# ---------------------------------------------------------------- issue 12 item 14: bad input
+# ---------------------------------------------------------------- bad input
 
 
 def _keys_of(tp_wanted):

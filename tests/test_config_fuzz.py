@@ -1,4 +1,4 @@
-"""Seeded fuzz of ``rams check-config`` (issue 12 item 14): every damaged file is exit 78 or 0,
+"""Seeded fuzz of ``rams check-config``: every damaged file is exit 78 or 0,
 never a traceback; the cases that are invalid whatever else changed are exit 78."""
 
 import os

@@ -1,4 +1,4 @@
-"""safety2's MEDIUM lock on real KITTI frames (issue 13 item 1).
+"""safety2's MEDIUM lock on real KITTI frames.
 
 The near/far split is the paper's: the detection box area in the frame's own
 pixels against A_theta = 8000 px^2. Frame 000000 has a pedestrian at 8.4 m

@@ -1,4 +1,4 @@
-"""Issue 12, data loss: retention, recovery, damage, start-up, locking, failed opens, fsync."""
+"""Data loss: retention, recovery, damage, start-up, locking, failed opens, fsync."""
 
 import io
 import json

@@ -1,4 +1,4 @@
-"""Per-file report partials merge to exactly the one-pass figures (issue 16 item 2)."""
+"""Per-file report partials merge to exactly the one-pass figures."""
 
 import json
 import math

@@ -1,4 +1,4 @@
-"""The report keeps runs apart by run id and merges only a run's own files (issue 13 item 6)."""
+"""The report keeps runs apart by run id and merges only a run's own files."""
 
 import json
 from dataclasses import replace as dc_replace
