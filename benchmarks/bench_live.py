@@ -1,7 +1,10 @@
-"""Daemon frames/s with one live-view subscriber against none, in one run.
+"""Daemon frames/s with one live-view subscriber against none, in one run; or the memory
+and log lines of viewers that stop reading (``--stalled N``).
 
     .venv/bin/python benchmarks/bench_live.py [--frames N] [--rounds R] [--policy fixed-nano]
                                               [--image-rate-hz HZ]
+    .venv/bin/python benchmarks/bench_live.py --stalled 40 [--seconds 30] [--image-rate-hz HZ]
+                                              [--set live.max_clients=40 ...]
 
 One in-process daemon on the demo clip (looped, no real-time pacing: every
 frame is processed), recording on, live view on 127.0.0.1 at its default
@@ -14,18 +17,31 @@ second, all its threads: ONNX Runtime's, the recorder's, the JPEG worker's,
 the WebSocket server's), which a shared, loaded machine disturbs less. On a
 loaded machine both still wander by more than the effect, so it also counts
 the live view's own CPU time directly (its hooks and JPEG worker by thread CPU
-clock, the server's tokio threads from /proc) as a share of the daemon's CPU
-time: 1 - share is the frame rate ratio a CPU-bound daemon would see.
+clock, the server's tokio threads and the relay's thread from /proc) as a share
+of the daemon's CPU time: 1 - share is the frame rate ratio a CPU-bound daemon
+would see.
 Target: median ratio >= 0.98.
+
+``--stalled N``: ``rams run`` in a subprocess (recording on, the clip looped in real
+time, live images at 5 Hz unless ``--image-rate-hz``), then N viewers that subscribe
+to the image, annotations and inference and never read (tests/foxglove_client.py's
+``stall``; the ones past ``live.max_clients`` are refused). Prints the daemon's RSS
+growth over ``--seconds`` against its RSS before they connected (after a viewer that
+reads has watched for 8 s: the live path's one-time costs), the status' live
+counts, and, once they have all reset their connections and the daemon has stopped,
+its stderr lines: in all and not JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import os
 import signal
+import socket
 import statistics
+import struct
 import subprocess
 import sys
 import tempfile
@@ -36,7 +52,8 @@ from pathlib import Path
 
 TESTS = Path(__file__).resolve().parent.parent / "tests"
 sys.path.insert(0, str(TESTS))
-from assets import asset, dev_overrides  # noqa: E402
+from assets import RAMS, asset, dev_overrides, dev_sets  # noqa: E402
+from foxglove_client import stall, watch  # noqa: E402
 
 from rams_daemon import live  # noqa: E402
 from rams_daemon.daemon import Daemon, RunOptions, effective_config  # noqa: E402
@@ -46,10 +63,12 @@ from rams_daemon.systemd import Notifier  # noqa: E402
 
 
 class LiveCpu:
-    """CPU seconds spent by the live view itself, on whichever thread."""
+    """CPU seconds spent by the live view itself, on whichever thread: its hooks, the JPEG
+    worker, the SDK's tokio threads and the relay's thread (live_relay.py)."""
 
     def __init__(self, sink: live.LiveSink):
         self.hooks_s = 0.0
+        self.relay_tid = sink.relay._thread.native_id
         self._lock = threading.Lock()
         for name in ("on_step", "on_switch", "on_pressure", "on_event", "_send_image"):
             setattr(sink, name, self._timed(getattr(sink, name)))
@@ -70,7 +89,7 @@ class LiveCpu:
         for tid in os.listdir("/proc/self/task"):
             with open(f"/proc/self/task/{tid}/stat") as fh:
                 stat = fh.read()
-            if stat[stat.index("(") + 1 : stat.rindex(")")].startswith("tokio-rt"):
+            if stat[stat.index("(") + 1 : stat.rindex(")")].startswith("tokio-rt") or tid == str(self.relay_tid):
                 fields = stat[stat.rindex(")") + 2 :].split()
                 server += int(fields[11]) + int(fields[12])  # utime, stime
         return self.hooks_s + server / os.sysconf("SC_CLK_TCK")
@@ -108,13 +127,81 @@ def subscribed_round(
     return fps, json.loads(out)["counts"]
 
 
+def rss_mib(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as fh:
+        return int(fh.read().split("VmRSS:")[1].split()[0]) / 1024
+
+
+def stalled(n: int, seconds: float, image_rate_hz: float | None, policy: str, sets: list[str]) -> None:
+    """RSS and log lines of ``rams run`` with ``n`` viewers that never read."""
+    with tempfile.TemporaryDirectory() as tmp:
+        status = Path(tmp) / "run" / "status.json"
+        more = ["live.enabled=true", "live.port=0", 'calibration.mode="fixed"', "source.loop=true"]
+        more += ["daemon.status_interval_s=0.5", f"live.image_rate_hz={image_rate_hz or 5}", *sets]
+        cmd = [*RAMS, "run", "--config", "/dev/null", "--source", f"file:{asset('media', 'vtest.avi')}"]
+        cmd += ["--policy", policy]  # one tier: no other tier's first run (its arena) in the figures
+        proc = subprocess.Popen(cmd + dev_sets(Path(tmp), *more), stderr=subprocess.PIPE, text=True)
+        assert proc.stderr is not None
+        port = 0
+        for line in proc.stderr:
+            if '"live view listening"' in line:
+                port = json.loads(line)["port"]
+                break
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(proc.stderr or ()), daemon=True)
+        reader.start()
+
+        def st() -> dict:
+            try:
+                return json.loads(status.read_text())
+            except (OSError, ValueError):
+                return {}
+
+        while st().get("frames", 0) < 20:
+            time.sleep(0.2)
+        # a viewer that reads, for a while: the live path's one-time costs (JPEG encoder, the
+        # server's and the relay's buffers) before the baseline
+        asyncio.run(watch(f"ws://127.0.0.1:{port}", lambda s: False, 8.0, keep=False))
+        time.sleep(2)
+        base = rss_mib(proc.pid)
+        held, refused = [], 0
+        for _ in range(n):
+            try:
+                held.append(stall(f"ws://127.0.0.1:{port}", [schemas.IMAGE, schemas.ANNOTATIONS, schemas.INFERENCE]))
+            except ConnectionError:
+                refused += 1
+        print(f"{len(held)} viewers stalled, {refused} refused; daemon RSS {base:.1f} MiB before them")
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            time.sleep(min(5.0, seconds - (time.monotonic() - t0)))
+            grown = rss_mib(proc.pid) - base
+            each = grown / max(1, len(held))
+            print(f"  {time.monotonic() - t0:5.1f} s: RSS +{grown:.1f} MiB ({each:.2f} per viewer)")
+        print(f"status live: {st().get('live')}")
+        for sock in held:  # a reset, as a viewer that crashed or lost its link leaves
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            sock.close()
+        time.sleep(5)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(60)
+        reader.join(10)
+        plain = [line for line in lines if line.strip() and not line.startswith("{")]
+        print(f"stderr after the stall: {len(lines)} lines, {len(plain)} not JSON, {sum(map(len, lines))} bytes")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=60, help="frames per round")
     ap.add_argument("--rounds", type=int, default=6, help="rounds per condition")
     ap.add_argument("--policy", default="fixed-nano", help="fastest tier: the largest relative overhead")
     ap.add_argument("--image-rate-hz", type=float, default=None, help="live.image_rate_hz (default: its default)")
+    ap.add_argument("--stalled", type=int, default=0, metavar="N", help="N viewers that never read: RSS, log")
+    ap.add_argument("--seconds", type=float, default=30.0, help="--stalled: how long they stall")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="--stalled: a config override")
     args = ap.parse_args()
+    if args.stalled:
+        stalled(args.stalled, args.seconds, args.image_rate_hz, args.policy, args.set)
+        return
     configure("error")
     with tempfile.TemporaryDirectory() as tmp:
         opts = RunOptions(

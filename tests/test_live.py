@@ -344,7 +344,8 @@ def test_viewers_beyond_max_clients_are_refused_and_a_stalled_one_has_its_drops_
 @pytest.mark.slow
 @needs_sdk
 def test_forty_stalled_viewers_cost_bounded_memory_and_leave_json_log_lines(tmp_path):
-    with rams_live(tmp_path, "live.max_clients=40", "live.client_queue_kib=256") as run:
+    # one tier: another tier's first run would add its arena (~30 MiB) to the figure
+    with rams_live(tmp_path, "live.max_clients=40", "live.client_queue_kib=256", 'policy.name="fixed-nano"') as run:
         asyncio.run(watch(run.url, lambda s: s.counts.get(schemas.IMAGE, 0) >= 2, 60, keep=False))  # warm
         before = run.rss_mib()
         held = [stall(run.url, [schemas.IMAGE, schemas.ANNOTATIONS, schemas.INFERENCE]) for _ in range(40)]
