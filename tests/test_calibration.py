@@ -155,7 +155,7 @@ def test_rams_calibrate_prints_and_persists(tmp_path):
     assert json.loads(state.read_text())["r_idle"] == out["r_idle"]
 
 
-# ---------------------------------------------------------------- issue 12 item 15: values read back
+# ---------------------------------------------------------------- values read back
 
 
 def _good(**over):
@@ -302,7 +302,7 @@ def test_replay_of_bad_and_extended_traces(tmp_path, library):
         assert (recorded[0]["theta_low"], recorded[0]["theta_high"]) == pytest.approx(want)
 
 
-# ---------------------------------------------------------------- issue 12 item 16: no NaN in JSON
+# ---------------------------------------------------------------- no NaN in JSON
 
 
 def test_fixed_mode_leaves_the_unmeasured_values_out_not_nan(tmp_path):
@@ -337,7 +337,7 @@ def test_state_file_never_holds_nan(tmp_path):
     assert "NaN" not in (tmp_path / "cal.json").read_text()
 
 
-# ---------------------------------------------------------------- issue 12 item 19: planted temporaries
+# ---------------------------------------------------------------- planted temporaries
 
 
 def test_state_writer_does_not_follow_a_planted_tmp_symlink(tmp_path):
@@ -381,7 +381,7 @@ def test_failed_write_leaves_no_temporary(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["target"]
 
 
-# ---------------------------------------------------------------- issue 13 item 3: once, never busy
+# ---------------------------------------------------------------- once per host, never from a busy device
 
 BUSY = [0.80] * 4  # R_idle 0.8: theta_high 1.05 >= 0.95 and R_idle >= 0.75
 IDLE = [0.10] * 4

@@ -163,7 +163,7 @@ def _beyond_live(ctx: Context, clip: list[Frame]) -> dict[str, RunResult]:
         for label in ("fixed-medium", "safety2", "safety2+deadline", "safety2+probe"):
             pol, changes = VARIANTS.get(label, (label, {}))
             live[label] = ctx.run(
-                _variant_cfg(ctx.cfg, changes), pol, clip[: ctx.sizes.live_frames * 2], sampler=ctx.sampler, label=label
+                _variant_cfg(ctx.cfg, changes), pol, clip[: ctx.sizes.deadline_frames], sampler=ctx.sampler, label=label
             )
     return live
 

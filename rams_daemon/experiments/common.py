@@ -30,7 +30,8 @@ TIER_NAMES = [t.name for t in Tier]
 class Sizes:
     """How much each experiment runs (``quick`` for the smoke test)."""
 
-    live_frames: int = 30  # Exp. 1: N per cell (the paper: 60)
+    live_frames: int = 60  # Exp. 1: N per cell, as the paper
+    deadline_frames: int = 60  # beyond: demo-clip frames per run under real burst load
     sweep_frames: int = 100  # Exp. 2: N per lambda, as the paper
     w_frames: int = 60  # Exp. 3: N per cell, as the paper
     inject_frames: int = 50  # Exp. 4: N per cell, as the paper
@@ -51,6 +52,7 @@ class Sizes:
     def quick(cls) -> Sizes:
         return cls(
             live_frames=3,
+            deadline_frames=6,
             sweep_frames=2,
             w_frames=6,
             inject_frames=4,

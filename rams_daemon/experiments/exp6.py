@@ -48,6 +48,8 @@ def run(ctx: Context) -> Result:
             t_downs[pol], entered_by[pol] = t_down, entered
         rows.append([pol, before[-1].name if before else "-", f(t_up, 2), f(t_down, 2) if entered else "never entered"])
 
+    lengths = sorted(len(r.steps) for r in runs.values())
+
     def draw(plt: Any) -> Any:
         fig, ax = plt.subplots(figsize=(9, 4))
         for k, (pol, run) in enumerate(runs.items()):
@@ -68,6 +70,7 @@ def run(ctx: Context) -> Result:
             "down": f"{down:g}",
             "end": f"{end:g}",
             "level": f"{STEP_LEVEL:g}",
+            "n": f"{lengths[0]}" if lengths[0] == lengths[-1] else f"{lengths[0]}-{lengths[-1]}",
             "hz": f"{ctx.cfg.monitor.hz:g}",
             **machine(),
             "table": Table(["policy", "committed before", "up: s to NANO", "down: s to leave NANO"], rows),

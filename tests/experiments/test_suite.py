@@ -81,7 +81,16 @@ def test_render_saves_the_plots_and_links_them(tmp_path):
         return fig
 
     ctx = Context(None, None, None, 0.1, (0.3, 0.5), Sizes.quick(), tmp_path, tmp_path, plt=plt)
-    values = {"up": "4", "down": "10", "level": "0.9", "end": "14", "hz": "10", "machine": "x86_64", "cores": 2}
+    values = {
+        "up": "4",
+        "down": "10",
+        "level": "0.9",
+        "end": "14",
+        "hz": "10",
+        "n": "120",
+        "machine": "x86_64",
+        "cores": 2,
+    }
     result = Result(
         "exp6",
         {**values, "table": prose.Table(["policy"], [["safety"]])},
