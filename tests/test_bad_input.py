@@ -492,7 +492,9 @@ def test_report_plots_under_a_regular_file_is_cantcreat(tmp_path):
     res = report(path, "--plots", tmp_path / "plain" / "plots")
     no_traceback(res)
     assert res.returncode == EX_CANTCREAT
-    assert f"{tmp_path / 'plain' / 'plots'}: cannot create the plot directory" in res.stderr
+    plots = tmp_path / "plain" / "plots"
+    assert res.stderr.splitlines() == [f"error: {tmp_path / 'plain'}: exists and is not a directory (--plots {plots})"]
+    assert res.stdout == ""  # checked before the report: before, the whole report was printed first
 
 
 def test_replay_never_replaces_an_existing_out_file_unless_asked(tmp_path):
