@@ -99,3 +99,31 @@ def test_a_closed_stdout_ends_every_printing_command_quietly(tmp_path):
         code, err = closed_stdout([str(c) for c in cmd])
         assert code == 141, (name, code, err)  # 128 + SIGPIPE, as a shell reports cat; before: 70 or 1
         assert "Traceback" not in err and "Exception ignored" not in err and "BrokenPipe" not in err, (name, err)
+
+
+def test_numbers_that_cannot_work_are_usage_errors_in_every_command(tmp_path):
+    from assets import RAMS as MODULE
+
+    cases = {
+        "loadgen --duration -5": ["loadgen", "--level", "0.1", "--duration", "-5"],  # before: ran 0 s, exit 0
+        "loadgen --duration nan": ["loadgen", "--level", "0.1", "--duration", "nan"],
+        "quantize --frames 0": [
+            "models",
+            "quantize",
+            "m.onnx",
+            "--calib",
+            tmp_path,
+            "--out",
+            "o.onnx",
+            "--frames",
+            "0",
+        ],
+        "cache --max-frames 0": ["cache", tmp_path, "--out", tmp_path / "c.mcap", "--max-frames", "0"],
+        "sweep --beta nan": ["sweep", tmp_path / "c.mcap", "--pressure", "const:0.5", "--beta", "nan"],
+        "report --beta -1": ["report", tmp_path, "--beta", "-1"],
+    }
+    for name, args in cases.items():
+        res = subprocess.run([*MODULE, *map(str, args)], capture_output=True, text=True, cwd=REPO, timeout=120)
+        assert res.returncode == 64, (name, res.returncode, res.stderr)
+        (line,) = res.stderr.strip().splitlines()
+        assert ": error: argument --" in line and "(see rams " in line, (name, line)
