@@ -304,8 +304,9 @@ def test_report_recall_on_the_shared_kitti_frames(kitti, cfg, library, tmp_path)
         assert v["tp"] + v["fn"] == 30 and v["gt_frames"] == 16 and s["N"] == 50
     nano, med = by["fixed-nano"]["vru"], by["fixed-medium"]["vru"]
     assert med["recall"] > nano["recall"]
-    assert 0.3 <= med["recall"] <= 0.7 and nano["recall"] <= 0.35  # paper: NANO sees about a quarter
-    assert by["fixed-medium"]["swas_normalised"] == pytest.approx(0.503)
+    # folded (layout auto): NANO 12/30, MEDIUM 20/30 (letterboxed they found 5/30 and 14/30)
+    assert 0.5 <= med["recall"] <= 0.8 and 0.3 <= nano["recall"] <= 0.5
+    assert by["fixed-medium"]["swas_normalised"] == pytest.approx(cfg.models.medium.accuracy)
     assert by["safety2"]["weighted_recall_ref"] == "fixed"
     res = subprocess.run(
         [sys.executable, str(REPO / "tools" / "swas_report.py"), str(tmp_path), "--json"],
