@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -15,7 +14,9 @@ from .command import Parser, count, seconds, stdout_guard
 from .config import POLICY_NAMES, load_config
 from .errors import RamsError
 from .exitcodes import EX_DATAERR, EX_INTERRUPTED, EX_IOERR, EX_NOT_RUNNING, EX_SOFTWARE, EX_TEMPFAIL
+from .redact import redact
 from .sweep_cli import add_commands as add_sweep_commands
+from .tiers import Tier
 
 # Commands with their own parser (also run as tools/replay.py and tools/swas_report.py).
 DELEGATED_HELP = {
@@ -32,17 +33,6 @@ def _delegated(name: str) -> Callable[[list[str]], int]:
     from .report.cli import main as report_main
 
     return report_main
-
-
-def _positive_int(text: str) -> int:
-    """An argparse type: an integer of at least 1 (a usage error otherwise)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected 1 or more, got {value}")
-    return value
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -145,7 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
     _config_args(pr)
     pr.add_argument("--labels", required=True, type=Path, metavar="DIR", help="KITTI object layout (image_2, label_2)")
     pr.add_argument("--out", type=Path, metavar="FILE.json", help="write the tier-accuracy file here (default: stdout)")
-    pr.add_argument("--frames", type=_positive_int, metavar="N", help="the first N frames only")
+    pr.add_argument("--frames", type=count, metavar="N", help="the first N frames only")
+
+    p = sub.add_parser("detect", help="run one tier on images: a line per image, optionally saved with boxes")
+    _config_args(p)
+    p.add_argument("images", nargs="+", type=Path, metavar="IMAGE|DIR", help="image files, or folders of them")
+    p.add_argument("--tier", choices=[t.name for t in Tier], default=Tier.MEDIUM.name, help="default MEDIUM")
+    p.add_argument("--save", type=Path, metavar="DIR", help="write each image with its boxes drawn into DIR")
+    p.add_argument("--json", action="store_true", help="one JSON object per image instead of a line")
 
     sub.add_parser("version", help="print the version")
     COMMANDS.update(add_sweep_commands(sub))
@@ -241,16 +238,18 @@ def cmd_check_config(args: argparse.Namespace) -> int:
     cfg = load_config(args.path, args.overrides)
     resolved = config_module.resolve_config_path(args.path)
     extra = " with --set overrides" if args.overrides else ""
+    lines = []
+    if not args.no_models:  # every check first: "OK" is printed once, for all of them, or not at all
+        from .models import check_models
+
+        _setup_logging("warning")
+        lines = check_models(cfg)
     if resolved is None:  # nothing on disk: say so, "OK" would suggest a file was checked
         print(f"no {config_module.DEFAULT_CONFIG_PATH}; built-in defaults{extra}")
     else:
         print(f"{resolved}{extra}: OK")
-    if not args.no_models:
-        from .models import check_models
-
-        _setup_logging("warning")
-        for line in check_models(cfg):
-            print(line)
+    for line in lines:
+        print(line)
     return 0
 
 
@@ -353,15 +352,16 @@ def cmd_models(args: argparse.Namespace) -> int:
 def _profile_models(args: argparse.Namespace) -> int:
     from itertools import islice
 
-    from .errors import NoInputError, OutputError
+    from .errors import NoInputError
     from .models import ModelLibrary
+    from .outputs import check_output_file
     from .replay.kitti import kitti_object
     from .tier_accuracy import measure, profile
     from .tier_profile import write_profile
 
     cfg = load_config(args.config, args.overrides)
-    if args.out is not None and not os.access(args.out.parent, os.W_OK):  # before minutes of inference
-        raise OutputError(f"{args.out}: cannot create: {args.out.parent} is not a writable directory")
+    if args.out is not None:  # before minutes of inference
+        check_output_file(args.out, "--out")
     frames = kitti_object(args.labels, 10.0)
     if frames.labels is None:
         raise NoInputError(f"{args.labels}: no label_2 folder; profiling needs labelled frames")
@@ -384,8 +384,31 @@ def _profile_models(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_detect(args: argparse.Namespace) -> int:
+    """A line (or JSON object) per image; exit 65 when an image could not be read, 0 otherwise."""
+    from .detect import detect, images_in
+    from .models import ModelLibrary
+    from .outputs import check_output_dir
+
+    cfg = load_config(args.config, args.overrides)
+    _setup_logging("warning")
+    images = list(images_in(args.images))  # a missing path and an unwritable --save fail before the models load
+    if args.save is not None:
+        check_output_dir(args.save, "--save")
+    tier = Tier[args.tier]
+    library = ModelLibrary({tier: getattr(cfg.models, tier.key)}, cfg.inference)  # the one tier asked for
+    unreadable = 0
+    for result in detect(library, tier, images, args.save):
+        unreadable += bool(result.error)
+        print(json.dumps(result.to_dict()) if args.json else result.line(), flush=True)
+    if args.save is not None:
+        print(f"annotated images in {args.save}", file=sys.stderr)
+    return EX_DATAERR if unreadable else 0
+
+
 COMMANDS = {
     "run": cmd_run,
+    "detect": cmd_detect,
     "calibrate": cmd_calibrate,
     "check-config": cmd_check_config,
     "recover": cmd_recover,
@@ -407,14 +430,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return COMMANDS[args.command](args)
     except RamsError as exc:  # each error type carries its sysexits code (errors.py)
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {redact(str(exc))}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         return EX_INTERRUPTED
     except BrokenPipeError:  # stdout's reader has gone: stdout_guard ends quietly
         raise
     except Exception:  # a bug: the traceback, and 70 rather than Python's 1
-        traceback.print_exc()
+        print(redact(traceback.format_exc()), end="", file=sys.stderr)
         return EX_SOFTWARE
 
 

@@ -235,6 +235,7 @@ class SourceConfig:
     reconnect_initial_s: float = _f(0.5, lo=0.0, lo_open=True, hi=3600.0)
     reconnect_max_s: float = _f(30.0, lo=0.0, lo_open=True, hi=3600.0)
     reconnect_attempts: int = _f(0, lo=0)
+    credentials_file: str = _f("")
 
 
 @dataclass(frozen=True)
@@ -483,6 +484,11 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
     src = cfg.source
     if src.reconnect_initial_s > src.reconnect_max_s:
         problems.append("source.reconnect_max_s: must be at least source.reconnect_initial_s")
+    cred = src.credentials_file
+    if cred and not (os.path.isabs(cred) or cred.startswith("$")):
+        problems.append(
+            f"source.credentials_file: expected an absolute path (or one from $CREDENTIALS_DIRECTORY), got {show(cred)}"
+        )
     for key, uri in [("source.uri", src.uri)] + [
         (f"source.fallback_uris[{i}]", u) for i, u in enumerate(src.fallback_uris)
     ]:

@@ -8,7 +8,9 @@ the source, start recording, then READY=1. Loop: newest frame -> controller
 from __future__ import annotations
 
 import json
+import math
 import os
+import shutil
 import signal
 import tempfile
 import threading
@@ -43,6 +45,7 @@ from .prefetch import BackgroundSink, Prefetcher
 from .pressure import PressureMonitor, PressureSampler
 from .recording import Recorder, prepare_dir, schemas
 from .recording.run import new_run
+from .redact import redact_value
 from .sensors import describe_throttle
 from .sources import Capture, open_source
 from .sources.outcome import check_inputs, exit_code
@@ -225,13 +228,13 @@ class Daemon:
         assert self.calibration is not None
         return {
             schemas.CALIBRATION: self.calibration.to_dict(),
-            schemas.CONFIG: {"config": self.cfg.to_dict(), "run": self.run_info},
+            schemas.CONFIG: redact_value({"config": self.cfg.to_dict(), "run": self.run_info}),
         }
 
     # ------------------------------------------------------------ callbacks
     def event(self, kind: str, **detail: Any) -> None:
-        """An event for every sink (the recording's /rams/events, the live view, metrics)."""
-        self.sinks.on_event(kind, detail)
+        """An event for every sink (the recording's /rams/events, the live view, metrics), credentials masked."""
+        self.sinks.on_event(kind, redact_value(detail))
 
     def _on_sample(self, sample: Any) -> None:
         if self.recorder:
@@ -324,41 +327,46 @@ class Daemon:
         return self.stats.fps()
 
     def status(self) -> dict[str, Any]:
+        """What status.json, the metrics and the live view show (credentials masked)."""
         run, cal, rec = self.running, self.calibration, self.recorder
         assert run is not None
         ctl = run.controller
-        return {
-            "state": self.state,
-            "pid": os.getpid(),
-            "tier": ctl.tier.name if ctl.tier is not None else None,
-            "policy": ctl.policy.name,
-            "fps": self.fps(),
-            "frames": ctl.frames,
-            "R": self.stats.last_r,
-            "theta_low": cal.theta_low if cal else None,
-            "theta_high": cal.theta_high if cal else None,
-            "calibration_rejected": cal.rejected if cal else None,
-            "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
-            "switches": ctl.switches,
-            "stalls": ctl.stalls,
-            "dropped": run.capture.dropped,
-            "probes": ctl.probe.probes if ctl.probe else 0,
-            "frame_errors": self.frame_errors,
-            "recording": {
-                "file": str(rec.active_path) if rec and rec.active_path else None,
-                "bytes": rec.active_bytes if rec else 0,
-                "degraded": rec.degraded if rec else None,
-                "messages": rec.stats.messages if rec else 0,
-                "dropped": rec.stats.dropped if rec else 0,
-            },
-            "source": self.cfg.source.uri,
-            "source_state": run.capture.state,
-            "source_waiting": run.capture.waiting(),
-            "source_errors": run.capture.errors,
-            "source_stalls": run.capture.stalls,
-            "status_interval_s": self.cfg.daemon.status_interval_s,
-            "live": self.live.stats() if self.live else None,
-        }
+        return redact_value(
+            {
+                "state": self.state,
+                "pid": os.getpid(),
+                "tier": ctl.tier.name if ctl.tier is not None else None,
+                "policy": ctl.policy.name,
+                "fps": self.fps(),
+                "frames": ctl.frames,
+                "R": self.stats.last_r,
+                "theta_low": cal.theta_low if cal else None,
+                "theta_high": cal.theta_high if cal else None,
+                "calibration_rejected": cal.rejected if cal else None,
+                "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
+                "switches": ctl.switches,
+                "stalls": ctl.stalls,
+                "dropped": run.capture.dropped,
+                "probes": ctl.probe.probes if ctl.probe else 0,
+                "frame_errors": self.frame_errors,
+                "recording": {
+                    "file": str(rec.active_path) if rec and rec.active_path else None,
+                    "bytes": rec.active_bytes if rec else 0,
+                    "degraded": rec.degraded if rec else None,
+                    "messages": rec.stats.messages if rec else 0,
+                    "dropped": rec.stats.dropped if rec else 0,
+                    "deleted_files": rec.stats.deleted_files if rec else 0,
+                    **storage(self.cfg.recording.dir),
+                },
+                "source": self.cfg.source.uri,
+                "source_state": run.capture.state,
+                "source_waiting": run.capture.waiting(),
+                "source_errors": run.capture.errors,
+                "source_stalls": run.capture.stalls,
+                "status_interval_s": self.cfg.daemon.status_interval_s,
+                "live": self.live.stats() if self.live else None,
+            }
+        )
 
     def _periodic(self) -> None:
         now = time.monotonic()
@@ -434,6 +442,22 @@ class Daemon:
         log.info("configuration reloaded", applied=applied, needs_restart=restart)
         self.event("reload", applied=applied, needs_restart=restart)
 
+    def _final_counts(self) -> dict[str, Any]:
+        """What the stop event records: the run's last counts (drops after the last
+        dropped-frames event included), so a recording agrees with the final status."""
+        run = self.running
+        if run is None:
+            return {"frames": 0}
+        ctl = run.controller
+        return {
+            "frames": ctl.frames,
+            "tier_counts": {t.name: n for t, n in sorted(ctl.tier_counts.items())},
+            "switches": ctl.switches,
+            "stalls": ctl.stalls,
+            "dropped": run.capture.dropped,
+            "frame_errors": self.frame_errors,
+        }
+
     def shutdown(self) -> None:
         """Stop capture and monitor, record the stop, close the recording and the sinks.
         Safe after a start-up cut short: it stops only what was opened."""
@@ -441,7 +465,7 @@ class Daemon:
         self.notifier.stopping()
         self._parts.close()
         run = self.running
-        self.event("stop", frames=run.controller.frames if run else 0)
+        self.event("stop", **self._final_counts())
         if self._background is not None:
             self._background.flush()  # every record queued so far, before its file closes
         if self.recorder is not None:
@@ -452,6 +476,7 @@ class Daemon:
         st = self.status()
         st["state"] = "stopped"
         st["recording"]["file"] = str(self.final_recording) if self.final_recording else None
+        st["recording"]["bytes"] = _size_of(self.final_recording)  # the closed file, not the (none) open one
         try:
             write_status(self.cfg.daemon.runtime_dir, st)
         except OSError:
@@ -478,6 +503,22 @@ class Running:
     controller: Controller
     started: float
     prefetcher: Prefetcher | None = None  # inference.overlap: letterboxes frame n+1 while n runs
+
+
+def _size_of(path: Path | None) -> int:
+    try:
+        return path.stat().st_size if path is not None else 0
+    except OSError:
+        return 0
+
+
+def storage(path: str) -> dict[str, int | None]:
+    """Free and total bytes of the filesystem the recordings are on (None when it cannot be read)."""
+    try:
+        usage = shutil.disk_usage(path)
+    except OSError:
+        return {"free_bytes": None, "fs_bytes": None}
+    return {"free_bytes": usage.free, "fs_bytes": usage.total}
 
 
 def check_record_dir(path: str) -> None:
@@ -538,7 +579,8 @@ def summary(daemon: Daemon) -> str:
     ]
     if daemon.calibration:
         c = daemon.calibration
-        lines.append(f"pressure:  R_idle {c.r_idle:.3f}, thresholds {c.theta_low:.3f} / {c.theta_high:.3f}")
+        r_idle = f"{c.r_idle:.3f}" if math.isfinite(c.r_idle) else f"not measured ({c.mode})"
+        lines.append(f"pressure:  R_idle {r_idle}, thresholds {c.theta_low:.3f} / {c.theta_high:.3f}")
     if rec is not None:
         lines.append(
             f"recording: {daemon.final_recording} "

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from ..config import SourceConfig
 from ..errors import SourceError
 from .base import Capture, Frame, FrameSource
+from .credentials import read_credentials, with_credentials
 from .fallback import FallbackSource
 from .folder import DirSource
 from .gst import GstSource
@@ -38,11 +39,16 @@ SCHEMES: dict[str, SourceFactory] = {
 
 def open_source(uri: str, cfg: SourceConfig | None = None) -> FrameSource:
     """Build (not open) the source for ``uri`` (v4l2://, gst:, file:, dir:, rtsp://),
-    falling back to ``cfg.fallback_uris`` in order when it cannot be opened."""
+    falling back to ``cfg.fallback_uris`` in order when it cannot be opened; RTSP URIs
+    without userinfo get ``source.credentials_file``'s."""
     cfg = cfg or SourceConfig()
+    uris = [uri, *cfg.fallback_uris]
+    if cfg.credentials_file:  # the secret joins the URIs here only, never the configuration
+        userinfo = read_credentials(cfg.credentials_file)
+        uris = [with_credentials(u, userinfo) for u in uris]
     if cfg.fallback_uris:
-        return FallbackSource([_single(u, cfg) for u in [uri, *cfg.fallback_uris]])
-    return _single(uri, cfg)
+        return FallbackSource([_single(u, cfg) for u in uris])
+    return _single(uris[0], cfg)
 
 
 def _single(uri: str, cfg: SourceConfig) -> FrameSource:
