@@ -115,7 +115,7 @@ def test_credentials_file_from_the_systemd_credentials_directory(tmp_path, monke
     )
     assert "admin:S3cret@cam" in open_source(cfg.source.uri, cfg.source).pipeline_text
     monkeypatch.delenv("CREDENTIALS_DIRECTORY")
-    with pytest.raises(ConfigError, match="source.credentials_file.*not set"):
+    with pytest.raises(ConfigError, match="(?s)source.credentials_file.*not set"):
         open_source(cfg.source.uri, cfg.source)
 
 
