@@ -1,14 +1,22 @@
-"""Messages lost to one flipped bit in a leftover ``*.mcap.active``, over seeded flips.
+"""One flipped bit: messages lost by recovery, and flips the readers of closed recordings pass on unnoticed.
 
-    .venv/bin/python benchmarks/bench_damage.py [--flips 175] [--seed 1]
+    .venv/bin/python benchmarks/bench_damage.py [--flips 175] [--seed 1] [--closed-flips 120]
 
-Records one file with the real Recorder (small chunks, so there are many), cuts
-it where a crash would have left it (before DataEnd), then for each seed flips
-one random bit, runs ``recover_file`` and compares the recovered messages with
-the original ones. Prints the mean and worst share of messages lost and how
-often the loss exceeded the chunk the flip hit (the target: never). Runs
-against whichever ``rams_daemon`` is importable, so the same script measures
-before (main) and after a change.
+Recovery: records one file with the real Recorder (small chunks, so there are
+many), cuts it where a crash would have left it (before DataEnd), then for each
+seed flips one random bit, runs ``recover_file`` and compares the recovered
+messages with the original ones. Prints the mean and worst share of messages
+lost and how often the loss exceeded the chunk the flip hit (the target: never).
+
+Closed recordings: flips one random bit of a closed recording (tests/damage_data.py:
+frames, images, ground truth, pressure) and asks each reader whether it saw
+damage: ``rams info`` (health), the report (damage or truncation), replay of
+the recorded frames, a pressure trace and ``rams export``. A reader that
+refuses the file counts as having seen it. Prints the flips each reader passed
+on as healthy (the target: none).
+
+Runs against whichever ``rams_daemon`` is importable, so the same script
+measures before (main) and after a change.
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ import io
 import random
 import statistics
 import struct
+import sys
 import tempfile
 from pathlib import Path
 
@@ -88,11 +97,54 @@ def recovered_keys(path: Path) -> set:
         return {(c.topic, m.log_time, m.data) for _, c, m in make_reader(fh).iter_messages()}
 
 
+def closed_flips(tmp: Path, flips: int, seed: int) -> None:
+    """Per reader, the flips of a closed recording it reported as healthy."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from damage_data import flipped, write_recording
+
+    from rams_daemon.errors import RamsError
+    from rams_daemon.info import read_info
+    from rams_daemon.replay.bags import RamsFrames
+    from rams_daemon.replay.pressure import TracePressure
+    from rams_daemon.report import read_runs
+    from rams_daemon.ros2.export import export_ros2
+
+    def replay(p: Path) -> bool:
+        frames = RamsFrames([p])
+        list(frames)
+        return bool(getattr(frames, "damage", None))
+
+    readers = {
+        "info": lambda p, _o: read_info(p).health == "damaged",
+        "report": lambda p, _o: bool(getattr(f := read_runs([p])[1][0], "damage", None) or f.truncated),
+        "replay": lambda p, _o: replay(p),
+        "trace": lambda p, _o: bool(getattr(TracePressure(p, clock=lambda: 0.0), "damage", None)),
+        "export": lambda p, o: bool(export_ros2([p], o).damaged),
+    }
+    image = Path(__file__).resolve().parent.parent.parent / "shared/data/kitti_object/training/image_2/000000.png"
+    good = write_recording(tmp / "closed", image)
+    size = good.stat().st_size
+    rng = random.Random(seed)
+    silent = dict.fromkeys(readers, 0)
+    for k in range(flips):
+        path = flipped(good, tmp / f"closed-{k}.mcap", rng.randrange(size), rng.randrange(8))
+        for name, saw in readers.items():
+            try:
+                seen = saw(path, tmp / f"bag-{k}-{name}")
+            except RamsError:  # refused: the damage was seen
+                seen = True
+            silent[name] += not seen
+        path.unlink()
+    print(f"closed recording of {size} bytes; {flips} single-bit flips (seed {seed}); passed on as healthy:")
+    print("  " + ", ".join(f"{name} {n} of {flips}" for name, n in silent.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--flips", type=int, default=175)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--messages", type=int, default=400)
+    ap.add_argument("--closed-flips", type=int, default=120)
     args = ap.parse_args()
     configure("error")
     with tempfile.TemporaryDirectory() as d:
@@ -127,6 +179,9 @@ def main() -> None:
         f"messages lost: mean {statistics.mean(lost_pct):.1f} %, median {statistics.median(lost_pct):.1f} %, "
         f"max {max(lost_pct):.1f} %; loss beyond the chunk hit in {over_bound} of {args.flips} flips"
     )
+    if args.closed_flips:
+        with tempfile.TemporaryDirectory() as d:
+            closed_flips(Path(d), args.closed_flips, args.seed)
 
 
 if __name__ == "__main__":

@@ -1,16 +1,28 @@
-"""Fleet report throughput: in-process vs a Dask LocalCluster of 1 and 2 workers, and the decode floor.
+"""Fleet report throughput against the decode floor: in-process and on a Dask LocalCluster of 1 and 2 workers.
 
-    .venv/bin/python benchmarks/bench_fleet.py [--dir /tmp/rams-fleet] [--files 100] [--messages 5e6]
-                                               [--templates 4] [--skip-floor] [--limit N]
+    .venv/bin/python benchmarks/bench_fleet.py [--dir /tmp/rams-fleet150] [--files 150] [--messages 184800]
+                                               [--templates 4] [--rounds 3] [--workers 1,2]
 
 Generates the fleet once into --dir (outside the repo): --templates distinct
 recordings written by the real Recorder (tests/fleet_data.py), each copied
 under per-device file names until there are --files files of --messages in
-all (copies decode exactly like distinct files; their headers name the
-template's host). Then, over the same files: the bare decode floor (mcap
-iteration + json.loads per message; orjson and msgspec too when installed),
-the report in-process, and the report on LocalClusters of 1 and 2 worker
-processes (cluster start-up timed apart). Prints msgs/s and the ratios.
+all (copies decode exactly like distinct files). Then --rounds rounds, each
+running every pass once in a fresh process, the order reversed every other
+round so no pass always runs first:
+
+- floor: mcap's reader with ``validate_crcs=True`` and a msgspec JSON decode of
+  every message (what reading these files costs at the least in Python);
+- report in-process: ``build_report`` (rams_daemon.report), what ``rams report
+  --json`` runs;
+- report on a LocalCluster of N single-threaded worker processes, one task per
+  file, partials merged as they arrive (rams_daemon/fleet.py).
+
+Each pass's time is the work itself (after its imports); start-up (imports,
+and the cluster's start for Dask) is printed apart, so both can be judged.
+Peak RSS is the process's own (ru_maxrss); for Dask the client (which also
+hosts the scheduler and the nannies) and each worker. Prints, per pass, the
+median msgs/s with the min-max over rounds, the median of the per-round
+ratios to the floor of the same round, start-up and MiB.
 """
 
 from __future__ import annotations
@@ -19,29 +31,84 @@ import argparse
 import json
 import os
 import shutil
+import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-
-from mcap.reader import NonSeekingReader  # noqa: E402
-
-from fleet_data import write_host_day  # noqa: E402
-
-from rams_daemon.fleet import fleet_report  # noqa: E402
-from rams_daemon.logsetup import configure  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))
 
 MSGS_PER_FRAME = 1.83  # inference + ground truth on half the frames + pressure every third
 
+FLOOR = """
+import json, resource, sys, time
+t0 = time.perf_counter()
+import msgspec
+from mcap.reader import NonSeekingReader
+decode = msgspec.json.Decoder().decode
+t1 = time.perf_counter()
+n = 0
+for p in sys.argv[1:]:
+    with open(p, "rb") as fh:
+        for _s, _c, m in NonSeekingReader(fh, validate_crcs=True).iter_messages(log_time_order=False):
+            decode(m.data)
+            n += 1
+t2 = time.perf_counter()
+print(json.dumps({"messages": n, "seconds": t2 - t1, "startup": t1 - t0,
+                  "rss": {"process": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+"""
+
+REPORT = """
+import json, resource, sys, time
+t0 = time.perf_counter()
+from pathlib import Path
+from rams_daemon.logsetup import configure
+from rams_daemon.report import build_report
+configure("error")
+paths = [Path(p) for p in sys.argv[2:]]
+workers = int(sys.argv[1])
+t1 = time.perf_counter()
+rss = {}
+if workers:
+    from dask.distributed import Client, LocalCluster
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        t1b = time.perf_counter()
+        _s, files, _r = build_report(paths, scheduler=cluster.scheduler_address)
+        t2 = time.perf_counter()
+        def peak():
+            import resource
+            return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        with Client(cluster) as client:
+            peaks = client.run(peak)
+        rss.update({f"worker {i + 1}": v for i, v in enumerate(peaks.values())})
+    startup = t1b - t0
+    seconds = t2 - t1b
+else:
+    _s, files, _r = build_report(paths)
+    t2 = time.perf_counter()
+    startup, seconds = t1 - t0, t2 - t1
+rss["process"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps({"messages": sum(f["messages"] for f in files), "seconds": seconds, "startup": startup,
+                  "rss": rss}))
+"""
+
 
 def count(path: Path) -> int:
+    from mcap.reader import NonSeekingReader
+
     with open(path, "rb") as fh:
         return sum(1 for _ in NonSeekingReader(fh).iter_messages(log_time_order=False))
 
 
 def generate(root: Path, files: int, messages: float, templates: int) -> list[Path]:
+    from fleet_data import write_host_day
+
+    from rams_daemon.logsetup import configure
+
+    configure("error")
     done = root / "fleet.json"
     if done.is_file():
         meta = json.loads(done.read_text())
@@ -49,18 +116,13 @@ def generate(root: Path, files: int, messages: float, templates: int) -> list[Pa
             return [root / p for p in meta["paths"]]
     shutil.rmtree(root, ignore_errors=True)
     root.mkdir(parents=True)
-    per_file = messages / files
-    frames = int(per_file / MSGS_PER_FRAME) + 1
+    frames = int(messages / files / MSGS_PER_FRAME) + 1
     t0 = time.perf_counter()
     made = []
     for k in range(templates):
         made += write_host_day(root / "templates" / f"t{k}", f"pi5-{k:02d}", k % 3, 1, frames, seed=k)
     counts = {p: count(p) for p in made}
-    print(
-        f"generated {templates} template files ({sum(counts.values())} msgs) with the Recorder "
-        f"in {time.perf_counter() - t0:.0f} s",
-        file=sys.stderr,
-    )
+    print(f"generated {templates} template files with the Recorder in {time.perf_counter() - t0:.0f} s", flush=True)
     paths = []
     for i in range(files):
         src = made[i % templates]
@@ -68,91 +130,63 @@ def generate(root: Path, files: int, messages: float, templates: int) -> list[Pa
         shutil.copyfile(src, dst)
         paths.append(dst)
     total = sum(counts[made[i % templates]] for i in range(files))
-    done.write_text(
-        json.dumps({"files": files, "messages_wanted": messages, "messages": total, "paths": [p.name for p in paths]})
-    )
+    meta = {"files": files, "messages_wanted": messages, "messages": total, "paths": [p.name for p in paths]}
+    done.write_text(json.dumps(meta))
     return paths
 
 
-def floor(paths: list[Path], loads) -> tuple[int, float]:
-    n = 0
-    t0 = time.perf_counter()
-    for p in paths:
-        with open(p, "rb") as fh:
-            for _s, _c, msg in NonSeekingReader(fh).iter_messages(log_time_order=False):
-                loads(msg.data)
-                n += 1
-    return n, time.perf_counter() - t0
-
-
-def timed_report(paths: list[Path], scheduler=None) -> tuple[int, float]:
-    t0 = time.perf_counter()
-    rep = fleet_report(paths, scheduler=scheduler)
-    return sum(f.messages for f in rep.files), time.perf_counter() - t0
-
-
-def on_cluster(paths: list[Path], workers: int) -> tuple[int, float, float]:
-    from dask.distributed import LocalCluster
-
-    t0 = time.perf_counter()
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as c:
-        start = time.perf_counter() - t0
-        n, s = timed_report(paths, scheduler=c.scheduler_address)
-    return n, s, start
+def run(code: str, args: list[str]) -> dict:
+    res = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        timeout=3600,
+    )
+    if res.returncode:
+        raise SystemExit(res.stderr[-3000:])
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--dir", type=Path, default=Path("/tmp/rams-fleet"))
-    ap.add_argument("--files", type=int, default=100)
-    ap.add_argument("--messages", type=float, default=5e6)
+    ap.add_argument("--dir", type=Path, default=Path("/tmp/rams-fleet150"))
+    ap.add_argument("--files", type=int, default=150)
+    ap.add_argument("--messages", type=float, default=184_800)
     ap.add_argument("--templates", type=int, default=4)
-    ap.add_argument("--skip-floor", action="store_true")
-    ap.add_argument("--limit", type=int, help="measure on the first N files only (a quick side-by-side run)")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--workers", default="1,2", help="LocalCluster sizes ('' for none)")
     args = ap.parse_args()
-    configure("error")
-    paths = generate(args.dir, args.files, args.messages, args.templates)[: args.limit]
-    size = sum(p.stat().st_size for p in paths)
-    print(f"fleet: {len(paths)} files, {size / 2**20:.0f} MiB in {args.dir}")
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start (shared with other agents)")
-    rows = []
-    if not args.skip_floor:
-        decoders = [("floor: mcap + json.loads", json.loads)]
-        try:
-            import orjson
-
-            decoders.append(("floor: mcap + orjson.loads", orjson.loads))
-        except ImportError:
-            pass
-        try:
-            import msgspec
-
-            decoders.append(("floor: mcap + msgspec.json", msgspec.json.Decoder().decode))
-        except ImportError:
-            pass
-        for name, loads in decoders:
-            n, s = floor(paths, loads)
-            rows.append((name, n, s, None))
-            print(f"{name:34}{n / s:12.0f} msgs/s  ({s:.0f} s, load {os.getloadavg()[0]:.1f})", flush=True)
-    n, s = timed_report(paths)
-    rows.append(("report in-process", n, s, None))
-    print(f"{'report in-process':34}{n / s:12.0f} msgs/s  ({s:.0f} s, load {os.getloadavg()[0]:.1f})", flush=True)
-    for w in (1, 2):
-        n, s, start = on_cluster(paths, w)
-        rows.append((f"report LocalCluster {w} worker(s)", n, s, start))
+    paths = [str(p) for p in generate(args.dir, args.files, args.messages, args.templates)]
+    size = sum(Path(p).stat().st_size for p in paths)
+    print(f"fleet: {len(paths)} files, {size / 2**20:.1f} MiB in {args.dir}; {os.cpu_count()} cores")
+    passes = {"floor (mcap validate_crcs + msgspec)": (FLOOR, paths), "report in-process": (REPORT, ["0", *paths])}
+    for w in filter(None, args.workers.split(",")):
+        passes[f"report, LocalCluster {w} worker(s)"] = (REPORT, [w, *paths])
+    got: dict[str, list[dict]] = {name: [] for name in passes}
+    loads = []
+    for r in range(args.rounds):
+        order = list(passes) if r % 2 == 0 else list(reversed(passes))
+        for name in order:
+            loads.append(os.getloadavg()[0])
+            got[name].append(run(*passes[name]))
+            m = got[name][-1]
+            print(f"  round {r + 1}: {name}: {m['messages'] / m['seconds']:,.0f} msgs/s", file=sys.stderr, flush=True)
+    floor = [m["messages"] / m["seconds"] for m in got[next(iter(passes))]]
+    print(f"{args.rounds} rounds, load average {min(loads):.1f}-{max(loads):.1f} at the passes' starts")
+    print(f"{'pass':40} {'msgs/s median (min-max)':>28} {'/ floor':>16} {'start-up s':>11}  peak RSS MiB")
+    for name, runs in got.items():
+        rates = [m["messages"] / m["seconds"] for m in runs]
+        ratios = [r / f for r, f in zip(rates, floor)]
+        start = statistics.median(m["startup"] for m in runs)
+        rss = {k: max(m["rss"].get(k, 0) for m in runs) for k in runs[0]["rss"]}
+        mem = ", ".join(f"{k} {v:.0f}" for k, v in rss.items())
         print(
-            f"{'report LocalCluster ' + str(w) + ' worker(s)':34}{n / s:12.0f} msgs/s  ({s:.0f} s, "
-            f"cluster start {start:.1f} s, load {os.getloadavg()[0]:.1f})",
-            flush=True,
+            f"{name:40} {statistics.median(rates):>10,.0f} ({min(rates):,.0f}-{max(rates):,.0f})"
+            f" {statistics.median(ratios):>7.2f} ({min(ratios):.2f}-{max(ratios):.2f})"
+            f" {start:>8.2f}  {mem}"
         )
-    rate = {name: n / s for name, n, s, _ in rows}
-    one, two = rate["report LocalCluster 1 worker(s)"], rate["report LocalCluster 2 worker(s)"]
-    print(f"2 workers / 1 worker: {two / one:.2f}x (target >= 1.8x)")
-    if not args.skip_floor:
-        print(
-            f"1 worker / json floor: {one / rate['floor: mcap + json.loads']:.2f} (target >= 0.9); "
-            f"in-process / json floor: {rate['report in-process'] / rate['floor: mcap + json.loads']:.2f}"
-        )
+    print(f"messages per pass: {got[next(iter(passes))][0]['messages']:,}")
 
 
 if __name__ == "__main__":

@@ -22,8 +22,10 @@ on what a damaged file holds.
 
 from __future__ import annotations
 
+import gc
 import os
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -38,6 +40,24 @@ from .walk import Walk
 
 Decode = Callable[[Any], Any]
 DecoderFor = Callable[[Channel, "Schema | None"], "Decode | None"]  # may raise DataError: the channel is unreadable
+
+
+@contextmanager
+def collector_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector while a tool reads recordings.
+
+    Decoded messages are plain dicts and lists without cycles: reference
+    counting frees them. A tool that keeps thousands of them for a moment (the
+    report scores frames in batches) otherwise pays for the collector
+    scanning them again and again, for nothing.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 class Record(NamedTuple):
@@ -90,11 +110,10 @@ class RecordingReader:
         wanted = None if topics is None else frozenset(topics)
         rams_topics = frozenset(codec.TOPICS) if wanted is None else wanted & codec.TOPICS.keys()
         decoder_for = decoders or codec.Decoders(rams_topics).for_channel
-        n = 0
 
         def damaged(damage: Damage) -> None:
             if on_damage == "raise":
-                raise RecordingDamaged(self.path, n, damage)
+                raise RecordingDamaged(self.path, walk.count, damage)
             if callable(on_damage):
                 on_damage(damage)
 
@@ -110,35 +129,35 @@ class RecordingReader:
         lo = -1 if start is None else start
         hi = 2**64 if stop is None else stop
         try:
-            for cid, _seq, log_time, _pub, data in walk.messages():
-                n += 1
-                if walk.generation != generation:
+            for found in walk.batches():
+                if walk.generation != generation:  # a channel id was given another definition
                     by_id.clear()
                     generation = walk.generation
-                try:
-                    entry = by_id[cid]
-                except KeyError:
-                    entry = by_id[cid] = self._entry(walk, cid, wanted, decoder_for)
-                if entry is None or (timed and not lo <= log_time < hi):
-                    continue
-                topic, fast, decode, error = entry
-                if fast is not None:
+                for cid, _seq, log_time, _pub, data in found:
                     try:
-                        d = fast(data)
-                    except msgspec.MsgspecError:
-                        d, error = None, _error(decode, data)
-                    except DataError as exc:
-                        d, error = None, str(exc)
-                elif error is None:
-                    d = data  # a channel without a decoder: its bytes
-                else:
-                    d = None
-                yield _tuple(Record, (topic, log_time, d, error))
+                        entry = by_id[cid]
+                    except KeyError:
+                        entry = by_id[cid] = self._entry(walk, cid, wanted, decoder_for)
+                    if entry is None or (timed and not lo <= log_time < hi):
+                        continue
+                    topic, decode, error = entry
+                    if decode is not None:
+                        try:
+                            d = decode(data)
+                        except DataError as exc:
+                            d, error = None, str(exc)
+                        except msgspec.MsgspecError as exc:  # a decoder that is msgspec's own
+                            d, error = None, str(exc)
+                    elif error is None:
+                        d = data  # a channel without a decoder: its bytes
+                    else:
+                        d = None
+                    yield _tuple(Record, (topic, log_time, d, error))
         except RecordingIOError as exc:  # EIO and the like: what was read stays read
             walk.cut = str(exc)
         finally:
             os.close(fd)
-            self.count, self.closed = n, walk.closed and not walk.damage
+            self.count, self.closed = walk.count, walk.closed and not walk.damage
             ended = walk.at_end or walk.damage  # damage that ends the walk speaks for itself
             self.cut = walk.cut or (None if ended else "the file ends without its footer (not closed)")
 
@@ -149,21 +168,10 @@ class RecordingReader:
         if channel is None or (wanted is not None and channel.topic not in wanted):
             return None
         try:
-            decode = decoder_for(channel, walk.schemas.get(channel.schema_id))
+            return channel.topic, decoder_for(channel, walk.schemas.get(channel.schema_id)), None
         except DataError as exc:  # e.g. a layout version this RAMS does not know
-            return channel.topic, None, None, str(exc)
-        return channel.topic, decode, decode, None
-
-
-def _error(decode: Decode | None, data: bytes) -> str:
-    """Why ``data`` does not decode, in the codec's words (msgspec's own error names no topic)."""
-    try:
-        if decode is not None:
-            decode(data)
-    except (DataError, msgspec.MsgspecError) as exc:
-        return str(exc)
-    return "does not decode"
+            return channel.topic, None, str(exc)
 
 
 _tuple = tuple.__new__  # builds a Record without NamedTuple's Python-level __new__ (once per message)
-_Entry = tuple[str, "Decode | None", "Decode | None", "str | None"]  # topic, fast decoder, checked decoder, error
+_Entry = tuple[str, "Decode | None", "str | None"]  # topic, decoder, why the channel cannot be decoded

@@ -91,6 +91,7 @@ class Walk:
         self.at_end = False  # reached the records after the data (DataEnd, Footer), verified or not
         self.header_end: int | None = None
         self.chunks = 0  # chunks whose messages were read
+        self.count = 0  # messages passed on
         self.generation = 0  # goes up when a channel id is given another definition
         self._crc = 0  # data section CRC of the bytes walked so far, while they are contiguous from 0
         self._contiguous = True
@@ -118,6 +119,11 @@ class Walk:
 
     def messages(self) -> Iterator[MessageTuple]:
         """Every message that verifies, in file order (damage noted, the walk goes on)."""
+        for found in self.batches():
+            yield from found
+
+    def batches(self) -> Iterator[list[MessageTuple]]:
+        """:meth:`messages`, a chunk's worth at a time (the readers' loop runs once per message, not twice)."""
         pos: int | None = 0
         trusted = 0
         if self._read(0, 8) == MAGIC:
@@ -174,7 +180,8 @@ class Walk:
                     self._chunk_messages(data, found)
                 except _Bad as exc:  # it verifies, so it is what its writer wrote: skip the rest of it
                     self._note(pos, f"chunk {exc}")
-                yield from found
+                self.count += len(found)
+                yield found
                 pos = trusted = end
                 continue
             try:
@@ -187,7 +194,8 @@ class Walk:
                 elif op in (SCHEMA, CHANNEL, MESSAGE):  # outside chunks (an unchunked writer)
                     msg = self._record(op, memoryview(body))
                     if msg is not None:
-                        yield msg
+                        self.count += 1
+                        yield [msg]
             except _Bad as exc:
                 self._note(pos, str(exc), chunk=op == MESSAGE)
                 pos = self._resync(trusted)

@@ -109,8 +109,10 @@ def _greedy(
     return tp, fp, len(gts) - tp, ignored, scored
 
 
-_CLASS_OF = {label: cls for cls, labels in CLASS_DETS.items() for label in labels}  # detector label -> class
-assert tuple(CLASS_DETS) == VRU_GT_CLASSES and len(_CLASS_OF) == len(VRU_LABELS)  # one class per label
+_CLASSES = tuple(CLASS_DETS)
+_CLASS_OF = {label: k for k, cls in enumerate(_CLASSES) for label in CLASS_DETS[cls]}  # detector label -> class
+_GT_CLASS = {cls: k for k, cls in enumerate(_CLASSES)}
+assert _CLASSES == VRU_GT_CLASSES and len(_CLASS_OF) == len(VRU_LABELS)  # one class per label, VRU = all classes
 
 
 def frame_counts(
@@ -118,38 +120,38 @@ def frame_counts(
 ) -> list[Counts]:
     """A labelled frame's matches as :data:`Counts`: class-agnostic VRU, then each class of CLASS_DETS.
 
-    One pass sorts the frame's objects and detections into the three matchings,
-    and the overlaps of the detections that take part are computed once.
+    One pass sorts the frame's objects into the matchings, one sort ranks the
+    detections that take part (stable: equal confidences keep input order, as
+    :func:`match` does), and their overlaps are computed once.
     """
     ignore: list[int] = []
     vru_gts: list[int] = []
-    gts: dict[str, list[int]] = {cls: [] for cls in CLASS_DETS}
+    gts: list[list[int]] = [[] for _ in _CLASSES]
     for j, o in enumerate(gt):
         if o.get("ignore"):
             ignore.append(j)
         else:
-            found = gts.get(o["label"])
-            if found is not None:
-                found.append(j)
+            k = _GT_CLASS.get(o["label"])
+            if k is not None:
+                gts[k].append(j)
                 vru_gts.append(j)
-    vru_dets: list[tuple[float, int]] = []
-    dets: dict[str, list[tuple[float, int]]] = {cls: [] for cls in CLASS_DETS}
-    taking: list[int] = []  # the detections that take part, in index order
-    for i, d in enumerate(detections):
-        cls = _CLASS_OF.get(d["label"])
-        if cls is not None:
-            taking.append(i)
-            dets[cls].append((d["conf"], i))
-            if d["conf"] >= conf_floor:
-                vru_dets.append((d["conf"], i))
-    m: dict[int, list[float]] | list[list[float]] = {}
-    if taking and gt:
-        rows = iou_matrix([detections[i]["box"] for i in taking], [o["box"] for o in gt])
-        m = dict(zip(taking, rows))
-    key = itemgetter(0)  # sorted(reverse=True) is stable: equal confidences keep input order
-    out = [_greedy(m, sorted(vru_dets, key=key, reverse=True), vru_gts, ignore, iou_threshold)]
-    for cls, ranked in dets.items():
-        out.append(_greedy(m, sorted(ranked, key=key, reverse=True), gts[cls], ignore, iou_threshold))
+    ranked = [(d["conf"], i, k) for i, d in enumerate(detections) if (k := _CLASS_OF.get(d["label"])) is not None]
+    if not ranked:  # nothing of a matched class detected: every object is missed
+        return [(0, 0, len(vru_gts), 0, [])] + [(0, 0, len(g), 0, []) for g in gts]
+    ranked.sort(key=itemgetter(0), reverse=True)  # sort(reverse=True) is stable
+    if not gt:  # nothing to find: every detection that counts is a false positive
+        vru = [(c, False) for c, _i, _k in ranked if c >= conf_floor]
+        return [(0, len(vru), 0, 0, vru)] + [
+            (0, len(fp), 0, 0, fp) for fp in ([(c, False) for c, _i, kk in ranked if kk == k] for k in range(len(gts)))
+        ]
+    m = iou_matrix([detections[i]["box"] for _c, i, _k in ranked], [o["box"] for o in gt])  # rows in rank order
+    out = [
+        _greedy(m, [(c, r) for r, (c, _i, _k) in enumerate(ranked) if c >= conf_floor], vru_gts, ignore, iou_threshold)
+    ]
+    for k, objects in enumerate(gts):
+        out.append(
+            _greedy(m, [(c, r) for r, (c, _i, kk) in enumerate(ranked) if kk == k], objects, ignore, iou_threshold)
+        )
     return out
 
 

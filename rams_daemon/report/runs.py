@@ -17,7 +17,7 @@ from pathlib import Path
 from ..config import ModelsConfig, PolicyConfig
 from ..recording import messages
 from ..recording.damage import Damage
-from ..recording.read import RecordingReader
+from ..recording.read import RecordingReader, collector_paused
 from ..tiers import Tier
 from ..vru import CLASS_DETS, VRU_GT_CLASSES, is_vru_gt
 from .matching import Counts, FrameMatch, frame_counts, frame_match
@@ -179,13 +179,15 @@ class RunStats:
         times = [t["sec"] * 1_000_000_000 + t["nsec"] if (t := m.get("capture_time")) else 0 for m in msgs]
         self.n += len(msgs)
         self.tiers.update(tiers)
-        self.latency.add_many(totals)
         self.latency_hist.add_many(totals)
         for tier in dict.fromkeys(tiers):
             tl = self.tier_latency.get(tier)
             if tl is None:
                 tl = self.tier_latency[tier] = ExactMoments()
-            tl.add_many(list(compress(totals, map(tier.__eq__, tiers))))
+            part = ExactMoments()  # the tier's sums, added to the run's too: exact integers, the same either way
+            part.add_many(list(compress(totals, map(tier.__eq__, tiers))))
+            tl.merge(part)
+            self.latency.merge(part)
         self.segments.add_many(tiers)
         self.stalls += sum(1 for m in msgs if m.get("stalled"))
         self.by_vru.update(zip(tiers, [bool(m.get("vru")) for m in msgs]))
@@ -344,7 +346,8 @@ def read_runs(
     ``/rams/config`` unless ``accuracy`` is given.
     """
     runs: dict = {}
-    files = [read_file(path, runs, beta, accuracy) for path in paths]
+    with collector_paused():
+        files = [read_file(path, runs, beta, accuracy) for path in paths]
     label_runs(list(runs.values()))
     return runs, files
 
