@@ -52,8 +52,9 @@ LATCHED = (schemas.CALIBRATION, schemas.CONFIG)  # a viewer that subscribes gets
 SDK_BACKLOG = 64
 # close(): the relay's sockets, then the SDK's server, each given this long (whatever the viewers do).
 STOP_STEP_S = 0.6
-# The SDK's Rust loggers (forwarded to Python's logging by pyo3-log), routed through structlog.
-SDK_LOGGERS = ("foxglove", "tungstenite", "tokio_tungstenite")
+# The SDK's Rust loggers (forwarded to Python's logging by pyo3-log) and the relay's library's,
+# routed through structlog: nothing else in the daemon configures Python's logging.
+SDK_LOGGERS = ("foxglove", "tungstenite", "tokio_tungstenite", "websockets")
 
 
 def is_loopback(host: str) -> bool:
@@ -92,7 +93,7 @@ class SdkLog(logging.Handler):
 
 
 def route_sdk_logs() -> None:
-    """Once per process: the SDK's loggers at WARNING (the records below never cross into
+    """Idempotent: the SDK's loggers at WARNING (the records below never cross into
     Python), through :class:`SdkLog` only (Python's last-resort handler would print plain text)."""
     for name in SDK_LOGGERS:
         logger = logging.getLogger(name)
@@ -238,7 +239,7 @@ class LiveSink(BaseSink):
             self.channels[topic].log(data, log_time=time.time_ns())
 
     def close(self) -> None:
-        """Within about 2 s whatever the viewers do: the relay aborts their sockets, so the
+        """Within 1.5 s whatever the viewers do: the relay aborts their sockets, so the
         SDK's server has none left to wait for; a stop that still hangs is left behind."""
         self._closing = True
         self._wake.set()

@@ -150,7 +150,7 @@ class Relay:
         self.newest_only = frozenset(newest_only)
         self.requested_port = port
         self.port = 0
-        self.dropped = 0  # messages dropped for viewers that have left (live ones: stats())
+        self.dropped = 0  # messages dropped, all viewers (counted as they drop: it never goes back)
         self.refused = 0
         self.served = 0
         self._clients: dict[ServerConnection, tuple[ClientConnection | None, Outbox]] = {}
@@ -174,7 +174,7 @@ class Relay:
             "clients": len(live),
             "served": self.served,
             "refused": self.refused,
-            "dropped": self.dropped + sum(outbox.dropped for _, outbox in live),
+            "dropped": self.dropped,
         }
 
     def close(self, timeout_s: float) -> bool:
@@ -292,7 +292,6 @@ class Relay:
             why = f"the live view's server cannot be reached: {exc}"
         finally:
             del self._clients[conn]
-            self.dropped += outbox.dropped
             log.info("live client left", peer=peer, reason=why[:200], dropped=outbox.dropped)
 
     async def _to_sdk(self, conn: ServerConnection, up: ClientConnection, newest: set[int]) -> None:
@@ -321,7 +320,9 @@ class Relay:
                 if isinstance(message, bytes) and message[:1] == b"\x01" and len(message) >= 5:
                     sub = int.from_bytes(message[1:5], "little")
                     key = sub if sub in newest else OTHER_DATA
+                before = outbox.dropped
                 outbox.put(message, key)
+                self.dropped += outbox.dropped - before
 
     async def _to_client(self, conn: ServerConnection, outbox: Outbox) -> None:
         with suppress(ConnectionClosed):  # a socket closed: the viewer left

@@ -526,3 +526,21 @@ def test_foxglove_studio_lists_the_live_topics_and_shows_the_image_with_its_boxe
     # before: no connection at all (HTTP 400 to the subprotocol this Studio offers)
     assert got["consoleProblems"] == [] and "No problems found" in (got["problems"] or ""), got
     assert shot.stat().st_size > 10_000
+
+
+@needs_sdk
+def test_the_sdks_log_records_become_throttled_structlog_lines():
+    import logging
+
+    live.route_sdk_logs()
+    sdk = logging.getLogger("foxglove.websocket.server")  # as pyo3-log names the Rust target
+    with capture_logs() as logs:
+        for port in range(40000, 41000):  # one per viewer address, as a disconnect storm logs them
+            sdk.error("Error sending message to client 127.0.0.1:%d: Broken pipe", port)
+        sdk.info("Registered client 127.0.0.1:40000")  # below warning: not logged at all
+        logging.getLogger("websockets.server").error("connection handler failed")
+    lines = [e for e in logs if e["event"].startswith("live view server:")]
+    assert [(e["log_level"], e["sdk_logger"], e["not_logged"]) for e in lines] == [
+        ("error", "foxglove.websocket.server", 0),
+        ("error", "websockets.server", 0),
+    ]
