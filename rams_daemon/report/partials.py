@@ -91,15 +91,17 @@ class Series:
 
     def add_many(self, points: Iterable[SeriesPoint]) -> None:
         """``add`` of every point (a later point never displaces an earlier one in its bucket)."""
-        buckets = self.buckets
+        buckets, shift, limit = self.buckets, self.shift, self.limit
         for p in points:
-            b = p[0] >> self.shift
+            b = p[0] >> shift
             cur = buckets.get(b)
-            if cur is None or (cur[0] >= p[0] and _key(p) < _key(cur)):
+            if cur is None:
                 buckets[b] = p
-                if len(buckets) > self.limit:
-                    self._coarsen(self.shift + 1)
-                    buckets = self.buckets
+                if len(buckets) > limit:
+                    self._coarsen(shift + 1)
+                    buckets, shift = self.buckets, self.shift
+            elif cur[0] >= p[0] and _key(p) < _key(cur):
+                buckets[b] = p
 
     def _coarsen(self, shift: int) -> None:
         while True:

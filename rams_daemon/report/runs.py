@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from itertools import compress
+from itertools import chain, compress
 from pathlib import Path
 
 from ..config import ModelsConfig, PolicyConfig
@@ -19,7 +19,7 @@ from ..recording import messages
 from ..recording.damage import Damage
 from ..recording.read import RecordingReader, collector_paused
 from ..tiers import Tier
-from ..vru import CLASS_DETS, VRU_GT_CLASSES, is_vru_gt
+from ..vru import CLASS_DETS, is_vru_gt
 from .matching import Counts, FrameMatch, frame_counts, frame_match
 from .metrics import DetectionCounts, Histogram
 from .partials import ExactMoments, Segments, Series
@@ -65,28 +65,19 @@ def _latency(lat: dict | None) -> float:
     return float(lat.get("pre", 0.0)) + float(lat.get("infer", 0.0)) + float(lat.get("post", 0.0))
 
 
-class _Truth:
-    """The matches of a batch's labelled frames of one tier, summed (what add_matches adds per frame)."""
+class _Sums:
+    """What add_matches adds for each of these frames' :func:`frame_counts`, summed once."""
 
-    __slots__ = ("frames", "tp", "fp", "fn", "gt_frames", "missed", "scored", "npos")
-
-    def __init__(self) -> None:
-        self.frames = self.tp = self.fp = self.fn = self.gt_frames = self.missed = 0
-        self.scored: dict[str, list[tuple[float, bool]]] = {cls: [] for cls in CLASS_DETS}
-        self.npos = dict.fromkeys(CLASS_DETS, 0)
-
-    def add(self, v_star: bool, counts: list[Counts]) -> None:
-        vru, *classes = counts
-        self.frames += 1
-        self.tp += vru[0]
-        self.fp += vru[1]
-        self.fn += vru[2]
-        if v_star:
-            self.gt_frames += 1
-            self.missed += vru[0] == 0
-        for cls, c in zip(CLASS_DETS, classes):
-            self.scored[cls] += c[4]
-            self.npos[cls] += c[0] + c[2]
+    def __init__(self, frames: list[list[Counts]]):
+        self.tp = sum(c[0][0] for c in frames)
+        self.fp = sum(c[0][1] for c in frames)
+        self.fn = sum(c[0][2] for c in frames)
+        found = [c[0][0] for c in frames if c[0][0] + c[0][2]]  # frames with a ground-truth VRU: matched
+        self.gt_frames, self.missed = len(found), found.count(0)
+        self.ap = {
+            cls: (list(chain.from_iterable(c[k][4] for c in frames)), sum(c[k][0] + c[k][2] for c in frames))
+            for k, cls in enumerate(CLASS_DETS, 1)
+        }
 
     def add_to(self, counts: DetectionCounts) -> None:
         counts.tp += self.tp
@@ -94,8 +85,8 @@ class _Truth:
         counts.fn += self.fn
         counts.gt_frames += self.gt_frames
         counts.missed_frames += self.missed
-        for cls in CLASS_DETS:
-            counts.ap[cls].add(self.scored[cls], self.npos[cls])
+        for cls, (scored, npos) in self.ap.items():
+            counts.ap[cls].add(scored, npos)
 
 
 @dataclass
@@ -198,22 +189,21 @@ class RunStats:
         if self.last_ns is None or hi > self.last_ns:
             self.last_ns = hi
         vru_conf = self.vru_conf
-        truth: dict[str, _Truth] = {}  # per tier: the labelled frames' counts, added once per batch
-        for (m, gt), tier in zip(frames, tiers):
-            if gt is not None:
-                v_star = any(o["label"] in VRU_GT_CLASSES and not o.get("ignore") for o in gt)
-                self.by_gt_vru[tier, v_star] += 1
-                t = truth.get(tier)
-                if t is None:
-                    t = truth[tier] = _Truth()
-                t.add(v_star, frame_counts(gt, m.get("detections", []), vru_conf))
-        for tier, t in truth.items():
-            self.gt_n += t.frames
+        labelled = [
+            (tier, frame_counts(gt, m.get("detections", []), vru_conf))
+            for (m, gt), tier in zip(frames, tiers)
+            if gt is not None
+        ]
+        self.gt_n += len(labelled)
+        # a frame has a ground-truth VRU when the class-agnostic matching had objects to find (tp + fn)
+        self.by_gt_vru.update((tier, c[0][0] + c[0][2] > 0) for tier, c in labelled)
+        for tier in dict.fromkeys(t for t, _c in labelled):
             tier_counts = self.per_tier.get(tier)
             if tier_counts is None:
                 tier_counts = self.per_tier[tier] = DetectionCounts()
+            sums = _Sums([c for t, c in labelled if t == tier])
             for counts in (self.all_det, tier_counts):
-                t.add_to(counts)
+                sums.add_to(counts)
 
     def add_matches(self, tier: str, v_star: bool, m: FrameMatch, by_class: dict[str, FrameMatch]) -> None:
         tier_counts = self.per_tier.get(tier)
@@ -363,10 +353,11 @@ def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, flo
     pending_gt: dict[int, list[dict]] = {}
     current: RunStats | None = None
     batch: list[tuple[dict, list[dict] | None]] = []
+    inference, ground_truth = messages.INFERENCE, messages.GROUND_TRUTH
     for topic, _t, d, error in reader.messages(TOPICS):
         if d is None:
             rep.skip(error or "")
-        elif topic == messages.INFERENCE:
+        elif topic == inference:
             key = run_id or (d["policy"], d["source"])
             run: RunStats | None = runs.get(key)
             if run is None:
@@ -381,7 +372,7 @@ def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, flo
             if len(batch) == BATCH:
                 run.add_frames(batch)
                 batch = []
-        elif topic == messages.GROUND_TRUTH:
+        elif topic == ground_truth:
             pending_gt[d["seq"]] = d["objects"]
         elif topic == messages.CONFIG:
             run_info = d.get("run") or {}
