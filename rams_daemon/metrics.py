@@ -128,10 +128,10 @@ class StatusCollector:
             "rams_source_state", "State of the frame source", value=_states(st["source_state"], SOURCE_STATES)
         )
         yield StateSetMetricFamily("rams_state", "State of the daemon", value=_states(st["state"], DAEMON_STATES))
-        tier = GaugeMetricFamily("rams_tier", "1 for the tier of the last step, 0 for the others", labels=["tier"])
+        last = GaugeMetricFamily("rams_tier", "1 for the tier of the last step, 0 for the others", labels=["tier"])
         for t in Tier:  # the label every tier metric uses, not a state set's own (rams_tier="...")
-            tier.add_metric([t.name], 1 if st["tier"] == t.name else 0)
-        yield tier
+            last.add_metric([t.name], 1 if st["tier"] == t.name else 0)
+        yield last
         yield InfoMetricFamily(
             "rams_build",
             "The running daemon: version, policy and source (its password masked)",

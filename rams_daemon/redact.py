@@ -11,6 +11,7 @@ stays, so an operator can still tell which account a camera uses.
 from __future__ import annotations
 
 import re
+from collections.abc import MutableMapping
 from typing import Any
 
 MASK = "***"
@@ -38,6 +39,6 @@ def redact_value(value: Any) -> Any:
     return value
 
 
-def structlog_processor(_logger: Any, _method: str, event_dict: dict[str, Any]) -> dict[str, Any]:
+def structlog_processor(_logger: Any, _method: str, event_dict: MutableMapping[str, Any]) -> dict[str, Any]:
     """structlog processor: every field of every log line, the rendered traceback among them."""
     return {k: redact_value(v) for k, v in event_dict.items()}
