@@ -24,10 +24,11 @@ from typing import Any
 import structlog
 
 from .atomicfile import write_atomic
-from .config import CalibrationConfig, check_value, read_small_file
+from .config import CalibrationConfig
 from .errors import CalibrationError, ConfigError, StopRequested
 from .exitcodes import EX_TEMPFAIL
 from .pressure import PressureSample
+from .typedtoml import check_value, read_small_file
 
 log = structlog.get_logger(__name__)
 

@@ -1,38 +1,36 @@
-"""Typed, immutable configuration loaded from TOML and validated in full.
+"""The configuration's schema: every key with its default, range, unit and meaning; the checks across keys.
 
-Every key has a default here; ``etc/rams.toml`` documents them all. A file
-only needs the keys it changes. Validation collects every problem (unknown
-key, wrong type, out-of-range value) with its key path before raising
-:class:`~rams_daemon.errors.ConfigError`.
+A file only needs the keys it changes. etc/rams.toml and docs/configuration.md
+are generated from the keys' own descriptions (config_doc.py), so the
+documentation cannot drift from what is checked. Validation (typedtoml.py)
+collects every problem (unknown key, wrong type, out-of-range value) with its
+key path before raising :class:`~rams_daemon.errors.ConfigError`.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import ipaddress
-import math
 import os
-import stat
-import sys
-import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ConfigError
-from .filekind import file_kind
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+from .typedtoml import (
+    MAX_DEPTH,
+    apply_overrides,
+    build,
+    depth,
+    parse_toml,
+    read_small_file,
+    setting,
+    show,
+    table,
+)
 
 DEFAULT_CONFIG_PATH = Path("/etc/rams.toml")
-MAX_FILE_BYTES = 1024 * 1024  # a configuration is a few KiB; more is a mistake (or /dev/urandom)
-MAX_DEPTH = 16  # tables and arrays; the deepest key is 3 tables down
-INT64 = (-(2**63), 2**63 - 1)  # TOML integers are 64-bit; larger ones must be refused
 SOURCE_SCHEMES = ("v4l2://", "gst:", "rtsp://", "rtsps://", "file:", "dir:")
 # A recording file starts with one chunk holding the schema of every topic and the calibration
 # and configuration messages: about 21 KiB before compression with the defaults (a long source
@@ -41,70 +39,178 @@ SOURCE_SCHEMES = ("v4l2://", "gst:", "rtsp://", "rtsps://", "file:", "dir:")
 MIN_FILE_BYTES = 64 * 1024
 
 
-def _f(
-    default: Any,
-    *,
-    lo: float | None = None,
-    hi: float | None = None,
-    lo_open: bool = False,
-    path: bool = False,
-    why: str = "",
-) -> Any:
-    """A field with a default, an optional range (``why``: the reason for it, told with a
-    value outside it) and a 'resolve as path' flag."""
-    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "path": path, "why": why}
-    if isinstance(default, (list, dict)) or dataclasses.is_dataclass(default):
-        # a copy per instance: one shared list would let any config change every other one
-        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
-    return field(default=default, metadata=meta)
-
-
-def _sub(cls: type) -> Any:
-    return field(default_factory=cls, metadata={})
-
-
 @dataclass(frozen=True)
 class MonitorConfig:
-    hz: float = _f(10.0, lo=0.1, hi=1000.0)
-    cpu_source: Literal["system", "external"] = _f("external")
-    w_c: float = _f(0.50, lo=0.0, hi=1.0)
-    w_m: float = _f(0.25, lo=0.0, hi=1.0)
-    w_T: float = _f(0.15, lo=0.0, hi=1.0)
-    w_b: float = _f(0.10, lo=0.0, hi=1.0)
-    T_min: float = _f(70.0, lo=-50.0, hi=200.0)
-    T_max: float = _f(90.0, lo=-50.0, hi=200.0)
-    temp_sensor: str = _f("auto")
-    thermal_root: str = _f("/sys/class/thermal", path=True)
-    battery: Literal["auto", "off"] = _f("auto")
-    battery_on_ac: Literal["count", "ignore"] = _f("ignore")
-    stall_tolerance: float = _f(2.0, lo=0.0, lo_open=True, hi=100.0)
-    throttle: Literal["off", "event", "pressure"] = _f("off")
-    throttle_source: str = _f("auto")
+    """The pressure monitor: R(t) = w_c*c + w_m*m + w_T*T + w_b*(1-b), sampled at hz."""
+
+    hz: float = setting(
+        10.0,
+        lo=0.1,
+        hi=1000.0,
+        unit="Hz",
+        doc="Pressure-monitor sampling rate.",
+    )
+    cpu_source: Literal["system", "external"] = setting(
+        "external",
+        doc='CPU signal c: "system" (psutil system-wide, the paper\'s choice) or "external" (system minus this '
+        "process's own share, so RAMS's own inference does not push it down a tier; docs/architecture.md).",
+    )
+    w_c: float = setting(
+        0.50,
+        lo=0.0,
+        hi=1.0,
+        doc="Weights of R = w_c*c + w_m*m + w_T*That + w_b*(1-b). Each in [0, 1]; they must sum to 1. An "
+        "unavailable signal's weight is added to w_c.",
+    )
+    w_m: float = setting(0.25, lo=0.0, hi=1.0)
+    w_T: float = setting(0.15, lo=0.0, hi=1.0)
+    w_b: float = setting(0.10, lo=0.0, hi=1.0)
+    T_min: float = setting(
+        70.0,
+        lo=-50.0,
+        hi=200.0,
+        unit="deg C",
+        doc="Temperature normalisation That = clip((T - T_min)/(T_max - T_min), 0, 1). T_min < T_max.",
+    )
+    T_max: float = setting(90.0, lo=-50.0, hi=200.0)
+    temp_sensor: str = setting(
+        "auto",
+        doc='Temperature sensor: "auto" (psutil cpu_thermal/coretemp/k10temp, then sysfs CPU zones), "none", '
+        '"psutil:NAME" or "sysfs:ZONE_TYPE".',
+    )
+    thermal_root: str = setting(
+        "/sys/class/thermal",
+        path=True,
+        doc="sysfs thermal root used by the sysfs fallback.",
+    )
+    battery: Literal["auto", "off"] = setting(
+        "auto",
+        doc='Battery signal: "auto" (psutil, when a battery exists) or "off".',
+    )
+    battery_on_ac: Literal["count", "ignore"] = setting(
+        "ignore",
+        doc='On AC power: "ignore" (battery unavailable, weight to w_c) or "count".',
+    )
+    stall_tolerance: float = setting(
+        2.0,
+        lo=0.0,
+        lo_open=True,
+        hi=100.0,
+        unit="polling intervals",
+        doc="The monitor counts as stalled when its newest sample is older than stall_tolerance / hz seconds; "
+        "the controller then runs MEDIUM. A healthy sample ages to one interval just before the next one "
+        'arrives, so 2.0 means "no new sample for more than one interval past the one expected".',
+    )
+    throttle: Literal["off", "event", "pressure"] = setting(
+        "off",
+        doc="Raspberry Pi firmware throttling flags (under-voltage, frequency capping, thermal throttling): "
+        '"off", "event" (recorded on /rams/events when they change) or "pressure" (events, and while '
+        "throttled now T counts as T_max).",
+    )
+    throttle_source: str = setting(
+        "auto",
+        doc='Where the flags come from: "auto" (sysfs get_throttled, then vcgencmd), "vcgencmd", "sysfs:PATH" '
+        'or "none".',
+    )
 
 
 @dataclass(frozen=True)
 class CalibrationConfig:
-    mode: Literal["boot", "cached", "fixed"] = _f("cached")
-    n_idle: int = _f(60, lo=2, hi=100000)
-    delta_low: float = _f(0.10, lo=0.0, hi=1.0)
-    delta_high: float = _f(0.25, lo=0.0, hi=1.0)
-    state_file: str = _f("/var/lib/rams/calibration.json", path=True)
-    max_age_s: float = _f(0.0, lo=0.0)
-    max_std: float = _f(0.05, lo=0.0, hi=1.0)
-    retries: int = _f(2, lo=0, hi=100)
-    max_theta_high: float = _f(0.95, lo=0.0, lo_open=True, hi=2.0)
-    max_r_idle: float = _f(0.75, lo=0.0, lo_open=True, hi=1.0)
-    theta_low: float = _f(0.35, lo=0.0, hi=1.0)
-    theta_high: float = _f(0.60, lo=0.0, hi=1.0)
+    """Idle calibration of the switching thresholds theta_low / theta_high (docs/systemd.md)."""
+
+    mode: Literal["boot", "cached", "fixed"] = setting(
+        "cached",
+        doc='"cached" (calibrate once, on the first start of this host, then reuse the saved result; `rams '
+        'calibrate` re-measures on purpose), "boot" (calibrate at every start) or "fixed" '
+        "(theta_low/theta_high below).",
+    )
+    n_idle: int = setting(
+        60,
+        lo=2,
+        hi=100000,
+        doc="Idle samples at monitor.hz after one discarded warm-up sample.",
+    )
+    delta_low: float = setting(
+        0.10,
+        lo=0.0,
+        hi=1.0,
+        doc="theta_low = R_idle + delta_low; theta_high = R_idle + delta_high. delta_low < delta_high.",
+    )
+    delta_high: float = setting(0.25, lo=0.0, hi=1.0)
+    state_file: str = setting(
+        "/var/lib/rams/calibration.json",
+        path=True,
+        doc="Where the calibration result is persisted (JSON).",
+    )
+    max_age_s: float = setting(
+        0.0,
+        lo=0.0,
+        unit="s",
+        doc='"cached" mode: maximum age of a reused result; 0 = it never expires (the paper calibrates once '
+        "at deployment).",
+    )
+    max_std: float = setting(
+        0.05,
+        lo=0.0,
+        hi=1.0,
+        doc="An idle sample whose standard deviation exceeds this means the device was not idle: calibration "
+        "is retried.",
+    )
+    retries: int = setting(
+        2,
+        lo=0,
+        hi=100,
+        doc="Retries when the idle sample is too noisy (the last attempt is then judged by max_theta_high / "
+        "max_r_idle).",
+    )
+    max_theta_high: float = setting(
+        0.95,
+        lo=0.0,
+        lo_open=True,
+        hi=2.0,
+        doc="A measured result with theta_high >= max_theta_high or R_idle >= max_r_idle was taken on a busy "
+        "device (NANO unreachable): it is refused, the previous valid result is kept (else "
+        'theta_low/theta_high below are used) and a "calibration-rejected" event is recorded.',
+    )
+    max_r_idle: float = setting(0.75, lo=0.0, lo_open=True, hi=1.0)
+    theta_low: float = setting(
+        0.35,
+        lo=0.0,
+        hi=1.0,
+        doc='"fixed" mode thresholds, and the fallback when no valid calibration exists. theta_low < theta_high.',
+    )
+    theta_high: float = setting(0.60, lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    path: str = _f("", path=True)
-    input_size: int = _f(640, lo=32, hi=4096)
-    accuracy: float = _f(0.5, lo=0.0, hi=1.0)
-    providers: list[str] = _f(["CPUExecutionProvider"])
-    fallback_providers: list[str] = _f([])
+    """One detector tier: its ONNX file, input size, SWAS weight and execution providers."""
+
+    path: str = setting(
+        "",
+        path=True,
+        doc="ONNX file (YOLOv8 contract: [1,3,S,S] RGB in [0,1] -> [1,4+C,N]).",
+    )
+    input_size: int = setting(
+        640,
+        lo=32,
+        hi=4096,
+        doc="Square input size S in pixels; must match the model.",
+    )
+    accuracy: float = setting(
+        0.5,
+        lo=0.0,
+        hi=1.0,
+        doc="Accuracy a_i, the tier's weight in SWAS: its mAP50 over KITTI's Car, Pedestrian and Cyclist "
+        "boxes. The defaults are the dev tiers' measured by `rams models profile` on 375 KITTI frames "
+        'with layout "auto" (etc/tier-accuracy.json); measure your own tiers the same way.',
+    )
+    providers: list[str] = setting(
+        ["CPUExecutionProvider"],
+        doc="ONNX Runtime execution providers, in order. A missing one is a start-up error unless "
+        "fallback_providers names ones that exist.",
+    )
+    fallback_providers: list[str] = setting([])
 
 
 def _model(name: str, size: int, acc: float) -> Any:
@@ -116,89 +222,328 @@ def _model(name: str, size: int, acc: float) -> Any:
 
 @dataclass(frozen=True)
 class ModelsConfig:
+    """One table per tier, ordered by cost NANO < SMALL < MEDIUM. The dev tier set is one YOLOv8n at 320/416/640 px;
+    put yolov8s/yolov8m here on a real device.
+    """
+
     # accuracy: the dev tiers' mAP50 measured by rams models profile (etc/tier-accuracy.json)
     nano: ModelConfig = _model("yolov8n-320.onnx", 320, 0.286)
     small: ModelConfig = _model("yolov8n-416.onnx", 416, 0.319)
     medium: ModelConfig = _model("yolov8n-640.onnx", 640, 0.356)
-    accuracy_file: str = _f("", path=True)
+    accuracy_file: str = setting(
+        "",
+        path=True,
+        doc="A tier-accuracy file written by `rams models profile --labels DIR --out FILE` (JSON): each "
+        "tier's accuracy comes from it unless the tier's table below sets accuracy itself. Refused when "
+        'it was measured with another model file name or input size. "" = none.',
+    )
 
 
 @dataclass(frozen=True)
 class TensorRTConfig:
-    fp16: bool = _f(True)
-    engine_cache_dir: str = _f("/var/lib/rams/trt-cache", path=True)
-    workspace_mb: int = _f(1024, lo=16, hi=65536)
+    """Options of TensorrtExecutionProvider (Jetson); ignored unless a tier lists it."""
+
+    fp16: bool = setting(
+        True,
+        doc="Build FP16 engines.",
+    )
+    engine_cache_dir: str = setting(
+        "/var/lib/rams/trt-cache",
+        path=True,
+        doc="Engine cache root; each engine lives in a sub-directory keyed by TensorRT version, model sha256, "
+        "input size and precision, so a JetPack upgrade or a new model rebuilds instead of reusing.",
+    )
+    workspace_mb: int = setting(
+        1024,
+        lo=16,
+        hi=65536,
+        unit="MiB",
+        doc="Builder workspace.",
+    )
 
 
 @dataclass(frozen=True)
 class InferenceConfig:
-    thread_pool: Literal["global", "per-session"] = _f("per-session")
-    intra_op_threads: int = _f(0, lo=0, hi=256)
-    inter_op_threads: int = _f(1, lo=0, hi=256)
-    allow_spinning: bool = _f(True)
-    spin_between_runs: bool = _f(False)
-    overlap: bool = _f(False)
-    layout: Literal["auto", "letterbox", "fold"] = _f("auto")
-    fold_overlap: float = _f(0.10, lo=0.0, hi=0.5)
-    conf_threshold: float = _f(0.25, lo=0.0, hi=1.0)
-    iou_threshold: float = _f(0.45, lo=0.0, hi=1.0)
-    max_detections: int = _f(300, lo=1, hi=100000)
-    tensorrt: TensorRTConfig = _sub(TensorRTConfig)
+    """How every tier runs: ONNX Runtime's threads, the input layout, the detection thresholds."""
+
+    thread_pool: Literal["global", "per-session"] = setting(
+        "per-session",
+        doc='ONNX Runtime thread pools: "per-session" (each tier its own pool; spinning set by the two keys '
+        'below; what TensorRT/CUDA sessions need) or "global" (one process-wide pool shared by all tiers, '
+        "sized by the two keys below; ORT's Python API always lets it spin: faster on an idle CPU, more "
+        "CPU seconds per frame and slower under contention; docs/benchmarks.md).",
+    )
+    intra_op_threads: int = setting(
+        0,
+        lo=0,
+        hi=256,
+        doc="Intra-op threads (of each session's pool, or of the global pool); 0 = ORT default (one per "
+        "physical core).",
+    )
+    inter_op_threads: int = setting(
+        1,
+        lo=0,
+        hi=256,
+        doc="Inter-op threads; 0 = ORT default.",
+    )
+    allow_spinning: bool = setting(
+        True,
+        doc='Per-session pools (ignored with thread_pool = "global"): let worker threads spin while they wait '
+        "for work inside a run (fast hand-offs: 3-9 % off each run).",
+    )
+    spin_between_runs: bool = setting(
+        False,
+        doc="Keep spinning after a run returns (ORT's own default; session.force_spinning_stop = 0): burns "
+        "CPU between frames and, with tiers interleaving, steals the cores of the next tier (1.9-2.2x "
+        "slower).",
+    )
+    overlap: bool = setting(
+        False,
+        doc="Overlap (rams run, rams replay): letterbox frame n+1 on a worker thread and record on another "
+        "while frame n runs (rams_daemon/prefetch.py). Measured no gain on 2 cores, where the worker "
+        "takes the core session.run needs; for devices with a core ORT leaves idle (e.g. intra_op_threads "
+        "= cores - 1; raspi/README.md says what to measure).",
+    )
+    layout: Literal["auto", "letterbox", "fold"] = setting(
+        "auto",
+        doc='Input layout: how a frame becomes the square tier input. "letterbox": the whole frame scaled to '
+        'fit, the rest padded (a 1242x375 KITTI frame fills 30 % of the input). "fold": the frame cut '
+        "into 2 or 3 vertical strips that share fold_overlap of the width, stacked top to bottom and "
+        "letterboxed together (KITTI: 2 strips, input scale 0.85 instead of 0.52 at 640 px, the same "
+        'session.run); boxes come back in frame pixels, objects cut by a strip edge are merged. "auto": '
+        "the number of strips (1, 2 or 3) that gives the largest input scale for the frame's geometry, "
+        "chosen once per geometry (4:3 and 16:9 cameras keep 1 strip, i.e. the letterbox). "
+        "docs/architecture.md, docs/benchmarks.md.",
+    )
+    fold_overlap: float = setting(
+        0.10,
+        lo=0.0,
+        hi=0.5,
+        doc="Share of the frame width that neighbouring strips have in common, so an object on the cut is "
+        "whole in at least one strip. Measured on 375 KITTI frames: 0.05 to 0.20 agree within the "
+        "confidence interval, 0 loses objects on the cut (docs/benchmarks.md).",
+    )
+    conf_threshold: float = setting(
+        0.25,
+        lo=0.0,
+        hi=1.0,
+        doc="Detection confidence floor.",
+    )
+    iou_threshold: float = setting(
+        0.45,
+        lo=0.0,
+        hi=1.0,
+        doc="Class-aware NMS IoU threshold.",
+    )
+    max_detections: int = setting(
+        300,
+        lo=1,
+        hi=100000,
+        doc="At most this many detections per frame.",
+    )
+    tensorrt: TensorRTConfig = table(TensorRTConfig)
 
 
 @dataclass(frozen=True)
 class ThresholdParams:
-    hysteresis: int = _f(3, lo=1, hi=1000)
+    """The threshold policy (the paper's Algorithm 1)."""
+
+    hysteresis: int = setting(
+        3,
+        lo=1,
+        hi=1000,
+        doc="Hysteresis W: monitor samples that must disagree with the committed tier before it changes.",
+    )
 
 
 @dataclass(frozen=True)
 class PredictiveParams:
-    alpha: float = _f(0.35, lo=0.0, lo_open=True, hi=1.0)
+    """The predictive policy: thresholds on an EWMA of R."""
+
+    alpha: float = setting(
+        0.35,
+        lo=0.0,
+        lo_open=True,
+        hi=1.0,
+        doc="EWMA factor: Rhat(t) = alpha*R(t) + (1-alpha)*Rhat(t-1).",
+    )
 
 
 @dataclass(frozen=True)
 class AdaptiveParams:
-    alpha_min: float = _f(0.10, lo=0.0, lo_open=True, hi=1.0)
-    alpha_max: float = _f(0.70, lo=0.0, lo_open=True, hi=1.0)
-    sigma_0: float = _f(0.30, lo=0.0, lo_open=True, hi=10.0)
-    k: int = _f(15, lo=2, hi=100000)
+    """The adaptive policy: an EWMA whose factor follows R's recent spread."""
+
+    alpha_min: float = setting(
+        0.10,
+        lo=0.0,
+        lo_open=True,
+        hi=1.0,
+        doc="alpha(t) = alpha_min + (alpha_max - alpha_min) * clip(sigma_K / sigma_0, 0, 1). alpha_min <= alpha_max.",
+    )
+    alpha_max: float = setting(0.70, lo=0.0, lo_open=True, hi=1.0)
+    sigma_0: float = setting(
+        0.30,
+        lo=0.0,
+        lo_open=True,
+        hi=10.0,
+        unit="R",
+        doc="The standard deviation of R at which alpha(t) reaches alpha_max.",
+    )
+    k: int = setting(
+        15,
+        lo=2,
+        hi=100000,
+        doc="K: raw samples in the standard-deviation window.",
+    )
 
 
 @dataclass(frozen=True)
 class SafetyParams:
-    hysteresis: int = _f(3, lo=1, hi=1000)
-    window_s: float = _f(0.5, lo=0.0, hi=3600.0)
+    """The safety policy: threshold, and at least SMALL within window_s of a VRU."""
+
+    hysteresis: int = setting(
+        3,
+        lo=1,
+        hi=1000,
+        doc="Hysteresis W of the threshold base policy.",
+    )
+    window_s: float = setting(
+        0.5,
+        lo=0.0,
+        hi=3600.0,
+        unit="s",
+        doc="Within window_s of the last VRU frame the output is at least SMALL.",
+    )
 
 
 @dataclass(frozen=True)
 class Safety2Params:
-    hysteresis: int = _f(3, lo=1, hi=1000)
-    window_s: float = _f(0.5, lo=0.0, hi=3600.0)
-    area_threshold: float = _f(8000.0, lo=0.0)
-    area_ref_width: int = _f(0, lo=0, hi=100000)
+    """The safety2 policy: safety, and MEDIUM when the VRU is near (a large box)."""
+
+    hysteresis: int = setting(
+        3,
+        lo=1,
+        hi=1000,
+        doc="Hysteresis W of the threshold base policy.",
+    )
+    window_s: float = setting(
+        0.5,
+        lo=0.0,
+        hi=3600.0,
+        unit="s",
+        doc="Lock window after the last VRU frame.",
+    )
+    area_threshold: float = setting(
+        8000.0,
+        lo=0.0,
+        unit="px^2",
+        doc="Near/far split: largest VRU box area (x2-x1)(y2-y1), in the frame's own pixels as in the paper, "
+        "at or above which the lock is MEDIUM (else SMALL). 8000 px^2 on KITTI (1242 px wide, f ~ 721 px) "
+        "is a pedestrian at ~10-15 m.",
+    )
+    area_ref_width: int = setting(
+        0,
+        lo=0,
+        hi=100000,
+        unit="px",
+        doc="Camera the threshold was tuned for: when > 0 the area is scaled by (area_ref_width / frame "
+        "width)^2 first, so 1242 carries the KITTI threshold to a 640 or 1920 px camera "
+        "(docs/policies.md). 0 = off (frame pixels).",
+    )
 
 
 @dataclass(frozen=True)
 class ProbeParams:
-    enabled: bool = _f(False)
-    tier: Literal["NANO", "SMALL", "MEDIUM"] = _f("MEDIUM")
-    interval_s: float = _f(1.0, lo=0.0, lo_open=True, hi=3600.0)
-    adaptive: bool = _f(False)
-    max_interval_s: float = _f(3.0, lo=0.0, lo_open=True, hi=3600.0)
+    """Beyond the paper (docs/policies.md): the probe, the track-held lock and the latency deadline combine with any
+    policy.
+    """
+
+    enabled: bool = setting(
+        False,
+        doc="Bounded VRU blind time: while the chosen tier is below `tier`, run one inference at `tier` at "
+        "least every interval_s, so a VRU the cheap tier misses is found within one interval (a probe "
+        "that finds one starts the normal lock).",
+    )
+    tier: Literal["NANO", "SMALL", "MEDIUM"] = setting(
+        "MEDIUM",
+        doc='Probe tier: "NANO", "SMALL" or "MEDIUM".',
+    )
+    interval_s: float = setting(
+        1.0,
+        lo=0.0,
+        lo_open=True,
+        hi=3600.0,
+        unit="s",
+        doc="The longest blind time: at most this long between probes.",
+    )
+    adaptive: bool = setting(
+        False,
+        doc="Stretch the interval with pressure above theta_high, linearly up to max_interval_s at R = 1.",
+    )
+    max_interval_s: float = setting(
+        3.0,
+        lo=0.0,
+        lo_open=True,
+        hi=3600.0,
+        unit="s",
+        doc="With adaptive: the interval at R = 1; at least interval_s.",
+    )
 
 
 @dataclass(frozen=True)
 class TrackParams:
-    enabled: bool = _f(False)
-    iou: float = _f(0.3, lo=0.0, lo_open=True, hi=1.0)
-    max_hold_s: float = _f(5.0, lo=0.0, hi=3600.0)
+    """The track-held VRU lock (safety, safety2)."""
+
+    enabled: bool = setting(
+        False,
+        doc="safety/safety2: an IoU-tracked VRU that is alive (matched within window_s) also holds the lock, "
+        "at most max_hold_s from its first sighting; near/far uses the track's largest recent box. The "
+        "lock is max(window lock, track lock): the paper's window always holds. false = the window only.",
+    )
+    iou: float = setting(
+        0.3,
+        lo=0.0,
+        lo_open=True,
+        hi=1.0,
+        doc="IoU for associating a VRU box with a track, across tiers.",
+    )
+    max_hold_s: float = setting(
+        5.0,
+        lo=0.0,
+        hi=3600.0,
+        unit="s",
+        doc="Longest a track extends the window's lock, from its first sighting.",
+    )
 
 
 @dataclass(frozen=True)
 class DeadlineParams:
-    deadline_ms: float = _f(0.0, lo=0.0, hi=1e6)
-    alpha: float = _f(0.2, lo=0.0, lo_open=True, hi=1.0)
-    retry_s: float = _f(5.0, lo=0.0, lo_open=True, hi=3600.0)
+    """The latency deadline."""
+
+    deadline_ms: float = setting(
+        0.0,
+        lo=0.0,
+        hi=1e6,
+        unit="ms",
+        doc="Latency deadline: a tier whose predicted latency (EWMA of measured latencies) exceeds "
+        "deadline_ms is stepped down; a VRU lock or a probe wins. 0 = off.",
+    )
+    alpha: float = setting(
+        0.2,
+        lo=0.0,
+        lo_open=True,
+        hi=1.0,
+        doc="EWMA factor of the per-tier latency prediction.",
+    )
+    retry_s: float = setting(
+        5.0,
+        lo=0.0,
+        lo_open=True,
+        hi=3600.0,
+        unit="s",
+        doc="A tier stepped down for its latency is retried (measured again) this long after it went over; "
+        "each retry that still misses doubles the wait, one that meets the deadline resets it.",
+    )
 
 
 POLICY_NAMES = ("threshold", "predictive", "adaptive", "safety", "safety2", "fixed-nano", "fixed-small", "fixed-medium")
@@ -209,106 +554,336 @@ PolicyName = Literal[
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    name: PolicyName = _f("safety2")
-    vru_conf: float = _f(0.25, lo=0.0, hi=1.0)
-    threshold: ThresholdParams = _sub(ThresholdParams)
-    predictive: PredictiveParams = _sub(PredictiveParams)
-    adaptive: AdaptiveParams = _sub(AdaptiveParams)
-    safety: SafetyParams = _sub(SafetyParams)
-    safety2: Safety2Params = _sub(Safety2Params)
-    probe: ProbeParams = _sub(ProbeParams)
-    track: TrackParams = _sub(TrackParams)
-    deadline: DeadlineParams = _sub(DeadlineParams)
+    """The switching policy and what counts as a VRU event."""
+
+    name: PolicyName = setting(
+        "safety2",
+        doc="Switching policy: threshold, predictive, adaptive, safety, safety2, or the baselines fixed-nano, "
+        "fixed-small, fixed-medium.",
+    )
+    vru_conf: float = setting(
+        0.25,
+        lo=0.0,
+        hi=1.0,
+        doc="A VRU event is a person/pedestrian/cyclist/bicycle/motorbike/motorcycle detection with at least "
+        "this confidence.",
+    )
+    threshold: ThresholdParams = table(ThresholdParams)
+    predictive: PredictiveParams = table(PredictiveParams)
+    adaptive: AdaptiveParams = table(AdaptiveParams)
+    safety: SafetyParams = table(SafetyParams)
+    safety2: Safety2Params = table(Safety2Params)
+    probe: ProbeParams = table(ProbeParams)
+    track: TrackParams = table(TrackParams)
+    deadline: DeadlineParams = table(DeadlineParams)
 
 
 @dataclass(frozen=True)
 class SourceConfig:
-    uri: str = _f("v4l2:///dev/video0")
-    fallback_uris: list[str] = _f([])
-    width: int = _f(0, lo=0, hi=16384)
-    height: int = _f(0, lo=0, hi=16384)
-    fps: float = _f(0.0, lo=0.0, hi=1000.0)
-    fourcc: str = _f("")
-    loop: bool = _f(False)
-    realtime: bool = _f(True)
-    dir_fps: float = _f(10.0, lo=0.0, lo_open=True, hi=1000.0)
-    reconnect_initial_s: float = _f(0.5, lo=0.0, lo_open=True, hi=3600.0)
-    reconnect_max_s: float = _f(30.0, lo=0.0, lo_open=True, hi=3600.0)
-    reconnect_attempts: int = _f(0, lo=0)
-    credentials_file: str = _f("")
+    """Where frames come from, and how a lost camera is reconnected."""
+
+    uri: str = setting(
+        "v4l2:///dev/video0",
+        doc="Frame source: v4l2:///dev/video0, gst:<pipeline ending in appsink or nothing>, rtsp://..., "
+        "file:<video>, dir:<image folder>.",
+    )
+    fallback_uris: list[str] = setting(
+        [],
+        doc="Tried in order when the source above cannot be opened (e.g. a USB camera behind a CSI one).",
+    )
+    width: int = setting(
+        0,
+        lo=0,
+        hi=16384,
+        doc='V4L2 requests (0 / "" = the driver\'s default); what was granted is logged. width/height: px, '
+        "0-16384. fps: Hz, 0-1000 (also paces file: sources when > 0, instead of the file's own rate; a "
+        "file whose rate is outside 0.1-1000 Hz, or missing, is paced by this, else read as fast as it "
+        'decodes). fourcc: e.g. "MJPG".',
+    )
+    height: int = setting(0, lo=0, hi=16384)
+    fps: float = setting(0.0, lo=0.0, hi=1000.0)
+    fourcc: str = setting("")
+    loop: bool = setting(
+        False,
+        doc="file:/dir: restart at the end instead of stopping.",
+    )
+    realtime: bool = setting(
+        True,
+        doc="file:/dir: pace frames in real time (the newest frame wins, drops counted); false delivers every "
+        "frame as fast as inference takes them.",
+    )
+    dir_fps: float = setting(
+        10.0,
+        lo=0.0,
+        lo_open=True,
+        hi=1000.0,
+        unit="Hz",
+        doc="dir: frame rate.",
+    )
+    reconnect_initial_s: float = setting(
+        0.5,
+        lo=0.0,
+        lo_open=True,
+        hi=3600.0,
+        unit="s",
+        doc="Reconnect back-off after a read error, a disconnect, the end of a live stream (gst:, rtsp://), a "
+        "failed open or a dir: pass without one readable image: starts at reconnect_initial_s and doubles "
+        "up to reconnect_max_s; it resets only after frames have flowed for 10 s. reconnect_initial_s <= "
+        "reconnect_max_s.",
+    )
+    reconnect_max_s: float = setting(30.0, lo=0.0, lo_open=True, hi=3600.0)
+    reconnect_attempts: int = setting(
+        0,
+        lo=0,
+        doc="Give up (daemon exits 1, systemd restarts it) after this many failed attempts in a row (an "
+        "attempt fails unless frames flow for 10 s); 0 = never give up.",
+    )
+    credentials_file: str = setting(
+        "",
+        doc="Camera credentials kept out of this file: a file holding one line user:password, put into every "
+        "rtsp:// URI above (a gst: pipeline's location=rtsp://... too) that carries none. Absolute, and "
+        "$VARS expand: with systemd's LoadCredential=rtsp:/etc/rams/rtsp in a drop-in, use "
+        '"${CREDENTIALS_DIRECTORY}/rtsp" (docs/systemd.md). Passwords written into a URI are masked '
+        '(rtsp://user:***@host) in logs, status, metrics, recordings and the live view either way. "" = '
+        "none.",
+    )
 
 
 @dataclass(frozen=True)
 class ImagesConfig:
-    enabled: bool = _f(False)
-    rate_hz: float = _f(1.0, lo=0.0, lo_open=True, hi=1000.0)
-    quality: int = _f(80, lo=1, hi=100)
-    annotations: bool = _f(False)
+    """Camera frames in the recording, for viewers and for replay."""
+
+    enabled: bool = setting(
+        False,
+        doc="Record JPEG frames on /camera/image/compressed (foxglove.CompressedImage).",
+    )
+    rate_hz: float = setting(
+        1.0,
+        lo=0.0,
+        lo_open=True,
+        hi=1000.0,
+        unit="Hz",
+        doc="At most this many frames per second.",
+    )
+    quality: int = setting(
+        80,
+        lo=1,
+        hi=100,
+        doc="JPEG quality 1-100.",
+    )
+    annotations: bool = setting(
+        False,
+        doc="Also record boxes on /rams/annotations (foxglove.ImageAnnotations).",
+    )
 
 
 @dataclass(frozen=True)
 class RecordingConfig:
-    enabled: bool = _f(True)
-    dir: str = _f("/var/lib/rams/recordings", path=True)
-    max_file_bytes: int = _f(
+    """The rotating, crash-safe MCAP recordings and their retention (docs/recording.md)."""
+
+    enabled: bool = setting(
+        True,
+        doc="Write MCAP recordings.",
+    )
+    dir: str = setting(
+        "/var/lib/rams/recordings",
+        path=True,
+        doc="Recording directory.",
+    )
+    max_file_bytes: int = setting(
         64 * 1024 * 1024,
         lo=MIN_FILE_BYTES,
         why="every file starts with the schemas of all topics and the calibration and configuration "
         "(about 21 KiB before compression); a smaller limit would start a new file at every message",
+        unit="bytes",
+        doc="Rotate when the file reaches this size (or is max_file_s old), whichever comes first. Every "
+        "file starts with the schemas of all topics, the calibration and the configuration (about 21 KiB "
+        "before compression), hence the 64 KiB floor.",
     )
-    max_file_s: float = _f(600.0, lo=1.0)
-    flush_interval_s: float = _f(1.0, lo=0.0, lo_open=True, hi=3600.0)
-    fsync_interval_s: float = _f(5.0, lo=0.0, hi=3600.0)
-    compression: Literal["zstd", "lz4", "none"] = _f("zstd")
-    budget_bytes: int = _f(8 * 1024**3, lo=0)
-    min_free_bytes: int = _f(512 * 1024**2, lo=0)
-    max_age_days: float = _f(0.0, lo=0.0, hi=36500.0)
-    keep_vru_days: float = _f(0.0, lo=0.0, hi=36500.0)
-    retry_s: float = _f(5.0, lo=0.0, lo_open=True)
-    images: ImagesConfig = _sub(ImagesConfig)
+    max_file_s: float = setting(
+        600.0,
+        lo=1.0,
+        unit="s",
+        doc="Rotate when the file is this old (or reaches max_file_bytes). Retention's own window is protect_s.",
+    )
+    protect_s: float = setting(
+        600.0,
+        lo=0.0,
+        unit="s",
+        doc="Retention never deletes a file closed less than this long ago (nor the newest one, nor the one "
+        "being written), whatever the byte budget or the free-space floor ask: the latest minutes "
+        "survive a full disk. 0 = only the newest file is kept.",
+    )
+
+    flush_interval_s: float = setting(
+        1.0,
+        lo=0.0,
+        lo_open=True,
+        hi=3600.0,
+        unit="s",
+        doc="Data reaches the OS at least this often: the crash-loss bound.",
+    )
+    fsync_interval_s: float = setting(
+        5.0,
+        lo=0.0,
+        hi=3600.0,
+        unit="s",
+        doc="Data reaches the storage device (fsync) at least this often: the power-cut bound is "
+        "fsync_interval_s + 2 x flush_interval_s. 0 = after every flush.",
+    )
+    compression: Literal["zstd", "lz4", "none"] = setting(
+        "zstd",
+        doc='Chunk compression: "zstd", "lz4" or "none".',
+    )
+    budget_bytes: int = setting(
+        8 * 1024**3,
+        lo=0,
+        unit="bytes",
+        doc="Retention: delete the oldest closed files while the directory exceeds budget_bytes (0 = no "
+        "budget) or its filesystem has less than min_free_bytes free.",
+    )
+    min_free_bytes: int = setting(
+        512 * 1024**2,
+        lo=0,
+        unit="bytes",
+    )
+    max_age_days: float = setting(
+        0.0,
+        lo=0.0,
+        hi=36500.0,
+        unit="days",
+        doc="Retention by age: delete closed files older than this. 0 = no age limit.",
+    )
+    keep_vru_days: float = setting(
+        0.0,
+        lo=0.0,
+        hi=36500.0,
+        unit="days",
+        doc="Files holding VRU frames (a person, cyclist...; unmarked files count as such) are kept this long "
+        "instead of max_age_days. 0 = like any file, else at least max_age_days (which must then be > 0).",
+    )
+    retry_s: float = setting(
+        5.0,
+        lo=0.0,
+        lo_open=True,
+        unit="s",
+        doc="After a write error (disk full), retry opening a new file this often.",
+    )
+    images: ImagesConfig = table(ImagesConfig)
 
 
 @dataclass(frozen=True)
 class LoggingConfig:
-    level: Literal["debug", "info", "warning", "error"] = _f("info")
-    format: Literal["auto", "json", "console"] = _f("auto")
+    """Log lines (the journal, or a terminal)."""
+
+    level: Literal["debug", "info", "warning", "error"] = setting(
+        "info",
+        doc='"debug", "info", "warning" or "error".',
+    )
+    format: Literal["auto", "json", "console"] = setting(
+        "auto",
+        doc='"auto" (JSON lines off a TTY, for journald; readable on a TTY), "json" or "console".',
+    )
 
 
 @dataclass(frozen=True)
 class DaemonConfig:
-    runtime_dir: str = _f("/run/rams", path=True)
-    status_interval_s: float = _f(2.0, lo=0.1, hi=3600.0)
+    """The daemon's runtime state."""
+
+    runtime_dir: str = setting(
+        "/run/rams",
+        path=True,
+        doc="Runtime directory for status.json (rams status).",
+    )
+    status_interval_s: float = setting(
+        2.0,
+        lo=0.1,
+        hi=3600.0,
+        unit="s",
+        doc="Status file and systemd STATUS= refresh period.",
+    )
 
 
 @dataclass(frozen=True)
 class LiveConfig:
-    enabled: bool = _f(False)
-    bind: str = _f("127.0.0.1")
-    port: int = _f(8765, lo=0, hi=65535)
-    image_rate_hz: float = _f(2.0, lo=0.0, hi=100.0)
-    image_quality: int = _f(70, lo=1, hi=100)
-    max_clients: int = _f(4, lo=1, hi=64)
-    client_queue_kib: int = _f(1024, lo=64, hi=65536)
+    """The live view for Foxglove and Lichtblick (docs/live.md)."""
+
+    enabled: bool = setting(
+        False,
+        doc="Live view: a Foxglove WebSocket server streaming the recording's channels (docs/live.md). Needs "
+        "the `live` extra (pip install 'rams-daemon[live]').",
+    )
+    bind: str = setting(
+        "127.0.0.1",
+        doc="Address to listen on. The default, loopback, is reached through an SSH tunnel; any other address "
+        '(e.g. "0.0.0.0": every interface) shows the camera to whoever can reach it and logs a warning.',
+    )
+    port: int = setting(
+        8765,
+        lo=0,
+        hi=65535,
+        doc="TCP port; 0 = a free port chosen at start (logged).",
+    )
+    image_rate_hz: float = setting(
+        2.0,
+        lo=0.0,
+        hi=100.0,
+        unit="Hz",
+        doc="JPEG frames on /camera/image/compressed at most this often, independent of [recording.images]; 0 "
+        "= no images. Each frame costs ~2 ms of CPU (768x576 on x86) while a client watches.",
+    )
+    image_quality: int = setting(
+        70,
+        lo=1,
+        hi=100,
+        doc="JPEG quality of those frames.",
+    )
+    max_clients: int = setting(
+        4,
+        lo=1,
+        hi=64,
+        doc="Viewers served at once; one more is answered HTTP 503. Each costs its queue (below) at most, and "
+        "the CPU of sending.",
+    )
+    client_queue_kib: int = setting(
+        1024,
+        lo=64,
+        hi=65536,
+        unit="KiB",
+        doc="Messages waiting for one viewer that reads slower than the daemon sends, at most this much: past "
+        "it images and their annotations are dropped first (a newer frame always replaces a queued one), "
+        "then the oldest other messages; drops are counted in `rams status --json` (live.dropped).",
+    )
 
 
 @dataclass(frozen=True)
 class MetricsConfig:
-    textfile: str = _f("", path=True)
+    """Prometheus metrics through node_exporter's textfile collector (docs/metrics.md)."""
+
+    textfile: str = setting(
+        "",
+        path=True,
+        doc="Prometheus text file for node_exporter's textfile collector, rewritten atomically every "
+        "daemon.status_interval_s (docs/metrics.md); must end in .prom, e.g. "
+        '"/var/lib/node_exporter/textfile/rams.prom". "" = off.',
+    )
 
 
 @dataclass(frozen=True)
 class Config:
-    monitor: MonitorConfig = _sub(MonitorConfig)
-    calibration: CalibrationConfig = _sub(CalibrationConfig)
-    models: ModelsConfig = _sub(ModelsConfig)
-    inference: InferenceConfig = _sub(InferenceConfig)
-    policy: PolicyConfig = _sub(PolicyConfig)
-    source: SourceConfig = _sub(SourceConfig)
-    recording: RecordingConfig = _sub(RecordingConfig)
-    logging: LoggingConfig = _sub(LoggingConfig)
-    daemon: DaemonConfig = _sub(DaemonConfig)
-    live: LiveConfig = _sub(LiveConfig)
-    metrics: MetricsConfig = _sub(MetricsConfig)
+    """The whole configuration: one table per section of /etc/rams.toml."""
+
+    monitor: MonitorConfig = table(MonitorConfig)
+    calibration: CalibrationConfig = table(CalibrationConfig)
+    models: ModelsConfig = table(ModelsConfig)
+    inference: InferenceConfig = table(InferenceConfig)
+    policy: PolicyConfig = table(PolicyConfig)
+    source: SourceConfig = table(SourceConfig)
+    recording: RecordingConfig = table(RecordingConfig)
+    logging: LoggingConfig = table(LoggingConfig)
+    daemon: DaemonConfig = table(DaemonConfig)
+    live: LiveConfig = table(LiveConfig)
+    metrics: MetricsConfig = table(MetricsConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for recording the effective configuration)."""
@@ -323,124 +898,6 @@ _REMOVED_KEYS = {
     "to carry a threshold tuned on another camera set policy.safety2.area_ref_width "
     "to that camera's frame width (1242 for KITTI), see docs/policies.md",
 }
-
-_TYPE_NAMES = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
-_PLURALS = {int: "integers", float: "numbers", bool: "booleans", str: "strings"}
-
-
-def show(value: Any, limit: int = 60) -> str:
-    """``repr`` cut to ``limit`` characters, so a 1 MiB value makes a one-line message."""
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
-        return f"<an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _check_scalar(value: Any, tp: Any, key: str, problems: list[str]) -> Any:
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        choices = typing.get_args(tp)
-        if not isinstance(value, str) or value not in choices:
-            problems.append(f"{key}: expected one of {', '.join(map(repr, choices))}, got {show(value)}")
-            return None
-        return value
-    if origin is list:
-        (item,) = typing.get_args(tp)
-        if not isinstance(value, list) or not all(isinstance(v, item) for v in value):
-            problems.append(f"{key}: expected a list of {_PLURALS[item]}, got {show(value)}")
-            return None
-        if any("\0" in v for v in value):
-            problems.append(f"{key}: an item contains a NUL character")
-            return None
-        return list(value)
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            problems.append(f"{key}: expected a number, got {type(value).__name__} {show(value)}")
-            return None
-        if isinstance(value, int) and not INT64[0] <= value <= INT64[1]:
-            problems.append(f"{key}: {show(value)} is too large (beyond the 64-bit integer range)")
-            return None
-        if not math.isfinite(value):
-            problems.append(f"{key}: expected a finite number, got {value!r}")
-            return None
-        return float(value)
-    if tp is int and isinstance(value, bool) or not isinstance(value, tp):
-        problems.append(f"{key}: expected {_TYPE_NAMES[tp]}, got {type(value).__name__} {show(value)}")
-        return None
-    if tp is int and not INT64[0] <= value <= INT64[1]:
-        problems.append(f"{key}: {show(value)} is too large (beyond the 64-bit integer range)")
-        return None
-    if tp is str and "\0" in value:
-        problems.append(f"{key}: contains a NUL character: {show(value)}")
-        return None
-    return value
-
-
-def _check_range(value: Any, meta: Mapping[str, Any], key: str, problems: list[str]) -> bool:
-    lo, hi = meta.get("lo"), meta.get("hi")
-    if not isinstance(value, (int, float)) or isinstance(value, bool):
-        return True
-    too_low = lo is not None and (value <= lo if meta.get("lo_open") else value < lo)
-    too_high = hi is not None and value > hi
-    if too_low or too_high:
-        left = "(" if meta.get("lo_open") else "["
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        why = f": {meta['why']}" if meta.get("why") else ""
-        problems.append(f"{key}: {show(value)} is out of range, expected a value in {left}{lo_s}, {hi_s}]{why}")
-        return False
-    return True
-
-
-def check_value(
-    value: Any, tp: Any, key: str, problems: list[str], *, lo: float | None = None, hi: float | None = None
-) -> Any:
-    """Validate one value read back from a file (state file, recording) by the config's rules.
-
-    Returns the checked value, or None after appending the problem to ``problems``.
-    """
-    checked = _check_scalar(value, tp, key, problems)
-    if checked is None or not _check_range(checked, {"lo": lo, "hi": hi}, key, problems):
-        return None
-    return checked
-
-
-def _build(cls: type, data: Any, prefix: str, base_dir: Path | None, problems: list[str], base: Any = None) -> Any:
-    """Validate ``data`` into ``cls``; keys it lacks keep their values from ``base``.
-
-    ``base`` is the parent's default for this table (so ``[models.nano]`` with
-    only ``path`` keeps NANO's own ``input_size``), else ``cls()``.
-    """
-    base = cls() if base is None else base
-    if not isinstance(data, dict):
-        problems.append(f"{prefix.rstrip('.') or '<root>'}: expected a table, got {type(data).__name__}")
-        return base
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for key in data:
-        if prefix + key in _REMOVED_KEYS:
-            problems.append(f"{prefix}{key}: {_REMOVED_KEYS[prefix + key]}")
-        elif key not in fields:
-            problems.append(f"{prefix}{repr(key)[1:-1][:60]}: unknown key (valid keys: {', '.join(fields)})")
-    kwargs: dict[str, Any] = {}
-    for name, fld in fields.items():
-        if name not in data:
-            continue
-        key, tp, value = prefix + name, hints[name], data[name]
-        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-            kwargs[name] = _build(tp, value, key + ".", base_dir, problems, getattr(base, name))
-            continue
-        checked = _check_scalar(value, tp, key, problems)
-        if checked is None or not _check_range(checked, fld.metadata, key, problems):
-            continue
-        if fld.metadata.get("path") and checked and base_dir is not None:
-            checked = (
-                str((base_dir / os.path.expanduser(checked)).resolve())
-                if not os.path.isabs(os.path.expanduser(checked))
-                else os.path.expanduser(checked)
-            )
-        kwargs[name] = checked
-    return dataclasses.replace(base, **kwargs)
 
 
 def _cross_checks(cfg: Config, problems: list[str]) -> None:
@@ -546,50 +1003,6 @@ def source_uri_problem(uri: str) -> str | None:
     return None
 
 
-def _depth(data: Any) -> int:
-    """Nesting depth of tables and arrays, without recursion (a crafted file nests thousands)."""
-    deepest, stack = 0, [(data, 0)]
-    while stack:
-        node, depth = stack.pop()
-        if isinstance(node, (dict, list)):
-            deepest = max(deepest, depth + 1)
-            if deepest > MAX_DEPTH:
-                break
-            stack.extend((v, depth + 1) for v in (node.values() if isinstance(node, dict) else node))
-    return deepest
-
-
-# ---------------------------------------------------------------- overrides
-
-
-def parse_override(text: str) -> tuple[list[str], Any]:
-    """Parse ``key.path=value``; the value is read as TOML, else taken as a string."""
-    key, sep, raw = text.partition("=")
-    key = key.strip()
-    if not sep or not key or any(not part for part in key.split(".")):
-        raise ConfigError("--set", [f"{text!r}: expected key.path=value"])
-    try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except (ValueError, RecursionError):  # not TOML (or absurd TOML): take it as a string
-        value = raw.strip()
-    return key.split("."), value
-
-
-def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """Return a copy of ``data`` with each ``key.path=value`` override set."""
-    out = copy.deepcopy(data)
-    for text in overrides:
-        parts, value = parse_override(text)
-        node = out
-        for part in parts[:-1]:
-            nxt = node.setdefault(part, {})
-            if not isinstance(nxt, dict):
-                raise ConfigError("--set", [f"{'.'.join(parts)}: {part!r} is not a table"])
-            node = nxt
-        node[parts[-1]] = value
-    return out
-
-
 # ---------------------------------------------------------------- loading
 
 
@@ -606,9 +1019,9 @@ def resolve_config_path(path: str | os.PathLike[str] | None) -> Path | None:
 def config_from_dict(data: dict[str, Any], source: str = "<dict>", base_dir: Path | None = None) -> Config:
     """Validate plain data into a :class:`Config`; raise ConfigError listing every problem."""
     problems: list[str] = []
-    if _depth(data) > MAX_DEPTH:
+    if depth(data) > MAX_DEPTH:
         raise ConfigError(source, [f"tables or arrays nested more than {MAX_DEPTH} levels deep"])
-    cfg: Config = _build(Config, data, "", base_dir, problems)
+    cfg: Config = build(Config, data, "", base_dir, problems, removed=_REMOVED_KEYS)
     if not problems:
         _cross_checks(cfg, problems)
     if not problems and cfg.models.accuracy_file:
@@ -654,53 +1067,3 @@ def load_config(path: str | os.PathLike[str] | None = None, overrides: Sequence[
         data = apply_overrides(data, overrides)
         source += " (with --set overrides)"
     return config_from_dict(data, source, base_dir or Path.cwd())
-
-
-def read_small_file(path: str | os.PathLike[str]) -> bytes:
-    """The bytes of a configuration or state file, refusing what is not a small regular file.
-
-    Opened non-blocking so a FIFO cannot hang the reader; a device, a directory or
-    a file over MAX_FILE_BYTES is refused instead of read forever (/dev/urandom).
-    /dev/null reads as empty (the usual "no configuration").
-    """
-    source = str(path)
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | getattr(os, "O_NOCTTY", 0))
-    except FileNotFoundError:
-        raise ConfigError(source, ["file not found"]) from None
-    except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
-        raise ConfigError(source, [f"cannot read: {getattr(exc, 'strerror', None) or exc}"]) from None
-    try:
-        st = os.fstat(fd)
-        if stat.S_ISCHR(st.st_mode) and os.path.exists(os.devnull) and st.st_rdev == os.stat(os.devnull).st_rdev:
-            return b""
-        if not stat.S_ISREG(st.st_mode):
-            kind = file_kind(st.st_mode)
-            raise ConfigError(source, [f"is {kind}, not a regular file"])
-        with os.fdopen(os.dup(fd), "rb") as fh:
-            raw = fh.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(source, [f"cannot read: {exc.strerror}"]) from None
-    finally:
-        os.close(fd)
-    if len(raw) > MAX_FILE_BYTES:
-        raise ConfigError(source, [f"larger than {MAX_FILE_BYTES // 1024} KiB; a configuration file is a few KiB"])
-    return raw
-
-
-def parse_toml(raw: bytes, source: str) -> dict[str, Any]:
-    """TOML to plain data; every parser failure (bad UTF-8, syntax, a 5,000-digit
-    integer, thousands of nested brackets) becomes a ConfigError naming the file."""
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(source, [f"not valid UTF-8 (byte {exc.start})"]) from None
-    try:
-        data: dict[str, Any] = tomllib.loads(text)
-        return data
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(source, [f"not valid TOML: {exc}"]) from None
-    except ValueError as exc:  # e.g. int() refusing more than 4300 digits
-        raise ConfigError(source, [f"not valid TOML: {str(exc)[:120]}"]) from None
-    except RecursionError:
-        raise ConfigError(source, ["not valid TOML: nested too deeply"]) from None

@@ -38,7 +38,7 @@ def read_accuracies(path: str, models: Mapping[str, tuple[str, int]]) -> tuple[d
     file measured for another model or input size is refused, since its figures describe other tiers.
     Each problem names the key and the file, for the configuration's own error.
     """
-    from .config import read_small_file
+    from .typedtoml import read_small_file
 
     where = f"{KEY} ({path})"
     try:

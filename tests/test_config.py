@@ -7,8 +7,9 @@ import pytest
 from assets import RAMS, REPO
 
 from rams_daemon import load_config
-from rams_daemon.config import Config, ModelsConfig, config_from_dict, parse_override
+from rams_daemon.config import Config, ModelsConfig, config_from_dict
 from rams_daemon.errors import ConfigError
+from rams_daemon.typedtoml import parse_override
 
 
 def write(tmp_path: Path, text: str) -> Path:

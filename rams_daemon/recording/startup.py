@@ -34,7 +34,7 @@ def prepare_dir(cfg: RecordingConfig) -> list[RecoveryReport]:
     try:
         try:
             result = enforce_retention(
-                directory, cfg.budget_bytes, cfg.min_free_bytes, protect_s=cfg.max_file_s, **age_limits(cfg)
+                directory, cfg.budget_bytes, cfg.min_free_bytes, protect_s=cfg.protect_s, **age_limits(cfg)
             )
             for path, size in result.deleted:
                 log.info("retention deleted recording", path=str(path), bytes=size)

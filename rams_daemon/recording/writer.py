@@ -347,7 +347,7 @@ class Recorder:
                 self.dir,
                 self.cfg.budget_bytes,
                 self.cfg.min_free_bytes,
-                protect_s=self.cfg.max_file_s,
+                protect_s=self.cfg.protect_s,
                 protect=self.active_path,
                 **age_limits(self.cfg),
             )
@@ -366,7 +366,7 @@ class Recorder:
                 min_free_bytes=self.cfg.min_free_bytes,
                 total_bytes=result.total_bytes,
                 budget_bytes=self.cfg.budget_bytes,
-                protect_s=self.cfg.max_file_s,
+                protect_s=self.cfg.protect_s,
             )
         self._limits_unreachable = unreachable
 

@@ -69,6 +69,16 @@ def test_start_up_applies_the_configured_age(tmp_path):
     assert not old.exists() and kept.exists() and newest.exists()
 
 
+@pytest.mark.parametrize("protect_s, deleted", [(600.0, 0), (60.0, 2)])
+def test_retention_protects_by_protect_s_not_by_the_rotation_period(tmp_path, protect_s, deleted):
+    """Files closed 5 min ago, a 1-byte budget: deleted only once protect_s is below their age,
+    whatever max_file_s (the rotation period) is."""
+    files = [recorded(tmp_path, [False], 300 / DAY) for _ in range(3)]
+    cfg = RecordingConfig(dir=str(tmp_path), budget_bytes=1, max_file_s=3600.0, protect_s=protect_s)
+    prepare_dir(cfg)
+    assert sum(not f.exists() for f in files) == deleted and files[-1].exists()  # never the newest
+
+
 def test_config_keys_defaults_and_checks():
     rec = load_config("/dev/null").recording
     assert (rec.max_age_days, rec.keep_vru_days) == (0.0, 0.0)  # off: byte limits only, as before
