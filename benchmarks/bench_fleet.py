@@ -19,8 +19,9 @@ round so no pass always runs first:
 
 Each pass's time is the work itself (after its imports); start-up (imports,
 and the cluster's start for Dask) is printed apart, so both can be judged.
-Peak RSS is the process's own (ru_maxrss); for Dask the client (which also
-hosts the scheduler and the nannies) and each worker. Prints, per pass, the
+Peak RSS is each process's own high-water mark (VmHWM; ru_maxrss would also
+count the parent it was started from); for Dask the client (which also hosts
+the scheduler and the nannies) and each worker, with each one's CPU seconds. Prints, per pass, the
 median msgs/s with the min-max over rounds, the median of the per-round
 ratios to the floor of the same round, start-up and MiB.
 """
@@ -43,7 +44,13 @@ sys.path.insert(0, str(REPO / "tests"))
 
 MSGS_PER_FRAME = 1.83  # inference + ground truth on half the frames + pressure every third
 
-FLOOR = """
+HWM = """
+def hwm():
+    with open("/proc/self/status") as fh:  # VmHWM: this program's own peak (ru_maxrss also counts the parent's)
+        return int(next(ln for ln in fh if ln.startswith("VmHWM:")).split()[1]) / 1024
+"""
+
+FLOOR = HWM + """
 import json, resource, sys, time
 t0 = time.perf_counter()
 import msgspec
@@ -57,11 +64,12 @@ for p in sys.argv[1:]:
             decode(m.data)
             n += 1
 t2 = time.perf_counter()
+u = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"messages": n, "seconds": t2 - t1, "startup": t1 - t0,
-                  "rss": {"process": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+                  "rss": {"process": hwm()}, "cpu": {"process": u.ru_utime + u.ru_stime}}))
 """
 
-REPORT = """
+REPORT = HWM + """
 import json, resource, sys, time
 t0 = time.perf_counter()
 from pathlib import Path
@@ -71,28 +79,33 @@ configure("error")
 paths = [Path(p) for p in sys.argv[2:]]
 workers = int(sys.argv[1])
 t1 = time.perf_counter()
-rss = {}
+rss, cpu = {}, {}
+u0 = resource.getrusage(resource.RUSAGE_SELF)
 if workers:
     from dask.distributed import Client, LocalCluster
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         t1b = time.perf_counter()
         _s, files, _r = build_report(paths, scheduler=cluster.scheduler_address)
         t2 = time.perf_counter()
-        def peak():
+        def usage():
             import resource
-            return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            u = resource.getrusage(resource.RUSAGE_SELF)
+            return hwm(), u.ru_utime + u.ru_stime
         with Client(cluster) as client:
-            peaks = client.run(peak)
-        rss.update({f"worker {i + 1}": v for i, v in enumerate(peaks.values())})
+            got = client.run(usage)
+        rss.update({f"worker {i + 1}": v[0] for i, v in enumerate(got.values())})
+        cpu.update({f"worker {i + 1}": v[1] for i, v in enumerate(got.values())})
     startup = t1b - t0
     seconds = t2 - t1b
 else:
     _s, files, _r = build_report(paths)
     t2 = time.perf_counter()
     startup, seconds = t1 - t0, t2 - t1
-rss["process"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+u1 = resource.getrusage(resource.RUSAGE_SELF)
+rss["process"] = hwm()
+cpu["process"] = u1.ru_utime + u1.ru_stime - u0.ru_utime - u0.ru_stime
 print(json.dumps({"messages": sum(f["messages"] for f in files), "seconds": seconds, "startup": startup,
-                  "rss": rss}))
+                  "rss": rss, "cpu": cpu}))
 """
 
 
@@ -174,18 +187,23 @@ def main() -> None:
             print(f"  round {r + 1}: {name}: {m['messages'] / m['seconds']:,.0f} msgs/s", file=sys.stderr, flush=True)
     floor = [m["messages"] / m["seconds"] for m in got[next(iter(passes))]]
     print(f"{args.rounds} rounds, load average {min(loads):.1f}-{max(loads):.1f} at the passes' starts")
-    print(f"{'pass':40} {'msgs/s median (min-max)':>28} {'/ floor':>16} {'start-up s':>11}  peak RSS MiB")
+    print(f"{'pass':40} {'msgs/s median (min-max)':>28} {'/ floor':>16} {'start-up s':>11}")
     for name, runs in got.items():
         rates = [m["messages"] / m["seconds"] for m in runs]
         ratios = [r / f for r, f in zip(rates, floor)]
         start = statistics.median(m["startup"] for m in runs)
-        rss = {k: max(m["rss"].get(k, 0) for m in runs) for k in runs[0]["rss"]}
-        mem = ", ".join(f"{k} {v:.0f}" for k, v in rss.items())
         print(
             f"{name:40} {statistics.median(rates):>10,.0f} ({min(rates):,.0f}-{max(rates):,.0f})"
             f" {statistics.median(ratios):>7.2f} ({min(ratios):.2f}-{max(ratios):.2f})"
-            f" {start:>8.2f}  {mem}"
+            f" {start:>8.2f}"
         )
+    print("per process: peak RSS MiB (largest over rounds), CPU s (median; a worker's includes its start-up)")
+    for name, runs in got.items():
+        procs = ", ".join(
+            f"{k} {max(m['rss'][k] for m in runs):.0f} MiB / {statistics.median(m['cpu'][k] for m in runs):.2f} s"
+            for k in runs[0]["rss"]
+        )
+        print(f"  {name:38} {procs}")
     print(f"messages per pass: {got[next(iter(passes))][0]['messages']:,}")
 
 

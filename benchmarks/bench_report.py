@@ -1,104 +1,185 @@
-"""swas_report throughput and peak memory over a generated recording.
+"""``rams info DIR`` on a day of recordings against the decode floor, and what the CRC checks cost.
 
-    .venv/bin/python benchmarks/bench_report.py [--messages 1000000]
+    .venv/bin/python benchmarks/bench_report.py [--dir /tmp/rams-day] [--messages 1.7e6] [--files 144]
+                                                [--rounds 3]
 
-Writes one RAMS recording with N /rams/inference messages (3 detections each,
-ground truth on every 10th frame; ``--schema-version 1`` writes the old layout),
-then streams it through the report in a subprocess and prints messages/s and
-the subprocess's peak RSS.
+Generates one device's day once into --dir (outside the repo): --files rotated
+files (144: the daemon's 10-minute files) written by the real Recorder
+(tests/fleet_data.py: inference at about 10 fps, ground truth on half the
+frames, pressure every third frame, events), about --messages in all. Then
+--rounds rounds, each pass once per round in a fresh process, the order
+reversed every other round:
+
+- ``rams info DIR``: the real command (run through runpy), timed from its
+  start to its exit, start-up included;
+- floor: mcap's reader with ``validate_crcs=True`` and a msgspec JSON decode of
+  every message, timed the same way (a whole process).
+
+Prints, per pass, the median msgs/s with the min-max over rounds, the ratio
+per round, and each process's own peak RSS (VmHWM: ru_maxrss would also count
+the parent it was started from). Then what checking the CRCs (chunk, data
+section, summary) costs: one process reads every file with RecordingReader,
+decoding every message (what ``rams info`` reads), alternately with
+``validate_crcs`` on and off, --rounds times each; CPU seconds, so the other
+work on a shared machine does not enter the difference.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import resource
-import subprocess
+import os
+import shutil
+import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from mcap.writer import CompressionType, Writer
-
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from rams_daemon.recording import schemas  # noqa: E402
+sys.path.insert(0, str(REPO / "tests"))
 
-TIERS = ("NANO", "SMALL", "MEDIUM")
+MSGS_PER_FRAME = 1.83  # inference + ground truth on half the frames + pressure every third
+
+HWM = """
+import atexit, sys
+def _hwm():
+    with open("/proc/self/status") as fh:  # VmHWM: this program's own peak (ru_maxrss also counts the parent's)
+        print("HWM", int(next(ln for ln in fh if ln.startswith("VmHWM:")).split()[1]) / 1024, file=sys.stderr)
+atexit.register(_hwm)
+"""
+
+INFO = (
+    HWM
+    + """
+import runpy
+sys.argv = ["rams", "info", sys.argv[1]]
+runpy.run_module("rams_daemon", run_name="__main__")
+"""
+)
+
+FLOOR = (
+    HWM
+    + """
+import glob
+import msgspec
+from mcap.reader import NonSeekingReader
+decode = msgspec.json.Decoder().decode
+for p in sorted(glob.glob(sys.argv[1] + "/*.mcap")):
+    with open(p, "rb") as fh:
+        for _s, _c, m in NonSeekingReader(fh, validate_crcs=True).iter_messages(log_time_order=False):
+            decode(m.data)
+"""
+)
+
+CRC = """
+import gc, glob, json, statistics, sys, time
+from rams_daemon.recording.read import RecordingReader
+paths = sorted(glob.glob(sys.argv[1] + "/*.mcap"))
+cpu = {True: [], False: []}
+for _ in range(int(sys.argv[2])):
+    for crc in (True, False):
+        gc.collect()
+        t0 = time.process_time()
+        for p in paths:
+            for _ in RecordingReader(p, validate_crcs=crc).messages():
+                pass
+        cpu[crc].append(time.process_time() - t0)
+print(json.dumps({"on": cpu[True], "off": cpu[False]}))
+"""
 
 
-def generate(path: Path, n: int, version: int = schemas.SCHEMA_VERSION) -> None:
-    with open(path, "wb") as fh:
-        w = Writer(fh, compression=CompressionType.ZSTD)
-        w.start(profile="rams")
-        ch = {}
-        for topic in (schemas.INFERENCE, schemas.GROUND_TRUTH, schemas.CONFIG):
-            name, data = schemas.schema_data(topic, version)
-            ch[topic] = w.register_channel(
-                topic, "json", w.register_schema(name, "jsonschema", data), metadata={"schema_version": str(version)}
-            )
-        gt = json.dumps({"label": "person", "kitti_type": "Pedestrian", "box": [100, 50, 140, 150], "ignore": False})
-        for i in range(1, n + 1):
-            t = i * 33_333_333
-            if i % 10 == 0:
-                w.add_message(ch[schemas.GROUND_TRUTH], t, f'{{"seq":{i},"source":"gen","objects":[{gt}]}}'.encode(), t)
-            tier = TIERS[(i // 50) % 3]
-            stamp = f'{{"sec":{t // 10**9},"nsec":{t % 10**9}}}'
-            times = (
-                f'"capture_ns":{t},"inference_ns":{t}'
-                if version == 1
-                else f'"capture_time":{stamp},"inference_time":{stamp}'
-            )
-            w.add_message(
-                ch[schemas.INFERENCE],
-                t,
-                (
-                    f'{{"seq":{i},{times},"source":"gen","frame_w":1242,"frame_h":375,'
-                    f'"tier":"{tier}","policy":"safety2","R":0.3,"stalled":false,"probe":false,'
-                    f'"latency_ms":{{"pre":1.0,"infer":{20 + i % 7},"post":0.5}},"detections":['
-                    f'{{"label":"person","class_id":0,"conf":0.8,"box":[101,52,139,149]}},'
-                    f'{{"label":"car","class_id":2,"conf":0.7,"box":[400,150,520,230]}},'
-                    f'{{"label":"car","class_id":2,"conf":0.4,"box":[700,160,760,210]}}],"vru":true}}'
-                ).encode(),
-                t,
-            )
-        w.finish()
+def generate(root: Path, messages: float, files: int) -> list[Path]:
+    from fleet_data import write_host_day
+
+    from rams_daemon.logsetup import configure
+
+    configure("error")
+    done = root / "day.json"
+    if done.is_file() and json.loads(done.read_text()) == {"messages": messages, "files": files}:
+        return sorted(root.glob("*.mcap"))
+    shutil.rmtree(root, ignore_errors=True)
+    frames = int(messages / MSGS_PER_FRAME / files) + 1
+    fps = frames * files / 86_400
+    t0 = time.perf_counter()
+    out = write_host_day(root / "w", "pi5-day", 0, files, frames, seed=1, fps=fps)
+    for p in out:
+        p.rename(root / p.name)
+    shutil.rmtree(root / "w")
+    done.write_text(json.dumps({"messages": messages, "files": files}))
+    print(f"generated {files} files with the Recorder in {time.perf_counter() - t0:.0f} s", flush=True)
+    return sorted(root.glob("*.mcap"))
+
+
+def timed(cmd: list[str]) -> tuple[float, float, str]:
+    """(wall seconds, peak RSS MiB as the child printed it, stdout) of a whole child process."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        actions = [(os.POSIX_SPAWN_DUP2, out.fileno(), 1), (os.POSIX_SPAWN_DUP2, err.fileno(), 2)]
+        t0 = time.perf_counter()
+        pid = os.posix_spawn(cmd[0], cmd, env, file_actions=actions)
+        _pid, status = os.waitpid(pid, 0)
+        wall = time.perf_counter() - t0
+        out.seek(0)
+        err.seek(0)
+        errors = err.read().decode()
+        if os.waitstatus_to_exitcode(status):
+            raise SystemExit(errors[-3000:])
+        hwm = [float(ln.split()[1]) for ln in errors.splitlines() if ln.startswith("HWM ")]
+        return wall, hwm[-1] if hwm else 0.0, out.read().decode()
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--messages", type=int, default=1_000_000)
-    ap.add_argument(
-        "--schema-version",
-        type=int,
-        default=None,
-        help="layout of the generated file (default: the current one; 1 reads the old layout)",
-    )
+    ap.add_argument("--dir", type=Path, default=Path("/tmp/rams-day"))
+    ap.add_argument("--messages", type=float, default=1.7e6)
+    ap.add_argument("--files", type=int, default=144)
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "big.mcap"
-        t0 = time.perf_counter()
-        generate(path, args.messages, args.schema_version or schemas.SCHEMA_VERSION)
-        print(
-            f"generated {args.messages} inference messages ({path.stat().st_size / 2**20:.1f} MiB) "
-            f"in {time.perf_counter() - t0:.0f} s"
-        )
-        t0 = time.perf_counter()
-        res = subprocess.run(
-            [sys.executable, str(REPO / "tools" / "swas_report.py"), str(path), "--json"],
-            capture_output=True,
-            text=True,
-        )
-        elapsed = time.perf_counter() - t0
-        if res.returncode:
-            raise SystemExit(res.stderr)
-        peak_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-        run = json.loads(res.stdout)["runs"][0]
-        print(
-            f"swas_report: {run['N']} inference messages in {elapsed:.1f} s = "
-            f"{run['N'] / elapsed:,.0f} messages/s; peak RSS {peak_mib:.0f} MiB"
-        )
+    paths = generate(args.dir, args.messages, args.files)
+    size = sum(p.stat().st_size for p in paths)
+    py = sys.executable
+    total = sum(count(p) for p in paths)
+    print(f"day: {len(paths)} files, {total:,} messages, {size / 2**20:.0f} MiB in {args.dir}; {os.cpu_count()} cores")
+    passes = {
+        "rams info DIR": [py, "-c", INFO, str(args.dir)],
+        "floor (mcap validate_crcs + msgspec)": [py, "-c", FLOOR, str(args.dir)],
+    }
+    rates: dict[str, list[float]] = {k: [] for k in passes}
+    rss: dict[str, float] = dict.fromkeys(passes, 0.0)
+    loads = []
+    for r in range(args.rounds):
+        for name in list(passes) if r % 2 == 0 else list(reversed(passes)):
+            loads.append(os.getloadavg()[0])
+            wall, peak, _out = timed(passes[name])
+            rates[name].append(total / wall)
+            rss[name] = max(rss[name], peak)
+            print(f"  round {r + 1}: {name}: {rates[name][-1]:,.0f} msgs/s", file=sys.stderr, flush=True)
+    print(f"{args.rounds} rounds, load average {min(loads):.1f}-{max(loads):.1f} at the passes' starts")
+    print(f"{'whole process, start-up included':40} {'msgs/s median (min-max)':>28}  peak RSS MiB")
+    for name, got in rates.items():
+        print(f"{name:40} {statistics.median(got):>10,.0f} ({min(got):,.0f}-{max(got):,.0f})  {rss[name]:.0f}")
+    ratios = [a / b for a, b in zip(rates["rams info DIR"], rates["floor (mcap validate_crcs + msgspec)"])]
+    print(f"rams info / floor: {statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})")
+    _w, _r, out = timed([py, "-c", CRC, str(args.dir), str(args.rounds)])
+    cpu = json.loads(out)
+    on, off = min(cpu["on"]), min(cpu["off"])
+    print(
+        f"CRC checks (chunk, data section, summary), reader decoding every message, CPU s: checked "
+        f"{on:.2f} (rounds {', '.join(f'{x:.2f}' for x in cpu['on'])}), not checked {off:.2f} "
+        f"(rounds {', '.join(f'{x:.2f}' for x in cpu['off'])}): {on - off:.2f} s, {100 * (on - off) / on:.1f} % "
+        f"of the read ({size / 2**20 / max(on - off, 1e-9):,.0f} MiB/s of file)"
+    )
+
+
+def count(path: Path) -> int:
+    from rams_daemon.recording.read import RecordingReader
+
+    reader = RecordingReader(path)
+    for _ in reader.messages([]):
+        pass
+    return reader.count
 
 
 if __name__ == "__main__":
