@@ -50,7 +50,9 @@ def hwm():
         return int(next(ln for ln in fh if ln.startswith("VmHWM:")).split()[1]) / 1024
 """
 
-FLOOR = HWM + """
+FLOOR = (
+    HWM
+    + """
 import json, resource, sys, time
 t0 = time.perf_counter()
 import msgspec
@@ -68,8 +70,11 @@ u = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"messages": n, "seconds": t2 - t1, "startup": t1 - t0,
                   "rss": {"process": hwm()}, "cpu": {"process": u.ru_utime + u.ru_stime}}))
 """
+)
 
-REPORT = HWM + """
+REPORT = (
+    HWM
+    + """
 import json, resource, sys, time
 t0 = time.perf_counter()
 from pathlib import Path
@@ -107,6 +112,7 @@ cpu["process"] = u1.ru_utime + u1.ru_stime - u0.ru_utime - u0.ru_stime
 print(json.dumps({"messages": sum(f["messages"] for f in files), "seconds": seconds, "startup": startup,
                   "rss": rss, "cpu": cpu}))
 """
+)
 
 
 def count(path: Path) -> int:

@@ -307,9 +307,7 @@ def _mix(tiers: Counter) -> str:
 
 def _layouts(strips: Counter) -> str:
     """Frames per input layout: ``letterboxed 10, folded in 2 strips 365``."""
-    return ", ".join(
-        f"{'letterboxed' if k == 1 else f'folded in {k} strips'} {n}" for k, n in sorted(strips.items())
-    )
+    return ", ".join(f"{'letterboxed' if k == 1 else f'folded in {k} strips'} {n}" for k, n in sorted(strips.items()))
 
 
 def _when(unix: object) -> str:

@@ -137,7 +137,8 @@ def frame_counts(
                 vru_gts.append(j)
     ranked = [(d["conf"], i, k) for i, d in enumerate(detections) if (k := _CLASS_OF.get(d["label"])) is not None]
     if not ranked:  # nothing of a matched class detected: every object is missed
-        return [(0, 0, len(vru_gts), 0, [])] + [(0, 0, len(g), 0, []) for g in gts]
+        missed: list[Counts] = [(0, 0, len(vru_gts), 0, [])]
+        return missed + [(0, 0, len(g), 0, []) for g in gts]
     ranked.sort(key=itemgetter(0), reverse=True)  # sort(reverse=True) is stable
     if not gt:  # nothing to find: every detection that counts is a false positive
         vru = [(c, False) for c, _i, _k in ranked if c >= conf_floor]
