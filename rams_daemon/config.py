@@ -12,12 +12,14 @@ from __future__ import annotations
 import dataclasses
 import ipaddress
 import os
+import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ConfigError
+from .tiers import TierName
 from .typedtoml import (
     MAX_DEPTH,
     apply_overrides,
@@ -464,7 +466,7 @@ class ProbeParams:
         "least every interval_s, so a VRU the cheap tier misses is found within one interval (a probe "
         "that finds one starts the normal lock).",
     )
-    tier: Literal["NANO", "SMALL", "MEDIUM"] = setting(
+    tier: TierName = setting(
         "MEDIUM",
         doc='Probe tier: "NANO", "SMALL" or "MEDIUM".',
     )
@@ -546,10 +548,12 @@ class DeadlineParams:
     )
 
 
-POLICY_NAMES = ("threshold", "predictive", "adaptive", "safety", "safety2", "fixed-nano", "fixed-small", "fixed-medium")
+# The policies by name: the policies module's registry builds one per name (tests/test_vocab.py checks
+# they agree); the parameter tables above stay in this light module, which every command imports.
 PolicyName = Literal[
     "threshold", "predictive", "adaptive", "safety", "safety2", "fixed-nano", "fixed-small", "fixed-medium"
 ]
+POLICY_NAMES: tuple[str, ...] = typing.get_args(PolicyName)
 
 
 @dataclass(frozen=True)

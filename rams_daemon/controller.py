@@ -15,7 +15,7 @@ from .guards import LatencyDeadline, ProbeSchedule
 from .models import InferenceResult
 from .policies import Policy, vru_events
 from .pressure import PressureSample, PressureSource
-from .tiers import Tier
+from .tiers import SwitchReason, Tier
 
 log = structlog.get_logger(__name__)
 
@@ -30,7 +30,7 @@ class TierSwitch:
     from_tier: Tier | None
     to_tier: Tier
     r: float | None
-    reason: str  # pressure | vru-lock | stall | stall-recovered | start | probe | deadline | deadline-retry
+    reason: SwitchReason
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,7 +40,7 @@ class Decision:
     tier: Tier
     sample: PressureSample | None
     stalled: bool
-    reason: str  # pressure | vru-lock | stall | stall-recovered | probe | deadline | deadline-retry
+    reason: SwitchReason  # never "start": that is the first switch's
     probe: bool = False
 
 

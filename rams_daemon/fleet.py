@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 from .errors import UnavailableError, UsageError
 from .report.runs import FileReport, label_runs, read_runs
 from .scheduler import Scheduler, parse_spec
+from .tiers import TIER_NAMES
 
 if TYPE_CHECKING:  # imported where used: a Dask worker loads them only for a sweep
     from .detcache import DetectionCache
@@ -232,9 +233,7 @@ FLEET_COLUMNS = [
 
 
 def _row(d: DeviceDay) -> list[str]:
-    mix = " / ".join(
-        f"{100 * d.tiers.get(t, 0) / d.frames:.0f}" if d.frames else "-" for t in ("NANO", "SMALL", "MEDIUM")
-    )
+    mix = " / ".join(f"{100 * d.tiers.get(t, 0) / d.frames:.0f}" if d.frames else "-" for t in TIER_NAMES)
     return [
         d.host,
         d.day,

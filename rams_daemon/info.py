@@ -23,10 +23,10 @@ from .errors import DataError, NoInputError, RamsError, RecordingLocked
 from .recording import damage, schemas
 from .recording.read import RecordingReader
 from .recording.writer import ACTIVE_SUFFIX
+from .tiers import TIER_NAMES as TIERS
 
 DAMAGED_SUFFIX = ".damaged"  # rams recover keeps an incompletely recovered original under this name
 CLOSED, RECORDING, NOT_CLOSED, DAMAGED, FOREIGN = "closed", "recording", "not closed", "damaged", "not RAMS"
-TIERS = ("NANO", "SMALL", "MEDIUM")
 
 
 @dataclass

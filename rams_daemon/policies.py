@@ -19,7 +19,7 @@ from typing import Any
 
 from .config import POLICY_NAMES, PolicyConfig
 from .pressure import PressureSample
-from .tiers import Tier
+from .tiers import SwitchReason, Tier
 from .tracker import Track, VruTracker
 from .vru import VRU_LABELS
 from .yolo import Detection
@@ -81,7 +81,7 @@ class Policy:
         *,
         now: float | None = None,
         frame_size: tuple[int, int] | None = None,
-    ) -> tuple[Tier, str]:
+    ) -> tuple[Tier, SwitchReason]:
         """Tier for the next inference and why: ``pressure`` or ``vru-lock``.
 
         ``recent_detections`` are observed first (for callers that do not call
@@ -313,7 +313,7 @@ def reference_area(area_px: float, frame_size: tuple[int, int] | None, area_ref_
     return area_px * (area_ref_width / frame_size[0]) ** 2
 
 
-_CLASSES = {
+POLICIES: dict[str, type[Policy]] = {  # the policies by name (the fixed baselines are "fixed-<tier>")
     "threshold": ThresholdPolicy,
     "predictive": PredictivePolicy,
     "adaptive": AdaptivePolicy,
@@ -331,7 +331,7 @@ def make_policy(name: str, theta_low: float, theta_high: float, **params: Any) -
             raise ValueError(f"unknown policy {name!r} (expected one of {', '.join(POLICY_NAMES)})") from None
         return FixedPolicy(tier, theta_low, theta_high, **params)
     try:
-        cls = _CLASSES[name]
+        cls = POLICIES[name]
     except KeyError:
         raise ValueError(f"unknown policy {name!r} (expected one of {', '.join(POLICY_NAMES)})") from None
     return cls(theta_low, theta_high, **params)
@@ -341,7 +341,7 @@ def policy_from_config(cfg: PolicyConfig, theta_low: float, theta_high: float, n
     """The configured policy (or ``name``) with its ``[policy.NAME]`` parameters."""
     name = name or cfg.name
     params: dict[str, Any] = {"vru_conf": cfg.vru_conf}
-    if name in _CLASSES:
+    if name in POLICIES:
         params.update(asdict(getattr(cfg, name)))
     if name in ("safety", "safety2") and cfg.track.enabled:
         params["track"] = cfg.track

@@ -10,6 +10,7 @@ from typing import Any
 
 from .atomicfile import write_atomic
 from .errors import StatusError
+from .tiers import TIER_NAMES
 
 STATUS_NAME = "status.json"
 # Fields format_status does arithmetic on: each must be a number (or absent / null).
@@ -102,8 +103,7 @@ def _mix(counts: dict[str, Any]) -> str:
     total = sum(n for n in counts.values() if isinstance(n, int))
     if not total:
         return "-"
-    order = ["NANO", "SMALL", "MEDIUM"]
-    names = sorted(counts, key=lambda t: order.index(t) if t in order else len(order))
+    names = sorted(counts, key=lambda t: TIER_NAMES.index(t) if t in TIER_NAMES else len(TIER_NAMES))
     return ", ".join(f"{t} {counts[t]} ({counts[t] / total:.0%})" for t in names if counts[t])
 
 

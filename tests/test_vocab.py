@@ -91,3 +91,46 @@ def test_rams_exits_70_not_1_on_an_internal_error(monkeypatch, capsys):
     monkeypatch.setitem(cli.COMMANDS, "version", bug)
     assert cli.main(["version"]) == exitcodes.EX_SOFTWARE == 70
     assert "ZeroDivisionError: a bug" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- one definition per concept
+def test_each_vocabulary_comes_from_its_home():
+    import typing
+
+    from rams_daemon import config, policies, sources, tiers
+    from rams_daemon.recording import messages
+
+    assert typing.get_args(tiers.TierName) == tiers.TIER_NAMES == tuple(t.name for t in Tier)
+    assert messages.TierName is tiers.TierName and messages.SwitchReason is tiers.SwitchReason
+    assert config.ProbeParams.__annotations__["tier"] in ("TierName", tiers.TierName)
+    assert config.POLICY_NAMES == typing.get_args(config.PolicyName)
+    assert set(policies.POLICIES) | {f"fixed-{t.key}" for t in Tier} == set(config.POLICY_NAMES)
+    assert tuple(sources.SCHEMES) == config.SOURCE_SCHEMES
+
+
+def _package_sources():
+    from pathlib import Path
+
+    import rams_daemon
+
+    root = Path(rams_daemon.__file__).parent
+    return {p.relative_to(root).as_posix(): p.read_text() for p in root.rglob("*.py")}
+
+
+@pytest.mark.parametrize(
+    "words, home",
+    [
+        (("NANO", "SMALL", "MEDIUM"), "tiers.py"),
+        (("threshold", "predictive", "adaptive", "safety", "safety2"), "config.py"),
+        (("v4l2://", "gst:", "rtsp://"), "config.py"),
+        (("stall-recovered", "deadline-retry"), "tiers.py"),
+    ],
+    ids=["tiers", "policies", "schemes", "switch reasons"],
+)
+def test_no_module_spells_a_vocabulary_out_again(words, home):
+    """A list of the vocabulary's words, quoted one after another, appears in its home only."""
+    import re
+
+    spelled = re.compile(r"""['"]\s*,\s*['"]""".join(re.escape(w) for w in words))
+    found = [name for name, text in _package_sources().items() if spelled.search(text) and name != home]
+    assert found == [], f"{words} spelled out in {found}; import it from {home}"

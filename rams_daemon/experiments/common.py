@@ -13,6 +13,7 @@ import psutil
 
 from ..config import Config
 from ..models import ModelLibrary
+from ..policies import POLICIES
 from ..pressure import PressureSampler
 from ..report.metrics import Histogram
 from ..report.render import fmt, tier_mix
@@ -21,7 +22,7 @@ from . import prose
 from .claims import Claim, table
 from .harness import Frame, RunResult, run_policy
 
-PAPER_POLICIES = ("threshold", "predictive", "adaptive", "safety", "safety2")
+PAPER_POLICIES = tuple(POLICIES)  # the five of the paper, without the fixed baselines
 FIXED = ("fixed-nano", "fixed-small", "fixed-medium")
 TIER_NAMES = [t.name for t in Tier]
 

@@ -33,6 +33,7 @@ from msgspec import Meta
 
 from ..errors import DataError
 from ..logsetup import json_default
+from ..tiers import SwitchReason, TierName
 
 if sys.version_info >= (3, 11):
     from typing import NotRequired, get_type_hints
@@ -73,10 +74,6 @@ Pixels = Annotated[int, Meta(ge=0)]
 Unit = Annotated[float, Meta(ge=0.0, le=1.0)]
 Ms = Annotated[float, Meta(ge=0.0, le=MAX_LATENCY_MS, description="ms")]
 Box = Annotated[list[float], Meta(min_length=4, max_length=4, description="x1, y1, x2, y2 in frame pixels")]
-TierName = Literal["NANO", "SMALL", "MEDIUM"]
-SwitchReason = Literal[
-    "start", "pressure", "vru-lock", "stall", "stall-recovered", "probe", "deadline", "deadline-retry"
-]
 
 
 class Time(TypedDict):

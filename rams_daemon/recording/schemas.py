@@ -22,6 +22,7 @@ from typing import Any, get_args
 
 import msgspec
 
+from ..tiers import SwitchReason, TierName
 from .messages import (
     ANNOTATIONS,
     CALIBRATION,
@@ -36,8 +37,6 @@ from .messages import (
     SCHEMA_VERSION,
     TIER_SWITCH,
     TOPICS,
-    SwitchReason,
-    TierName,
 )
 
 __all__ = [

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from ..config import SourceConfig
+from ..config import SOURCE_SCHEMES, SourceConfig
 from ..errors import SourceError
 from .base import Capture, Frame, FrameSource
 from .credentials import read_credentials, with_credentials
@@ -25,15 +25,17 @@ __all__ = [
     "open_source",
 ]
 
-# URI scheme -> factory(rest of the URI, source config): the one place a scheme is known.
+# URI scheme -> factory(rest of the URI, source config); the scheme names are the configuration's,
+# which validates URIs before any source is built.
+V4L2, GST, RTSP, RTSPS, FILE, DIR = SOURCE_SCHEMES
 SourceFactory = Callable[[str, SourceConfig], FrameSource]
 SCHEMES: dict[str, SourceFactory] = {
-    "v4l2://": lambda dev, cfg: V4L2Source(dev, width=cfg.width, height=cfg.height, fps=cfg.fps, fourcc=cfg.fourcc),
-    "gst:": lambda pipeline, cfg: GstSource(pipeline),
-    "rtsp://": lambda rest, cfg: GstSource(f"uridecodebin uri=rtsp://{rest} ! videoconvert ! appsink"),
-    "rtsps://": lambda rest, cfg: GstSource(f"uridecodebin uri=rtsps://{rest} ! videoconvert ! appsink"),
-    "file:": lambda path, cfg: FileSource(path, loop=cfg.loop, realtime=cfg.realtime, fps=cfg.fps),
-    "dir:": lambda path, cfg: DirSource(path, fps=cfg.dir_fps, loop=cfg.loop, realtime=cfg.realtime),
+    V4L2: lambda dev, cfg: V4L2Source(dev, width=cfg.width, height=cfg.height, fps=cfg.fps, fourcc=cfg.fourcc),
+    GST: lambda pipeline, cfg: GstSource(pipeline),
+    RTSP: lambda rest, cfg: GstSource(f"uridecodebin uri={RTSP}{rest} ! videoconvert ! appsink"),
+    RTSPS: lambda rest, cfg: GstSource(f"uridecodebin uri={RTSPS}{rest} ! videoconvert ! appsink"),
+    FILE: lambda path, cfg: FileSource(path, loop=cfg.loop, realtime=cfg.realtime, fps=cfg.fps),
+    DIR: lambda path, cfg: DirSource(path, fps=cfg.dir_fps, loop=cfg.loop, realtime=cfg.realtime),
 }
 
 
