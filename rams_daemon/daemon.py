@@ -49,7 +49,7 @@ from .redact import redact_value
 from .sensors import describe_throttle
 from .sources import Capture, open_source
 from .sources.outcome import check_inputs, exit_code
-from .status import write_status
+from .status import LiveStatus, Status, write_status
 from .systemd import Notifier
 
 log = structlog.get_logger(__name__)
@@ -326,47 +326,48 @@ class Daemon:
     def fps(self) -> float:
         return self.stats.fps()
 
-    def status(self) -> dict[str, Any]:
+    def status(self) -> Status:
         """What status.json, the metrics and the live view show (credentials masked)."""
         run, cal, rec = self.running, self.calibration, self.recorder
         assert run is not None
         ctl = run.controller
-        return redact_value(
-            {
-                "state": self.state,
-                "pid": os.getpid(),
-                "tier": ctl.tier.name if ctl.tier is not None else None,
-                "policy": ctl.policy.name,
-                "fps": self.fps(),
-                "frames": ctl.frames,
-                "R": self.stats.last_r,
-                "theta_low": cal.theta_low if cal else None,
-                "theta_high": cal.theta_high if cal else None,
-                "calibration_rejected": cal.rejected if cal else None,
-                "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
-                "switches": ctl.switches,
-                "stalls": ctl.stalls,
-                "dropped": run.capture.dropped,
-                "probes": ctl.probe.probes if ctl.probe else 0,
-                "frame_errors": self.frame_errors,
-                "recording": {
-                    "file": str(rec.active_path) if rec and rec.active_path else None,
-                    "bytes": rec.active_bytes if rec else 0,
-                    "degraded": rec.degraded if rec else None,
-                    "messages": rec.stats.messages if rec else 0,
-                    "dropped": rec.stats.dropped if rec else 0,
-                    "deleted_files": rec.stats.deleted_files if rec else 0,
-                    **storage(self.cfg.recording.dir),
-                },
-                "source": self.cfg.source.uri,
-                "source_state": run.capture.state,
-                "source_waiting": run.capture.waiting(),
-                "source_errors": run.capture.errors,
-                "source_stalls": run.capture.stalls,
-                "status_interval_s": self.cfg.daemon.status_interval_s,
-                "live": self.live.stats() if self.live else None,
-            }
-        )
+        free, total = storage(self.cfg.recording.dir)
+        status: Status = {
+            "state": self.state,
+            "pid": os.getpid(),
+            "tier": ctl.tier.name if ctl.tier is not None else None,
+            "policy": ctl.policy.name,
+            "fps": self.fps(),
+            "frames": ctl.frames,
+            "R": self.stats.last_r,
+            "theta_low": cal.theta_low if cal else None,
+            "theta_high": cal.theta_high if cal else None,
+            "calibration_rejected": cal.rejected if cal else None,
+            "tier_counts": {t.name: n for t, n in ctl.tier_counts.items()},
+            "switches": ctl.switches,
+            "stalls": ctl.stalls,
+            "dropped": run.capture.dropped,
+            "probes": ctl.probe.probes if ctl.probe else 0,
+            "frame_errors": self.frame_errors,
+            "recording": {
+                "file": str(rec.active_path) if rec and rec.active_path else None,
+                "bytes": rec.active_bytes if rec else 0,
+                "degraded": rec.degraded if rec else None,
+                "messages": rec.stats.messages if rec else 0,
+                "dropped": rec.stats.dropped if rec else 0,
+                "deleted_files": rec.stats.deleted_files if rec else 0,
+                "free_bytes": free,
+                "fs_bytes": total,
+            },
+            "source": self.cfg.source.uri,
+            "source_state": run.capture.state,
+            "source_waiting": run.capture.waiting(),
+            "source_errors": run.capture.errors,
+            "source_stalls": run.capture.stalls,
+            "status_interval_s": self.cfg.daemon.status_interval_s,
+            "live": cast(LiveStatus, self.live.stats()) if self.live else None,
+        }
+        return cast(Status, redact_value(status))
 
     def _periodic(self) -> None:
         now = time.monotonic()
@@ -512,13 +513,13 @@ def _size_of(path: Path | None) -> int:
         return 0
 
 
-def storage(path: str) -> dict[str, int | None]:
+def storage(path: str) -> tuple[int | None, int | None]:
     """Free and total bytes of the filesystem the recordings are on (None when it cannot be read)."""
     try:
         usage = shutil.disk_usage(path)
     except OSError:
-        return {"free_bytes": None, "fs_bytes": None}
-    return {"free_bytes": usage.free, "fs_bytes": usage.total}
+        return None, None
+    return usage.free, usage.total
 
 
 def check_record_dir(path: str) -> None:

@@ -13,7 +13,6 @@ redirect (``write_to_textfile``'s temporary has a predictable name).
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any
 
 import structlog
 from prometheus_client import CollectorRegistry, Histogram, generate_latest
@@ -31,6 +30,7 @@ from .config import Config
 from .controller import StepResult
 from .logsetup import LogThrottle
 from .pipeline import BaseSink, PipelineFrame
+from .status import Status
 from .tiers import Tier
 
 log = structlog.get_logger(__name__)
@@ -50,7 +50,7 @@ class StatusCollector:
     """Turns the newest ``Daemon.status()`` into metric families."""
 
     def __init__(self) -> None:
-        self.status: dict[str, Any] | None = None
+        self.status: Status | None = None
 
     def collect(self) -> Iterator[Metric]:
         st = self.status
@@ -61,16 +61,16 @@ class StatusCollector:
         for tier in Tier:
             frames.add_metric([tier.name], counts.get(tier.name, 0))
         yield frames
-        for name, key, doc in (
-            ("rams_stalls", "stalls", "Frames run on the fail-safe tier because the pressure monitor stalled"),
-            ("rams_tier_switches", "switches", "Tier switches (the first choice excluded)"),
-            ("rams_probes", "probes", "Probe frames run on a higher tier"),
-            ("rams_dropped_frames", "dropped", "Camera frames dropped before inference (the loop was busy)"),
-            ("rams_frame_errors", "frame_errors", "Frames that failed and were skipped"),
-            ("rams_source_errors", "source_errors", "Frame source errors: failed reads and stalls"),
-            ("rams_source_stalls", "source_stalls", "Times the source stalled (connected, no frame)"),
+        for name, count, doc in (
+            ("rams_stalls", st.get("stalls"), "Frames run on the fail-safe tier because the pressure monitor stalled"),
+            ("rams_tier_switches", st.get("switches"), "Tier switches (the first choice excluded)"),
+            ("rams_probes", st.get("probes"), "Probe frames run on a higher tier"),
+            ("rams_dropped_frames", st.get("dropped"), "Camera frames dropped before inference (the loop was busy)"),
+            ("rams_frame_errors", st.get("frame_errors"), "Frames that failed and were skipped"),
+            ("rams_source_errors", st.get("source_errors"), "Frame source errors: failed reads and stalls"),
+            ("rams_source_stalls", st.get("source_stalls"), "Times the source stalled (connected, no frame)"),
         ):
-            yield CounterMetricFamily(name, doc, value=st.get(key) or 0)
+            yield CounterMetricFamily(name, doc, value=count or 0)
         rec = st["recording"]
         yield CounterMetricFamily("rams_recording_messages", "Messages recorded", value=rec["messages"])
         yield CounterMetricFamily(
@@ -84,12 +84,12 @@ class StatusCollector:
             "1 while recording is degraded (write errors, disk full), 0 when healthy or off",
             value=1 if rec["degraded"] else 0,
         )
-        for key, name, doc in (
-            ("free_bytes", "rams_storage_free_bytes", "Free space on the recording filesystem (bytes)"),
-            ("fs_bytes", "rams_storage_size_bytes", "Size of the recording filesystem (bytes)"),
+        for size, name, doc in (
+            (rec.get("free_bytes"), "rams_storage_free_bytes", "Free space on the recording filesystem (bytes)"),
+            (rec.get("fs_bytes"), "rams_storage_size_bytes", "Size of the recording filesystem (bytes)"),
         ):
-            if rec.get(key) is not None:
-                yield GaugeMetricFamily(name, doc, value=rec[key])
+            if size is not None:
+                yield GaugeMetricFamily(name, doc, value=size)
         yield CounterMetricFamily(
             "rams_retention_deleted_files",
             "Recording files retention deleted (age, byte budget, free-space floor)",
@@ -114,10 +114,10 @@ class StatusCollector:
                 "Resource-pressure index R(t) of the last step (0 idle .. 1 saturated)",
                 value=st["R"],
             )
-        for key in ("theta_low", "theta_high"):
-            if st.get(key) is not None:
+        for key, theta in (("theta_low", st.get("theta_low")), ("theta_high", st.get("theta_high"))):
+            if theta is not None:
                 yield GaugeMetricFamily(
-                    f"rams_calibration_{key}_ratio", f"Calibrated threshold {key} on R(t)", value=st[key]
+                    f"rams_calibration_{key}_ratio", f"Calibrated threshold {key} on R(t)", value=theta
                 )
         yield GaugeMetricFamily(
             "rams_calibration_rejected",
@@ -163,7 +163,7 @@ class MetricsSink(BaseSink):
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
         self.latency.labels(step.tier.name).observe(step.result.latency_ms.total / 1000.0)
 
-    def on_status(self, status: dict[str, Any]) -> None:
+    def on_status(self, status: Status) -> None:
         self.collector.status = status
         try:
             write_atomic(self.path, generate_latest(self.registry), fsync=False)

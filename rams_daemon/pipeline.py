@@ -22,6 +22,7 @@ from .controller import Controller, InferFn, StepResult, TierSwitch
 from .guards import LatencyDeadline, ProbeSchedule, guards_from_config
 from .policies import Policy, policy_from_config
 from .pressure import PressureSample, PressureSource
+from .status import Status
 
 log = structlog.get_logger(__name__)
 
@@ -61,7 +62,7 @@ class Sink(Protocol):
 
     def on_pressure(self, sample: PressureSample) -> None: ...
 
-    def on_status(self, status: dict[str, Any]) -> None: ...
+    def on_status(self, status: Status) -> None: ...
 
     def on_header(self, messages: dict[str, dict[str, Any]]) -> None: ...
 
@@ -83,7 +84,7 @@ class BaseSink:
     def on_pressure(self, sample: PressureSample) -> None:
         """Every monitor sample, from the monitor's thread (not one per frame)."""
 
-    def on_status(self, status: dict[str, Any]) -> None:
+    def on_status(self, status: Status) -> None:
         """The daemon's status (Daemon.status()) every daemon.status_interval_s."""
 
     def on_header(self, messages: dict[str, dict[str, Any]]) -> None:
@@ -117,7 +118,7 @@ class Sinks(list[Sink]):
     def on_pressure(self, sample: PressureSample) -> None:
         self._each("on_pressure", sample)
 
-    def on_status(self, status: dict[str, Any]) -> None:
+    def on_status(self, status: Status) -> None:
         self._each("on_status", status)
 
     def on_header(self, messages: dict[str, dict[str, Any]]) -> None:

@@ -33,6 +33,7 @@ import numpy as np
 import structlog
 
 from .models import InferenceResult, InputBuffer, ModelLibrary
+from .status import Status
 from .tiers import Tier
 from .yolo import Letterbox
 
@@ -236,7 +237,7 @@ class BackgroundSink:
     def on_pressure(self, sample: Any) -> None:
         self._queue.put(("on_pressure", (sample,)))
 
-    def on_status(self, status: dict) -> None:
+    def on_status(self, status: Status) -> None:
         self._queue.put(("on_status", (status,)))
 
     def on_header(self, messages: dict) -> None:
