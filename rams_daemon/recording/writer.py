@@ -281,6 +281,9 @@ class Recorder:
             opened = self._file = _OpenFile(self.dir / name, self.cfg.compression, self._chunk_size)
             for topic, payload in self.header().items():
                 self._write(topic, payload)
+            if self.degraded and self._degraded_event is not None:  # emitted while nothing could be written
+                at_ns, event = self._degraded_event
+                self._write(schemas.EVENTS, dict(event), log_time_ns=at_ns)  # this file carries it, after its header
             self._file.flush()
         except OSError as exc:
             if opened is not None:  # a failed open removes its own file (disk-full retries)
@@ -291,10 +294,7 @@ class Recorder:
         if self.degraded:
             log.info("recording resumed", path=str(self._file.path))
             self.degraded = None
-            if self._degraded_event is not None:  # emitted while nothing could be written: this file carries it
-                at_ns, payload = self._degraded_event
-                self._degraded_event = None
-                self._write(schemas.EVENTS, payload, log_time_ns=at_ns)
+            self._degraded_event = None
             self._emit("recording-resumed", {"path": str(self._file.path)})
         self._last_flush = self._last_fsync = time.monotonic()
         log.info("recording file opened", path=str(self._file.path))
