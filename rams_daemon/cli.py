@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from . import __version__
-from .command import Parser, count, seconds, stdout_guard
+from .command import Parser, config_args, count, seconds, stdout_guard
 from .config import POLICY_NAMES, load_config
 from .errors import RamsError
 from .exitcodes import EX_DATAERR, EX_INTERRUPTED, EX_IOERR, EX_NOT_RUNNING, EX_SOFTWARE, EX_TEMPFAIL
@@ -35,25 +35,14 @@ def _delegated(name: str) -> Callable[[list[str]], int]:
     return report_main
 
 
-def _config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="PATH", help="configuration file (default: $RAMS_CONFIG, else /etc/rams.toml)")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY.PATH=VALUE",
-        help="override one key (TOML value), e.g. --set policy.safety2.window_s=0.8",
-    )
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="rams", description="RAMS perception appliance")  # usage errors exit 64
     parser.add_argument("--version", action="version", version=f"rams {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("run", help="run the daemon")
-    _config_args(p)
+    p.set_defaults(handler=cmd_run)
+    config_args(p)
     p.add_argument("--source", metavar="URI", help="v4l2:///dev/videoN, gst:PIPELINE, file:PATH, dir:PATH")
     p.add_argument("--record-dir", metavar="DIR", help="where MCAP recordings go")
     p.add_argument("--policy", choices=POLICY_NAMES)
@@ -61,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-frames", type=count, metavar="N", help="stop after N processed frames (>= 1)")
 
     p = sub.add_parser("calibrate", help="re-measure idle pressure, print and save the thresholds")
-    _config_args(p)
+    p.set_defaults(handler=cmd_calibrate)
+    config_args(p)
     p.add_argument("--no-save", action="store_true", help="do not persist the result")
     p.add_argument(
         "--force",
@@ -77,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = sub.add_parser("check-config", help="validate a configuration file (exit 78 if invalid)")
+    p.set_defaults(handler=cmd_check_config)
     p.add_argument("path", nargs="?", help="file to check (default: $RAMS_CONFIG, else /etc/rams.toml)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     p.add_argument(
@@ -86,13 +77,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = sub.add_parser("recover", help="turn leftover *.mcap.active files into valid MCAP")
+    p.set_defaults(handler=cmd_recover)
     p.add_argument("paths", nargs="+", metavar="PATH", help="files or recording directories")
 
     p = sub.add_parser("info", help="what is in recordings: duration, topics, tiers, R, events, health")
+    p.set_defaults(handler=cmd_info)
     p.add_argument("paths", nargs="+", type=Path, metavar="FILE|DIR")
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("export", help="recordings as a ROS 2 bag (vision_msgs detections, images, tiers)")
+    p.set_defaults(handler=cmd_export)
     p.add_argument("paths", nargs="+", type=Path, metavar="RECORDING", help="files or recording directories")
     p.add_argument("--ros2", required=True, type=Path, metavar="OUT", help="the bag directory to create")
     p.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap", help="bag storage (default mcap)")
@@ -104,17 +98,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = sub.add_parser("status", help="print the running daemon's state")
-    _config_args(p)
+    p.set_defaults(handler=cmd_status)
+    config_args(p)
     p.add_argument("--runtime-dir", metavar="DIR", help="where status.json is (default from config)")
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("loadgen", help="occupy a fraction of the CPU (one process per core)")
+    p.set_defaults(handler=cmd_loadgen)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--level", default="moderate", help="0..1 or idle|light|moderate|heavy|burst (default moderate)")
     g.add_argument("--steps", help="seconds:level,... e.g. 0:0,5:0.8,15:0")
     p.add_argument("--duration", type=seconds, default=10.0, metavar="S", help="total seconds (default 10)")
 
     p = sub.add_parser("models", help="model tools")
+    p.set_defaults(handler=cmd_models)
     msub = p.add_subparsers(dest="models_command", required=True)
     q = msub.add_parser("quantize", help="INT8 (static QDQ, per-channel) copy of a YOLOv8 ONNX model")
     q.add_argument("model", metavar="MODEL.onnx")
@@ -132,20 +129,21 @@ def build_parser() -> argparse.ArgumentParser:
         "profile",
         help="measure each configured tier's accuracy on labelled frames (the SWAS weights, models.accuracy_file)",
     )
-    _config_args(pr)
+    config_args(pr)
     pr.add_argument("--labels", required=True, type=Path, metavar="DIR", help="KITTI object layout (image_2, label_2)")
     pr.add_argument("--out", type=Path, metavar="FILE.json", help="write the tier-accuracy file here (default: stdout)")
     pr.add_argument("--frames", type=count, metavar="N", help="the first N frames only")
 
     p = sub.add_parser("detect", help="run one tier on images: a line per image, optionally saved with boxes")
-    _config_args(p)
+    p.set_defaults(handler=cmd_detect)
+    config_args(p)
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE|DIR", help="image files, or folders of them")
     p.add_argument("--tier", choices=[t.name for t in Tier], default=Tier.MEDIUM.name, help="default MEDIUM")
     p.add_argument("--save", type=Path, metavar="DIR", help="write each image with its boxes drawn into DIR")
     p.add_argument("--json", action="store_true", help="one JSON object per image instead of a line")
 
-    sub.add_parser("version", help="print the version")
-    COMMANDS.update(add_sweep_commands(sub))
+    sub.add_parser("version", help="print the version").set_defaults(handler=cmd_version)
+    add_sweep_commands(sub)
     for name, text in DELEGATED_HELP.items():  # listed here; main() hands their argv over whole
         sub.add_parser(name, help=text, add_help=False)
     return parser
@@ -167,7 +165,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     cfg = effective_config(opts)
     _setup_logging(cfg.logging.level, cfg.logging.format)
-    return run(opts)
+    return run(opts, cfg=cfg)
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -406,19 +404,9 @@ def cmd_detect(args: argparse.Namespace) -> int:
     return EX_DATAERR if unreadable else 0
 
 
-COMMANDS = {
-    "run": cmd_run,
-    "detect": cmd_detect,
-    "calibrate": cmd_calibrate,
-    "check-config": cmd_check_config,
-    "recover": cmd_recover,
-    "info": cmd_info,
-    "export": cmd_export,
-    "status": cmd_status,
-    "loadgen": cmd_loadgen,
-    "models": cmd_models,
-    "version": lambda _a: print(f"rams {__version__}") or 0,
-}
+def cmd_version(_args: argparse.Namespace) -> int:
+    print(f"rams {__version__}")
+    return 0
 
 
 @stdout_guard  # `rams info DIR | head`: exit 141, no traceback (command.py)
@@ -428,7 +416,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _delegated(argv[0])(argv[1:])
     args = build_parser().parse_args(argv)
     try:
-        return COMMANDS[args.command](args)
+        handler: Callable[[argparse.Namespace], int] = args.handler
+        return handler(args)
     except RamsError as exc:  # each error type carries its sysexits code (errors.py)
         print(f"error: {redact(str(exc))}", file=sys.stderr)
         return exc.exit_code

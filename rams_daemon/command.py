@@ -72,6 +72,21 @@ class StdoutClosed(BaseException):
     Exception (a sink in the frame loop): not an Exception, so it reaches stdout_guard."""
 
 
+def config_args(p: argparse.ArgumentParser, *, offline: bool = False) -> None:
+    """``--config PATH`` and repeatable ``--set KEY.PATH=VALUE``. A device command (``offline`` False)
+    reads $RAMS_CONFIG or /etc/rams.toml without --config; an offline tool the built-in defaults."""
+    default = "built-in defaults" if offline else "$RAMS_CONFIG, else /etc/rams.toml, else built-in defaults"
+    p.add_argument("--config", metavar="PATH", help=f"configuration file (default: {default})")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override one key (a TOML value), e.g. --set policy.safety2.window_s=0.8",
+    )
+
+
 def stdout_guard(main: Callable[..., int]) -> Callable[..., int]:
     """``main`` that returns EX_BROKEN_PIPE, without a traceback, when stdout's reader has gone.
 

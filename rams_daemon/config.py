@@ -33,6 +33,9 @@ from .typedtoml import (
 )
 
 DEFAULT_CONFIG_PATH = Path("/etc/rams.toml")
+# What the offline tools (replay, cache, sweep) read without --config: an empty document, i.e. the
+# built-in defaults, so an analysis does not depend on whichever device configuration the machine has.
+NO_CONFIG_FILE = "/dev/null"
 SOURCE_SCHEMES = ("v4l2://", "gst:", "rtsp://", "rtsps://", "file:", "dir:")
 # A recording file starts with one chunk holding the schema of every topic and the calibration
 # and configuration messages: about 21 KiB before compression with the defaults (a long source

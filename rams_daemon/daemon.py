@@ -543,9 +543,10 @@ def check_record_dir(path: str) -> None:
         raise RecordDirError(f"recording.dir {path}: cannot create files there: {exc.strerror or exc}") from None
 
 
-def run(opts: RunOptions, notifier: Notifier | None = None) -> int:
-    """Run the daemon; returns the process exit code."""
-    cfg = effective_config(opts)
+def run(opts: RunOptions, notifier: Notifier | None = None, cfg: Config | None = None) -> int:
+    """Run the daemon; returns the process exit code. ``cfg``: ``opts``' configuration, when the
+    caller has loaded it already (``rams run`` does, for its logging)."""
+    cfg = cfg or effective_config(opts)
     check_record_dir(cfg.recording.dir)
     check_inputs(cfg.source)  # a missing file:/dir: input is exit 66 now, not after start-up
     daemon = Daemon(opts, cfg, notifier)

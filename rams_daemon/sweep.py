@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import cast
 
 from . import calibration as calib
-from .config import Config, load_config
+from .config import NO_CONFIG_FILE, Config, load_config
 from .detcache import DetectionCache
 from .errors import ConfigError
 from .pipeline import FrameClock, build_controller
@@ -32,8 +32,6 @@ from .replay.pressure import TracePressure, make_pressure
 from .report.render import _clean
 from .report.runs import RunStats, frame_matches
 from .tiers import Tier
-
-EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
 
 
 @dataclass(frozen=True)
@@ -92,7 +90,7 @@ class SweepMemo:
     def config(self, path: str | None, overrides: tuple[str, ...]) -> Config:
         key = (path, overrides)
         if key not in self._configs:
-            self._configs[key] = load_config(path or EMPTY_CONFIG, overrides)
+            self._configs[key] = load_config(path or NO_CONFIG_FILE, overrides)
         return self._configs[key]
 
     def matches(self, i: int, frame, tier, vru_conf: float) -> tuple | None:

@@ -7,20 +7,13 @@ import sys
 from pathlib import Path
 
 from . import scheduler
-from .command import count, number
-from .config import POLICY_NAMES, load_config
+from .command import config_args, count, number
+from .config import NO_CONFIG_FILE, POLICY_NAMES, load_config
 from .outputs import check_output_file
 
-EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
 
-
-def _config_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="PATH", help="configuration (default: built-in defaults)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
-
-
-def add_commands(sub) -> dict:
-    """Register the two subcommands on ``rams``'s subparsers; returns {name: handler}."""
+def add_commands(sub) -> None:
+    """Register the two subcommands on ``rams``'s subparsers, each with its handler."""
     p = sub.add_parser("cache", help="run every frame of a replay input through every tier once")
     p.add_argument("input", type=Path, help="KITTI layout, ROS bag, or RAMS recording with images")
     p.add_argument("--out", type=Path, required=True, metavar="CACHE.mcap")
@@ -33,7 +26,8 @@ def add_commands(sub) -> dict:
     p.add_argument("--max-frames", type=count, metavar="N")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
-    _config_args(p)
+    config_args(p, offline=True)
+    p.set_defaults(handler=cmd_cache)
 
     p = sub.add_parser("sweep", help="replay policies x parameters x pressures over a detection cache")
     p.add_argument("cache", type=Path, metavar="CACHE.mcap")
@@ -59,8 +53,8 @@ def add_commands(sub) -> dict:
     fmt.add_argument("--csv", action="store_true")
     p.add_argument("--plot", type=Path, metavar="PNG", help="write the latency/SWAS* Pareto plot (matplotlib)")
     scheduler.add_arguments(p)
-    _config_args(p)
-    return {"cache": cmd_cache, "sweep": cmd_sweep}
+    config_args(p, offline=True)
+    p.set_defaults(handler=cmd_sweep)
 
 
 def _quiet() -> None:
@@ -76,7 +70,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
 
     _quiet()
     check_output_file(args.out, "--out", overwrite=args.overwrite)  # before the models load and every frame runs
-    cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
+    cfg = load_config(args.config or NO_CONFIG_FILE, args.overrides)
     frames = open_input(args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence)
     show = sys.stderr.isatty() if args.progress is None else args.progress
     library = ModelLibrary.from_config(cfg)
@@ -103,7 +97,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         check_output_file(args.plot, "--plot")  # before the sweep, not after it has been printed
     cache = load_cache(args.cache)
     pts = sweep.points(args.policy or list(POLICY_NAMES), sweep.parse_grid(args.grid), args.pressure)
-    load_config(args.config or EMPTY_CONFIG, args.overrides)  # a bad base config fails before any work
+    load_config(args.config or NO_CONFIG_FILE, args.overrides)  # a bad base config fails before any work
     kw = dict(config=args.config, overrides=args.overrides, r_idle=args.r_idle, beta=args.beta)
     if sched is not None:
         from .fleet import sweep_on_dask

@@ -88,7 +88,7 @@ def test_rams_exits_70_not_1_on_an_internal_error(monkeypatch, capsys):
     def bug(_args):
         raise ZeroDivisionError("a bug")
 
-    monkeypatch.setitem(cli.COMMANDS, "version", bug)
+    monkeypatch.setattr(cli, "cmd_version", bug)
     assert cli.main(["version"]) == exitcodes.EX_SOFTWARE == 70
     assert "ZeroDivisionError: a bug" in capsys.readouterr().err
 

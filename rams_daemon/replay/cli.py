@@ -20,15 +20,13 @@ import sys
 from pathlib import Path
 
 from ..calibration import thresholds
-from ..command import Parser, count, number, stdout_guard
-from ..config import POLICY_NAMES, load_config
+from ..command import Parser, config_args, count, number, stdout_guard
+from ..config import NO_CONFIG_FILE, POLICY_NAMES, load_config
 from ..errors import RamsError
 from ..exitcodes import EX_DATAERR, EX_NOINPUT
 from ..logsetup import configure as configure_logging
 from ..pipeline import fixed_calibration
 from ..trace import jsonl_printer, run_trace_file
-
-EMPTY_CONFIG = "/dev/null"  # parses as an empty TOML document: the built-in defaults
 
 
 def _frame_size(text: str) -> tuple[int, int]:
@@ -41,22 +39,17 @@ def _frame_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WxH, e.g. 1242x375, got {text!r}") from None
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="PATH", help="configuration (default: built-in defaults)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
-
-
 def trace_main(argv: list[str]) -> int:
     p = Parser(prog="rams replay trace")
     p.add_argument("trace", help="JSONL trace file ('-' for stdin)")
     p.add_argument("--policy", required=True, choices=POLICY_NAMES)
     p.add_argument("--r-idle", type=number(0.0, 1.0), required=True, help="idle pressure; thresholds = X + deltas")
     p.add_argument("--frame-size", type=_frame_size, default=(1242, 375), metavar="WxH")
-    _common(p)
+    config_args(p, offline=True)
     args = p.parse_args(argv)
     configure_logging("warning", "console", sys.stderr)
     try:
-        cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
+        cfg = load_config(args.config or NO_CONFIG_FILE, args.overrides)
         lo, hi = thresholds(args.r_idle, cfg.calibration.delta_low, cfg.calibration.delta_high)
         fh = sys.stdin if args.trace == "-" else open(args.trace, encoding="utf-8")
         with fh:
@@ -110,11 +103,11 @@ def replay_main(argv: list[str]) -> int:
     p.add_argument("--max-frames", type=count)
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
-    _common(p)
+    config_args(p, offline=True)
     args = p.parse_args(argv)
     configure_logging("warning", "console", sys.stderr)
     try:
-        cfg = load_config(args.config or EMPTY_CONFIG, args.overrides)
+        cfg = load_config(args.config or NO_CONFIG_FILE, args.overrides)
         frames = open_input(
             args.input, args.format, topic=args.topic, fps=args.fps, sequence=args.sequence, ros_distro=args.ros_distro
         )
