@@ -164,6 +164,7 @@ def test_rams_experiments_on_a_busy_device_exits_75_and_writes_nothing(monkeypat
             self.sample = scripted(LOADED * 3)
 
     monkeypatch.setattr(suite, "PressureSampler", BusySampler)
+    monkeypatch.setattr("rams_daemon.logsetup.configure", lambda *a, **k: None)  # the session's logging stays
     out = tmp_path / "docs" / "results.md"
     assert experiments_main.main(["--quick", "--out", str(out)]) == 75
     err = capsys.readouterr().err
