@@ -22,6 +22,7 @@ on what a damaged file holds.
 
 from __future__ import annotations
 
+import functools
 import gc
 import os
 from collections.abc import Callable, Iterable, Iterator
@@ -108,8 +109,7 @@ class RecordingReader:
     ) -> Iterator[Record]:
         """The messages on ``topics`` (all when None) with ``start <= log_time < stop`` (ns), decoded."""
         wanted = None if topics is None else frozenset(topics)
-        rams_topics = frozenset(codec.TOPICS) if wanted is None else wanted & codec.TOPICS.keys()
-        decoder_for = decoders or codec.Decoders(rams_topics).for_channel
+        decoder_for = decoders or _codec_decoder
 
         def damaged(damage: Damage) -> None:
             if on_damage == "raise":
@@ -171,6 +171,20 @@ class RecordingReader:
             return channel.topic, decoder_for(channel, walk.schemas.get(channel.schema_id)), None
         except DataError as exc:  # e.g. a layout version this RAMS does not know
             return channel.topic, None, str(exc)
+
+
+def _codec_decoder(channel: Channel, schema: Schema | None) -> Decode | None:
+    """The codec's decoder for a channel of the RAMS layout (None for another topic), by its layout version."""
+    spec = codec.TOPICS.get(channel.topic)
+    if spec is None:
+        return None
+    return _decoder(channel.topic, codec.SCHEMA_VERSION if spec.foxglove else codec.version_of(channel, schema))
+
+
+@functools.cache
+def _decoder(topic: str, version: int) -> codec.Decoder:
+    """One codec Decoder per topic and version for every file read: making one costs more than a file's reading."""
+    return codec.Decoder(topic, version)
 
 
 _tuple = tuple.__new__  # builds a Record without NamedTuple's Python-level __new__ (once per message)
