@@ -14,6 +14,10 @@ ratio of the round medians per tier (min, median, max over rounds); ``--cpu``
 times one intra-op thread by its CPU clock, which other jobs on a shared
 machine barely move.
 ``vtest``: on the 768x576 demo clip auto must detect exactly what letterbox does.
+``policy``: both layouts' detection caches of ``kitti_object_eval``, then the
+real controller over each (the sweep) for safety2 and the fixed tiers under
+``profile:heavy`` and ``profile:moderate``: SWAS, SWAS*, VRU recall and the
+tier mix, with the configured (measured) tier weights.
 ``picture``: docs/img/fold.png, one KITTI frame as NANO's letterboxed and folded
 input, each with the VRU boxes NANO found, drawn back on the frame.
 """
@@ -127,6 +131,34 @@ def vtest(args: argparse.Namespace) -> None:
     print(f"vtest.avi: auto == letterbox on {same} of {total} (frame, tier) pairs")
 
 
+def policy(args: argparse.Namespace) -> None:
+    import tempfile
+
+    from rams_daemon.detcache import build_cache, load_cache
+    from rams_daemon.sweep import SweepPoint, row, run_sweep
+
+    frames = eval_frames(args.frames)
+    policies = ("safety2", "fixed-nano", "fixed-small", "fixed-medium")
+    pressures = ("profile:heavy", "profile:moderate")
+    print(f"kitti_object_eval: {len(frames)} frames as a 10 fps sequence; synthetic pressure, R_idle 0.05")
+    print("| layout | pressure | policy | SWAS | SWAS* | VRU recall [95 % CI] | tier mix N/S/M % |")
+    print("|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for layout in ("letterbox", "auto"):
+            out = Path(tmp) / f"{layout}.mcap"
+            build_cache(frames, library(layout), out, input_name=f"kitti_object_eval ({layout})")
+            cache = load_cache(out)
+            pts = [SweepPoint(pol, (), pres) for pres in pressures for pol in policies]
+            for res in run_sweep(cache, pts):
+                r = row(res)
+                mix = "/".join(f"{100 * r[f'share_{t.key}']:.0f}" for t in Tier)
+                print(
+                    f"| {layout} | {r['pressure']} | {r['policy']} | {r['swas']:.3f} | {r['swas_star']:.3f} |"
+                    f" {r['vru_recall']:.3f} [{r['vru_recall_lo']:.3f}, {r['vru_recall_hi']:.3f}] | {mix} |",
+                    flush=True,
+                )
+
+
 def _draw(image, boxes, colour):
     for x1, y1, x2, y2 in boxes:
         cv2.rectangle(image, (round(x1), round(y1)), (round(x2), round(y2)), colour, 2)
@@ -178,12 +210,14 @@ def main() -> None:
     )
     v = sub.add_parser("vtest")
     v.add_argument("--frames", type=int, default=200)
+    pol = sub.add_parser("policy")
+    pol.add_argument("--frames", type=int, default=0, help="first N frames only (0: all 375)")
     pic = sub.add_parser("picture")
     pic.add_argument("--frame", default="000103.jpg", help="a frame of kitti_object_eval")
     pic.add_argument("--out", default=str(Path(__file__).resolve().parent.parent / "docs" / "img" / "fold.png"))
     args = ap.parse_args()
     configure("warning")
-    {"accuracy": accuracy, "latency": latency, "vtest": vtest, "picture": picture}[args.mode](args)
+    {"accuracy": accuracy, "latency": latency, "vtest": vtest, "policy": policy, "picture": picture}[args.mode](args)
 
 
 if __name__ == "__main__":
