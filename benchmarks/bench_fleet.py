@@ -59,6 +59,7 @@ import msgspec
 from mcap.reader import NonSeekingReader
 decode = msgspec.json.Decoder().decode
 t1 = time.perf_counter()
+u0 = resource.getrusage(resource.RUSAGE_SELF)
 n = 0
 for p in sys.argv[1:]:
     with open(p, "rb") as fh:
@@ -67,8 +68,9 @@ for p in sys.argv[1:]:
             n += 1
 t2 = time.perf_counter()
 u = resource.getrusage(resource.RUSAGE_SELF)
+cpu = u.ru_utime + u.ru_stime - u0.ru_utime - u0.ru_stime
 print(json.dumps({"messages": n, "seconds": t2 - t1, "startup": t1 - t0,
-                  "rss": {"process": hwm()}, "cpu": {"process": u.ru_utime + u.ru_stime}}))
+                  "rss": {"process": hwm()}, "cpu": {"process": cpu}}))
 """
 )
 
@@ -203,6 +205,13 @@ def main() -> None:
             f" {statistics.median(ratios):>7.2f} ({min(ratios):.2f}-{max(ratios):.2f})"
             f" {start:>8.2f}"
         )
+    cpu_floor = [m["cpu"]["process"] for m in got[next(iter(passes))]]
+    own = [m["cpu"]["process"] for m in got["report in-process"]]
+    print(
+        f"in-process / floor in CPU seconds (the load of other work left out): "
+        f"{statistics.median(f / r for f, r in zip(cpu_floor, own)):.2f} "
+        f"(floor {statistics.median(cpu_floor):.2f} s, report {statistics.median(own):.2f} s, medians)"
+    )
     print("per process: peak RSS MiB (largest over rounds), CPU s (median; a worker's includes its start-up)")
     for name, runs in got.items():
         procs = ", ".join(
