@@ -103,7 +103,7 @@ def closed_flips(tmp: Path, flips: int, seed: int) -> None:
     from damage_data import flipped, write_recording
 
     from rams_daemon.errors import RamsError
-    from rams_daemon.info import read_info
+    from rams_daemon.recording.info import read_info
     from rams_daemon.replay.bags import RamsFrames
     from rams_daemon.replay.pressure import TracePressure
     from rams_daemon.report import read_runs

@@ -15,7 +15,7 @@ round so no pass always runs first:
 - report in-process: ``build_report`` (rams_daemon.report), what ``rams report
   --json`` runs;
 - report on a LocalCluster of N single-threaded worker processes, one task per
-  file, partials merged as they arrive (rams_daemon/fleet.py).
+  file, partials merged as they arrive (rams_daemon/fleet/distributed.py).
 
 Each pass's time is the work itself (after its imports); start-up (imports,
 and the cluster's start for Dask) is printed apart, so both can be judged.

@@ -134,8 +134,8 @@ def vtest(args: argparse.Namespace) -> None:
 def policy(args: argparse.Namespace) -> None:
     import tempfile
 
-    from rams_daemon.detcache import build_cache, load_cache
-    from rams_daemon.sweep import SweepPoint, row, run_sweep
+    from rams_daemon.fleet.cache import build_cache, load_cache
+    from rams_daemon.fleet.sweep import SweepPoint, row, run_sweep
 
     frames = eval_frames(args.frames)
     policies = ("safety2", "fixed-nano", "fixed-small", "fixed-medium")

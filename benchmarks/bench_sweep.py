@@ -26,12 +26,12 @@ from assets import asset, dev_overrides  # noqa: E402
 
 from rams_daemon import load_config  # noqa: E402
 from rams_daemon.config import POLICY_NAMES  # noqa: E402
-from rams_daemon.detcache import build_cache, load_cache  # noqa: E402
+from rams_daemon.fleet.cache import build_cache, load_cache  # noqa: E402
+from rams_daemon.fleet.sweep import SweepMemo, parse_grid, points, row, run_point  # noqa: E402
 from rams_daemon.logsetup import configure  # noqa: E402
 from rams_daemon.models import ModelLibrary  # noqa: E402
 from rams_daemon.replay import open_input, replay  # noqa: E402
 from rams_daemon.report import build_report  # noqa: E402
-from rams_daemon.sweep import SweepMemo, parse_grid, points, row, run_point  # noqa: E402
 
 PRESSURES = ["const:0.5", "profile:steps:0:0,2:0.9,4:0.1"]
 

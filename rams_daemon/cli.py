@@ -14,8 +14,8 @@ from .command import Parser, config_args, count, seconds, stdout_guard
 from .config import POLICY_NAMES, load_config
 from .errors import RamsError
 from .exitcodes import EX_DATAERR, EX_INTERRUPTED, EX_IOERR, EX_NOT_RUNNING, EX_SOFTWARE, EX_TEMPFAIL
+from .fleet.cli import add_commands as add_sweep_commands
 from .redact import redact
-from .sweep_cli import add_commands as add_sweep_commands
 from .tiers import Tier
 
 # Commands with their own parser (also run as tools/replay.py and tools/swas_report.py).
@@ -284,7 +284,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 def cmd_info(args: argparse.Namespace) -> int:
     """Exit 0, 65 when a file is damaged or not a RAMS recording, 66 when one is missing."""
-    from .info import report
+    from .recording.info import report
 
     text, code = report(args.paths, args.json)
     print(text)

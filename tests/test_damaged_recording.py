@@ -22,7 +22,7 @@ from mcap.stream_reader import breakup_chunk
 from assets import RAMS, asset, dev_overrides
 
 from rams_daemon import load_config
-from rams_daemon.detcache import build_cache, load_cache
+from rams_daemon.fleet.cache import build_cache, load_cache
 from rams_daemon.recording import schemas
 from rams_daemon.replay import open_input, replay
 

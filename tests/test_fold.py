@@ -155,7 +155,7 @@ def test_daemon_replay_and_cache_detect_the_same_on_folded_frames(tmp_path, libr
     from assets import dev_overrides
 
     from rams_daemon.daemon import Daemon, RunOptions, effective_config
-    from rams_daemon.detcache import build_cache, load_cache
+    from rams_daemon.fleet.cache import build_cache, load_cache
     from rams_daemon.recording import schemas
     from rams_daemon.replay import open_input, replay
     from rams_daemon.systemd import Notifier

@@ -6,7 +6,7 @@ from rams_daemon import Tier, make_policy
 from rams_daemon.config import DeadlineParams, ProbeParams, TrackParams
 from rams_daemon.guards import LatencyDeadline, ProbeSchedule
 from rams_daemon.pressure import PressureSample
-from rams_daemon.trace import TraceStep, run_trace
+from rams_daemon.replay.trace import TraceStep, run_trace
 from rams_daemon.tracker import VruTracker
 from rams_daemon.yolo import Detection
 

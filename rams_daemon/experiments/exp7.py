@@ -11,10 +11,10 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from ..detcache import DetectionCache, build_cache, load_cache
+from ..fleet.cache import DetectionCache, build_cache, load_cache
+from ..fleet.sweep import SweepMemo, SweepPoint, run_point
 from ..replay.kitti import kitti_object
 from ..report.render import add_weighted_recall
-from ..sweep import SweepMemo, SweepPoint, run_point
 from . import claims
 from .claims import ratio
 from .common import FIXED, PAPER_POLICIES, Context, Result, f, machine, mix

@@ -26,7 +26,7 @@ from ..errors import RamsError
 from ..exitcodes import EX_DATAERR, EX_NOINPUT
 from ..logsetup import configure as configure_logging
 from ..pipeline import fixed_calibration
-from ..trace import jsonl_printer, run_trace_file
+from .trace import jsonl_printer, run_trace_file
 
 
 def _frame_size(text: str) -> tuple[int, int]:

@@ -10,14 +10,14 @@ def build_report(paths, beta: float = 2.0, accuracy=None, scheduler=None):
     """(summaries, file reports, run objects) for the given recordings.
 
     ``scheduler`` (``local:N`` or a Dask address) reads the files as Dask tasks
-    and merges their partials (rams_daemon/fleet.py); the figures are the same.
+    and merges their partials (rams_daemon/fleet/distributed.py); the figures are the same.
     """
     from dataclasses import asdict
 
     from .render import add_weighted_recall
 
     if scheduler:
-        from ..fleet import fleet_report
+        from ..fleet.distributed import fleet_report
 
         fleet = fleet_report(list(paths), beta, accuracy, scheduler)
         runs, files = fleet.runs, fleet.files

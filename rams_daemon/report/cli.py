@@ -20,7 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .. import scheduler
+from ..fleet import scheduler
 from ..command import Parser, number, stdout_guard
 from ..errors import NoInputError, RamsError
 from ..outputs import check_output_dir
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.plots:
             check_output_dir(args.plots, "--plots")  # a bad --plots fails now, not after every file is read
         if args.fleet:
-            from ..fleet import fleet_command
+            from ..fleet.distributed import fleet_command
 
             return fleet_command(expand(args.paths), args.beta, sched, args.json)
         summaries, files, runs = build_report(expand(args.paths), args.beta, scheduler=sched)

@@ -27,7 +27,7 @@ from damage_data import chunks, flipped, topic_counts, write_recording
 from assets import asset
 
 from rams_daemon.errors import DataError, SourceError
-from rams_daemon.info import read_info
+from rams_daemon.recording.info import read_info
 from rams_daemon.replay.bags import RamsFrames
 from rams_daemon.replay.pressure import PressureSpecError, TracePressure
 from rams_daemon.report import read_runs

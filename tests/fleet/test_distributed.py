@@ -7,16 +7,19 @@ from pathlib import Path
 
 import pytest
 
-from assets import asset, dev_overrides
+from assets import (
+    REPO,
+    asset,
+    dev_overrides,
+)
 from fleet_data import same, write_fleet
 
-from rams_daemon.detcache import build_cache, load_cache
-from rams_daemon.fleet import fleet_report, fleet_rows, host_of
+from rams_daemon.fleet.cache import build_cache, load_cache
+from rams_daemon.fleet.distributed import fleet_report, fleet_rows, host_of
+from rams_daemon.fleet.sweep import parse_grid, points, row, run_sweep
 from rams_daemon.replay import open_input
 from rams_daemon.report import build_report, read_runs
-from rams_daemon.sweep import parse_grid, points, row, run_sweep
 
-REPO = Path(__file__).resolve().parent.parent
 HOSTS, DAYS, FILES_PER_DAY, FRAMES = 4, 2, 3, 40  # 24 files
 
 
@@ -81,7 +84,7 @@ def cache_path(tmp_path_factory, library):
 
 @pytest.mark.slow
 def test_sweep_on_a_local_cluster_equals_in_process(cache_path, cluster, tmp_path):
-    from rams_daemon.fleet import sweep_on_dask
+    from rams_daemon.fleet.distributed import sweep_on_dask
 
     ov = dev_overrides(tmp_path)
     pts = points(
@@ -107,10 +110,11 @@ def test_report_cli_with_a_local_cluster(fleet, tmp_path):
 
 def test_daemon_and_default_paths_never_import_dask(fleet):
     code = (
-        "import sys; import rams_daemon.daemon, rams_daemon.cli, rams_daemon.sweep, rams_daemon.fleet;"
+        "import sys; import rams_daemon.daemon, rams_daemon.cli, rams_daemon.fleet.sweep;"
+        "import rams_daemon.fleet.distributed;"
         "from rams_daemon.report import build_report;"
         f"build_report([{str(fleet[0])!r}]);"
-        f"rams_daemon.fleet.fleet_report([{str(fleet[0])!r}]);"
+        f"rams_daemon.fleet.distributed.fleet_report([{str(fleet[0])!r}]);"
         "bad = [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')];"
         "assert not bad, bad"
     )
@@ -123,7 +127,7 @@ def test_daemon_and_default_paths_never_import_dask(fleet):
             "-c",
             "import sys; sys.modules['dask'] = None;"
             "sys.modules['dask.distributed'] = None;"
-            "from rams_daemon.fleet import dask_client\n"
+            "from rams_daemon.fleet.distributed import dask_client\n"
             "try:\n  dask_client('local:1').__enter__()\n"
             "except Exception as e: print(type(e).__name__, e)",
         ],
@@ -183,7 +187,7 @@ def test_more_local_workers_than_two_per_core_need_force(command, fleet, cache_p
     (line,) = res.stderr.strip().splitlines()
     assert line.startswith(f"error: --scheduler local:{n}: {n} worker processes on {cores} core(s)")
     assert "pass --force" in line and res.stdout == ""
-    from rams_daemon.scheduler import Scheduler, check_workers
+    from rams_daemon.fleet.scheduler import Scheduler, check_workers
 
     check_workers(Scheduler(f"local:{n}"), force=True)  # --force lets them start
     check_workers(Scheduler(f"local:{2 * cores}"))  # two per core need nothing

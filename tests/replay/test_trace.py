@@ -1,15 +1,15 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
+from assets import REPO
+
 from rams_daemon import make_policy
 from rams_daemon.errors import TraceError
-from rams_daemon.trace import parse_trace, run_trace
+from rams_daemon.replay.trace import parse_trace, run_trace
 
-REPO = Path(__file__).resolve().parent.parent
 REPLAY = [sys.executable, str(REPO / "tools" / "replay.py"), "trace"]
 
 

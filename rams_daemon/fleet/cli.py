@@ -1,4 +1,4 @@
-"""``rams cache`` and ``rams sweep``: argument parsing only (work in detcache.py, sweep.py)."""
+"""``rams cache`` and ``rams sweep``: argument parsing only (the work is in cache.py and sweep.py)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..command import config_args, count, number
+from ..config import NO_CONFIG_FILE, POLICY_NAMES, load_config
+from ..outputs import check_output_file
 from . import scheduler
-from .command import config_args, count, number
-from .config import NO_CONFIG_FILE, POLICY_NAMES, load_config
-from .outputs import check_output_file
 
 
 def add_commands(sub) -> None:
@@ -58,15 +58,15 @@ def add_commands(sub) -> None:
 
 
 def _quiet() -> None:
-    from .logsetup import configure
+    from ..logsetup import configure
 
     configure("warning", "console", sys.stderr)
 
 
 def cmd_cache(args: argparse.Namespace) -> int:
-    from .detcache import build_cache
-    from .models import ModelLibrary
-    from .replay import open_input
+    from ..models import ModelLibrary
+    from ..replay import open_input
+    from .cache import build_cache
 
     _quiet()
     check_output_file(args.out, "--out", overwrite=args.overwrite)  # before the models load and every frame runs
@@ -89,7 +89,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from . import sweep
-    from .detcache import load_cache
+    from .cache import load_cache
 
     _quiet()
     sched = scheduler.from_args(args)  # too many local workers: 64, before any work
@@ -100,7 +100,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     load_config(args.config or NO_CONFIG_FILE, args.overrides)  # a bad base config fails before any work
     kw = dict(config=args.config, overrides=args.overrides, r_idle=args.r_idle, beta=args.beta)
     if sched is not None:
-        from .fleet import sweep_on_dask
+        from .distributed import sweep_on_dask
 
         rows = sweep_on_dask(sched, args.cache, pts, **kw)
     else:

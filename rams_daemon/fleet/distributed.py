@@ -19,13 +19,13 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .errors import UnavailableError, UsageError
-from .report.runs import FileReport, label_runs, read_runs
+from ..errors import UnavailableError, UsageError
+from ..report.runs import FileReport, label_runs, read_runs
+from ..tiers import TIER_NAMES
 from .scheduler import Scheduler, parse_spec
-from .tiers import TIER_NAMES
 
 if TYPE_CHECKING:  # imported where used: a Dask worker loads them only for a sweep
-    from .detcache import DetectionCache
+    from .cache import DetectionCache
     from .sweep import SweepMemo
 
 HOURS_NS = 3600 * 10**9
@@ -290,7 +290,7 @@ def fleet_command(paths: Sequence[Path], beta: float, scheduler: str | Scheduler
     """``--fleet``: print the fleet tables (Markdown, or JSON with the runs' summaries)."""
     import json
 
-    from .report.render import add_weighted_recall, to_json
+    from ..report.render import add_weighted_recall, to_json
 
     report = fleet_report(paths, beta, scheduler=scheduler)
     if as_json:
@@ -308,7 +308,7 @@ _worker_caches: dict[str, tuple[DetectionCache, SweepMemo]] = {}  # per worker p
 
 
 def _sweep_task(cache_path: str, index: int, point, kw: dict) -> tuple[int, dict, str]:
-    from .detcache import load_cache
+    from .cache import load_cache
     from .sweep import SweepMemo, row, run_point
 
     key = f"{cache_path}|{kw.get('r_idle', 0.05)}"

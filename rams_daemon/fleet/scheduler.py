@@ -15,8 +15,8 @@ import os
 import re
 from dataclasses import dataclass
 
-from .command import seconds
-from .errors import UsageError
+from ..command import seconds
+from ..errors import UsageError
 
 WORKERS_PER_CORE = 2
 DEFAULT_TIMEOUT_S = 10.0

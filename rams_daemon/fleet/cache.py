@@ -25,13 +25,13 @@ import msgspec
 import structlog
 from mcap.writer import CompressionType, Writer
 
-from .errors import DataError, NoInputError, OutputError
-from .models import InferenceResult, Latency, ModelLibrary
-from .outputs import check_output_file
-from .recording import messages
-from .recording.read import RecordingReader
-from .tiers import Tier
-from .yolo import Detection
+from ..errors import DataError, NoInputError, OutputError
+from ..models import InferenceResult, Latency, ModelLibrary
+from ..outputs import check_output_file
+from ..recording import messages
+from ..recording.read import RecordingReader
+from ..tiers import Tier
+from ..yolo import Detection
 
 log = structlog.get_logger(__name__)
 

@@ -14,9 +14,9 @@ from assets import RAMS, asset, dev_overrides
 
 from rams_daemon import load_config
 from rams_daemon.config import RecordingConfig
-from rams_daemon.info import read_info, report
 from rams_daemon.pressure import PressureSample
 from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording.info import read_info, report
 from rams_daemon.replay import open_input, replay
 
 

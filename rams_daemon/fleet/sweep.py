@@ -22,16 +22,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
 
-from . import calibration as calib
-from .config import NO_CONFIG_FILE, Config, load_config
-from .detcache import DetectionCache
-from .errors import ConfigError
-from .pipeline import FrameClock, build_controller
-from .recording import messages
-from .replay.pressure import TracePressure, make_pressure
-from .report.render import _clean
-from .report.runs import RunStats, frame_matches
-from .tiers import Tier
+from .. import calibration as calib
+from ..config import NO_CONFIG_FILE, Config, load_config
+from ..errors import ConfigError
+from ..pipeline import FrameClock, build_controller
+from ..recording import messages
+from ..replay.pressure import TracePressure, make_pressure
+from ..report.render import _clean
+from ..report.runs import RunStats, frame_matches
+from ..tiers import Tier
+from .cache import DetectionCache
 
 
 @dataclass(frozen=True)
@@ -175,7 +175,7 @@ def run_point(
 
 
 def run_sweep(cache: DetectionCache, pts: Iterable[SweepPoint], **kw) -> Iterator[PointResult]:
-    """Every point in-process, in order (the Dask path in fleet.py runs the same run_point)."""
+    """Every point in-process, in order (the Dask path in distributed.py runs the same run_point)."""
     memo = kw.pop("memo", None) or SweepMemo(kw.get("r_idle", 0.05))
     for p in pts:
         yield run_point(cache, p, memo=memo, **kw)
@@ -310,7 +310,7 @@ def pareto(rows: list[dict], x: str = "latency_mean_ms", y: str = "swas_star") -
 
 def write_pareto_plot(rows: list[dict], path: Path, y: str = "swas_star") -> Path:
     """Mean latency against SWAS* (or another column) per configuration; the front joined."""
-    from .report.plots import _pyplot
+    from ..report.plots import _pyplot
 
     plt = _pyplot()
     if all(math.isnan(r[y]) for r in rows):  # no ground truth: SWAS from detections

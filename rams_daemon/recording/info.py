@@ -19,11 +19,11 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from .errors import DataError, NoInputError, RamsError, RecordingLocked
-from .recording import damage, schemas
-from .recording.read import RecordingReader
-from .recording.writer import ACTIVE_SUFFIX
-from .tiers import TIER_NAMES as TIERS
+from ..errors import DataError, NoInputError, RamsError, RecordingLocked
+from ..tiers import TIER_NAMES as TIERS
+from . import damage, schemas
+from .read import RecordingReader
+from .writer import ACTIVE_SUFFIX
 
 DAMAGED_SUFFIX = ".damaged"  # rams recover keeps an incompletely recovered original under this name
 CLOSED, RECORDING, NOT_CLOSED, DAMAGED, FOREIGN = "closed", "recording", "not closed", "damaged", "not RAMS"
@@ -48,7 +48,7 @@ class Range:
         self.total += o.total
         self.lo, self.hi = min(self.lo, o.lo), max(self.hi, o.hi)
 
-    def to_dict(self) -> dict | None:
+    def to_dict(self) -> dict[str, Any] | None:
         return {"n": self.n, "min": self.lo, "mean": self.total / self.n, "max": self.hi} if self.n else None
 
 
@@ -61,9 +61,9 @@ class RecordingInfo:
     start_ns: int | None = None
     end_ns: int | None = None
     messages: int = 0
-    topics: Counter = field(default_factory=Counter)
-    tiers: Counter = field(default_factory=Counter)
-    strips: Counter = field(default_factory=Counter)  # frames per input layout: 1 letterboxed, 2-3 folded
+    topics: Counter[str] = field(default_factory=Counter)
+    tiers: Counter[str] = field(default_factory=Counter)
+    strips: Counter[int] = field(default_factory=Counter)  # frames per input layout: 1 letterboxed, 2-3 folded
     switches: int = 0  # tier changes (the first tier of a file is not one)
     stalled_frames: int = 0
     stall_episodes: int = 0
@@ -71,9 +71,9 @@ class RecordingInfo:
     vru_frames: int = 0
     r: Range = field(default_factory=Range)  # from /rams/pressure samples
     r_frames: Range = field(default_factory=Range)  # the R each frame's tier was chosen with
-    calibrations: list = field(default_factory=list)  # distinct /rams/calibration messages
-    events: Counter = field(default_factory=Counter)
-    runs: list = field(default_factory=list)  # distinct run descriptions (/rams/config "run")
+    calibrations: list[dict[str, Any]] = field(default_factory=list)  # distinct /rams/calibration messages
+    events: Counter[str] = field(default_factory=Counter)
+    runs: list[dict[str, Any]] = field(default_factory=list)  # distinct run descriptions (/rams/config "run")
     bad_records: int = 0
     bad_first: str | None = None
     damaged_chunks: int = 0  # chunks skipped because they do not verify (CRC, structure)
@@ -113,7 +113,7 @@ class RecordingInfo:
         self.start_ns, self.end_ns = min(starts, default=None), max(ends, default=None)
         self.recorded_s += o.recorded_s
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "path": str(self.path),
             "files": self.files,
@@ -154,7 +154,7 @@ def _iso(ns: int | None) -> str | None:
 # ------------------------------------------------------------------ reading
 def _writer_alive(directory: Path) -> bool:
     """True when a live recorder holds the directory's lock (so its ``.active`` file is being written)."""
-    from .recording.dirlock import DirectoryLock
+    from .dirlock import DirectoryLock
 
     try:
         DirectoryLock(directory).acquire().release()
@@ -165,7 +165,7 @@ def _writer_alive(directory: Path) -> bool:
     return False
 
 
-def _add(info: RecordingInfo, topic: str, d: dict, state: dict) -> None:
+def _add(info: RecordingInfo, topic: str, d: dict[str, Any], state: dict[str, Any]) -> None:
     """Count one message the codec decoded (and checked, field by field)."""
     if topic == schemas.INFERENCE:
         tier = d["tier"]
@@ -215,7 +215,7 @@ def read_info(path: Path) -> RecordingInfo:
     except OSError as exc:
         raise NoInputError(f"{path}: cannot read: {exc.strerror or exc}") from None
     name = path.name
-    state: dict = {}
+    state: dict[str, Any] = {}
     reader = RecordingReader(path)  # DataError for a file that is not a RAMS recording
     for topic, log_time, d, error in reader.messages():
         info.messages += 1
@@ -298,14 +298,14 @@ def _mib(n: int) -> str:
     return f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n / 1024:.1f} KiB"
 
 
-def _mix(tiers: Counter) -> str:
+def _mix(tiers: Counter[str]) -> str:
     n = sum(tiers.values())
     if not n:
         return "-"
     return ", ".join(f"{t} {tiers[t]} ({tiers[t] / n:.0%})" for t in TIERS if tiers.get(t))
 
 
-def _layouts(strips: Counter) -> str:
+def _layouts(strips: Counter[int]) -> str:
     """Frames per input layout: ``letterboxed 10, folded in 2 strips 365``."""
     return ", ".join(f"{'letterboxed' if k == 1 else f'folded in {k} strips'} {n}" for k, n in sorted(strips.items()))
 
@@ -360,14 +360,14 @@ def describe(info: RecordingInfo, title: str | None = None) -> str:
         if info.r.n
         else (_r(info.r_frames) + " (per frame)" if info.r_frames.n else "-"),
     )
-    for cal in info.calibrations or [None]:
+    for cal in info.calibrations:
         row(
             "calibration",
-            "-"
-            if cal is None
-            else f"R_idle {_num(cal['r_idle'])}, theta {_num(cal['theta_low'])} / {_num(cal['theta_high'])} "
+            f"R_idle {_num(cal['r_idle'])}, theta {_num(cal['theta_low'])} / {_num(cal['theta_high'])} "
             f"({cal['mode']}, {cal['host']}, {_when(cal['time_unix'])})",
         )
+    if not info.calibrations:
+        row("calibration", "-")
     row("events", ", ".join(f"{k} {n}" for k, n in sorted(info.events.items())) or "-")
     return "\n".join(lines)
 

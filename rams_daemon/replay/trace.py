@@ -17,18 +17,18 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import IO, Any
 
-from .calibration import Calibration
-from .command import StdoutClosed
-from .config import Config
-from .controller import StepResult
-from .errors import TraceError
-from .guards import LatencyDeadline, ProbeSchedule
-from .models import InferenceResult, Latency
-from .pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, run_frames
-from .policies import Policy
-from .pressure import PressureSample
-from .tiers import Tier
-from .yolo import Detection
+from ..calibration import Calibration
+from ..command import StdoutClosed
+from ..config import Config
+from ..controller import StepResult
+from ..errors import TraceError
+from ..guards import LatencyDeadline, ProbeSchedule
+from ..models import InferenceResult, Latency
+from ..pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, run_frames
+from ..policies import Policy
+from ..pressure import PressureSample
+from ..tiers import Tier
+from ..yolo import Detection
 
 
 @dataclass(frozen=True)

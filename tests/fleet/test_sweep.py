@@ -3,22 +3,23 @@
 import json
 import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
 
-from assets import RAMS, asset, dev_overrides, dev_sets
+from assets import (
+    RAMS,
+    REPO,
+    asset,
+    dev_overrides,
+    dev_sets,
+)
 from fleet_data import same
 
 from rams_daemon import load_config
 from rams_daemon.config import POLICY_NAMES, RecordingConfig
-from rams_daemon.detcache import CacheError, build_cache, load_cache
 from rams_daemon.errors import ConfigError, OutputError
-from rams_daemon.pressure import PressureSample
-from rams_daemon.recording import Recorder, schemas
-from rams_daemon.replay import open_input, replay
-from rams_daemon.report import build_report
-from rams_daemon.sweep import (
+from rams_daemon.fleet.cache import CacheError, build_cache, load_cache
+from rams_daemon.fleet.sweep import (
     SweepPoint,
     pareto,
     parse_grid,
@@ -30,8 +31,11 @@ from rams_daemon.sweep import (
     to_json,
     to_markdown,
 )
+from rams_daemon.pressure import PressureSample
+from rams_daemon.recording import Recorder, schemas
+from rams_daemon.replay import open_input, replay
+from rams_daemon.report import build_report
 
-REPO = Path(__file__).resolve().parent.parent
 N = 12  # frames 000000-000011: pedestrians in 0, 1, 5, 7, 10, 11
 PRESSURES = ("const:0.5", "profile:steps:0:0,0.5:0.9")
 TIMING = {"latency_ms", "tier_latency_ms"}  # measured: the cache holds its own measurement
