@@ -105,7 +105,7 @@ def build_cache(
     start = time.monotonic()
     try:
         with os.fdopen(fd, "wb") as fh:
-            writer = Writer(fh, compression=CompressionType.ZSTD)
+            writer = Writer(fh, compression=CompressionType.ZSTD, enable_data_crcs=True)  # covers every record
             writer.start(profile="rams-cache", library="rams")
             schema = writer.register_schema("rams.cache", "jsonschema", b"{}")
             channels = {topic: writer.register_channel(topic, "json", schema) for topic in (HEADER, FRAME)}

@@ -272,3 +272,22 @@ def test_cache_fps_that_cannot_be_a_rate_is_a_usage_error(workdir, tmp_path, fps
     (line,) = res.stderr.strip().splitlines()
     assert line.startswith(f"rams cache: error: argument --fps: expected a finite number in (0, 1e+06], got '{fps}'")
     assert not (tmp_path / "c.mcap").exists()
+
+
+def test_a_changed_byte_between_the_caches_chunks_is_reported(cache_path, tmp_path):
+    """The data section's CRC covers the message indexes between chunks, which no chunk CRC does."""
+    from mcap.records import MessageIndex
+    from mcap.stream_reader import StreamReader
+
+    data = bytearray(cache_path.read_bytes())
+    with open(cache_path, "rb") as fh:
+        offsets = []
+        for record in StreamReader(fh, skip_magic=False, record_size_limit=None).records:
+            if isinstance(record, MessageIndex):
+                offsets.append(fh.tell())
+    assert offsets, "the cache holds message indexes between its chunks"
+    damaged = tmp_path / "flipped.mcap"
+    data[offsets[0] - 3] ^= 0x04  # inside the first message index record
+    damaged.write_bytes(bytes(data))
+    cache = load_cache(damaged)
+    assert cache.damage and len(cache.frames) == N  # every frame still read, the damage named
