@@ -13,24 +13,12 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
 import structlog
 
 from . import redact
+from .jsonable import json_default
 
 _LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warning": logging.WARNING, "error": logging.ERROR}
-
-
-def json_default(obj: Any) -> Any:
-    """Serialise numpy scalars and arrays as numbers; anything else as its str()."""
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if hasattr(obj, "name") and hasattr(obj, "value"):  # enums (Tier)
-        return obj.name
-    return str(obj)
-
 
 # syslog(3) priorities by log method: journald files a line prefixed "<N>" at priority N
 _PRIORITIES = {"critical": 2, "exception": 3, "error": 3, "warning": 4, "warn": 4, "info": 6, "debug": 7}
