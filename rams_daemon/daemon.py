@@ -237,9 +237,7 @@ class Daemon:
         self.sinks.on_event(kind, redact_value(detail))
 
     def _on_sample(self, sample: Any) -> None:
-        if self.recorder:
-            self.recorder.pressure(sample)
-        self.sinks.on_pressure(sample)
+        self.sinks.on_pressure(sample)  # the recording's /rams/pressure among them
         flags = sample.throttled
         if flags is not None and flags != self._throttled:
             self._throttled = flags
@@ -436,9 +434,7 @@ class Daemon:
             self.run_info = new_run(
                 "daemon", pressure="live", policy=new.policy, source=old.source.uri, inference=old.inference
             )
-            if self.recorder:
-                self.recorder.write(schemas.CONFIG, self._header()[schemas.CONFIG])
-        if applied:
+        if applied:  # the recording gets the new /rams/config, the live view latches it
             self.sinks.on_header(self._header())
         log.info("configuration reloaded", applied=applied, needs_restart=restart)
         self.event("reload", applied=applied, needs_restart=restart)

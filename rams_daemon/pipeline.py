@@ -7,6 +7,7 @@ controller and the loop itself live here, once.
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import time
@@ -266,8 +267,9 @@ class RecorderSink(BaseSink):
     """The RAMS recording layout of a step, the same for the daemon and replay:
     ground truth (when the frame has it), the stall event, /rams/inference, the
     image and its annotations at ``recording.images.rate_hz``; tier switches and
-    events. ``pressure_from_steps`` records each new sample a step used (replayed
-    pressure; the live monitor records its own samples)."""
+    events; the pressure samples and a changed header. ``pressure_from_steps``
+    records each new sample a step used (replayed pressure, which has no monitor
+    thread to hand its samples over)."""
 
     def __init__(self, recorder: Any, *, pressure_from_steps: bool = False):
         self.recorder = recorder
@@ -275,13 +277,26 @@ class RecorderSink(BaseSink):
         self.stalls = 0
         self.gt_frames = 0
         self._last_seq: int | None = None
+        self._header = copy.deepcopy(recorder.header())  # what every file starts with (the recorder writes it)
+
+    def on_header(self, messages: dict[str, dict[str, Any]]) -> None:
+        """A header that changed (a reload; another policy is another run) goes into the open file;
+        the header the file already starts with is not written again."""
+        for topic, payload in messages.items():
+            if self._header.get(topic) != payload:
+                self.recorder.write(topic, copy.deepcopy(payload))
+        self._header = copy.deepcopy(messages)
+
+    def on_pressure(self, sample: PressureSample) -> None:
+        """A live monitor's sample (replay's come with its steps, ``pressure_from_steps``)."""
+        self.recorder.pressure(sample)
 
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
         rec = self.recorder
         sample = step.pressure
         if self.pressure_from_steps and sample is not None and sample.seq != self._last_seq:
             self._last_seq = sample.seq
-            rec.pressure(sample)
+            self.on_pressure(sample)
         if frame.gt is not None:
             self.gt_frames += 1
             rec.ground_truth(frame.seq, frame.gt, source=frame.source, name=frame.name, capture_ns=frame.capture_ns)

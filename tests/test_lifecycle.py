@@ -34,7 +34,7 @@ def image_dir(path, names):
     return path
 
 
-# ------------------------------------------------------------ item 8: exceptions inside a source
+# ------------------------------------------------------------ exceptions inside a source
 
 
 def test_oversized_png_in_a_folder_is_skipped_and_the_rest_is_processed(tmp_path):
@@ -73,7 +73,7 @@ def test_folder_without_a_readable_image_is_exit_65_after_a_few_tries(tmp_path):
     assert any(e.get("event") == "source yielded no frame" for e in events)
 
 
-# ------------------------------------------------------------ item 9: no busy loop on unreadable images
+# ------------------------------------------------------------ no busy loop on unreadable images
 
 
 def test_looping_folder_of_unreadable_images_backs_off_and_stops_on_time(tmp_path):
@@ -105,7 +105,7 @@ def test_looping_folder_of_unreadable_images_backs_off_and_stops_on_time(tmp_pat
     assert [e["retry_in_s"] for e in retries[:3]] == [0.2, 0.4, 0.8][: len(retries[:3])]
 
 
-# ------------------------------------------------------------ item 11: SIGHUP never kills the daemon
+# ------------------------------------------------------------ SIGHUP never kills the daemon
 
 BAD_RELOADS = {
     "5000-digit integer": "[recording]\nmax_file_bytes = " + "9" * 5000 + "\n",
@@ -153,7 +153,7 @@ def test_sighup_with_files_that_break_the_parser_or_loader_keeps_the_old_config(
     assert reloads and reloads[-1]["applied"] == ["policy"]
 
 
-# ------------------------------------------------------------ item 12: a bad recording directory
+# ------------------------------------------------------------ a bad recording directory
 
 
 def run_with_record_dir(tmp_path, record_dir, as_user=None):
@@ -268,7 +268,7 @@ def test_record_dir_that_goes_bad_later_degrades_recording_and_recovers(tmp_path
     assert list(rec.glob("rams-*.mcap"))
 
 
-# ------------------------------------------------------------ item 13: SIGTERM during calibration
+# ------------------------------------------------------------ SIGTERM during calibration
 
 
 def test_calibration_stops_between_samples_when_asked():

@@ -3,6 +3,7 @@ records exactly what the sequential daemon records."""
 
 import json
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -128,3 +129,31 @@ def test_overlapped_replay_records_what_the_sequential_replay_records(tmp_path, 
     assert [m["seq"] for m in out[True]] == list(range(1, 11))
     # safety2 switches tiers on the synthetic pressure: each switch is a miss, every other frame a hit
     assert len(used) == 1 and used[0] == (10 - expected_misses(out[True]), expected_misses(out[True]))
+
+
+def test_a_reload_that_changes_the_policy_records_the_new_run_once_through_the_recorders_sink(tmp_path):
+    """The daemon writes nothing past its sinks: the new /rams/config reaches the file through the
+    RecorderSink (once), and every monitor sample reaches it once."""
+
+    class ChangePolicy(BaseSink):
+        def __init__(self, daemon):
+            self.daemon = daemon
+
+        def on_step(self, step, frame):
+            if step.frame_seq == 3:  # as `rams run --policy` would give it after an edit of the file
+                self.daemon.opts = replace(self.daemon.opts, policy="fixed-nano")
+                self.daemon.reload_event.set()
+
+    daemon, code = run_daemon(tmp_path, overlap=False, frames=8, sinks=lambda d: [ChangePolicy(d)])
+    assert code == 0
+    configs, pressure = [], []
+    for f in sorted((tmp_path / "rec").glob("rams-*.mcap")):
+        with open(f, "rb") as fh:
+            for _, ch, m in make_reader(fh).iter_messages():
+                if ch.topic == schemas.CONFIG:
+                    configs.append(json.loads(m.data))
+                elif ch.topic == schemas.PRESSURE:
+                    pressure.append(json.loads(m.data)["seq"])
+    assert [c["config"]["policy"]["name"] for c in configs] == ["fixed-small", "fixed-nano"]
+    assert configs[0]["run"]["id"] != configs[1]["run"]["id"]
+    assert pressure and len(pressure) == len(set(pressure))  # each sample recorded once

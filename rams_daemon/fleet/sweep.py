@@ -24,8 +24,9 @@ from typing import cast
 
 from .. import calibration as calib
 from ..config import NO_CONFIG_FILE, Config, load_config
+from ..controller import StepResult
 from ..errors import ConfigError
-from ..pipeline import FrameClock, build_controller
+from ..pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, run_frames
 from ..recording import messages
 from ..replay.pressure import TracePressure, make_pressure
 from ..report.render import _clean
@@ -120,6 +121,25 @@ class PointResult:
     seconds: float
 
 
+class ScoringSink(BaseSink):
+    """The report's accumulator fed each step as a recording would hold it: the codec's
+    /rams/inference message, with the cache's detections of the tier that ran."""
+
+    def __init__(self, stats: RunStats, cache: DetectionCache, memo: SweepMemo, vru_conf: float):
+        self.stats, self.frames, self.memo, self.vru_conf = stats, cache.frames, memo, vru_conf
+        self.letters: list[str] = []  # one per frame (N/S/M): the tier the controller chose
+
+    def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
+        i = frame.image
+        f = self.frames[i]
+        tier = step.tier
+        msg = messages.inference(
+            step, source="", capture_ns=frame.capture_ns, inference_ns=frame.capture_ns, detections=f.detections[tier]
+        )
+        self.stats.add(cast(dict, msg), f.gt, self.memo.matches(i, f, tier, self.vru_conf))
+        self.letters.append(tier.name[0])
+
+
 def run_point(
     cache: DetectionCache,
     point: SweepPoint,
@@ -149,29 +169,11 @@ def run_point(
         vru_conf,
         run={"pressure": point.pressure, "params": list(point.params)},
     )
-    letters = []
-    add, step_at, matches = stats.add, ctl.step, memo.matches
-    for i, f in enumerate(frames):
-        clock.t = t = f.t
-        step = step_at(i, t=t, frame_seq=f.seq, frame_size=f.frame_size)
-        tier = step.tier
-        lat = step.result.latency_ms
-        add(
-            {
-                "tier": tier.name,
-                "vru": step.vru,
-                "stalled": step.stalled,
-                "R": None if step.stalled or step.pressure is None else step.pressure.r,
-                "capture_time": messages.time_of(int(t * 1e9)),
-                "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-                "detections": f.detections[tier],
-            },
-            f.gt,
-            matches(i, f, tier, vru_conf),
-        )
-        letters.append(tier.name[0])
+    scoring = ScoringSink(stats, cache, memo, vru_conf)
+    feed = (PipelineFrame(i, f.t, f.seq, int(f.t * 1e9), frame_size=f.frame_size) for i, f in enumerate(frames))
+    run_frames(clock.follow(feed), ctl, [scoring])  # the one frame loop; a frame's "image" is its index
     stats.label = f"{ctl.policy.name} {point.params_text} @ {point.pressure}"
-    return PointResult(point, stats, "".join(letters), time.perf_counter() - t0)
+    return PointResult(point, stats, "".join(scoring.letters), time.perf_counter() - t0)
 
 
 def run_sweep(cache: DetectionCache, pts: Iterable[SweepPoint], **kw) -> Iterator[PointResult]:

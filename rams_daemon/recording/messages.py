@@ -32,7 +32,7 @@ from mcap.decoder import DecoderFactory as McapDecoderFactory
 from msgspec import Meta
 
 from ..errors import DataError
-from ..logsetup import json_default
+from ..jsonable import json_default
 from ..tiers import SwitchReason, TierName
 
 if sys.version_info >= (3, 11):
@@ -423,11 +423,15 @@ def encode(payload: Any) -> bytes:
     return _encoder.encode(payload)
 
 
-def inference(step: Any, *, source: str, capture_ns: int, inference_ns: int) -> Inference:
-    """The ``/rams/inference`` message of a controller StepResult."""
+def inference(
+    step: Any, *, source: str, capture_ns: int, inference_ns: int, detections: list[Detection] | None = None
+) -> Inference:
+    """The ``/rams/inference`` message of a controller StepResult; ``detections``: the step's
+    detections already in the message's form (a detection cache holds them so)."""
     res = step.result
     w, h = res.frame_size
     lat = res.latency_ms
+    dets: list[Detection] = [d.to_dict() for d in res.detections] if detections is None else detections
     return {
         "seq": step.frame_seq,
         "capture_time": time_of(capture_ns),
@@ -442,8 +446,8 @@ def inference(step: Any, *, source: str, capture_ns: int, inference_ns: int) -> 
         "stalled": step.stalled,
         "probe": bool(getattr(step, "probe", False)),
         "latency_ms": {"pre": lat.pre, "infer": lat.infer, "post": lat.post},
-        "detections": [d.to_dict() for d in res.detections],
-        "n_detections": len(res.detections),
+        "detections": dets,
+        "n_detections": len(dets),
         "vru": step.vru,
     }
 
@@ -639,3 +643,63 @@ class DecoderFactory(McapDecoderFactory):
 def seconds(t: Time | None) -> float:
     """Seconds since the epoch of a decoded time (0.0 when absent)."""
     return t["sec"] + t["nsec"] * 1e-9 if t else 0.0
+
+
+# ----------------------------------------------------------------- the report's decoders
+def _reduced(tp: type, name: str, fields: tuple[str, ...], **nested: Any) -> Any:
+    """``tp`` with only ``fields``, each typed (and so checked) as in ``tp``; ``nested`` retypes a field."""
+    hints = get_type_hints(tp, include_extras=True)
+    typed_dict: Any = TypedDict  # a definition built from another's fields (mypy only reads literal ones)
+    return typed_dict(name, {k: nested.get(k, hints[k]) for k in fields})
+
+
+# What the report reads of a frame and of its labels. Decoding only these skips the rest of
+# each record unbuilt (a quarter of the decode); every field that is read is checked as the
+# layout checks it, so a record the report would misread is still skipped and named.
+ReportedDetection = _reduced(Detection, "ReportedDetection", ("label", "conf", "box"))
+ReportedInference = _reduced(
+    Inference,
+    "ReportedInference",
+    ("seq", "capture_time", "source", "tier", "policy", "R", "stalled", "latency_ms", "detections", "vru"),
+    detections=list[ReportedDetection],
+)
+ReportedObject = _reduced(GroundTruthObject, "ReportedObject", ("label", "box", "ignore"))
+ReportedGroundTruth = _reduced(GroundTruth, "ReportedGroundTruth", ("seq", "objects"), objects=list[ReportedObject])
+_REPORTED = {INFERENCE: ReportedInference, GROUND_TRUTH: ReportedGroundTruth}
+
+
+def reported_decoder(topic: str, version: int = SCHEMA_VERSION) -> Callable[[bytes], Any]:
+    """The report's decoder of a topic: :data:`ReportedInference` and :data:`ReportedGroundTruth`
+    (``R`` is left out when absent), the codec's :class:`Decoder` for the rest.
+
+    A version 1 frame is decoded whole, then given every field the report reads, with
+    the values an absent one stands for (not stalled, no VRU, no detections, no
+    latency, time 0): the report then takes each frame's fields without asking.
+    """
+    codec = Decoder(topic, version)  # also refuses a version this RAMS does not know
+    if topic == INFERENCE and version == 1:
+
+        def v1(data: bytes) -> Any:
+            d = codec(data)
+            d.setdefault("stalled", False)
+            d.setdefault("vru", False)
+            d.setdefault("detections", [])
+            d.setdefault("capture_time", {"sec": 0, "nsec": 0})
+            lat = d.get("latency_ms", {})
+            d["latency_ms"] = {"pre": lat.get("pre", 0.0), "infer": lat.get("infer", 0.0), "post": lat.get("post", 0.0)}
+            return d
+
+        return v1
+    if topic not in _REPORTED:
+        return codec
+    decode = msgspec.json.Decoder(_REPORTED[topic]).decode
+
+    def reported(data: bytes) -> Any:
+        try:
+            return decode(data)
+        except msgspec.ValidationError as exc:
+            raise _bad(topic, exc) from None
+        except msgspec.DecodeError:
+            raise _not_json(topic, data) from None
+
+    return reported

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import operator
 import os
 import shutil
@@ -32,11 +33,11 @@ from ..pipeline import (
 )
 from ..prefetch import BackgroundSink, Prefetcher
 from ..pressure import PressureMonitor, PressureSampler, PressureSource
-from ..recording import Recorder, schemas
+from ..recording import Recorder, messages, schemas
 from ..recording.container import is_rams_recording
 from ..recording.run import new_run
 from ..recording.writer import LAST_NS
-from .bags import BagFrames, RamsFrames
+from .bags import BagFrames, RamsFrames, storage_files
 from .frames import ReplayFrame
 from .kitti import detect_kitti, kitti_object, kitti_raw, kitti_tracking
 from .pressure import TracePressure, make_pressure
@@ -81,7 +82,8 @@ def _kitti_folder(path: Path) -> str | None:
 
 
 def _ros2_folder(path: Path) -> str | None:
-    return "rosbag" if path.is_dir() and (path / "metadata.yaml").is_file() else None
+    """A bag directory, or a folder holding the storage files of a bag without its metadata.yaml."""
+    return "rosbag" if path.is_dir() and ((path / "metadata.yaml").is_file() or storage_files(path)) else None
 
 
 # Tried in order; the first that names a format wins.
@@ -152,7 +154,32 @@ def _source_name(frames: Iterable[ReplayFrame]) -> str:
     return type(frames).__name__
 
 
-def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Path | None]:
+class _SourceClock:
+    """The replay recording's clock: the input's time of the frame in the loop (``follow``), so that
+    the header, pressure, switches and events share the input's timeline with the frames."""
+
+    def __init__(self, ns: int):
+        self.ns = ns
+
+    def __call__(self) -> int:
+        return self.ns
+
+    def follow(self, frames: Iterable[PipelineFrame]) -> Iterator[PipelineFrame]:
+        for frame in frames:
+            self.ns = frame.capture_ns
+            yield frame
+
+
+class _ReplayRecorder(Recorder):
+    """A Recorder on the input's timeline (``clock_ns``) whose ``inference_time`` stays the wall
+    clock of the inference."""
+
+    def inference(self, step: Any, *, source: str, capture_ns: int) -> bool:
+        msg = messages.inference(step, source=source, capture_ns=capture_ns, inference_ns=time.time_ns())
+        return self.write(schemas.INFERENCE, msg, log_time_ns=capture_ns)
+
+
+def _output_recorder(cfg: Config, out: Path, header, clock: _SourceClock) -> tuple[Recorder, Path | None]:
     """A Recorder writing into ``out`` (a directory) or a scratch dir renamed to ``out`` (a file)."""
     if _writes_one_file(out):
         scratch = Path(tempfile.mkdtemp(prefix=".rams-replay-", dir=out.parent))
@@ -166,23 +193,24 @@ def _output_recorder(cfg: Config, out: Path, header) -> tuple[Recorder, Path | N
             max_age_days=0.0,
             keep_vru_days=0.0,
         )
-        return Recorder(rcfg, header=header), scratch
+        return _ReplayRecorder(rcfg, header=header, clock_ns=clock), scratch
     # --out is not the appliance's directory: retention never deletes anything there
     rcfg = replace(cfg.recording, dir=str(out), budget_bytes=0, min_free_bytes=0, max_age_days=0.0, keep_vru_days=0.0)
-    return Recorder(rcfg, header=header), None
+    return _ReplayRecorder(rcfg, header=header, clock_ns=clock), None
 
 
 def _pipeline_frames(frames: Iterable[ReplayFrame], live: bool) -> Iterator[PipelineFrame]:
-    """Replayed frames as the loop takes them: ``capture_ns`` is the frame's time from
-    now; the controller's time is the frame's own, or the monotonic clock (live pressure).
-    A frame timed beyond what a recording holds ends the replay (DataError, exit 65)."""
+    """Replayed frames as the loop takes them: ``capture_ns`` is the input's own time of the frame
+    (``stamp_ns``), or, for an input without times, the frame's time from now; the controller's time
+    is the frame's own, or the monotonic clock (live pressure). A frame timed beyond what a
+    recording holds ends the replay (DataError, exit 65)."""
     base_ns = time.time_ns()
     for n, f in enumerate(frames, 1):
-        capture_ns = base_ns + int(f.t * 1e9)
-        if not base_ns <= capture_ns <= LAST_NS:
+        capture_ns = f.stamp_ns if f.stamp_ns is not None else base_ns + int(f.t * 1e9)
+        if not (0 if f.stamp_ns is not None else base_ns) <= capture_ns <= LAST_NS:
             raise DataError(
-                f"{f.source} {f.name}: frame time {f.t:.0f} s after the first is beyond what a recording "
-                f"holds from now on (at most {(LAST_NS - base_ns) / 1e9:.0f} s)"
+                f"{f.source} {f.name}: frame time {capture_ns / 1e9:.0f} s after 1970 is beyond what a recording "
+                "holds (1970-01-01 to 2106-02-07" + (")" if f.stamp_ns is not None else ", recorded from now on)")
             )
         yield PipelineFrame(f.image, time.monotonic() if live else f.t, n, capture_ns, f.source, f.name, f.gt)
 
@@ -199,8 +227,12 @@ def replay(
     library: ModelLibrary | None = None,
     progress: bool | None = None,
     overwrite: bool = False,
+    label: str | None = None,
 ) -> ReplaySummary:
-    """Run every frame through the controller; write the daemon's MCAP layout to ``out``."""
+    """Run every frame through the controller; write the daemon's MCAP layout to ``out``.
+
+    The recording is on the input's timeline: its first message is at the first frame's time.
+    ``label`` names the run in the report (run identity ``label``)."""
     prepare_output(out, overwrite)
     live = pressure == "live"
     clock: Callable[[], float]
@@ -228,13 +260,22 @@ def replay(
     # the policy was built from a policy name (make_policy rejects any other), so its name is one
     eff_cfg = replace(cfg, policy=replace(cfg.policy, name=cast(PolicyName, ctl.policy.name)))
     run = new_run(
-        "replay", pressure=pressure, policy=eff_cfg.policy, source=_source_name(frames), inference=cfg.inference
+        "replay",
+        pressure=pressure,
+        policy=eff_cfg.policy,
+        source=_source_name(frames),
+        inference=cfg.inference,
+        label=label,
     )
 
     def header() -> dict[str, Any]:
         return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run}}
 
-    rec, scratch = _output_recorder(cfg, out, header)
+    feed = _pipeline_frames(frames, live)
+    first = next(feed, None)  # the input opens before anything is written; its first time starts the recording
+    stamps = _SourceClock(first.capture_ns if first is not None else time.time_ns())
+    feed = itertools.chain([first] if first is not None else [], feed)
+    rec, scratch = _output_recorder(cfg, out, header, stamps)
     recording = RecorderSink(rec, pressure_from_steps=not live)
     # with overlap the recording is written on its own thread; sinks.close() drains it before rec.close()
     sinks += [
@@ -242,7 +283,7 @@ def replay(
         ProgressSink(operator.length_hint(frames) or None, enabled=progress),
     ]
     if monitor is not None:
-        monitor.on_sample = rec.pressure
+        monitor.on_sample = sinks.on_pressure
     start = time.monotonic()
     rec.open()
     if rec.degraded:
@@ -253,10 +294,11 @@ def replay(
     final: Path | None = None
     try:
         with monitor if monitor is not None else nullcontext(), prefetcher or nullcontext():
-            feed = _pipeline_frames(frames, live)
             if prefetcher is not None:  # letterboxed ahead on its worker
                 feed = prefetcher.ready_frames(feed)
-            loop = run_frames(feed if live else frame_clock.follow(feed), ctl, sinks, max_frames=max_frames)
+            loop = run_frames(
+                stamps.follow(feed if live else frame_clock.follow(feed)), ctl, sinks, max_frames=max_frames
+            )
         finished = True
     finally:
         try:

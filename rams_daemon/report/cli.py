@@ -20,9 +20,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..fleet import scheduler
 from ..command import Parser, number, stdout_guard
 from ..errors import NoInputError, RamsError
+from ..fleet import scheduler
 from ..outputs import check_output_dir
 from . import build_report
 from .render import markdown, to_csv, to_json, to_latex
