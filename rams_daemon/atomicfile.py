@@ -13,6 +13,18 @@ import tempfile
 from pathlib import Path
 
 
+def fsync_dir(path: str | os.PathLike[str]) -> None:
+    """fsync a directory, so a file created or renamed in it survives a power cut (best effort)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:
+        pass
+
+
 def write_atomic(path: str | os.PathLike[str], data: bytes, *, mode: int = 0o644, fsync: bool = True) -> Path:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -29,7 +29,7 @@ from ..errors import ConfigError
 from ..pipeline import BaseSink, FrameClock, PipelineFrame, build_controller, run_frames
 from ..recording import messages
 from ..replay.pressure import TracePressure, make_pressure
-from ..report.render import _clean
+from ..report.render import json_safe
 from ..report.runs import RunStats, frame_matches
 from ..tiers import Tier
 from .cache import DetectionCache
@@ -293,7 +293,7 @@ def to_csv(rows: list[dict]) -> str:
 
 
 def to_json(rows: list[dict]) -> str:
-    return json.dumps(_clean({"rows": rows}), indent=2)
+    return json.dumps(json_safe({"rows": rows}), indent=2)
 
 
 def pareto(rows: list[dict], x: str = "latency_mean_ms", y: str = "swas_star") -> list[int]:
@@ -312,9 +312,9 @@ def pareto(rows: list[dict], x: str = "latency_mean_ms", y: str = "swas_star") -
 
 def write_pareto_plot(rows: list[dict], path: Path, y: str = "swas_star") -> Path:
     """Mean latency against SWAS* (or another column) per configuration; the front joined."""
-    from ..report.plots import _pyplot
+    from ..report.plots import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     if all(math.isnan(r[y]) for r in rows):  # no ground truth: SWAS from detections
         y = "swas"
     fig, ax = plt.subplots(figsize=(7, 4.5))

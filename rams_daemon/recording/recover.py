@@ -26,13 +26,14 @@ import structlog
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
+from ..atomicfile import fsync_dir
 from ..errors import RecordingError, RecordingIOError
 from ..filekind import file_kind
 from . import schemas as layout
 from .dirlock import DirectoryLock
 from .messages import VERSIONS
 from .walk import Walk
-from .writer import ACTIVE_SUFFIX, _fsync_dir
+from .writer import ACTIVE_SUFFIX
 
 log = structlog.get_logger(__name__)
 
@@ -157,7 +158,8 @@ def _count_messages(path: Path) -> int:
         return sum(1 for _ in make_reader(fh).iter_messages())
 
 
-def _recover(src: Path) -> RecoveryReport:
+def salvage(src: Path) -> RecoveryReport:
+    """Recover one leftover; the caller holds the directory's lock (recover_file, start-up)."""
     fd = _open_leftover(src)
     final = src.with_name(src.name[: -len(ACTIVE_SUFFIX)])
     tmp = final.with_name(final.name + ".recovering")
@@ -195,7 +197,7 @@ def _recover(src: Path) -> RecoveryReport:
             kept = _link_new(src, src.with_name(src.name + DAMAGED_SUFFIX))
         else:
             src.unlink()
-    _fsync_dir(src.parent)
+    fsync_dir(src.parent)
     report = RecoveryReport(src, output, written, channels, bool(damage), first, len(damage), readable, restored, kept)
     log.info(
         "recording recovered" if output else "nothing to recover",
@@ -220,10 +222,10 @@ def recover_file(path: str | os.PathLike[str]) -> RecoveryReport:
     """Recover one leftover under its directory's lock (RecordingLocked while a recorder writes there)."""
     src = Path(path)
     with DirectoryLock(src.parent):
-        return _recover(src)
+        return salvage(src)
 
 
 def recover_dir(directory: str | os.PathLike[str]) -> list[RecoveryReport]:
     """Recover every leftover in a directory under one lock; the first failure raises."""
     with DirectoryLock(directory):
-        return [_recover(p) for p in leftovers(directory)]
+        return [salvage(p) for p in leftovers(directory)]

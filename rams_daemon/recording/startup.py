@@ -15,7 +15,7 @@ import structlog
 from ..config import RecordingConfig
 from ..errors import RecordingError
 from .dirlock import DirectoryLock
-from .recover import RecoveryReport, _recover, leftovers
+from .recover import RecoveryReport, leftovers, salvage
 from .retention import age_limits, enforce_retention
 
 log = structlog.get_logger(__name__)
@@ -43,7 +43,7 @@ def prepare_dir(cfg: RecordingConfig) -> list[RecoveryReport]:
         reports = []
         for path in leftovers(directory):
             try:
-                rep = _recover(path)
+                rep = salvage(path)
             except RecordingError as exc:
                 log.error("leftover recording not recovered, it stays for later", path=str(path), error=str(exc))
                 continue

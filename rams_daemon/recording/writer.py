@@ -31,6 +31,7 @@ from mcap._chunk_builder import ChunkBuilder
 from mcap.records import Channel, Message
 from mcap.writer import CompressionType, Writer
 
+from ..atomicfile import fsync_dir
 from ..config import RecordingConfig
 from ..errors import RecordingError
 from . import messages, schemas
@@ -156,7 +157,7 @@ class _OpenFile:
         self.fh.close()
         final = self.path.with_name(self.path.name[: -len(ACTIVE_SUFFIX)])
         os.replace(self.path, final)
-        _fsync_dir(final.parent)
+        fsync_dir(final.parent)
         return final
 
     def abandon(self) -> None:
@@ -173,17 +174,6 @@ class _OpenFile:
             os.unlink(self.path)
         except OSError:
             pass
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:
-        pass
 
 
 class Recorder:
@@ -449,7 +439,7 @@ class Recorder:
         try:
             os.fsync(fd)
             if not f.synced:
-                _fsync_dir(f.path.parent)  # a new file's name must survive the power cut too
+                fsync_dir(f.path.parent)  # a new file's name must survive the power cut too
                 f.synced = True
         except OSError as exc:
             with self._lock:

@@ -10,7 +10,8 @@ from ..tiers import Tier
 TIER_NAMES = [t.name for t in Tier]  # axis order: cheapest first
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend, or UnavailableError naming the extra to install."""
     try:
         import matplotlib
 
@@ -23,7 +24,7 @@ def _pyplot():
 
 def write_plots(summaries: list[dict], runs: list, out: Path) -> list[Path]:
     """latency per tier, tier mix and R(t), per-tier recall with CI, latency/recall Pareto."""
-    plt = _pyplot()
+    plt = pyplot()
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -202,18 +202,19 @@ def markdown(summaries: list[dict], files: list[dict]) -> str:
     return "\n".join(parts) + "\n"
 
 
-def _clean(x: Any) -> Any:
+def json_safe(x: Any) -> Any:
+    """``x`` with every NaN as None, to any depth: JSON has no NaN."""
     if isinstance(x, float) and math.isnan(x):
         return None
     if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
+        return {k: json_safe(v) for k, v in x.items()}
     if isinstance(x, list):
-        return [_clean(v) for v in x]
+        return [json_safe(v) for v in x]
     return x
 
 
 def to_json(summaries: list[dict], files: list[dict]) -> str:
-    return json.dumps(_clean({"runs": summaries, "files": files}), indent=2, default=str)
+    return json.dumps(json_safe({"runs": summaries, "files": files}), indent=2, default=str)
 
 
 def to_csv(summaries: list[dict]) -> str:
