@@ -23,9 +23,9 @@ from ..errors import DataError, NoInputError, RamsError, RecordingLocked
 from ..tiers import TIER_NAMES as TIERS
 from . import damage, schemas
 from .read import RecordingReader
+from .recover import DAMAGED_SUFFIX  # rams recover keeps an incompletely recovered original so
 from .writer import ACTIVE_SUFFIX
 
-DAMAGED_SUFFIX = ".damaged"  # rams recover keeps an incompletely recovered original under this name
 CLOSED, RECORDING, NOT_CLOSED, DAMAGED, FOREIGN = "closed", "recording", "not closed", "damaged", "not RAMS"
 
 
