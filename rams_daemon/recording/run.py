@@ -14,10 +14,13 @@ import uuid
 from typing import Any
 
 
-def new_run(kind: str, *, pressure: str, policy: Any, source: str, inference: Any) -> dict[str, Any]:
+def new_run(
+    kind: str, *, pressure: str, policy: Any, source: str, inference: Any, label: str | None = None
+) -> dict[str, Any]:
     """A fresh run description; ``policy`` is the effective PolicyConfig (name and options),
-    ``inference`` the InferenceConfig whose input layout the run used."""
-    return {
+    ``inference`` the InferenceConfig whose input layout the run used, ``label`` the name the
+    user gave the run (``rams replay --label``), which the report shows instead of one it makes up."""
+    run = {
         "id": uuid.uuid4().hex,
         "kind": kind,
         "started_unix": time.time(),
@@ -26,5 +29,8 @@ def new_run(kind: str, *, pressure: str, policy: Any, source: str, inference: An
         "policy": dataclasses.asdict(policy),
         "layout": inference.layout,
         "fold_overlap": inference.fold_overlap,
-        "host": socket.gethostname(),
-    }  # the device, for fleet reports (also in the file name)
+        "host": socket.gethostname(),  # the device, for fleet reports (also in the file name)
+    }
+    if label:
+        run["label"] = label
+    return run

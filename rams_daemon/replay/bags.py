@@ -95,20 +95,67 @@ def image_from_msg(msg: object, msgtype: str) -> np.ndarray:
     raise ValueError(f"unsupported image encoding {msg.encoding!r} ({', '.join(ENCODINGS)})")  # type: ignore[attr-defined]
 
 
-def bag_path(path: Path) -> Path:
-    """The bag for ``path``: a ROS 2 bag's directory also when given its ``.db3``/``.mcap`` file."""
-    if path.is_file() and path.suffix in (".db3", ".mcap"):
-        if not (path.parent / "metadata.yaml").is_file():
-            raise SourceError(
-                f"{path}: a ROS 2 bag file outside its bag directory (no metadata.yaml beside it); "
-                "give the bag directory"
-            )
-        return path.parent
-    return path
+STORAGE_SUFFIXES = (".mcap", ".db3")
+
+
+def storage_files(path: Path) -> list[Path]:
+    """The ROS 2 storage files to read without a metadata.yaml: ``path`` itself when it is one, or
+    those in the folder ``path`` (not RAMS recordings); [] for a bag with its metadata.yaml or a ROS 1 bag.
+
+    ``ros2 bag record -s mcap`` leaves a folder with metadata.yaml; the .mcap copied out of it alone
+    is what Foxglove opens and what people pass around. It lists its own topics, types and (from
+    Iron on) message definitions, so the metadata is not needed to read it.
+    """
+    from ..recording.container import is_rams_recording
+
+    if path.is_file():
+        return [path] if path.suffix in STORAGE_SUFFIXES else []
+    if not path.is_dir() or (path / "metadata.yaml").is_file():
+        return []
+    return sorted(
+        p for p in path.iterdir() if p.is_file() and p.suffix in STORAGE_SUFFIXES and not is_rams_recording(p)
+    )
+
+
+class _StorageFile:
+    """One storage file read by rosbags' own storage reader, as AnyReader opens a bag's readers."""
+
+    def __init__(self, path: Path):
+        from rosbags.rosbag2.storage_mcap import McapReader
+        from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
+
+        self.storage = McapReader(path) if path.suffix == ".mcap" else Sqlite3Reader(path)
+
+    @property
+    def connections(self) -> list:
+        return self.storage.connections
+
+    def __enter__(self) -> _StorageFile:
+        self.storage.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.storage.close()
+
+
+def _files_reader(files: list[Path], default_typestore):
+    """AnyReader over storage files without their metadata.yaml. Only its constructor wants a bag
+    directory's metadata.yaml; opening (types from the files' definitions, else ``default_typestore``),
+    reading (messages merged by time) and deserializing are AnyReader's own."""
+    from rosbags.highlevel import AnyReader
+
+    class FilesReader(AnyReader):
+        def __init__(self) -> None:  # AnyReader.__init__'s state, with these files as its readers
+            self.paths, self.is2, self.stack, self.connections = files, True, None, []
+            self.default_typestore = self.typestore = default_typestore
+            self.readers = [_StorageFile(f) for f in files]  # type: ignore[assignment]
+
+    return FilesReader()
 
 
 def open_bag(path: Path, distro: str = "humble"):
-    """An open rosbags AnyReader for a ROS 1 ``.bag`` file or a ROS 2 bag directory.
+    """An open rosbags AnyReader for a ROS 1 ``.bag`` file, a ROS 2 bag directory, or ROS 2
+    storage files without their metadata.yaml (:func:`storage_files`).
 
     Bags without embedded message definitions (rosbag2 before Iron) are read with
     the standard messages of ``distro``. AnyReader tells ROS 1 by the ``.bag``
@@ -119,14 +166,34 @@ def open_bag(path: Path, distro: str = "humble"):
 
     from ..ros2 import typestore
 
+    files = storage_files(path)
+    if path.is_dir() and not files and not (path / "metadata.yaml").is_file():
+        raise SourceError(f"{path}: not a ROS 2 bag: no metadata.yaml and no .mcap or .db3 file in it")
     try:
-        reader = AnyReader([path], default_typestore=typestore(distro))
-        if path.is_dir() and not reader.is2:
-            reader.is2, reader.readers = True, [Reader2(path)]
+        if files:
+            reader = _files_reader(files, typestore(distro))
+        else:
+            reader = AnyReader([path], default_typestore=typestore(distro))
+            if path.is_dir() and not reader.is2:
+                reader.is2, reader.readers = True, [Reader2(path)]
         reader.open()
     except Exception as exc:  # rosbags raises its own error types per format
         raise SourceError(f"{path}: cannot open bag: {exc}") from None
     return reader
+
+
+def _capture_ns(d: dict, log_time: int) -> int:
+    """A recorded frame's capture time (its ``timestamp``; the writer logs it at the same time)."""
+    t = d.get("timestamp")
+    return messages.ns_of(t) if t else log_time
+
+
+def _stamp_ns(msg: object, log_time: int) -> int:
+    """The message's header stamp (the camera's time of the frame), or its log time when it has
+    none (a zero stamp: a driver that never sets it)."""
+    stamp = getattr(getattr(msg, "header", None), "stamp", None)
+    ns = stamp.sec * 1_000_000_000 + stamp.nanosec if stamp is not None else 0
+    return ns if ns > 0 else log_time
 
 
 class BagFrames:
@@ -137,7 +204,8 @@ class BagFrames:
         self.skipped = 0
 
     def __iter__(self) -> Iterator[ReplayFrame]:
-        self.path = bag_path(self.path)
+        if self.path.suffix in STORAGE_SUFFIXES and (self.path.parent / "metadata.yaml").is_file():
+            self.path = self.path.parent  # the storage file of a bag directory: the whole bag
         reader = open_bag(self.path, self.ros_distro)
         try:
             images = {c.topic: c for c in reader.connections if c.msgtype in IMAGE_TYPES}
@@ -173,12 +241,15 @@ class BagFrames:
                     ) from None
                 t0 = stamp if t0 is None else t0
                 try:
-                    image = image_from_msg(reader.deserialize(raw, conn.msgtype), conn.msgtype)
+                    msg = reader.deserialize(raw, conn.msgtype)
+                    image = image_from_msg(msg, conn.msgtype)
                 except Exception as exc:
                     self.skipped += 1
                     log.warning("unreadable bag frame skipped", topic=self.topic, error=str(exc))
                     continue
-                yield ReplayFrame(image, (stamp - t0) / 1e9, f"{self.path}#{self.topic}", str(stamp), None)
+                yield ReplayFrame(
+                    image, (stamp - t0) / 1e9, f"{self.path}#{self.topic}", str(stamp), None, _stamp_ns(msg, stamp)
+                )
         finally:
             reader.close()
 
@@ -222,7 +293,9 @@ class RamsFrames:
                     self.skipped += 1
                     log.warning("unreadable recorded frame skipped", path=str(path), error=str(exc))
                     continue
-                yield ReplayFrame(image, (log_time - t0) / 1e9, str(path), str(log_time), None)
+                yield ReplayFrame(
+                    image, (log_time - t0) / 1e9, str(path), str(log_time), None, _capture_ns(d, log_time)
+                )
             self.damaged_chunks += reader.damaged_chunks
             self.damage += [f"{path}: {d}" for d in reader.damage] + ([f"{path}: {reader.cut}"] if reader.cut else [])
             if reader.damage:

@@ -2,15 +2,17 @@
 
     rams replay INPUT --out PATH [--format F] [--topic T] [--policy NAME]
                 [--pressure live|const:R|profile:NAME|trace:FILE.mcap]
-                [--r-idle X] [--fps F] [--max-frames N] [--config PATH] [--set k=v ...]
+                [--r-idle X] [--fps F] [--max-frames N] [--label TEXT] [--config PATH] [--set k=v ...]
     rams replay trace TRACE.jsonl --policy NAME --r-idle X [--frame-size WxH]
                       [--config PATH] [--set policy.x.y=v ...]
 
 INPUT: a KITTI object split (image_2 + label_2), a KITTI tracking root
 (image_02/<seq> + label_02), a KITTI raw drive (image_02/data), a ROS 1 .bag,
-a ROS 2 bag folder (sqlite3 or mcap storage), or a RAMS recording with
-/camera/image/compressed frames. ``trace`` runs a policy over a JSONL
-pressure/detection trace without models and prints one JSON object per step.
+a ROS 2 bag folder (sqlite3 or mcap storage), a ROS 2 .mcap or .db3 file
+without its metadata.yaml, or a RAMS recording with /camera/image/compressed
+frames. Frames keep the input's own times (header stamps, timestamps.txt).
+``trace`` runs a policy over a JSONL pressure/detection trace without models
+and prints one JSON object per step.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from ..errors import RamsError
 from ..exitcodes import EX_DATAERR, EX_NOINPUT
 from ..logsetup import configure as configure_logging
 from ..pipeline import fixed_calibration
+from ..ros2 import DISTROS
 from .trace import jsonl_printer, run_trace_file
 
 
@@ -84,9 +87,9 @@ def replay_main(argv: list[str]) -> int:
     p.add_argument("--topic", help="image topic of a bag")
     p.add_argument(
         "--ros-distro",
-        choices=["humble", "jazzy"],
-        default="humble",
-        help="standard messages for a ROS 2 bag without embedded definitions (default humble)",
+        choices=DISTROS,
+        default=DISTROS[0],
+        help=f"standard messages for a ROS 2 bag without embedded definitions (default {DISTROS[0]})",
     )
     p.add_argument("--sequence", help="KITTI tracking sequence (default: the first)")
     p.add_argument("--policy", choices=POLICY_NAMES, help="default: policy.name of the config")
@@ -102,6 +105,7 @@ def replay_main(argv: list[str]) -> int:
     )
     p.add_argument("--max-frames", type=count)
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument("--label", metavar="TEXT", help="the run's name in rams report (recorded in the run)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
     config_args(p, offline=True)
     args = p.parse_args(argv)
@@ -121,6 +125,7 @@ def replay_main(argv: list[str]) -> int:
             max_frames=args.max_frames,
             progress=args.progress,
             overwrite=args.overwrite,
+            label=args.label,
         )
     except RamsError as exc:  # config 78, missing input 66, --out 73, malformed input 65 (errors.py)
         print(f"error: {exc}", file=sys.stderr)

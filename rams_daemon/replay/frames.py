@@ -28,8 +28,13 @@ class GTObject:
 
 @dataclass(frozen=True, slots=True)
 class ReplayFrame:
+    """``stamp_ns`` is the input's own time of the frame (a bag's header stamp, a raw drive's
+    timestamps.txt, a recording's capture time), kept as the replay's capture time so that its
+    detections join back to the input; None where the input has no times (KITTI object frames)."""
+
     image: np.ndarray  # BGR
     t: float  # seconds from the start of the input
     source: str
     name: str
     gt: list[GTObject] | None  # None: no labels for this input
+    stamp_ns: int | None = None  # ns since the epoch

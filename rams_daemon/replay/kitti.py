@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import re
-import time
 from collections import defaultdict
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -97,7 +96,7 @@ class ImageSequence:
     labels: Sequence[list[GTObject] | None] | None
     fps: float
     source: str
-    timestamps: list[float] | None = None
+    timestamps: list[int] | None = None  # ns since the epoch, one per image
     skipped: int = 0
 
     def __len__(self) -> int:  # known up front: replay's progress shows an ETA
@@ -109,9 +108,12 @@ class ImageSequence:
             if image is None:
                 self.skipped += 1
                 continue
-            t = self.timestamps[i] if self.timestamps else i / self.fps
             gt = self.labels[i] if self.labels is not None else None
-            yield ReplayFrame(image, t, self.source, path.name, gt)
+            if self.timestamps:
+                ns = self.timestamps[i]
+                yield ReplayFrame(image, (ns - self.timestamps[0]) / 1e9, self.source, path.name, gt, ns)
+            else:
+                yield ReplayFrame(image, i / self.fps, self.source, path.name, gt)
 
 
 def read_image(path: Path):
@@ -120,38 +122,34 @@ def read_image(path: Path):
     return decode_image(path)[0]
 
 
-def read_timestamps(path: Path, max_span_s: float = math.inf) -> list[float]:
-    """``timestamps.txt`` of a raw drive: one ``YYYY-MM-DD HH:MM:SS.fffffffff`` per line, in order,
-    none more than ``max_span_s`` after the first (a replay records them from now on: see kitti_raw)."""
-    out: list[float] = []
+def read_timestamps(path: Path) -> list[int]:
+    """``timestamps.txt`` of a raw drive: one ``YYYY-MM-DD HH:MM:SS.fffffffff`` (UTC) per line, in order,
+    as ns since the epoch, each within what a recording holds (the replay keeps them as capture times)."""
+    from ..recording.writer import LAST_NS
+
+    out: list[int] = []
     for no, line in enumerate(read_text(path).splitlines(), 1):
         text = line.strip()
         if not text:
             continue
         try:
-            if text[26:] and not text[26:].isdigit():
+            frac = text[20:]
+            if text[19:20] != "." or not frac.isdigit() or len(frac) > 9:
                 raise ValueError
-            t = datetime.strptime(text[:26], "%Y-%m-%d %H:%M:%S.%f").replace(tzinfo=timezone.utc).timestamp()
+            day = datetime.strptime(text[:19], "%Y-%m-%d %H:%M:%S").replace(tzinfo=timezone.utc)
+            ns = int(day.timestamp()) * 1_000_000_000 + int(frac.ljust(9, "0"))
         except ValueError:
             raise DataError(
                 f"{path}:{no}: bad timestamp {text[:60]!r} (expected YYYY-MM-DD HH:MM:SS.fffffffff)"
             ) from None
-        if out and t < out[-1]:
+        if out and ns < out[-1]:
             raise DataError(f"{path}:{no}: timestamp {text!r} is earlier than the line before")
-        if out and t - out[0] > max_span_s:
+        if not 0 <= ns <= LAST_NS:
             raise DataError(
-                f"{path}:{no}: timestamp {text!r} is {t - out[0]:.0f} s after the first; the replay records "
-                f"frames from now on and a recording holds times up to 2106-02-07 ({max_span_s:.0f} s from now)"
+                f"{path}:{no}: timestamp {text!r} is outside what a recording holds (1970-01-01 to 2106-02-07)"
             )
-        out.append(t)
+        out.append(ns)
     return out
-
-
-def replay_span_s() -> float:
-    """How many seconds after its first frame a replay starting now can record (the writer's LAST_NS)."""
-    from ..recording.writer import LAST_NS
-
-    return (LAST_NS - time.time_ns()) / 1e9
 
 
 def _images(folder: Path) -> list[Path]:
@@ -197,7 +195,7 @@ def kitti_tracking(root: Path, seq: str | None, fps: float) -> ImageSequence:
 
 
 def kitti_raw(root: Path, fps: float) -> ImageSequence:
-    """``image_02/data/*.png`` with ``image_02/timestamps.txt`` when present, and ground
+    """``image_02/data/*.png`` with ``image_02/timestamps.txt`` when present (the frames' times), and ground
     truth from ``tracklet_labels.xml`` projected through the drive's calibration."""
     data = root / "image_02" / "data"
     if not data.is_dir():
@@ -206,9 +204,9 @@ def kitti_raw(root: Path, fps: float) -> ImageSequence:
     stamps = None
     ts_file = root / "image_02" / "timestamps.txt"
     if ts_file.is_file():
-        parsed = read_timestamps(ts_file, replay_span_s())
+        parsed = read_timestamps(ts_file)
         if len(parsed) >= len(images):
-            stamps = [p - parsed[0] for p in parsed[: len(images)]]
+            stamps = parsed[: len(images)]
     labels = None
     xml = root / "tracklet_labels.xml"
     if xml.is_file():

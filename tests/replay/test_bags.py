@@ -2,6 +2,7 @@
 definitions, bag directories named ``*.bag``, a storage file given instead of its directory, and
 a ROS 1 bag given to the tools that read RAMS recordings."""
 
+import shutil
 import sqlite3
 import subprocess
 import sys
@@ -9,11 +10,13 @@ import sys
 import cv2
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
-from assets import RAMS, REPO, asset, dev_overrides
+from assets import RAMS, REPO, asset, dev_overrides, dev_sets
 
 from rams_daemon import load_config
 from rams_daemon.errors import DataError, SourceError
+from rams_daemon.recording import messages
 from rams_daemon.replay import detect_format, open_input, replay
 
 TOPIC = "/camera/image_raw"
@@ -180,9 +183,9 @@ def test_bag_directory_named_dot_bag_and_a_storage_file_inside(frame, tmp_path):
         assert len(frames) == 2 and np.array_equal(frames[0].image, frame)
         assert frames[0].source == f"{bag}#{TOPIC}"
         alone = tmp_path / f"alone{inner.suffix}"
-        inner.rename(alone)
-        with pytest.raises(SourceError, match=f"{alone}: a ROS 2 bag file outside its bag directory"):
-            list(open_input(alone))
+        inner.rename(alone)  # without its metadata.yaml: the file lists its own topics and types
+        frames = list(open_input(alone))
+        assert len(frames) == 2 and np.array_equal(frames[0].image, frame) and frames[0].source == f"{alone}#{TOPIC}"
 
 
 def test_bag_without_image_topics_says_so(tmp_path):
@@ -227,3 +230,97 @@ def test_ros1_bag_given_to_the_report_and_info_is_not_a_rams_recording(frame, tm
         res = subprocess.run(cmd, capture_output=True, text=True)
         assert res.returncode == 65 and "not a RAMS recording" in res.stderr
         assert "truncated" not in res.stderr + res.stdout
+
+
+STAMP_2023 = 1_690_000_000_123_456_789  # 2023-07-22, the camera's header stamp of the first frame
+
+
+def kitti_bag(path, n=3, header_stamps=True, compressed=False):
+    """A ROS 2 mcap bag as rosbag2 records a camera: real KITTI frames as sensor_msgs/Image (rgb8)
+    or CompressedImage (JPEG), header stamped by the camera, logged 5 ms later on arrival; zero
+    header stamps when ``header_stamps`` is False (a driver that never sets them)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    t = store.types
+    images = [cv2.imread(str(p)) for p in sorted(asset("data", "kitti_object", "training", "image_2").glob("*.png"))]
+    msgtype = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection("/kitti/camera_color_left/image_raw", msgtype, typestore=store)
+        w.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
+        for i, img in enumerate(images[:n]):
+            stamp = STAMP_2023 + i * 100_000_000 if header_stamps else 0
+            header = t["std_msgs/msg/Header"](
+                stamp=t["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="cam2"
+            )
+            if compressed:
+                msg = t[msgtype](header=header, format="jpeg", data=cv2.imencode(".jpg", img)[1].ravel())
+            else:
+                rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+                h, wd = rgb.shape[:2]
+                msg = t[msgtype](
+                    header=header, height=h, width=wd, encoding="rgb8", is_bigendian=0, step=wd * 3, data=rgb.ravel()
+                )
+            w.write(conn, STAMP_2023 + i * 100_000_000 + 5_000_000, store.serialize_cdr(msg, msgtype))
+    return path, images[:n]
+
+
+def log_times(path):
+    with open(path, "rb") as fh:
+        return [m.log_time for _s, _c, m in make_reader(fh).iter_messages()]
+
+
+def test_a_bare_ros2_mcap_replays_on_its_own_timeline(tmp_path):
+    """The .mcap of a bag copied out without its metadata.yaml (what Foxglove opens) replays; its
+    frames keep the camera's header stamps, so the detections join back to the bag."""
+    bag, images = kitti_bag(tmp_path / "drive")
+    (inner,) = bag.glob("*.mcap")
+    alone = tmp_path / "copied" / "drive.mcap"
+    alone.parent.mkdir()
+    shutil.copy(inner, alone)
+    assert detect_format(alone) == "rosbag" and detect_format(alone.parent) == "rosbag"
+    frames = list(open_input(alone))
+    assert len(frames) == 3 and all(np.array_equal(f.image, img) for f, img in zip(frames, images))
+    assert [f.stamp_ns for f in frames] == [STAMP_2023 + i * 100_000_000 for i in range(3)]
+    assert len(list(open_input(alone.parent))) == 3  # the folder it was copied into reads the same
+    out = tmp_path / "out.mcap"
+    res = subprocess.run(
+        [*RAMS, "replay", str(alone), "--out", str(out), "--policy", "fixed-nano", *dev_sets(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    with open(out, "rb") as fh:
+        inference = [
+            d
+            for _s, ch, _m, d in make_reader(fh, decoder_factories=[messages.DecoderFactory()]).iter_decoded_messages()
+            if ch.topic == messages.INFERENCE
+        ]
+    assert [messages.ns_of(m["capture_time"]) for m in inference] == [f.stamp_ns for f in frames]
+    assert all(messages.ns_of(m["inference_time"]) > STAMP_2023 + 10**9 * 3600 for m in inference)  # wall clock
+    # every message of the replay is on the bag's timeline: header, pressure, switches, events too
+    times = log_times(out)
+    assert min(times) == STAMP_2023 and max(times) == STAMP_2023 + 200_000_000
+    from rams_daemon.report import build_report
+
+    (summary,), _files, (run,) = build_report([out])
+    assert summary["N"] == 3 and run.first_ns == STAMP_2023  # the report's times are the bag's
+    assert [s[0] for s in run.series] == pytest.approx([STAMP_2023 / 1e9 + i / 10 for i in range(3)])
+    res = subprocess.run([*RAMS, "report", str(out), "--plots", str(tmp_path / "plots")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert list((tmp_path / "plots").glob("*.png"))
+
+
+def test_bag_stamps_the_frames_header_else_its_log_time(tmp_path):
+    bag, _images = kitti_bag(tmp_path / "b", n=2, header_stamps=False, compressed=True)
+    assert [f.stamp_ns for f in open_input(bag)] == [STAMP_2023 + 5_000_000, STAMP_2023 + 105_000_000]
+
+
+def test_a_folder_that_is_no_bag_is_named_as_such(tmp_path):
+    empty = tmp_path / "nothing"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("x")
+    with pytest.raises(SourceError, match=f"^{empty}: not a ROS 2 bag: no metadata.yaml and no .mcap or .db3 file"):
+        list(open_input(empty, "rosbag"))
