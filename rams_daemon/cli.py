@@ -85,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("paths", nargs="+", type=Path, metavar="FILE|DIR")
     p.add_argument("--json", action="store_true")
 
+    from .ros2 import DISTROS as ROS_DISTROS  # no rosbags import: that waits for the command
+
     p = sub.add_parser("export", help="recordings as a ROS 2 bag (vision_msgs detections, images, tiers)")
     p.set_defaults(handler=cmd_export)
     p.add_argument("paths", nargs="+", type=Path, metavar="RECORDING", help="files or recording directories")
@@ -92,10 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap", help="bag storage (default mcap)")
     p.add_argument(
         "--ros-distro",
-        choices=["humble", "jazzy"],
-        default="humble",
-        help="whose standard message definitions to use (default humble)",
+        choices=ROS_DISTROS,
+        default=ROS_DISTROS[0],
+        help=f"the ROS 2 whose rosbag2 must read the bag: its metadata version, QoS form and standard "
+        f"messages (default {ROS_DISTROS[0]}, the oldest)",
     )
+    p.add_argument("--frame-id", default="camera", help="frame_id of every header (default camera)")
 
     p = sub.add_parser("status", help="print the running daemon's state")
     p.set_defaults(handler=cmd_status)
@@ -299,7 +303,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from .ros2.export import export_ros2
 
     _setup_logging("warning")
-    summary = export_ros2(args.paths, args.ros2, args.storage, args.ros_distro)
+    summary = export_ros2(args.paths, args.ros2, args.storage, args.ros_distro, args.frame_id)
     print(summary.describe())
     for damage in summary.damaged:
         print(f"warning: {damage}", file=sys.stderr)
