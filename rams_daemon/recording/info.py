@@ -64,6 +64,7 @@ class RecordingInfo:
     topics: Counter[str] = field(default_factory=Counter)
     tiers: Counter[str] = field(default_factory=Counter)
     strips: Counter[int] = field(default_factory=Counter)  # frames per input layout: 1 letterboxed, 2-3 folded
+    labels: Counter[str] = field(default_factory=Counter)  # detections per class, over every frame
     switches: int = 0  # tier changes (the first tier of a file is not one)
     stalled_frames: int = 0
     stall_episodes: int = 0
@@ -90,7 +91,7 @@ class RecordingInfo:
         self.files += o.files
         self.bytes += o.bytes
         self.messages += o.messages
-        for name in ("topics", "tiers", "strips", "events"):
+        for name in ("topics", "tiers", "strips", "labels", "events"):
             getattr(self, name).update(getattr(o, name))
         for name in (
             "switches",
@@ -128,6 +129,7 @@ class RecordingInfo:
             "frames": self.frames,
             "tiers": {t: self.tiers.get(t, 0) for t in TIERS},
             "strips": {str(k): n for k, n in sorted(self.strips.items())},
+            "detections": dict(self.labels.most_common()),
             "switches": self.switches,
             "stalled_frames": self.stalled_frames,
             "stall_episodes": self.stall_episodes,
@@ -171,6 +173,7 @@ def _add(info: RecordingInfo, topic: str, d: dict[str, Any], state: dict[str, An
         tier = d["tier"]
         info.tiers[tier] += 1
         info.strips[d.get("strips", 1)] += 1  # files before the fold letterboxed every frame
+        info.labels.update(det["label"] for det in d.get("detections", ()))
         if state.get("tier") not in (None, tier):
             info.switches += 1
         state["tier"] = tier
@@ -351,6 +354,10 @@ def describe(info: RecordingInfo, title: str | None = None) -> str:
     row("frames", f"{info.frames}: {_mix(info.tiers)}" + (f"; {info.vru_frames} with a VRU" if info.frames else ""))
     if info.frames:
         row("input", _layouts(info.strips))
+        found = sum(info.labels.values())
+        top = ", ".join(f"{label} {n}" for label, n in info.labels.most_common(8))
+        more = len(info.labels) - 8
+        row("detections", f"{found}: {top}" + (f", {more} more classes" if more > 0 else "") if found else "0")
     row("switches", str(info.switches))
     row("stalls", f"{info.stall_episodes} ({info.stalled_frames} frames on the fail-safe tier)")
     row("probes", str(info.probes))

@@ -66,9 +66,14 @@ def test_info_agrees_with_the_controller_and_the_file(replayed):
     assert info["R"]["n"] == per_topic[schemas.PRESSURE] and 0.1 <= info["R"]["min"] < info["R"]["max"] <= 0.9
     assert info["calibration"][0]["mode"] == "replay"
     assert info["runs"][0]["kind"] == "replay" and info["runs"][0]["policy"] == "threshold"
+    labels = Counter(d["label"] for m in inference for d in m["detections"])
+    assert info["detections"] == dict(labels.most_common()) and labels["person"] > 0
+    assert info["strips"] == {"2": 25}  # KITTI frames are folded (layout auto)
     text = subprocess.run(RAMS + ["info", str(out)], capture_output=True, text=True).stdout
     assert "health:      closed" in text and f"frames:      {s.frames}:" in text
     assert f"stalls:      1 ({s.stalls} frames" in text
+    top, n = labels.most_common(1)[0]
+    assert f"detections:  {sum(labels.values())}: {top} {n}," in text and "input:       folded in 2 strips 25" in text
 
 
 def test_directory_lists_each_file_with_its_health_and_totals(replayed, tmp_path):
