@@ -175,16 +175,33 @@ class RecordingReader:
 
 def _codec_decoder(channel: Channel, schema: Schema | None) -> Decode | None:
     """The codec's decoder for a channel of the RAMS layout (None for another topic), by its layout version."""
+    version = _version(channel, schema)
+    return None if version is None else _decoder(channel.topic, version)
+
+
+def reported_decoder(channel: Channel, schema: Schema | None) -> Decode | None:
+    """``decoders=`` for the report: only the fields it reads (messages.reported_decoder)."""
+    version = _version(channel, schema)
+    return None if version is None else _reported(channel.topic, version)
+
+
+def _version(channel: Channel, schema: Schema | None) -> int | None:
+    """A RAMS channel's layout version (None: not a topic of the layout)."""
     spec = codec.TOPICS.get(channel.topic)
     if spec is None:
         return None
-    return _decoder(channel.topic, codec.SCHEMA_VERSION if spec.foxglove else codec.version_of(channel, schema))
+    return codec.SCHEMA_VERSION if spec.foxglove else codec.version_of(channel, schema)
 
 
 @functools.cache
 def _decoder(topic: str, version: int) -> codec.Decoder:
     """One codec Decoder per topic and version for every file read: making one costs more than a file's reading."""
     return codec.Decoder(topic, version)
+
+
+@functools.cache
+def _reported(topic: str, version: int) -> Decode:
+    return codec.reported_decoder(topic, version)
 
 
 _tuple = tuple.__new__  # builds a Record without NamedTuple's Python-level __new__ (once per message)

@@ -11,16 +11,17 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from itertools import chain, compress
+from itertools import compress, repeat
+from operator import add, itemgetter, mul
 from pathlib import Path
 
 from ..config import ModelsConfig, PolicyConfig
 from ..recording import messages
 from ..recording.damage import Damage
-from ..recording.read import RecordingReader, collector_paused
+from ..recording.read import RecordingReader, collector_paused, reported_decoder
 from ..tiers import Tier
 from ..vru import CLASS_DETS, is_vru_gt
-from .matching import Counts, FrameMatch, frame_counts, frame_match
+from .matching import FrameMatch, frame_match, tally
 from .metrics import DetectionCounts, Histogram
 from .partials import ExactMoments, Segments, Series
 
@@ -32,6 +33,9 @@ SERIES_POINTS = 2000  # kept for R(t)/tier plots, decimated by doubling the stri
 
 TOPICS = frozenset({messages.INFERENCE, messages.GROUND_TRUTH, messages.CONFIG, messages.EVENTS})  # what it reads
 BATCH = 4096  # frames scored together (bounded, so memory does not grow with the file)
+_COLUMNS = itemgetter("tier", "latency_ms", "capture_time", "stalled", "vru")  # of a batch's messages, in C
+_PRE, _INFER, _POST = itemgetter("pre"), itemgetter("infer"), itemgetter("post")
+_SEC, _NSEC = itemgetter("sec"), itemgetter("nsec")
 
 
 @dataclass
@@ -57,36 +61,6 @@ class FileReport:
 def frame_matches(gt: list[dict], dets: list[dict], vru_conf: float) -> tuple[FrameMatch, dict[str, FrameMatch]]:
     """A frame's VRU match and per-class matches (for AP): what RunStats adds per labelled frame."""
     return frame_match(gt, dets, vru_conf)
-
-
-def _latency(lat: dict | None) -> float:
-    """A frame's total latency (older layouts may leave parts out)."""
-    lat = lat or {}
-    return float(lat.get("pre", 0.0)) + float(lat.get("infer", 0.0)) + float(lat.get("post", 0.0))
-
-
-class _Sums:
-    """What add_matches adds for each of these frames' :func:`frame_counts`, summed once."""
-
-    def __init__(self, frames: list[list[Counts]]):
-        self.tp = sum(c[0][0] for c in frames)
-        self.fp = sum(c[0][1] for c in frames)
-        self.fn = sum(c[0][2] for c in frames)
-        found = [c[0][0] for c in frames if c[0][0] + c[0][2]]  # frames with a ground-truth VRU: matched
-        self.gt_frames, self.missed = len(found), found.count(0)
-        self.ap = {
-            cls: (list(chain.from_iterable(c[k][4] for c in frames)), sum(c[k][0] + c[k][2] for c in frames))
-            for k, cls in enumerate(CLASS_DETS, 1)
-        }
-
-    def add_to(self, counts: DetectionCounts) -> None:
-        counts.tp += self.tp
-        counts.fp += self.fp
-        counts.fn += self.fn
-        counts.gt_frames += self.gt_frames
-        counts.missed_frames += self.missed
-        for cls, (scored, npos) in self.ap.items():
-            counts.ap[cls].add(scored, npos)
 
 
 @dataclass
@@ -158,16 +132,17 @@ class RunStats:
         self.by_gt_vru[tier, v_star] += 1
         self.add_matches(tier, v_star, *(matches or frame_matches(gt, msg.get("detections", []), self.vru_conf)))
 
-    def add_frames(self, frames: list[tuple[dict, list[dict] | None]]) -> None:
-        """What :meth:`add` does for each (message, ground truth) in order, in passes over the
-        batch that run mostly in C (the counts and exact sums come out the same)."""
-        msgs = [m for m, _ in frames]
-        tiers = [m["tier"] for m in msgs]
-        totals = [
-            lat["pre"] + lat["infer"] + lat["post"] if len(lat := m.get("latency_ms") or {}) == 3 else _latency(lat)
-            for m in msgs
-        ]
-        times = [t["sec"] * 1_000_000_000 + t["nsec"] if (t := m.get("capture_time")) else 0 for m in msgs]
+    def add_frames(self, msgs: list[dict], gts: list[list[dict] | None]) -> None:
+        """What :meth:`add` does for each message and its ground truth, in order, for messages
+        the report's decoders gave (messages.reported_decoder: every field there but ``R``).
+
+        A batch is taken in passes over its columns that run mostly in C, and its labelled
+        frames are matched per tier by :func:`~.matching.tally`; the counts and exact sums
+        come out the same as frame by frame."""
+        tiers, lats, times, stalled, vru = zip(*map(_COLUMNS, msgs))
+        # (pre + infer) + post and sec * 10**9 + nsec, as add computes them, mapped in C
+        totals = list(map(add, map(add, map(_PRE, lats), map(_INFER, lats)), map(_POST, lats)))
+        ns = list(map(add, map(mul, map(_SEC, times), repeat(1_000_000_000)), map(_NSEC, times)))
         self.n += len(msgs)
         self.tiers.update(tiers)
         self.latency_hist.add_many(totals)
@@ -180,30 +155,36 @@ class RunStats:
             tl.merge(part)
             self.latency.merge(part)
         self.segments.add_many(tiers)
-        self.stalls += sum(1 for m in msgs if m.get("stalled"))
-        self.by_vru.update(zip(tiers, [bool(m.get("vru")) for m in msgs]))
-        self.plot.add_many(zip(times, [m.get("R") for m in msgs], tiers))
-        lo, hi = min(times), max(times)
+        self.stalls += stalled.count(True)
+        self.by_vru.update(zip(tiers, vru))
+        self.plot.add_many(zip(ns, map(dict.get, msgs, repeat("R")), tiers))
+        lo, hi = min(ns), max(ns)
         if self.first_ns is None or lo < self.first_ns:
             self.first_ns = lo
         if self.last_ns is None or hi > self.last_ns:
             self.last_ns = hi
-        vru_conf = self.vru_conf
-        labelled = [
-            (tier, frame_counts(gt, m.get("detections", []), vru_conf))
-            for (m, gt), tier in zip(frames, tiers)
-            if gt is not None
-        ]
-        self.gt_n += len(labelled)
-        # a frame has a ground-truth VRU when the class-agnostic matching had objects to find (tp + fn)
-        self.by_gt_vru.update((tier, c[0][0] + c[0][2] > 0) for tier, c in labelled)
-        for tier in dict.fromkeys(t for t, _c in labelled):
+        labelled: dict[str, list] = {}
+        for m, gt, tier in zip(msgs, gts, tiers):
+            if gt is not None:
+                labelled.setdefault(tier, []).append((m["detections"], gt))
+        for tier, frames in labelled.items():
+            t = tally(frames, self.vru_conf)
+            self.gt_n += t.frames
+            # a frame has a ground-truth VRU when the class-agnostic matching had objects to find
+            for v_star, count in ((True, t.gt_frames), (False, t.frames - t.gt_frames)):
+                if count:
+                    self.by_gt_vru[tier, v_star] += count
             tier_counts = self.per_tier.get(tier)
             if tier_counts is None:
                 tier_counts = self.per_tier[tier] = DetectionCounts()
-            sums = _Sums([c for t, c in labelled if t == tier])
             for counts in (self.all_det, tier_counts):
-                sums.add_to(counts)
+                counts.tp += t.tp
+                counts.fp += t.fp
+                counts.fn += t.fn
+                counts.gt_frames += t.gt_frames
+                counts.missed_frames += t.missed
+                for cls, scored, npos in zip(CLASS_DETS, t.scored, t.npos):
+                    counts.ap[cls].add(scored, npos)
 
     def add_matches(self, tier: str, v_star: bool, m: FrameMatch, by_class: dict[str, FrameMatch]) -> None:
         tier_counts = self.per_tier.get(tier)
@@ -352,9 +333,10 @@ def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, flo
     run_id = None
     pending_gt: dict[int, list[dict]] = {}
     current: RunStats | None = None
-    batch: list[tuple[dict, list[dict] | None]] = []
+    msgs: list[dict] = []  # the batch of frames for current, and their ground truth
+    gts: list[list[dict] | None] = []
     inference, ground_truth = messages.INFERENCE, messages.GROUND_TRUTH
-    for topic, _t, d, error in reader.messages(TOPICS):
+    for topic, _t, d, error in reader.messages(TOPICS, decoders=reported_decoder):
         if d is None:
             rep.skip(error or "")
         elif topic == inference:
@@ -364,14 +346,15 @@ def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, flo
                 run = RunStats(d["policy"], d["source"], acc, beta, vru_conf, run=run_info)
                 runs[key] = run
             if run is not current:
-                if batch and current is not None:
-                    current.add_frames(batch)
-                batch = []
+                if msgs and current is not None:
+                    current.add_frames(msgs, gts)
+                msgs, gts = [], []
                 current = run
-            batch.append((d, pending_gt.pop(d["seq"], None)))
-            if len(batch) == BATCH:
-                run.add_frames(batch)
-                batch = []
+            msgs.append(d)
+            gts.append(pending_gt.pop(d["seq"], None))
+            if len(msgs) == BATCH:
+                run.add_frames(msgs, gts)
+                msgs, gts = [], []
         elif topic == ground_truth:
             pending_gt[d["seq"]] = d["objects"]
         elif topic == messages.CONFIG:
@@ -384,8 +367,8 @@ def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, flo
         elif topic == messages.EVENTS:
             if d.get("kind") == "dropped-frames" and current is not None:
                 current.dropped += int(d.get("detail", {}).get("count", 0))
-    if batch and current is not None:
-        current.add_frames(batch)
+    if msgs and current is not None:
+        current.add_frames(msgs, gts)
     rep.messages, rep.truncated = reader.count, reader.cut
     rep.damaged(reader.damage)
     return rep
@@ -439,18 +422,36 @@ def _layout(run: dict) -> str:
     return layout if layout == "letterbox" else f"{layout}:{run.get('fold_overlap', 0):g}"
 
 
+def _short_sources(sources: set[str]) -> dict[str, str]:
+    """Each source by its last path parts, as many as tell it from the others: ``image_2`` alone,
+    ``kitti_half/training/image_2`` beside ``kitti/training/image_2``."""
+    parts = {s: s.rstrip("/").split("/") for s in sources}
+    out = {}
+    for s, p in parts.items():
+        n = 1
+        while n < len(p) and any(q[-n:] == p[-n:] for o, q in parts.items() if o != s):
+            n += 1
+        out[s] = "/".join(p[-n:]) or s
+    return out
+
+
 def label_runs(runs: list[RunStats]) -> None:
     """Name each run by what differs: ``safety2 +probe @ profile:heavy``.
 
-    Policy and extras always; an option only where runs of the same policy
-    differ in it; the input layout where runs differ in it; pressure and
-    source only where runs differ in them (source
-    when nothing else tells runs apart); a short run id as a last resort.
+    A label the run was given (``rams replay --label``, the run's ``label``) is
+    used as it is. Otherwise policy and extras always; an option only where runs
+    of the same policy differ in it; the input layout where runs differ in it;
+    pressure and source only where runs differ in them (source when nothing else
+    tells runs apart, by as many trailing path parts as tell the sources apart);
+    a short run id as a last resort.
     """
     pressures = {r.run.get("pressure") for r in runs}
-    sources = {r.source for r in runs}
+    sources = _short_sources({r.source for r in runs})
     layouts = {_layout(r.run) for r in runs}
     for r in runs:
+        if r.run.get("label"):
+            r.label = str(r.run["label"])
+            continue
         pol = r.run.get("policy") or {}
         head = " ".join([r.policy] + _extras(pol))
         same = [_flat(o.run.get("policy") or {}) for o in runs if o.policy == r.policy]
@@ -465,7 +466,7 @@ def label_runs(runs: list[RunStats]) -> None:
         if len(pressures) > 1 and r.run.get("pressure"):
             where.append(r.run["pressure"])
         if len(sources) > 1 or not where:
-            where.append(r.source.rstrip("/").split("/")[-1] or r.source)
+            where.append(sources[r.source])
         r.label = " ".join([head] + diff) + " @ " + ", ".join(where)
     seen: dict[str, list[RunStats]] = {}
     for r in runs:
