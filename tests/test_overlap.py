@@ -37,15 +37,19 @@ def run_daemon(tmp: Path, overlap: bool, frames: int = 8, policy: str = "fixed-s
     return d, code
 
 
+def on_topics(paths, *topics):
+    """The decoded messages of each topic, over the files in order."""
+    out: dict[str, list] = {t: [] for t in topics}
+    for path in paths:
+        with open(path, "rb") as fh:
+            for _, ch, msg in make_reader(fh).iter_messages(topics=list(topics)):
+                out[ch.topic].append(json.loads(msg.data))
+    return [out[t] for t in topics]
+
+
 def recorded_file(path: Path):
-    inference, events = [], []
-    with open(path, "rb") as fh:
-        for _, ch, msg in make_reader(fh).iter_messages():
-            if ch.topic == schemas.INFERENCE:
-                inference.append(json.loads(msg.data))
-            elif ch.topic == schemas.EVENTS:
-                events.append(json.loads(msg.data)["kind"])
-    return inference, events
+    inference, events = on_topics([path], schemas.INFERENCE, schemas.EVENTS)
+    return inference, [e["kind"] for e in events]
 
 
 def recorded(directory: Path):
@@ -146,14 +150,8 @@ def test_a_reload_that_changes_the_policy_records_the_new_run_once_through_the_r
 
     daemon, code = run_daemon(tmp_path, overlap=False, frames=8, sinks=lambda d: [ChangePolicy(d)])
     assert code == 0
-    configs, pressure = [], []
-    for f in sorted((tmp_path / "rec").glob("rams-*.mcap")):
-        with open(f, "rb") as fh:
-            for _, ch, m in make_reader(fh).iter_messages():
-                if ch.topic == schemas.CONFIG:
-                    configs.append(json.loads(m.data))
-                elif ch.topic == schemas.PRESSURE:
-                    pressure.append(json.loads(m.data)["seq"])
+    configs, pressure = on_topics(sorted((tmp_path / "rec").glob("rams-*.mcap")), schemas.CONFIG, schemas.PRESSURE)
     assert [c["config"]["policy"]["name"] for c in configs] == ["fixed-small", "fixed-nano"]
     assert configs[0]["run"]["id"] != configs[1]["run"]["id"]
-    assert pressure and len(pressure) == len(set(pressure))  # each sample recorded once
+    seqs = [p["seq"] for p in pressure]
+    assert seqs and len(seqs) == len(set(seqs))  # each sample recorded once
