@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from fleet_data import RECORDED_ACCURACY, same, write_fleet
 
 from rams_daemon.recording import schemas
-from rams_daemon.report import read_runs
+from rams_daemon.report import RunStats, read_runs
 from rams_daemon.report.matching import match_vru
 from rams_daemon.report.metrics import Histogram, swas, swas_normalised, wilson
 from rams_daemon.report.partials import ExactMoments, Segments, Series
@@ -113,6 +113,22 @@ def test_figures_equal_a_direct_computation(fleet):
             tp, fn = tp + m.tp, fn + m.fn
         assert tp > 0 and (s["vru"]["tp"], s["vru"]["fn"]) == (tp, fn)
         assert s["vru"]["recall_ci95"] == list(wilson(tp, tp + fn))
+
+
+def test_batches_equal_the_frames_added_one_by_one(fleet):
+    """read_runs takes each batch in columns and tallies its matches; RunStats.add (the sweep's
+    path) takes one plain decoded message at a time: every figure and the plot series agree."""
+    one, _ = read_runs(fleet)
+    for run_id, msgs in _messages(fleet).items():
+        batched = one[run_id]
+        plain = RunStats(batched.policy, batched.source, batched.accuracy, batched.beta, batched.vru_conf)
+        for d, gt in msgs:
+            plain.add(d, gt)
+        plain.dropped = batched.dropped  # events, not frames
+        got, expected = batched.summary(), plain.summary()
+        differ = [k for k in expected if k not in ("label", "run_id", "pressure") and not same(expected[k], got[k])]
+        assert differ == [], {k: (expected[k], got[k]) for k in differ}
+        assert batched.series == plain.series and batched.first_ns == plain.first_ns
 
 
 def test_accumulators_are_order_free():
