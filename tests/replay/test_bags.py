@@ -308,7 +308,9 @@ def test_a_bare_ros2_mcap_replays_on_its_own_timeline(tmp_path):
     (summary,), _files, (run,) = build_report([out])
     assert summary["N"] == 3 and run.first_ns == STAMP_2023  # the report's times are the bag's
     assert [s[0] for s in run.series] == pytest.approx([STAMP_2023 / 1e9 + i / 10 for i in range(3)])
-    res = subprocess.run([*RAMS, "report", str(out), "--plots", str(tmp_path / "plots")], capture_output=True, text=True)
+    res = subprocess.run(
+        [*RAMS, "report", str(out), "--plots", str(tmp_path / "plots")], capture_output=True, text=True
+    )
     assert res.returncode == 0, res.stderr
     assert list((tmp_path / "plots").glob("*.png"))
 

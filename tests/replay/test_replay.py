@@ -124,6 +124,9 @@ def test_kitti_raw_with_timestamps(kitti, cfg, library, tmp_path):
     assert [round(f.t, 3) for f in frames] == [0.0, 0.104, 0.208]
     s, t = run(iter(frames), cfg, library, tmp_path, policy="fixed-nano")
     assert s.frames == 3 and s.gt_frames == 0
+    # the drive's own times are the capture times, to the nanosecond: the detections join back to it
+    drive_ns = [1317042145964389445, 1317042146068700000, 1317042146172000000]  # 2011-09-26 13:02:25.96... UTC
+    assert [messages.ns_of(m["capture_time"]) for m in t[schemas.INFERENCE]] == drive_ns
 
 
 def test_kitti_raw_timestamps_beyond_what_a_recording_holds_are_refused_by_line(kitti, tmp_path):
@@ -243,6 +246,18 @@ def test_rams_recording_frames(kitti, cfg, library, tmp_path):
     s, t = run(open_input(recording), cfg, library, tmp_path, policy="fixed-nano")
     first = cv2.imread(str(frames_of(kitti, 1)[0]))
     assert s.frames == 3 and t[schemas.INFERENCE][0]["frame_w"] == first.shape[1]
+    # the recorded capture times stay the capture times
+    assert [messages.ns_of(m["capture_time"]) for m in t[schemas.INFERENCE]] == [10**9, 11 * 10**8, 12 * 10**8]
+
+
+def test_frames_without_times_are_timed_from_now(kitti, cfg, library, tmp_path):
+    """KITTI object frames carry no time: the replay times them from its start at --fps."""
+    import time
+
+    before = time.time_ns()
+    s, t = run(open_input(kitti), cfg, library, tmp_path, policy="fixed-nano", max_frames=3)
+    got = [messages.ns_of(m["capture_time"]) for m in t[schemas.INFERENCE]]
+    assert before <= got[0] <= time.time_ns() and [b - a for a, b in zip(got, got[1:])] == [10**8, 10**8]
 
 
 def test_pressure_specs():
@@ -565,3 +580,62 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
     ]
     for d, r in with_boxes[:1]:
         _same_layout(_layout(d), _layout(r))
+
+
+def _image_2(root, kitti, scale=1.0):
+    """Three KITTI frames (scaled by ``scale``) in ``root/training/image_2``."""
+    img = root / "training" / "image_2"
+    img.mkdir(parents=True)
+    for p in frames_of(kitti, 3):
+        frame = cv2.imread(str(p))
+        cv2.imwrite(str(img / p.name), cv2.resize(frame, None, fx=scale, fy=scale) if scale != 1.0 else frame)
+    return img
+
+
+def test_runs_of_same_named_inputs_are_told_apart_by_their_paths(kitti, cfg, library, tmp_path):
+    """Two replays differing only in their input (full-size and half-size frames, each in an
+    image_2 folder) are named by the path parts that differ, not by run ids."""
+    outs = []
+    for name, scale in (("kitti", 1.0), ("kitti_half", 0.5)):
+        out = tmp_path / f"{name}.mcap"
+        replay(open_input(_image_2(tmp_path / name, kitti, scale)), cfg, out=out, policy="safety2", library=library)
+        outs.append(out)
+    summaries, _files, _runs = build_report(outs)
+    assert sorted(s["label"] for s in summaries) == [
+        "safety2 @ kitti/training/image_2",
+        "safety2 @ kitti_half/training/image_2",
+    ]
+
+
+def _run_config(path):
+    with open(path, "rb") as fh:  # the raw JSON, as any MCAP reader sees it
+        return next(json.loads(m.data) for _s, ch, m in make_reader(fh).iter_messages() if ch.topic == schemas.CONFIG)
+
+
+def _replay_with_label(kitti, tmp_path, label):
+    out = tmp_path / f"{label.replace(' ', '_')}.mcap"
+    args = [*RAMS, "replay", str(kitti), "--out", str(out), "--policy", "safety2", "--max-frames", "3"]
+    res = subprocess.run([*args, "--label", label, *dev_sets(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_replay_label_is_recorded_in_the_run(kitti, tmp_path):
+    from rams_daemon.report.runs import label_runs, read_runs
+
+    outs = [_replay_with_label(kitti, tmp_path, label) for label in ("low sun", "dusk")]
+    assert [_run_config(o)["run"]["label"] for o in outs] == ["low sun", "dusk"]
+    runs, _files = read_runs(outs)
+    for run, out in zip(runs.values(), outs):  # a run whose identity has a label is named by it
+        run.run["label"] = _run_config(out)["run"]["label"]
+    label_runs(list(runs.values()))
+    assert [r.label for r in runs.values()] == ["low sun", "dusk"]
+
+
+@pytest.mark.xfail(
+    strict=True, reason="RunInfo (recording/messages.py) has no label field: the codec drops it when the report reads"
+)
+def test_report_names_a_labelled_replay_by_its_label(kitti, tmp_path):
+    outs = [_replay_with_label(kitti, tmp_path, label) for label in ("low sun", "dusk")]
+    summaries, _files, _runs = build_report(outs)
+    assert [s["label"] for s in summaries] == ["low sun", "dusk"]
