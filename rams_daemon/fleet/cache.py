@@ -179,9 +179,9 @@ def _frame(d: dict, tiers: list[Tier]) -> CachedFrame:
 
 
 class _CachedResultFields(TypedDict):
-    latency_ms: messages.Latency
+    latency_ms: messages.LatencyMsg
     frame_size: list[int]
-    detections: list[messages.Detection]
+    detections: list[messages.DetectionMsg]
 
 
 class _CachedResult(_CachedResultFields, total=False):

@@ -25,6 +25,7 @@ import re
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import GenericAlias
 from typing import TYPE_CHECKING, Annotated, Any, Literal, TypedDict, get_args
 
 import msgspec
@@ -92,20 +93,20 @@ def ns_of(t: Time) -> int:
 
 
 # ----------------------------------------------------------------- RAMS topics
-class Detection(TypedDict):
+class DetectionMsg(TypedDict):
     label: str
     class_id: int
     conf: Unit
     box: Box
 
 
-class Latency(TypedDict):
+class LatencyMsg(TypedDict):
     pre: Ms
     infer: Ms
     post: Ms
 
 
-class Inference(TypedDict):
+class InferenceMsg(TypedDict):
     """``/rams/inference``: one processed frame."""
 
     schema_version: NotRequired[int]
@@ -121,13 +122,13 @@ class Inference(TypedDict):
     R: NotRequired[float | None]  # None (left out) on a stall
     stalled: bool
     probe: bool
-    latency_ms: Latency
-    detections: list[Detection]
+    latency_ms: LatencyMsg
+    detections: list[DetectionMsg]
     n_detections: NotRequired[Count]  # len(detections), for plots (viewers' message paths have no length)
     vru: bool
 
 
-class Pressure(TypedDict):
+class PressureMsg(TypedDict):
     """``/rams/pressure``: one monitor sample (pressure.PressureSample.to_dict)."""
 
     schema_version: NotRequired[int]
@@ -143,8 +144,8 @@ class Pressure(TypedDict):
     throttled: NotRequired[Int | None]
 
 
-TierSwitch = TypedDict(
-    "TierSwitch",
+TierSwitchMsg = TypedDict(
+    "TierSwitchMsg",
     {
         "schema_version": NotRequired[int],
         "t": float,
@@ -154,10 +155,10 @@ TierSwitch = TypedDict(
         "reason": SwitchReason,
     },
 )
-TierSwitch.__doc__ = "``/rams/tier_switch``: one tier change."
+TierSwitchMsg.__doc__ = "``/rams/tier_switch``: one tier change."
 
 
-class Calibration(TypedDict):
+class CalibrationMsg(TypedDict):
     """``/rams/calibration``: calibration.Calibration.to_dict, at the start of every file."""
 
     schema_version: NotRequired[int]
@@ -185,9 +186,10 @@ class RunInfo(TypedDict):
     layout: NotRequired[Literal["auto", "letterbox", "fold"]]  # inference.layout of the run
     fold_overlap: NotRequired[Annotated[float, Meta(ge=0.0, le=0.5)]]
     host: NotRequired[str]  # the device (fleet reports group by it; also in the file name)
+    label: NotRequired[str]  # `rams replay --label`: the run's name in the report
 
 
-class Config(TypedDict):
+class ConfigMsg(TypedDict):
     """``/rams/config``: the effective configuration and the run, at the start of every file."""
 
     schema_version: NotRequired[int]
@@ -195,7 +197,7 @@ class Config(TypedDict):
     run: NotRequired[RunInfo]
 
 
-class Event(TypedDict):
+class EventMsg(TypedDict):
     """``/rams/events``: something that happened; ``detail`` per kind in ``EVENT_KINDS``."""
 
     schema_version: NotRequired[int]
@@ -211,7 +213,7 @@ class GroundTruthObject(TypedDict):
     ignore: NotRequired[bool]
 
 
-class GroundTruth(TypedDict):
+class GroundTruthMsg(TypedDict):
     """``/rams/ground_truth``: the labels of one replayed frame (same ``seq`` as its inference)."""
 
     schema_version: NotRequired[int]
@@ -367,7 +369,7 @@ class InferenceV1(TypedDict):
     stalled: NotRequired[bool]
     probe: NotRequired[bool]
     latency_ms: NotRequired[_LatencyV1]
-    detections: NotRequired[list[Detection]]
+    detections: NotRequired[list[DetectionMsg]]
     vru: NotRequired[bool]
 
 
@@ -390,13 +392,13 @@ def nullable(tp: type) -> tuple[str, ...]:
 TOPICS: dict[str, Topic] = {
     t.topic: t
     for t in (
-        Topic(INFERENCE, "rams.Inference", {1: InferenceV1, 2: Inference, 3: Inference}, _upgrade_inference),
-        Topic(PRESSURE, "rams.Pressure", _same(Pressure)),
-        Topic(TIER_SWITCH, "rams.TierSwitch", _same(TierSwitch)),
-        Topic(CALIBRATION, "rams.Calibration", _same(Calibration)),
-        Topic(CONFIG, "rams.Config", _same(Config)),
-        Topic(EVENTS, "rams.Event", _same(Event)),
-        Topic(GROUND_TRUTH, "rams.GroundTruth", _same(GroundTruth)),
+        Topic(INFERENCE, "rams.Inference", {1: InferenceV1, 2: InferenceMsg, 3: InferenceMsg}, _upgrade_inference),
+        Topic(PRESSURE, "rams.Pressure", _same(PressureMsg)),
+        Topic(TIER_SWITCH, "rams.TierSwitch", _same(TierSwitchMsg)),
+        Topic(CALIBRATION, "rams.Calibration", _same(CalibrationMsg)),
+        Topic(CONFIG, "rams.Config", _same(ConfigMsg)),
+        Topic(EVENTS, "rams.Event", _same(EventMsg)),
+        Topic(GROUND_TRUTH, "rams.GroundTruth", _same(GroundTruthMsg)),
         Topic(IMAGE, "foxglove.CompressedImage", _same(CompressedImage), foxglove=True),
         Topic(ANNOTATIONS, "foxglove.ImageAnnotations", _same(ImageAnnotations), foxglove=True),
     )
@@ -424,14 +426,14 @@ def encode(payload: Any) -> bytes:
 
 
 def inference(
-    step: Any, *, source: str, capture_ns: int, inference_ns: int, detections: list[Detection] | None = None
-) -> Inference:
+    step: Any, *, source: str, capture_ns: int, inference_ns: int, detections: list[DetectionMsg] | None = None
+) -> InferenceMsg:
     """The ``/rams/inference`` message of a controller StepResult; ``detections``: the step's
     detections already in the message's form (a detection cache holds them so)."""
     res = step.result
     w, h = res.frame_size
     lat = res.latency_ms
-    dets: list[Detection] = [d.to_dict() for d in res.detections] if detections is None else detections
+    dets: list[DetectionMsg] = [d.to_dict() for d in res.detections] if detections is None else detections
     return {
         "seq": step.frame_seq,
         "capture_time": time_of(capture_ns),
@@ -452,7 +454,7 @@ def inference(
     }
 
 
-def tier_switch(switch: Any) -> TierSwitch:
+def tier_switch(switch: Any) -> TierSwitchMsg:
     return {
         "t": switch.t,
         "from": switch.from_tier.name if switch.from_tier is not None else None,
@@ -646,25 +648,26 @@ def seconds(t: Time | None) -> float:
 
 
 # ----------------------------------------------------------------- the report's decoders
-def _reduced(tp: type, name: str, fields: tuple[str, ...], **nested: Any) -> Any:
-    """``tp`` with only ``fields``, each typed (and so checked) as in ``tp``; ``nested`` retypes a field."""
+def _reduced(tp: type, name: str, fields: tuple[str, ...], **lists: Any) -> Any:
+    """``tp`` with only ``fields``, each typed (and so checked) as in ``tp``; ``lists`` names the
+    fields that are lists of another reduced definition."""
     hints = get_type_hints(tp, include_extras=True)
     typed_dict: Any = TypedDict  # a definition built from another's fields (mypy only reads literal ones)
-    return typed_dict(name, {k: nested.get(k, hints[k]) for k in fields})
+    return typed_dict(name, {k: GenericAlias(list, lists[k]) if k in lists else hints[k] for k in fields})
 
 
 # What the report reads of a frame and of its labels. Decoding only these skips the rest of
 # each record unbuilt (a quarter of the decode); every field that is read is checked as the
 # layout checks it, so a record the report would misread is still skipped and named.
-ReportedDetection = _reduced(Detection, "ReportedDetection", ("label", "conf", "box"))
+ReportedDetection = _reduced(DetectionMsg, "ReportedDetection", ("label", "conf", "box"))
 ReportedInference = _reduced(
-    Inference,
+    InferenceMsg,
     "ReportedInference",
     ("seq", "capture_time", "source", "tier", "policy", "R", "stalled", "latency_ms", "detections", "vru"),
-    detections=list[ReportedDetection],
+    detections=ReportedDetection,
 )
 ReportedObject = _reduced(GroundTruthObject, "ReportedObject", ("label", "box", "ignore"))
-ReportedGroundTruth = _reduced(GroundTruth, "ReportedGroundTruth", ("seq", "objects"), objects=list[ReportedObject])
+ReportedGroundTruth = _reduced(GroundTruthMsg, "ReportedGroundTruth", ("seq", "objects"), objects=ReportedObject)
 _REPORTED = {INFERENCE: ReportedInference, GROUND_TRUTH: ReportedGroundTruth}
 
 

@@ -632,9 +632,6 @@ def test_replay_label_is_recorded_in_the_run(kitti, tmp_path):
     assert [r.label for r in runs.values()] == ["low sun", "dusk"]
 
 
-@pytest.mark.xfail(
-    strict=True, reason="RunInfo (recording/messages.py) has no label field: the codec drops it when the report reads"
-)
 def test_report_names_a_labelled_replay_by_its_label(kitti, tmp_path):
     outs = [_replay_with_label(kitti, tmp_path, label) for label in ("low sun", "dusk")]
     summaries, _files, _runs = build_report(outs)
