@@ -11,33 +11,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from ..errors import DataError, SourceError
-from ..filekind import NotRegularFile, read_regular
 from ..imagefile import read_image as decode_image
-from .frames import GTObject, ReplayFrame
-
-# KITTI types -> RAMS ground-truth labels. DontCare marks ignore regions.
-KITTI_LABELS = {"Pedestrian": "person", "Person_sitting": "person", "Cyclist": "cyclist"}
-
-
-def gt_object(kitti_type: str, box: tuple[float, float, float, float]) -> GTObject:
-    return GTObject(KITTI_LABELS.get(kitti_type, "other"), kitti_type, box, kitti_type == "DontCare")
-
-
-def read_text(path: Path) -> str:
-    """A KITTI text file (plain ASCII); other bytes are a DataError naming the file and line.
-    A FIFO or a device is refused, never waited on (filekind.read_regular)."""
-    try:
-        data = read_regular(path)
-    except NotRegularFile as exc:
-        raise DataError(f"{path}: {exc}") from None
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        raise DataError(
-            f"{path}:{line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
-            "KITTI files are plain ASCII"
-        ) from None
+from .frames import GTObject, ReplayFrame, gt_object, read_text
 
 
 def _box(parts: list[str], at: int) -> tuple[float, float, float, float]:

@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SourceError
-from .frames import GTObject
-from .kitti import gt_object, read_text
+from .frames import GTObject, gt_object, read_text
 
 OUT_OF_IMAGE = 99  # KITTI tracklet truncation state
 
