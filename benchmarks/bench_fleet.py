@@ -17,13 +17,19 @@ round so no pass always runs first:
 - report on a LocalCluster of N single-threaded worker processes, one task per
   file, partials merged as they arrive (rams_daemon/fleet/distributed.py).
 
-Each pass's time is the work itself (after its imports); start-up (imports,
-and the cluster's start for Dask) is printed apart, so both can be judged.
-Peak RSS is each process's own high-water mark (VmHWM; ru_maxrss would also
-count the parent it was started from); for Dask the client (which also hosts
-the scheduler and the nannies) and each worker, with each one's CPU seconds. Prints, per pass, the
-median msgs/s with the min-max over rounds, the median of the per-round
-ratios to the floor of the same round, start-up and MiB.
+Each pass's time is the work itself (after its imports); start-up is timed
+apart (the in-process report's: the modules ``rams report`` loads before it
+reads, the ``rams`` entry point's included; for Dask also the cluster's start),
+and the ratio to the floor is given both without and with it, since a short
+report is mostly start-up. Peak RSS is each process's own high-water mark
+(VmHWM; ru_maxrss would also count the parent it was started from); for Dask
+the client (which also hosts the scheduler and the nannies) and each worker,
+with each one's CPU seconds.
+
+Prints Markdown on stdout (what benchmarks/regenerate.py keeps): per pass the
+median msgs/s with the min-max over rounds, the median of the per-round ratios
+to the floor of the same round (with their min-max), start-up, CPU seconds and
+peak RSS. Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -80,9 +86,8 @@ REPORT = (
 import json, resource, sys, time
 t0 = time.perf_counter()
 from pathlib import Path
-from rams_daemon.logsetup import configure
-from rams_daemon.report import build_report
-configure("error")
+import rams_daemon.cli  # what `rams report` loads before it reads: the entry point, then the command
+from rams_daemon.report.cli import build_report
 paths = [Path(p) for p in sys.argv[2:]]
 workers = int(sys.argv[1])
 t1 = time.perf_counter()
@@ -143,7 +148,8 @@ def generate(root: Path, files: int, messages: float, templates: int) -> list[Pa
     for k in range(templates):
         made += write_host_day(root / "templates" / f"t{k}", f"pi5-{k:02d}", k % 3, 1, frames, seed=k)
     counts = {p: count(p) for p in made}
-    print(f"generated {templates} template files with the Recorder in {time.perf_counter() - t0:.0f} s", flush=True)
+    took = time.perf_counter() - t0
+    print(f"generated {templates} template files with the Recorder in {took:.0f} s", file=sys.stderr)
     paths = []
     for i in range(files):
         src = made[i % templates]
@@ -180,10 +186,10 @@ def main() -> None:
     args = ap.parse_args()
     paths = [str(p) for p in generate(args.dir, args.files, args.messages, args.templates)]
     size = sum(Path(p).stat().st_size for p in paths)
-    print(f"fleet: {len(paths)} files, {size / 2**20:.1f} MiB in {args.dir}; {os.cpu_count()} cores")
-    passes = {"floor (mcap validate_crcs + msgspec)": (FLOOR, paths), "report in-process": (REPORT, ["0", *paths])}
+    floor_name = "floor: mcap `validate_crcs` + msgspec"
+    passes = {floor_name: (FLOOR, paths), "report in-process (`build_report`)": (REPORT, ["0", *paths])}
     for w in filter(None, args.workers.split(",")):
-        passes[f"report, LocalCluster {w} worker(s)"] = (REPORT, [w, *paths])
+        passes[f"report, LocalCluster {w} worker{'s' if w != '1' else ''}"] = (REPORT, [w, *paths])
     got: dict[str, list[dict]] = {name: [] for name in passes}
     loads = []
     for r in range(args.rounds):
@@ -193,33 +199,35 @@ def main() -> None:
             got[name].append(run(*passes[name]))
             m = got[name][-1]
             print(f"  round {r + 1}: {name}: {m['messages'] / m['seconds']:,.0f} msgs/s", file=sys.stderr, flush=True)
-    floor = [m["messages"] / m["seconds"] for m in got[next(iter(passes))]]
-    print(f"{args.rounds} rounds, load average {min(loads):.1f}-{max(loads):.1f} at the passes' starts")
-    print(f"{'pass':40} {'msgs/s median (min-max)':>28} {'/ floor':>16} {'start-up s':>11}")
+    messages = got[floor_name][0]["messages"]
+    print(
+        f"{len(paths)} files, {messages:,} messages, {size / 2**20:.1f} MiB; {args.rounds} rounds, "
+        f"load average {min(loads):.1f}-{max(loads):.1f} at the passes' starts; {os.cpu_count()} cores. "
+        "Medians over the rounds (min-max); ratios are per round, to the floor of the same round."
+    )
+    print()
+    print("| pass | msgs/s | / floor | start-up s | / floor, start-up included | CPU s | / floor, CPU | peak RSS MiB |")
+    print("|---|---:|---:|---:|---:|---|---:|---|")
+    floor = got[floor_name]
     for name, runs in got.items():
         rates = [m["messages"] / m["seconds"] for m in runs]
-        ratios = [r / f for r, f in zip(rates, floor)]
-        start = statistics.median(m["startup"] for m in runs)
+        ratios = [f["seconds"] / m["seconds"] for m, f in zip(runs, floor)]
+        whole = [(f["startup"] + f["seconds"]) / (m["startup"] + m["seconds"]) for m, f in zip(runs, floor)]
+        cpu = [f["cpu"]["process"] / m["cpu"]["process"] for m, f in zip(runs, floor)]
+        procs = list(runs[0]["rss"])
+        cpus = " + ".join(f"{statistics.median(m['cpu'][k] for m in runs):.2f}" for k in procs)
+        rss = " + ".join(f"{max(m['rss'][k] for m in runs):.0f}" for k in procs)
+        who = "" if procs == ["process"] else f" ({', '.join(procs)})"
         print(
-            f"{name:40} {statistics.median(rates):>10,.0f} ({min(rates):,.0f}-{max(rates):,.0f})"
-            f" {statistics.median(ratios):>7.2f} ({min(ratios):.2f}-{max(ratios):.2f})"
-            f" {start:>8.2f}"
+            f"| {name}{who} | {spread(rates, ',.0f')} | {spread(ratios, '.2f')} "
+            f"| {statistics.median(m['startup'] for m in runs):.2f} | {spread(whole, '.2f')} "
+            f"| {cpus} | {spread(cpu, '.2f')} | {rss} |"
         )
-    cpu_floor = [m["cpu"]["process"] for m in got[next(iter(passes))]]
-    own = [m["cpu"]["process"] for m in got["report in-process"]]
-    print(
-        f"in-process / floor in CPU seconds (the load of other work left out): "
-        f"{statistics.median(f / r for f, r in zip(cpu_floor, own)):.2f} "
-        f"(floor {statistics.median(cpu_floor):.2f} s, report {statistics.median(own):.2f} s, medians)"
-    )
-    print("per process: peak RSS MiB (largest over rounds), CPU s (median; a worker's includes its start-up)")
-    for name, runs in got.items():
-        procs = ", ".join(
-            f"{k} {max(m['rss'][k] for m in runs):.0f} MiB / {statistics.median(m['cpu'][k] for m in runs):.2f} s"
-            for k in runs[0]["rss"]
-        )
-        print(f"  {name:38} {procs}")
-    print(f"messages per pass: {got[next(iter(passes))][0]['messages']:,}")
+
+
+def spread(xs: list[float], fmt: str) -> str:
+    """The median with the min-max."""
+    return f"{statistics.median(xs):{fmt}} ({min(xs):{fmt}}-{max(xs):{fmt}})"
 
 
 if __name__ == "__main__":

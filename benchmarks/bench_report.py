@@ -1,4 +1,4 @@
-"""``rams info DIR`` on a day of recordings against the decode floor, and what the CRC checks cost.
+"""``rams info DIR`` and ``rams report DIR`` on a day of recordings against the decode floor; the CRC checks' cost.
 
     .venv/bin/python benchmarks/bench_report.py [--dir /tmp/rams-day] [--messages 1.7e6] [--files 144]
                                                 [--rounds 3]
@@ -12,16 +12,21 @@ reversed every other round:
 
 - ``rams info DIR``: the real command (run through runpy), timed from its
   start to its exit, start-up included;
+- ``rams report DIR --json``: the same way;
 - floor: mcap's reader with ``validate_crcs=True`` and a msgspec JSON decode of
   every message, timed the same way (a whole process).
 
-Prints, per pass, the median msgs/s with the min-max over rounds, the ratio
-per round, and each process's own peak RSS (VmHWM: ru_maxrss would also count
-the parent it was started from). Then what checking the CRCs (chunk, data
-section, summary) costs: one process reads every file with RecordingReader,
-decoding every message (what ``rams info`` reads), alternately with
-``validate_crcs`` on and off, --rounds times each; CPU seconds, so the other
-work on a shared machine does not enter the difference.
+Then what checking the CRCs (chunk, data section, summary) costs: one process
+reads every file with RecordingReader, decoding every message (what ``rams
+info`` reads), alternately with ``validate_crcs`` on and off, --rounds times
+each; CPU seconds, so the other work on a shared machine does not enter the
+difference.
+
+Prints Markdown on stdout (what benchmarks/regenerate.py keeps): per pass the
+median msgs/s with the min-max over rounds, the median of the per-round ratios
+to the floor (with their min-max) and each process's own peak RSS (VmHWM:
+ru_maxrss would also count the parent it was started from); then the CRC
+checks' cost. Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -50,11 +55,11 @@ def _hwm():
 atexit.register(_hwm)
 """
 
-INFO = (
+COMMAND = (
     HWM
     + """
 import runpy
-sys.argv = ["rams", "info", sys.argv[1]]
+sys.argv = ["rams", *sys.argv[1:]]
 runpy.run_module("rams_daemon", run_name="__main__")
 """
 )
@@ -108,7 +113,7 @@ def generate(root: Path, messages: float, files: int) -> list[Path]:
         p.rename(root / p.name)
     shutil.rmtree(root / "w")
     done.write_text(json.dumps({"messages": messages, "files": files}))
-    print(f"generated {files} files with the Recorder in {time.perf_counter() - t0:.0f} s", flush=True)
+    print(f"generated {files} files with the Recorder in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return sorted(root.glob("*.mcap"))
 
 
@@ -141,10 +146,11 @@ def main() -> None:
     size = sum(p.stat().st_size for p in paths)
     py = sys.executable
     total = sum(count(p) for p in paths)
-    print(f"day: {len(paths)} files, {total:,} messages, {size / 2**20:.0f} MiB in {args.dir}; {os.cpu_count()} cores")
+    floor_name = "floor: mcap `validate_crcs` + msgspec"
     passes = {
-        "rams info DIR": [py, "-c", INFO, str(args.dir)],
-        "floor (mcap validate_crcs + msgspec)": [py, "-c", FLOOR, str(args.dir)],
+        "`rams info DIR` (decodes every message)": [py, "-c", COMMAND, "info", str(args.dir)],
+        "`rams report DIR --json`": [py, "-c", COMMAND, "report", str(args.dir), "--json"],
+        floor_name: [py, "-c", FLOOR, str(args.dir)],
     }
     rates: dict[str, list[float]] = {k: [] for k in passes}
     rss: dict[str, float] = dict.fromkeys(passes, 0.0)
@@ -156,21 +162,37 @@ def main() -> None:
             rates[name].append(total / wall)
             rss[name] = max(rss[name], peak)
             print(f"  round {r + 1}: {name}: {rates[name][-1]:,.0f} msgs/s", file=sys.stderr, flush=True)
-    print(f"{args.rounds} rounds, load average {min(loads):.1f}-{max(loads):.1f} at the passes' starts")
-    print(f"{'whole process, start-up included':40} {'msgs/s median (min-max)':>28}  peak RSS MiB")
+    print(
+        f"{len(paths)} files, {total:,} messages, {size / 2**20:.0f} MiB; {args.rounds} rounds, load average "
+        f"{min(loads):.1f}-{max(loads):.1f} at the passes' starts; {os.cpu_count()} cores. Whole processes, "
+        "start-up included; medians over the rounds (min-max), ratios per round to the floor of the same round."
+    )
+    print()
+    print("| pass | msgs/s | / floor | peak RSS MiB |")
+    print("|---|---:|---:|---:|")
     for name, got in rates.items():
-        print(f"{name:40} {statistics.median(got):>10,.0f} ({min(got):,.0f}-{max(got):,.0f})  {rss[name]:.0f}")
-    ratios = [a / b for a, b in zip(rates["rams info DIR"], rates["floor (mcap validate_crcs + msgspec)"])]
-    print(f"rams info / floor: {statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})")
+        ratios = [a / b for a, b in zip(got, rates[floor_name])]
+        print(f"| {name} | {spread(got, ',.0f')} | {spread(ratios, '.2f')} | {rss[name]:.0f} |")
     _w, _r, out = timed([py, "-c", CRC, str(args.dir), str(args.rounds)])
     cpu = json.loads(out)
     on, off = min(cpu["on"]), min(cpu["off"])
+    print()
     print(
-        f"CRC checks (chunk, data section, summary), reader decoding every message, CPU s: checked "
-        f"{on:.2f} (rounds {', '.join(f'{x:.2f}' for x in cpu['on'])}), not checked {off:.2f} "
-        f"(rounds {', '.join(f'{x:.2f}' for x in cpu['off'])}): {on - off:.2f} s, {100 * (on - off) / on:.1f} % "
-        f"of the read ({size / 2**20 / max(on - off, 1e-9):,.0f} MiB/s of file)"
+        "| CRC checks (chunk, data section, summary), reader decoding every message | CPU s, fastest round "
+        "| rounds | cost |"
     )
+    print("|---|---:|---|---|")
+    print(f"| checked | {on:.2f} | {', '.join(f'{x:.2f}' for x in cpu['on'])} | |")
+    print(
+        f"| not checked | {off:.2f} | {', '.join(f'{x:.2f}' for x in cpu['off'])} "
+        f"| {on - off:.2f} s, {100 * (on - off) / on:.1f} % of the read, "
+        f"{size / 2**20 / max(on - off, 1e-9):,.0f} MiB/s of file |"
+    )
+
+
+def spread(xs: list[float], fmt: str) -> str:
+    """The median with the min-max."""
+    return f"{statistics.median(xs):{fmt}} ({min(xs):{fmt}}-{max(xs):{fmt}})"
 
 
 def count(path: Path) -> int:

@@ -4,10 +4,10 @@
                 [--scheduler local:N|ADDRESS [--scheduler-timeout S] [--force]] [--fleet]
 
 Streams every file once in constant memory; truncated files are reported and
-what was read before the damage is counted; records that do not match the RAMS
-layout are skipped and counted. One row per run (its run id): rotated files of
-a run merge, different runs never do; each row is labelled by what differs
-(``safety2 +probe @ profile:heavy``). Exit status: 0 report written, 64 a bad
+what was read before the damage is counted; records whose fields the report
+reads do not match the RAMS layout are skipped and counted. One row per run
+(its run id): rotated files of a run merge, different runs never do; each row
+is labelled by what differs (``safety2 +probe @ profile:heavy``). Exit status: 0 report written, 64 a bad
 option (``--scheduler local:N`` with more than 2 workers per core needs
 ``--force``), 65 an input is not a RAMS recording, 66 an input is missing or
 unreadable, 69 --plots without matplotlib or a --scheduler ADDRESS that does not

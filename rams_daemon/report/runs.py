@@ -43,7 +43,7 @@ class FileReport:
     path: Path
     messages: int = 0
     truncated: str | None = None  # the file ends before its footer: why
-    skipped: int = 0  # records that do not match the layout (the codec's checks), first reason below
+    skipped: int = 0  # records whose fields read do not match the layout (the codec's checks), first reason below
     skipped_first: str | None = None
     damaged_chunks: int = 0  # chunks skipped because they do not verify (their messages are not counted)
     damage: list[str] = field(default_factory=list)  # each damaged place, by byte offset

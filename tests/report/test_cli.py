@@ -60,3 +60,22 @@ def test_report_cli_default_beta_is_2_with_swas_by_hand(tmp_path, capsys):
     assert main([str(path), "--json", "--beta", "3"]) == 0
     (run3,) = json.loads(capsys.readouterr().out)["runs"]
     assert run3["swas"] == pytest.approx((0.2 * 4 + 0.2 + 0.5 + 0.5 * 4) / (4 * 4))
+
+
+def test_rams_report_loads_no_heavy_module(tmp_path):
+    """A report's start-up is most of a small report's time: numpy (only for a frame of 64 box
+    pairs or more), structlog, OpenCV and ONNX Runtime stay unloaded."""
+    import subprocess
+    import sys
+
+    path = record(tmp_path)
+    code = (
+        "import runpy, sys; sys.argv = ['rams', 'report', '--json', sys.argv[1]]\n"
+        "try:\n    runpy.run_module('rams_daemon', run_name='__main__')\n"
+        "except SystemExit as exc:\n    assert exc.code == 0, exc.code\n"
+        "print(sorted(m for m in ('numpy', 'structlog', 'cv2', 'onnxruntime') if m in sys.modules), file=sys.stderr)"
+    )
+    res = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["runs"][0]["N"] == 4
+    assert res.stderr.strip().splitlines()[-1] == "[]"
