@@ -95,9 +95,10 @@ rss, cpu = {}, {}
 u0 = resource.getrusage(resource.RUSAGE_SELF)
 if workers:
     from dask.distributed import Client, LocalCluster
+    from rams_daemon.fleet.distributed import build_report_on
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         t1b = time.perf_counter()
-        _s, files, _r = build_report(paths, scheduler=cluster.scheduler_address)
+        _s, files, _r = build_report_on(cluster.scheduler_address, paths)
         t2 = time.perf_counter()
         def usage():
             import resource

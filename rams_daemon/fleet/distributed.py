@@ -170,6 +170,16 @@ class FleetReport:
             self.devices[key] = part.device
 
 
+def build_report_on(
+    scheduler: str | Scheduler, paths: Sequence[Path], beta: float = 2.0, accuracy: dict[str, float] | None = None
+) -> tuple[list[dict], list[dict], list]:
+    """report.build_report's (summaries, file reports, run objects), the files read as Dask tasks."""
+    from ..report import summarise
+
+    fleet = fleet_report(list(paths), beta, accuracy, scheduler)
+    return summarise(fleet.runs, fleet.files)
+
+
 def fleet_report(
     paths: Sequence[Path],
     beta: float = 2.0,

@@ -68,7 +68,12 @@ def main(argv: list[str] | None = None) -> int:
             from ..fleet.distributed import fleet_command
 
             return fleet_command(expand(args.paths), args.beta, sched, args.json)
-        summaries, files, runs = build_report(expand(args.paths), args.beta, scheduler=sched)
+        if sched:  # the files as Dask tasks, the same figures
+            from ..fleet.distributed import build_report_on
+
+            summaries, files, runs = build_report_on(sched, expand(args.paths), args.beta)
+        else:
+            summaries, files, runs = build_report(expand(args.paths), args.beta)
         if args.json:
             print(to_json(summaries, files))
         elif args.csv:

@@ -15,7 +15,7 @@ from assets import (
 from fleet_data import same, write_fleet
 
 from rams_daemon.fleet.cache import build_cache, load_cache
-from rams_daemon.fleet.distributed import fleet_report, fleet_rows, host_of
+from rams_daemon.fleet.distributed import build_report_on, fleet_report, fleet_rows, host_of
 from rams_daemon.fleet.sweep import parse_grid, points, row, run_sweep
 from rams_daemon.replay import open_input
 from rams_daemon.report import build_report, read_runs
@@ -66,7 +66,7 @@ def test_host_comes_from_the_header_else_the_file_name(tmp_path):
 @pytest.mark.slow
 def test_report_on_a_local_cluster_equals_in_process(fleet, cluster):
     s_local, f_local, _ = build_report(fleet)
-    s_dask, f_dask, _ = build_report(fleet, scheduler=cluster)
+    s_dask, f_dask, _ = build_report_on(cluster, fleet)
     assert len(s_local) == HOSTS * DAYS
     assert same(s_dask, s_local) and f_dask == f_local
     rep_local, rep_dask = fleet_report(fleet), fleet_report(fleet, scheduler=cluster)
