@@ -24,7 +24,8 @@ and the ratio to the floor is given both without and with it, since a short
 report is mostly start-up. Peak RSS is each process's own high-water mark
 (VmHWM; ru_maxrss would also count the parent it was started from); for Dask
 the client (which also hosts the scheduler and the nannies) and each worker,
-with each one's CPU seconds.
+with each one's CPU seconds (a worker's include its start-up); the CPU ratio
+is the floor's CPU seconds over all of a pass's processes'.
 
 Prints Markdown on stdout (what benchmarks/regenerate.py keeps): per pass the
 median msgs/s with the min-max over rounds, the median of the per-round ratios
@@ -108,15 +109,17 @@ if workers:
             got = client.run(usage)
         rss.update({f"worker {i + 1}": v[0] for i, v in enumerate(got.values())})
         cpu.update({f"worker {i + 1}": v[1] for i, v in enumerate(got.values())})
+    me = "client"
     startup = t1b - t0
     seconds = t2 - t1b
 else:
     _s, files, _r = build_report(paths)
     t2 = time.perf_counter()
     startup, seconds = t1 - t0, t2 - t1
+    me = "process"
 u1 = resource.getrusage(resource.RUSAGE_SELF)
-rss["process"] = hwm()
-cpu["process"] = u1.ru_utime + u1.ru_stime - u0.ru_utime - u0.ru_stime
+rss = {me: hwm(), **rss}
+cpu = {me: u1.ru_utime + u1.ru_stime - u0.ru_utime - u0.ru_stime, **cpu}
 print(json.dumps({"messages": sum(f["messages"] for f in files), "seconds": seconds, "startup": startup,
                   "rss": rss, "cpu": cpu}))
 """
@@ -214,7 +217,7 @@ def main() -> None:
         rates = [m["messages"] / m["seconds"] for m in runs]
         ratios = [f["seconds"] / m["seconds"] for m, f in zip(runs, floor)]
         whole = [(f["startup"] + f["seconds"]) / (m["startup"] + m["seconds"]) for m, f in zip(runs, floor)]
-        cpu = [f["cpu"]["process"] / m["cpu"]["process"] for m, f in zip(runs, floor)]
+        cpu = [f["cpu"]["process"] / sum(m["cpu"].values()) for m, f in zip(runs, floor)]  # all its processes
         procs = list(runs[0]["rss"])
         cpus = " + ".join(f"{statistics.median(m['cpu'][k] for m in runs):.2f}" for k in procs)
         rss = " + ".join(f"{max(m['rss'][k] for m in runs):.0f}" for k in procs)
