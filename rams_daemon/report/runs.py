@@ -31,7 +31,9 @@ DEFAULT_VRU_CONF = PolicyConfig().vru_conf
 SERIES_POINTS = 2000  # kept for R(t)/tier plots, decimated by doubling the stride
 
 
-TOPICS = frozenset({messages.INFERENCE, messages.GROUND_TRUTH, messages.CONFIG, messages.EVENTS})  # what it reads
+TOPICS = frozenset(
+    {messages.INFERENCE, messages.GROUND_TRUTH, messages.CONFIG, messages.EVENTS, messages.CALIBRATION}
+)  # what it reads
 BATCH = 4096  # frames scored together (bounded, so memory does not grow with the file)
 _COLUMNS = itemgetter("tier", "latency_ms", "capture_time", "stalled", "vru")  # of a batch's messages, in C
 _PRE, _INFER, _POST = itemgetter("pre"), itemgetter("infer"), itemgetter("post")
@@ -97,6 +99,7 @@ class RunStats:
     plot: Series = field(default_factory=lambda: Series(SERIES_POINTS))
     first_ns: int | None = None  # earliest and latest capture time seen (min/max merge)
     last_ns: int | None = None
+    thresholds: tuple[float, float] | None = None  # (theta_low, theta_high) in force, from /rams/calibration
 
     def add(
         self, msg: dict, gt: list[dict] | None, matches: tuple[FrameMatch, dict[str, FrameMatch]] | None = None
@@ -214,6 +217,7 @@ class RunStats:
             not self.segments.pieces or min(other.segments.pieces) < min(self.segments.pieces)
         ):
             self.run = other.run  # the earliest piece's header describes the run
+            self.thresholds = other.thresholds or self.thresholds
         self.n += other.n
         self.tiers.update(other.tiers)
         self.latency.merge(other.latency)
@@ -230,6 +234,8 @@ class RunStats:
         for tier, c in other.per_tier.items():
             self.per_tier.setdefault(tier, DetectionCounts()).merge(c)
         self.plot.merge(other.plot)
+        if self.thresholds is None:
+            self.thresholds = other.thresholds
         if other.first_ns is not None and other.last_ns is not None:  # both set by the same frame
             self.first_ns = other.first_ns if self.first_ns is None else min(self.first_ns, other.first_ns)
             self.last_ns = other.last_ns if self.last_ns is None else max(self.last_ns, other.last_ns)
@@ -331,6 +337,7 @@ def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, flo
     vru_conf = DEFAULT_VRU_CONF
     run_info: dict = {}
     run_id = None
+    thresholds: tuple[float, float] | None = None
     pending_gt: dict[int, list[dict]] = {}
     current: RunStats | None = None
     msgs: list[dict] = []  # the batch of frames for current, and their ground truth
@@ -345,6 +352,8 @@ def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, flo
             if run is None:
                 run = RunStats(d["policy"], d["source"], acc, beta, vru_conf, run=run_info)
                 runs[key] = run
+            if run.thresholds is None:
+                run.thresholds = thresholds
             if run is not current:
                 if msgs and current is not None:
                     current.add_frames(msgs, gts)
@@ -364,6 +373,8 @@ def read_file(path: Path, runs: dict, beta: float = 2.0, accuracy: dict[str, flo
                 cfg = d["config"]
                 acc = _accuracies(cfg)
                 vru_conf = float(cfg.get("policy", {}).get("vru_conf", DEFAULT_VRU_CONF))
+        elif topic == messages.CALIBRATION:
+            thresholds = (float(d["theta_low"]), float(d["theta_high"]))
         elif topic == messages.EVENTS:
             if d.get("kind") == "dropped-frames" and current is not None:
                 current.dropped += int(d.get("detail", {}).get("count", 0))

@@ -130,3 +130,15 @@ def test_daemon_recording_carries_its_run(tmp_path):
     assert info["source"].startswith("dir:") and len(info["id"]) == 32
     (s,) = build_report([path])[0]
     assert s["run_id"] == info["id"] and s["N"] == 3 and s["label"] == "fixed-nano @ image_2"
+
+
+def test_a_run_keeps_the_thresholds_its_file_recorded(kitti, cfg, library, tmp_path):
+    from mcap.reader import make_reader
+
+    out = tmp_path / "heavy.mcap"
+    run(kitti, cfg, library, out, policy="safety2", pressure="profile:heavy", r_idle=0.13)
+    with open(out, "rb") as fh:
+        (cal,) = [json.loads(m.data) for _s, _c, m in make_reader(fh).iter_messages(topics=[schemas.CALIBRATION])]
+    (stats,) = build_report([out])[2]
+    assert stats.thresholds == (cal["theta_low"], cal["theta_high"])
+    assert stats.thresholds[0] == pytest.approx(0.13 + cfg.calibration.delta_low)
