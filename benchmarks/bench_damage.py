@@ -37,22 +37,22 @@ from mcap.stream_reader import breakup_chunk
 
 from rams_daemon.config import RecordingConfig
 from rams_daemon.logsetup import configure
-from rams_daemon.recording import Recorder, recover_file, schemas
+from rams_daemon.recording import Recorder, messages, recover_file
 
 _CHUNK = 0x06
 
 
 def make_leftover(directory: Path, n: int) -> bytes:
     """A closed recording cut just before its DataEnd record: what a crash leaves."""
-    header = {schemas.CONFIG: {"config": {"policy": {"name": "safety2"}}}}
+    header = {messages.CONFIG: {"config": {"policy": {"name": "safety2"}}}}
     rec = Recorder(RecordingConfig(dir=str(directory)), header=lambda: dict(header), chunk_size=2048).open()
     for i in range(1, n + 1):
         rec.write(
-            schemas.EVENTS, {"kind": "tick", "t": i * 0.1, "detail": {"i": i, "pad": "x" * (i % 97)}}, log_time_ns=i
+            messages.EVENTS, {"kind": "tick", "t": i * 0.1, "detail": {"i": i, "pad": "x" * (i % 97)}}, log_time_ns=i
         )
         if i % 3 == 0:
             rec.write(
-                schemas.PRESSURE,
+                messages.PRESSURE,
                 {
                     "seq": i,
                     "t": i * 0.1,

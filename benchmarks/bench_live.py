@@ -58,7 +58,7 @@ from foxglove_client import stall, watch  # noqa: E402
 from rams_daemon import live  # noqa: E402
 from rams_daemon.daemon import Daemon, RunOptions, effective_config  # noqa: E402
 from rams_daemon.logsetup import configure  # noqa: E402
-from rams_daemon.recording import schemas  # noqa: E402
+from rams_daemon.recording import messages  # noqa: E402
 from rams_daemon.systemd import Notifier  # noqa: E402
 
 
@@ -115,14 +115,14 @@ def subscribed_round(
         text=True,
     )
     end = time.monotonic() + 30
-    while not all(sink.channels[t].has_sinks() for t in (schemas.INFERENCE, schemas.IMAGE)):
+    while not all(sink.channels[t].has_sinks() for t in (messages.INFERENCE, messages.IMAGE)):
         if time.monotonic() > end or client.poll() is not None:
             raise SystemExit("the client did not subscribe")
         time.sleep(0.02)
     fps = round_fps(d, frames, cpu)
     client.send_signal(signal.SIGINT)
     out, _ = client.communicate(timeout=30)
-    while sink.channels[schemas.INFERENCE].has_sinks():  # the server has seen it go
+    while sink.channels[messages.INFERENCE].has_sinks():  # the server has seen it go
         time.sleep(0.02)
     return fps, json.loads(out)["counts"]
 
@@ -167,7 +167,7 @@ def stalled(n: int, seconds: float, image_rate_hz: float | None, policy: str, se
         held, refused = [], 0
         for _ in range(n):
             try:
-                held.append(stall(f"ws://127.0.0.1:{port}", [schemas.IMAGE, schemas.ANNOTATIONS, schemas.INFERENCE]))
+                held.append(stall(f"ws://127.0.0.1:{port}", [messages.IMAGE, messages.ANNOTATIONS, messages.INFERENCE]))
             except ConnectionError:
                 refused += 1
         print(f"{len(held)} viewers stalled, {refused} refused; daemon RSS {base:.1f} MiB before them")

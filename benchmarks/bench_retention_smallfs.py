@@ -17,7 +17,7 @@ from pathlib import Path
 
 from rams_daemon.config import RecordingConfig
 from rams_daemon.logsetup import configure
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 
 
 def main() -> None:
@@ -34,7 +34,7 @@ def main() -> None:
         i = 0
         while rec.stats.files_closed < args.files - 1:
             i += 1
-            rec.write(schemas.EVENTS, {"kind": "tick", "t": float(i), "detail": {"i": i, "pad": str(i) * 40}})
+            rec.write(messages.EVENTS, {"kind": "tick", "t": float(i), "detail": {"i": i, "pad": str(i) * 40}})
         last = rec.close()
         left = sorted(p.name for p in mnt.glob("rams-*.mcap"))
         print(

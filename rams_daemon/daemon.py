@@ -43,7 +43,7 @@ from .pipeline import (
 )
 from .prefetch import BackgroundSink, Prefetcher
 from .pressure import PressureMonitor, PressureSampler
-from .recording import Recorder, prepare_dir, schemas
+from .recording import Recorder, messages, prepare_dir
 from .recording.run import new_run
 from .redact import redact_value
 from .sensors import describe_throttle
@@ -227,8 +227,8 @@ class Daemon:
         latches them): produced here only, so whatever must not leave the device is removed here."""
         assert self.calibration is not None
         return {
-            schemas.CALIBRATION: self.calibration.to_dict(),
-            schemas.CONFIG: redact_value({"config": self.cfg.to_dict(), "run": self.run_info}),
+            messages.CALIBRATION: self.calibration.to_dict(),
+            messages.CONFIG: redact_value({"config": self.cfg.to_dict(), "run": self.run_info}),
         }
 
     # ------------------------------------------------------------ callbacks

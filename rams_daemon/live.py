@@ -36,17 +36,17 @@ from .recording.messages import encode
 log = structlog.get_logger(__name__)
 
 TOPICS = (
-    schemas.IMAGE,
-    schemas.ANNOTATIONS,
-    schemas.INFERENCE,
-    schemas.PRESSURE,
-    schemas.TIER_SWITCH,
-    schemas.EVENTS,
-    schemas.CALIBRATION,
-    schemas.CONFIG,
+    messages.IMAGE,
+    messages.ANNOTATIONS,
+    messages.INFERENCE,
+    messages.PRESSURE,
+    messages.TIER_SWITCH,
+    messages.EVENTS,
+    messages.CALIBRATION,
+    messages.CONFIG,
 )
-NEWEST_ONLY = (schemas.IMAGE, schemas.ANNOTATIONS)  # a viewer behind gets the newest frame, not a backlog
-LATCHED = (schemas.CALIBRATION, schemas.CONFIG)  # a viewer that subscribes gets the last one at once
+NEWEST_ONLY = (messages.IMAGE, messages.ANNOTATIONS)  # a viewer behind gets the newest frame, not a backlog
+LATCHED = (messages.CALIBRATION, messages.CONFIG)  # a viewer that subscribes gets the last one at once
 # The SDK's own per-client queue (messages; it drops the oldest when full). The relay reads it
 # as fast as it comes, so it stays near empty: this bounds only a relay starved of CPU.
 SDK_BACKLOG = 64
@@ -174,8 +174,8 @@ class LiveSink(BaseSink):
 
     @staticmethod
     def _encode(topic: str, payload: dict) -> bytes:
-        if not schemas.TOPICS[topic].foxglove:  # as the recorder writes it
-            payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
+        if not messages.TOPICS[topic].foxglove:  # as the recorder writes it
+            payload.setdefault("schema_version", messages.SCHEMA_VERSION)
         return encode(payload)
 
     def stats(self) -> dict[str, int]:
@@ -185,9 +185,9 @@ class LiveSink(BaseSink):
 
     # ------------------------------------------------------------ sink
     def on_step(self, step: StepResult, frame: PipelineFrame) -> None:
-        if self.channels[schemas.INFERENCE].has_sinks():
+        if self.channels[messages.INFERENCE].has_sinks():
             self._publish(
-                schemas.INFERENCE,
+                messages.INFERENCE,
                 dict(
                     messages.inference(
                         step, source=self.source, capture_ns=frame.capture_ns, inference_ns=time.time_ns()
@@ -198,7 +198,7 @@ class LiveSink(BaseSink):
         rate = self.cfg.image_rate_hz
         if rate <= 0 or frame.t - self._last_image < 1.0 / rate:
             return
-        if not (self.channels[schemas.IMAGE].has_sinks() or self.channels[schemas.ANNOTATIONS].has_sinks()):
+        if not (self.channels[messages.IMAGE].has_sinks() or self.channels[messages.ANNOTATIONS].has_sinks()):
             return
         self._last_image = frame.t
         with self._lock:
@@ -207,7 +207,7 @@ class LiveSink(BaseSink):
 
     def on_switch(self, switch: TierSwitch) -> None:
         self._publish(
-            schemas.TIER_SWITCH,
+            messages.TIER_SWITCH,
             {
                 "t": switch.t,
                 "from": switch.from_tier.name if switch.from_tier is not None else None,
@@ -218,14 +218,14 @@ class LiveSink(BaseSink):
         )
 
     def on_pressure(self, sample: PressureSample) -> None:
-        if self.channels[schemas.PRESSURE].has_sinks():
-            self._publish(schemas.PRESSURE, sample.to_dict())
+        if self.channels[messages.PRESSURE].has_sinks():
+            self._publish(messages.PRESSURE, sample.to_dict())
 
     def on_event(self, kind: str, detail: dict[str, Any]) -> None:
-        self._publish(schemas.EVENTS, {"kind": kind, "t": time.monotonic(), "detail": detail})
+        self._publish(messages.EVENTS, {"kind": kind, "t": time.monotonic(), "detail": detail})
 
-    def on_header(self, messages: dict[str, dict]) -> None:
-        for topic, payload in messages.items():
+    def on_header(self, header: dict[str, dict]) -> None:
+        for topic, payload in header.items():
             if topic in LATCHED:
                 self._latched[topic] = data = self._encode(topic, dict(payload))
                 if self.channels[topic].has_sinks():
@@ -273,7 +273,7 @@ class LiveSink(BaseSink):
 
     def _send_image(self, image: Any, capture_ns: int, detections: Any) -> None:
         stamp = messages.time_of(capture_ns)
-        if self.channels[schemas.IMAGE].has_sinks():
+        if self.channels[messages.IMAGE].has_sinks():
             ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.cfg.image_quality])
             if ok:
                 compressed: messages.CompressedImage = {
@@ -282,8 +282,8 @@ class LiveSink(BaseSink):
                     "data": jpg.tobytes(),
                     "format": "jpeg",
                 }
-                self._publish(schemas.IMAGE, dict(compressed), capture_ns)
-        self._publish(schemas.ANNOTATIONS, dict(messages.image_annotations(detections, stamp)), capture_ns)
+                self._publish(messages.IMAGE, dict(compressed), capture_ns)
+        self._publish(messages.ANNOTATIONS, dict(messages.image_annotations(detections, stamp)), capture_ns)
 
 
 def _latch(sink: LiveSink) -> Any:

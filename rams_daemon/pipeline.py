@@ -65,7 +65,7 @@ class Sink(Protocol):
 
     def on_status(self, status: Status) -> None: ...
 
-    def on_header(self, messages: dict[str, dict[str, Any]]) -> None: ...
+    def on_header(self, header: dict[str, dict[str, Any]]) -> None: ...
 
     def close(self) -> None: ...
 
@@ -88,7 +88,7 @@ class BaseSink:
     def on_status(self, status: Status) -> None:
         """The daemon's status (Daemon.status()) every daemon.status_interval_s."""
 
-    def on_header(self, messages: dict[str, dict[str, Any]]) -> None:
+    def on_header(self, header: dict[str, dict[str, Any]]) -> None:
         """The messages each recording file starts with ({topic: payload}: calibration, the
         effective configuration), at start and again whenever they change."""
 
@@ -122,8 +122,8 @@ class Sinks(list[Sink]):
     def on_status(self, status: Status) -> None:
         self._each("on_status", status)
 
-    def on_header(self, messages: dict[str, dict[str, Any]]) -> None:
-        self._each("on_header", messages)
+    def on_header(self, header: dict[str, dict[str, Any]]) -> None:
+        self._each("on_header", header)
 
     def close(self) -> None:
         self._each("close")
@@ -279,13 +279,13 @@ class RecorderSink(BaseSink):
         self._last_seq: int | None = None
         self._header = copy.deepcopy(recorder.header())  # what every file starts with (the recorder writes it)
 
-    def on_header(self, messages: dict[str, dict[str, Any]]) -> None:
+    def on_header(self, header: dict[str, dict[str, Any]]) -> None:
         """A header that changed (a reload; another policy is another run) goes into the open file;
         the header the file already starts with is not written again."""
-        for topic, payload in messages.items():
+        for topic, payload in header.items():
             if self._header.get(topic) != payload:
                 self.recorder.write(topic, copy.deepcopy(payload))
-        self._header = copy.deepcopy(messages)
+        self._header = copy.deepcopy(header)
 
     def on_pressure(self, sample: PressureSample) -> None:
         """A live monitor's sample (replay's come with its steps, ``pressure_from_steps``)."""

@@ -240,8 +240,8 @@ class BackgroundSink:
     def on_status(self, status: Status) -> None:
         self._queue.put(("on_status", (status,)))
 
-    def on_header(self, messages: dict) -> None:
-        self._queue.put(("on_header", (messages,)))
+    def on_header(self, header: dict) -> None:
+        self._queue.put(("on_header", (header,)))
 
     def flush(self) -> None:
         if not self._closed:

@@ -19,7 +19,7 @@ from rams_daemon.config import ImagesConfig, RecordingConfig
 from rams_daemon.controller import StepResult
 from rams_daemon.models import InferenceResult, Latency
 from rams_daemon.pressure import PressureSample
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.replay.frames import GTObject
 from rams_daemon.tiers import Tier
 from rams_daemon.yolo import Detection
@@ -32,7 +32,7 @@ def write_recording(out: Path, image_path: Path, frames: int = 40, chunk_size: i
     """A closed recording of ``frames`` frames (one JPEG each) under ``out``; returns its path."""
     image = cv2.resize(cv2.imread(str(image_path)), (96, 32))
     header = {
-        schemas.CONFIG: {
+        messages.CONFIG: {
             "config": {"policy": {"name": "safety2", "vru_conf": 0.25}},
             "run": {"id": "r1", "pressure": "x", "policy": {}},
         },

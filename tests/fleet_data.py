@@ -19,7 +19,7 @@ from rams_daemon.config import PolicyConfig, RecordingConfig
 from rams_daemon.controller import StepResult
 from rams_daemon.models import InferenceResult, Latency
 from rams_daemon.pressure import PressureSample
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.tiers import Tier
 from rams_daemon.yolo import Detection
 
@@ -82,7 +82,7 @@ def write_host_day(
         "run": run,
         "host": host,
     }
-    header = lambda: {schemas.CONFIG: config}  # noqa: E731
+    header = lambda: {messages.CONFIG: config}  # noqa: E731
     cfg = RecordingConfig(
         dir=str(out),
         max_file_bytes=2**40,
@@ -111,7 +111,7 @@ def write_host_day(
                 rec.pressure(PressureSample(seq, t, r, r, 0.3, None, None, ("cpu",), "system"))
             if gt is not None:
                 rec.write(
-                    schemas.GROUND_TRUTH,
+                    messages.GROUND_TRUTH,
                     {"seq": seq, "source": "cam", "name": f"{seq:06d}", "objects": gt},
                     log_time_ns=ns,
                 )

@@ -20,7 +20,7 @@ from mcap.writer import Writer
 from rams_daemon.config import RecordingConfig
 from rams_daemon.exitcodes import EX_DATAERR, EX_NOINPUT
 from rams_daemon.logsetup import json_default
-from rams_daemon.recording import Recorder, schemas, writer
+from rams_daemon.recording import Recorder, messages, schemas, writer
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -60,20 +60,20 @@ def legacy_encode(obj: dict) -> bytes:
     return json.dumps(obj, separators=(",", ":"), default=json_default).encode()
 
 
-def record(path: Path, messages: list[tuple[str, dict]]) -> Path:
-    """A closed RAMS recording holding ``messages``, written by the Recorder; returns its path.
+def record(path: Path, records: list[tuple[str, dict]]) -> Path:
+    """A closed RAMS recording holding ``records``, written by the Recorder; returns its path.
 
     Encoded as RAMS 0.1 did, so a NaN stays a NaN token (today's Recorder writes null).
     """
     cfg = RecordingConfig(dir=str(path), budget_bytes=0, min_free_bytes=0)
     with mock.patch.object(writer, "encode", legacy_encode):
-        rec = Recorder(cfg, host="crafted", header=lambda: {schemas.CONFIG: {"config": {}}}).open()
-        for topic, payload in messages:
+        rec = Recorder(cfg, host="crafted", header=lambda: {messages.CONFIG: {"config": {}}}).open()
+        for topic, payload in records:
             assert rec.write(topic, payload)
         return rec.close()
 
 
-def raw_record(path: Path, messages: list[tuple[str, bytes]], profile: str = schemas.PROFILE) -> Path:
+def raw_record(path: Path, records: list[tuple[str, bytes]], profile: str = messages.PROFILE) -> Path:
     """An MCAP file with the RAMS channels and raw message bytes the Recorder would never write."""
     with open(path, "wb") as fh:
         w = Writer(fh)
@@ -82,7 +82,7 @@ def raw_record(path: Path, messages: list[tuple[str, bytes]], profile: str = sch
         for topic, (name, schema) in schemas.SCHEMAS.items():
             sid = w.register_schema(name, "jsonschema", json.dumps(schema).encode())
             channels[topic] = w.register_channel(topic, "json", sid)
-        for i, (topic, data) in enumerate(messages):
+        for i, (topic, data) in enumerate(records):
             w.add_message(channels[topic], log_time=i, data=data, publish_time=i)
         w.finish()
     return path
@@ -96,56 +96,56 @@ def no_traceback(res: subprocess.CompletedProcess) -> None:
 NAN, BIG = float("nan"), 1e308
 BAD_RECORDS = {
     # nine crafted recordings that once crashed the report
-    "source-int": (schemas.INFERENCE, inference(2, source=5), "source"),
-    "tier-unknown": (schemas.INFERENCE, inference(2, tier="XYZ"), "tier"),
-    "policy-int": (schemas.INFERENCE, inference(2, policy=7), "policy"),
+    "source-int": (messages.INFERENCE, inference(2, source=5), "source"),
+    "tier-unknown": (messages.INFERENCE, inference(2, tier="XYZ"), "tier"),
+    "policy-int": (messages.INFERENCE, inference(2, policy=7), "policy"),
     "latency-string": (
-        schemas.INFERENCE,
+        messages.INFERENCE,
         inference(2, latency_ms={"pre": 1.0, "infer": "20", "post": 2.0}),
         "latency_ms.infer",
     ),
     "latency-nan": (
-        schemas.INFERENCE,
+        messages.INFERENCE,
         inference(2, latency_ms={"pre": NAN, "infer": 20.0, "post": 2.0}),
         "latency_ms.pre",
     ),
     "latency-1e308": (
-        schemas.INFERENCE,
+        messages.INFERENCE,
         inference(2, latency_ms={"pre": BIG, "infer": BIG, "post": BIG}),
         "latency_ms.pre",
     ),
-    "latency-not-object": (schemas.INFERENCE, inference(2, latency_ms="fast"), "latency_ms"),
-    "seq-missing": (schemas.INFERENCE, {k: v for k, v in inference(2).items() if k != "seq"}, "seq"),
-    "seq-string": (schemas.INFERENCE, inference("2"), "seq"),
+    "latency-not-object": (messages.INFERENCE, inference(2, latency_ms="fast"), "latency_ms"),
+    "seq-missing": (messages.INFERENCE, {k: v for k, v in inference(2).items() if k != "seq"}, "seq"),
+    "seq-string": (messages.INFERENCE, inference("2"), "seq"),
     # the same fault in the other fields the report reads
-    "r-string": (schemas.INFERENCE, inference(2, R="high"), "R"),
-    "r-nan": (schemas.INFERENCE, inference(2, R=NAN), "R"),
-    "vru-string": (schemas.INFERENCE, inference(2, vru="yes"), "vru"),
-    "capture-string": (schemas.INFERENCE, inference(2, capture_time="now"), "capture_time"),
+    "r-string": (messages.INFERENCE, inference(2, R="high"), "R"),
+    "r-nan": (messages.INFERENCE, inference(2, R=NAN), "R"),
+    "vru-string": (messages.INFERENCE, inference(2, vru="yes"), "vru"),
+    "capture-string": (messages.INFERENCE, inference(2, capture_time="now"), "capture_time"),
     "capture-nsec-too-big": (
-        schemas.INFERENCE,
+        messages.INFERENCE,
         inference(2, capture_time={"sec": 1, "nsec": 10**9}),
         "capture_time.nsec",
     ),
-    "detections-object": (schemas.INFERENCE, inference(2, detections={"label": "person"}), "detections"),
+    "detections-object": (messages.INFERENCE, inference(2, detections={"label": "person"}), "detections"),
     "detection-conf-string": (
-        schemas.INFERENCE,
+        messages.INFERENCE,
         inference(2, detections=[{"label": "person", "class_id": 0, "conf": "high", "box": [0, 0, 1, 1]}]),
         "detections[0].conf",
     ),
     "detection-box-short": (
-        schemas.INFERENCE,
+        messages.INFERENCE,
         inference(2, detections=[{"label": "person", "class_id": 0, "conf": 0.5, "box": [0, 0, 1]}]),
         "detections[0].box",
     ),
     "detection-label-int": (
-        schemas.INFERENCE,
+        messages.INFERENCE,
         inference(2, detections=[{"label": 3, "class_id": 0, "conf": 0.5, "box": [0, 0, 1, 1]}]),
         "detections[0].label",
     ),
-    "gt-objects-string": (schemas.GROUND_TRUTH, {"seq": 1, "source": "kitti/x", "objects": "none"}, "objects"),
+    "gt-objects-string": (messages.GROUND_TRUTH, {"seq": 1, "source": "kitti/x", "objects": "none"}, "objects"),
     "gt-box-nan": (
-        schemas.GROUND_TRUTH,
+        messages.GROUND_TRUTH,
         {
             "seq": 1,
             "source": "kitti/x",
@@ -153,28 +153,28 @@ BAD_RECORDS = {
         },
         "objects[0].box",
     ),
-    "gt-seq-null": (schemas.GROUND_TRUTH, {"seq": None, "source": "kitti/x", "objects": []}, "seq"),
+    "gt-seq-null": (messages.GROUND_TRUTH, {"seq": None, "source": "kitti/x", "objects": []}, "seq"),
     "config-accuracy-string": (
-        schemas.CONFIG,
+        messages.CONFIG,
         {"config": {"models": {"nano": {"accuracy": "high"}}}},
         "config.models.nano.accuracy",
     ),
-    "config-models-list": (schemas.CONFIG, {"config": {"models": [1, 2]}}, "config.models"),
-    "config-vru-conf-nan": (schemas.CONFIG, {"config": {"policy": {"vru_conf": NAN}}}, "config.policy.vru_conf"),
-    "config-not-object": (schemas.CONFIG, {"config": 7}, "config"),
+    "config-models-list": (messages.CONFIG, {"config": {"models": [1, 2]}}, "config.models"),
+    "config-vru-conf-nan": (messages.CONFIG, {"config": {"policy": {"vru_conf": NAN}}}, "config.policy.vru_conf"),
+    "config-not-object": (messages.CONFIG, {"config": 7}, "config"),
     "event-count-string": (
-        schemas.EVENTS,
+        messages.EVENTS,
         {"kind": "dropped-frames", "t": 1.0, "detail": {"count": "many"}},
         "detail.count",
     ),
-    "event-detail-list": (schemas.EVENTS, {"kind": "dropped-frames", "t": 1.0, "detail": [3]}, "detail"),
+    "event-detail-list": (messages.EVENTS, {"kind": "dropped-frames", "t": 1.0, "detail": [3]}, "detail"),
 }
 
 
 @pytest.mark.parametrize("case", sorted(BAD_RECORDS))
 def test_report_skips_a_bad_record_and_counts_it(tmp_path, case):
     topic, payload, field = BAD_RECORDS[case]
-    path = record(tmp_path, [(schemas.INFERENCE, inference(1)), (topic, payload)])
+    path = record(tmp_path, [(messages.INFERENCE, inference(1)), (topic, payload)])
     res = report(path)
     no_traceback(res)
     assert res.returncode == 0, res.stderr
@@ -192,7 +192,7 @@ def test_report_json_and_plots_over_every_bad_record(tmp_path):
     }
     path = record(
         tmp_path / "rec",
-        [(schemas.GROUND_TRUTH, gt), (schemas.INFERENCE, inference(1))]
+        [(messages.GROUND_TRUTH, gt), (messages.INFERENCE, inference(1))]
         + [(topic, payload) for topic, payload, _ in BAD_RECORDS.values()],
     )
     res = report(path, "--json", "--plots", tmp_path / "plots")
@@ -200,7 +200,7 @@ def test_report_json_and_plots_over_every_bad_record(tmp_path):
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["files"][0]["skipped"] == len(BAD_RECORDS)
-    assert out["files"][0]["skipped_first"].startswith(schemas.INFERENCE + ": ")
+    assert out["files"][0]["skipped_first"].startswith(messages.INFERENCE + ": ")
     assert [(r["policy"], r["source"], r["N"]) for r in out["runs"]] == [("safety2", "kitti/x", 1)]
     assert out["runs"][0]["vru"]["tp"] == 1  # the good ground truth matched the good detection
     assert len(list((tmp_path / "plots").glob("*.png"))) == 4
@@ -211,10 +211,10 @@ def test_report_skips_records_that_are_not_json(tmp_path):
     path = raw_record(
         tmp_path / "crafted.mcap",
         [
-            (schemas.INFERENCE, good),
-            (schemas.INFERENCE, b"\xff\xfe{"),
-            (schemas.INFERENCE, b"[1, 2]"),
-            (schemas.GROUND_TRUTH, b"{"),
+            (messages.INFERENCE, good),
+            (messages.INFERENCE, b"\xff\xfe{"),
+            (messages.INFERENCE, b"[1, 2]"),
+            (messages.GROUND_TRUTH, b"{"),
         ],
     )
     res = report(path)
@@ -227,12 +227,12 @@ def test_report_skips_records_that_are_not_json(tmp_path):
 
 
 def test_bad_records_do_not_change_the_figures(tmp_path):
-    good = [(schemas.INFERENCE, inference(i)) for i in range(1, 4)]
+    good = [(messages.INFERENCE, inference(i)) for i in range(1, 4)]
     clean = record(tmp_path / "clean", good)
     dirty = record(
         tmp_path / "dirty",
         good[:2]
-        + [(schemas.INFERENCE, inference(9, tier="XYZ")), (schemas.INFERENCE, inference(9, latency_ms={"pre": NAN}))]
+        + [(messages.INFERENCE, inference(9, tier="XYZ")), (messages.INFERENCE, inference(9, latency_ms={"pre": NAN}))]
         + good[2:],
     )
     a, b = (json.loads(report(p, "--json").stdout)["runs"] for p in (clean, dirty))
@@ -265,7 +265,7 @@ def test_report_refuses_an_mcap_of_another_profile(tmp_path):
 def test_report_missing_or_unreadable_input_is_noinput(tmp_path):
     res = report(tmp_path / "none.mcap")
     assert res.returncode == EX_NOINPUT and "no such file or directory" in res.stderr
-    good = record(tmp_path, [(schemas.INFERENCE, inference(1))])
+    good = record(tmp_path, [(messages.INFERENCE, inference(1))])
     if os.geteuid() != 0:
         good.chmod(0)
         res = report(good)
@@ -476,7 +476,7 @@ def test_bad_recorded_frames_are_skipped_not_the_rest_of_the_file(tmp_path):
     rec.image(frame, capture_ns=1_000, t=0.0)
     for data in (5, huge, "!!not base64!!"):
         assert rec.write(
-            schemas.IMAGE, {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "camera", "data": data, "format": "jpeg"}
+            messages.IMAGE, {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "camera", "data": data, "format": "jpeg"}
         )
     rec.image(frame, capture_ns=2_000, t=1.0)
     frames = open_input(rec.close())
@@ -487,7 +487,7 @@ def test_bad_recorded_frames_are_skipped_not_the_rest_of_the_file(tmp_path):
 def test_report_plots_under_a_regular_file_is_cantcreat(tmp_path):
     from rams_daemon.exitcodes import EX_CANTCREAT
 
-    path = record(tmp_path / "rec", [(schemas.INFERENCE, inference(1))])
+    path = record(tmp_path / "rec", [(messages.INFERENCE, inference(1))])
     (tmp_path / "plain").write_text("kept\n")
     res = report(path, "--plots", tmp_path / "plain" / "plots")
     no_traceback(res)
@@ -532,7 +532,7 @@ def test_replay_skips_a_fifo_among_the_images_instead_of_blocking(tmp_path):
 def test_export_into_a_folder_below_a_regular_file_is_cantcreat(tmp_path):
     from rams_daemon.exitcodes import EX_CANTCREAT
 
-    path = record(tmp_path / "rec", [(schemas.INFERENCE, inference(1))])
+    path = record(tmp_path / "rec", [(messages.INFERENCE, inference(1))])
     (tmp_path / "plain").write_text("kept\n")
     bag = tmp_path / "plain" / "bag"
     res = subprocess.run(

@@ -241,10 +241,10 @@ def test_state_file_that_is_a_fifo_or_device_is_ignored_not_read(tmp_path):
 
 def _trace(tmp_path, calibration):
     from rams_daemon.config import RecordingConfig
-    from rams_daemon.recording import Recorder, schemas
+    from rams_daemon.recording import Recorder, messages
 
     rec = Recorder(
-        RecordingConfig(dir=str(tmp_path / "d")), header=lambda: {schemas.CALIBRATION: dict(calibration)}
+        RecordingConfig(dir=str(tmp_path / "d")), header=lambda: {messages.CALIBRATION: dict(calibration)}
     ).open()
     for i in range(20):
         rec.pressure(PressureSample(i + 1, 100 + i * 0.1, 0.5, 0.5, 0.2, None, None, ("cpu",), "system"))
@@ -275,7 +275,7 @@ def test_replay_of_bad_and_extended_traces(tmp_path, library):
     from assets import asset, dev_overrides
 
     from rams_daemon.config import load_config
-    from rams_daemon.recording import schemas
+    from rams_daemon.recording import messages
     from rams_daemon.replay import open_input, replay
 
     cfg = load_config("/dev/null", dev_overrides(tmp_path))
@@ -297,7 +297,7 @@ def test_replay_of_bad_and_extended_traces(tmp_path, library):
         )
         with open(out, "rb") as fh:
             recorded = [
-                json.loads(m.data) for _s, ch, m in make_reader(fh).iter_messages() if ch.topic == schemas.CALIBRATION
+                json.loads(m.data) for _s, ch, m in make_reader(fh).iter_messages() if ch.topic == messages.CALIBRATION
             ]
         assert (recorded[0]["theta_low"], recorded[0]["theta_high"]) == pytest.approx(want)
 
@@ -309,15 +309,15 @@ def test_fixed_mode_leaves_the_unmeasured_values_out_not_nan(tmp_path):
     from mcap.reader import make_reader
 
     from rams_daemon.config import RecordingConfig
-    from rams_daemon.recording import Recorder, schemas
+    from rams_daemon.recording import Recorder, messages
     from rams_daemon.recording.writer import encode
 
     cal = calib.fixed_calibration(CalibrationConfig(mode="fixed"), host="h")
     d = cal.to_dict()
     assert (d["r_idle"], d["min"], d["max"]) == (None, None, None)
-    rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=lambda: {schemas.CALIBRATION: cal.to_dict()}).open()
+    rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=lambda: {messages.CALIBRATION: cal.to_dict()}).open()
     with open(rec.close(), "rb") as fh:
-        raw = [m.data for _s, ch, m in make_reader(fh).iter_messages() if ch.topic == schemas.CALIBRATION]
+        raw = [m.data for _s, ch, m in make_reader(fh).iter_messages() if ch.topic == messages.CALIBRATION]
 
     def refuse(name):
         raise AssertionError(f"{name} is not JSON")
@@ -538,7 +538,7 @@ def test_daemon_records_and_shows_a_rejected_calibration(tmp_path):
 
 def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
     from rams_daemon.config import RecordingConfig
-    from rams_daemon.recording import Recorder, schemas
+    from rams_daemon.recording import Recorder, messages
     from rams_daemon.replay.pressure import PressureSpecError, TracePressure, make_pressure
 
     rec = Recorder(RecordingConfig(dir=str(tmp_path / "d")), header=lambda: {}).open()
@@ -546,10 +546,10 @@ def test_trace_skips_bad_samples_and_keeps_the_rest(tmp_path):
     for i, bad in enumerate(
         [{"t": "x"}, {"R": "0.5"}, {"R": 7.0}, {"c": True}, {"seq": None}, {"T": "hot"}, {"available": "cpu"}]
     ):
-        rec.write(schemas.PRESSURE, {**good, "seq": i + 1, "t": 100.0 + i, **bad})  # 7 bad samples
-    rec.write(schemas.PRESSURE, {k: v for k, v in good.items() if k != "R"})  # a missing key
+        rec.write(messages.PRESSURE, {**good, "seq": i + 1, "t": 100.0 + i, **bad})  # 7 bad samples
+    rec.write(messages.PRESSURE, {k: v for k, v in good.items() if k != "R"})  # a missing key
     for i in range(5):
-        rec.write(schemas.PRESSURE, {**good, "seq": 20 + i, "t": 110.0 + i})
+        rec.write(messages.PRESSURE, {**good, "seq": 20 + i, "t": 110.0 + i})
     trace = TracePressure(rec.close(), clock=lambda: 0.0)
     assert trace.skipped == 8 and [s.seq for s in trace.samples] == [20, 21, 22, 23, 24]
     for spec in ("const:nan", "const:inf", "const:-0.1", "const:1.5"):

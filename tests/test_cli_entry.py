@@ -70,11 +70,11 @@ def test_a_closed_stdout_ends_every_printing_command_quietly(tmp_path):
     from assets import RAMS as MODULE
 
     from rams_daemon.config import RecordingConfig
-    from rams_daemon.recording import Recorder, schemas
+    from rams_daemon.recording import Recorder, messages
 
     rec = Recorder(RecordingConfig(dir=str(tmp_path / "rec"), budget_bytes=0, min_free_bytes=0), header=dict).open()
     for seq in range(1, 4):
-        rec.write(schemas.EVENTS, {"kind": "start", "t": float(seq), "detail": {}})
+        rec.write(messages.EVENTS, {"kind": "start", "t": float(seq), "detail": {}})
     rec.close()
     trace = tmp_path / "t.jsonl"
     trace.write_text("".join(f'{{"t": {i / 10}, "pressure": 0.5}}\n' for i in range(2000)))

@@ -378,7 +378,7 @@ def test_the_file_size_bound_holds_what_the_writer_starts_every_file_with(tmp_pa
     the calibration, the whole default configuration) uncompressed, with room to spare."""
     from rams_daemon.calibration import fixed_calibration
     from rams_daemon.config import MIN_FILE_BYTES, RecordingConfig
-    from rams_daemon.recording import Recorder, schemas
+    from rams_daemon.recording import Recorder, messages
     from rams_daemon.recording.run import new_run
 
     cfg = Config()
@@ -386,7 +386,7 @@ def test_the_file_size_bound_holds_what_the_writer_starts_every_file_with(tmp_pa
     run = new_run("daemon", pressure="live", policy=cfg.policy, source=cfg.source.uri, inference=cfg.inference)
 
     def header():
-        return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": cfg.to_dict(), "run": run}}
+        return {messages.CALIBRATION: cal.to_dict(), messages.CONFIG: {"config": cfg.to_dict(), "run": run}}
 
     rec = Recorder(
         RecordingConfig(dir=str(tmp_path), compression="none", budget_bytes=0, min_free_bytes=0), header=header

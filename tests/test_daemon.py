@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 
 from assets import RAMS, asset, dev_sets
 
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 
 pytestmark = pytest.mark.slow
 
@@ -48,7 +48,7 @@ def read_recordings(directory):
         with open(f, "rb") as fh:
             for _, ch, msg in make_reader(fh).iter_messages():
                 topics[ch.topic] = topics.get(ch.topic, 0) + 1
-                if ch.topic == schemas.INFERENCE:
+                if ch.topic == messages.INFERENCE:
                     inference.append(json.loads(msg.data))
     return topics, inference
 
@@ -78,8 +78,8 @@ def check_recording(tmp_path, err):
     assert len(inference) == stopped[-1]["frames"] > 0  # one message per processed frame
     assert {m["tier"] for m in inference} <= {"NANO", "SMALL", "MEDIUM"}
     assert [m["seq"] for m in inference] == sorted(m["seq"] for m in inference)
-    assert topics[schemas.CALIBRATION] >= 1 and topics[schemas.CONFIG] >= 1
-    assert topics[schemas.PRESSURE] > 0
+    assert topics[messages.CALIBRATION] >= 1 and topics[messages.CONFIG] >= 1
+    assert topics[messages.PRESSURE] > 0
     return inference
 
 
@@ -139,7 +139,7 @@ def test_sigkill_then_restart_recovers_leftover(tmp_path):
     assert not leftover.exists()
     recovered = leftover.with_name(leftover.name[: -len(".active")])
     with open(recovered, "rb") as fh:
-        n = sum(1 for _, c, _ in make_reader(fh).iter_messages() if c.topic == schemas.INFERENCE)
+        n = sum(1 for _, c, _ in make_reader(fh).iter_messages() if c.topic == messages.INFERENCE)
     assert n >= 3
     assert any(e.get("event") == "recovered leftover recording" for e in log_events(err))
 
@@ -173,7 +173,9 @@ def test_source_disappears_reconnects_while_loop_and_recording_go_on(tmp_path):
     events = []
     for f in sorted((tmp_path / "rec").glob("rams-*.mcap")):
         with open(f, "rb") as fh:
-            events += [json.loads(m.data)["kind"] for _, c, m in make_reader(fh).iter_messages(topics=[schemas.EVENTS])]
+            events += [
+                json.loads(m.data)["kind"] for _, c, m in make_reader(fh).iter_messages(topics=[messages.EVENTS])
+            ]
     assert "source-reconnecting" in events and events.count("source-connected") >= 1
     assert events[0] == "start" and events[-1] == "stop"
 
@@ -269,7 +271,7 @@ def test_pipeline_that_ends_reconnects_while_loop_and_recording_go_on(tmp_path):
     events = []
     for f in sorted((tmp_path / "rec").glob("rams-*.mcap")):
         with open(f, "rb") as fh:
-            events += [json.loads(m.data) for _, c, m in make_reader(fh).iter_messages(topics=[schemas.EVENTS])]
+            events += [json.loads(m.data) for _, c, m in make_reader(fh).iter_messages(topics=[messages.EVENTS])]
     kinds = [e["kind"] for e in events]
     assert kinds.count("source-reconnecting") >= 2 and kinds.count("source-connected") >= 3
     assert any(e["detail"].get("error") == "end of stream" for e in events if e["kind"] == "source-reconnecting")

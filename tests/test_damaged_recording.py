@@ -23,7 +23,7 @@ from assets import RAMS, asset, dev_overrides
 
 from rams_daemon import load_config
 from rams_daemon.fleet.cache import build_cache, load_cache
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 from rams_daemon.replay import open_input, replay
 
 
@@ -45,7 +45,7 @@ def damaged(tmp_path_factory):
     intact = write_recording(tmp / "intact", asset("data", "kitti_object", "training", "image_2", "000000.png"))
     spans = chunks(intact)
     at, length = next(
-        (o, n) for o, n in spans[len(spans) // 2 :] if {schemas.INFERENCE, schemas.IMAGE} <= held(intact, o, n).keys()
+        (o, n) for o, n in spans[len(spans) // 2 :] if {messages.INFERENCE, messages.IMAGE} <= held(intact, o, n).keys()
     )
     path = flipped(intact, tmp / intact.name, at + length // 2, 2)
     lost = held(intact, at, length)
@@ -65,14 +65,14 @@ def test_info_report_and_export_name_the_chunk_and_count_what_is_readable(damage
     assert info["health"] == "damaged" and info["damaged_chunks"] == 1
     (where,) = info["damage"]
     assert where.startswith("chunk ") and where.endswith(f" at byte {at}")
-    assert info["topics"] == readable and info["frames"] == readable[schemas.INFERENCE]
+    assert info["topics"] == readable and info["frames"] == readable[messages.INFERENCE]
 
     res = run("report", path, "--json")
     assert res.returncode == 0, res.stderr
     report = json.loads(res.stdout)
     (f,) = report["files"]
     assert f["damaged_chunks"] == 1 and f["damage"] == info["damage"]  # before: 0 bad records
-    assert report["runs"][0]["N"] == readable[schemas.INFERENCE] and report["runs"][0]["gt_frames"] > 0
+    assert report["runs"][0]["N"] == readable[messages.INFERENCE] and report["runs"][0]["gt_frames"] > 0
     assert f"{path}: 1 damaged chunk(s) skipped" in res.stderr
 
     bag = tmp_path / "bag"
@@ -85,10 +85,10 @@ def test_info_report_and_export_name_the_chunk_and_count_what_is_readable(damage
         per_topic: dict[str, int] = {}
         for conn, _t, _raw in r.messages():
             per_topic[conn.topic] = per_topic.get(conn.topic, 0) + 1
-    assert per_topic["/rams/detections"] == per_topic["/rams/tier"] == readable[schemas.INFERENCE]
+    assert per_topic["/rams/detections"] == per_topic["/rams/tier"] == readable[messages.INFERENCE]
     assert (
-        per_topic[schemas.IMAGE] == readable[schemas.IMAGE]
-        and per_topic[schemas.PRESSURE] == readable[schemas.PRESSURE]
+        per_topic[messages.IMAGE] == readable[messages.IMAGE]
+        and per_topic[messages.PRESSURE] == readable[messages.PRESSURE]
     )
 
 
@@ -97,6 +97,6 @@ def test_replay_and_the_cache_read_the_same_frames(damaged, library, tmp_path):
     cfg = load_config("/dev/null", dev_overrides(tmp_path))
     frames = open_input(path)
     s = replay(frames, cfg, out=tmp_path / "r.mcap", policy="fixed-nano", library=library, progress=False)
-    assert s.frames == readable[schemas.IMAGE] and s.damaged_chunks == 1
+    assert s.frames == readable[messages.IMAGE] and s.damaged_chunks == 1
     n = build_cache(open_input(path), library, tmp_path / "c.mcap")
-    assert n == len(load_cache(tmp_path / "c.mcap").frames) == readable[schemas.IMAGE]
+    assert n == len(load_cache(tmp_path / "c.mcap").frames) == readable[messages.IMAGE]

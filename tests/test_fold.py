@@ -156,7 +156,7 @@ def test_daemon_replay_and_cache_detect_the_same_on_folded_frames(tmp_path, libr
 
     from rams_daemon.daemon import Daemon, RunOptions, effective_config
     from rams_daemon.fleet.cache import build_cache, load_cache
-    from rams_daemon.recording import schemas
+    from rams_daemon.recording import messages
     from rams_daemon.replay import open_input, replay
     from rams_daemon.systemd import Notifier
 
@@ -173,7 +173,7 @@ def test_daemon_replay_and_cache_detect_the_same_on_folded_frames(tmp_path, libr
         for path in paths:
             with open(path, "rb") as fh:
                 out += [
-                    json.loads(m.data) for _, ch, m in make_reader(fh).iter_messages() if ch.topic == schemas.INFERENCE
+                    json.loads(m.data) for _, ch, m in make_reader(fh).iter_messages() if ch.topic == messages.INFERENCE
                 ]
         return [(m["strips"], m["detections"]) for m in sorted(out, key=lambda m: m["seq"])]
 

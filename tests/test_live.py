@@ -31,7 +31,7 @@ from rams_daemon import live
 from rams_daemon.config import LiveConfig, config_from_dict
 from rams_daemon.daemon import Daemon, RunOptions, effective_config
 from rams_daemon.errors import ConfigError, UnavailableError
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages, schemas
 from rams_daemon.systemd import Notifier
 
 needs_sdk = pytest.mark.skipif(
@@ -70,12 +70,12 @@ def test_client_receives_advertised_channels_and_live_inference_of_a_real_run(tm
     loop.start()
 
     def done(s):
-        infer = s.messages.get(schemas.INFERENCE, [])
+        infer = s.messages.get(messages.INFERENCE, [])
         return (
             any(m["detections"] for _, m in infer)
             and len(infer) >= 5
-            and len(s.messages.get(schemas.IMAGE, [])) >= 3
-            and all(s.messages.get(t) for t in (schemas.ANNOTATIONS, schemas.PRESSURE, *live.LATCHED))
+            and len(s.messages.get(messages.IMAGE, [])) >= 3
+            and all(s.messages.get(t) for t in (messages.ANNOTATIONS, messages.PRESSURE, *live.LATCHED))
         )
 
     try:
@@ -94,7 +94,7 @@ def test_client_receives_advertised_channels_and_live_inference_of_a_real_run(tm
         assert json.loads(ch["schema"]) == json.loads(data)
     assert done(session), {t: len(m) for t, m in session.messages.items()}
 
-    live_infer = session.messages[schemas.INFERENCE]
+    live_infer = session.messages[messages.INFERENCE]
     log_time, first = next((lt, m) for lt, m in live_infer if m["detections"])
     assert (
         log_time == first["capture_time"]["sec"] * 10**9 + first["capture_time"]["nsec"]
@@ -105,31 +105,31 @@ def test_client_receives_advertised_channels_and_live_inference_of_a_real_run(tm
     assert_paired(session)
     assert any(d["label"] == "person" for _, m in live_infer for d in m["detections"])
     # the same step as the recording wrote it (only the publication stamp differs)
-    by_seq = {m["seq"]: m for m in recorded(tmp_path / "rec", schemas.INFERENCE)}
+    by_seq = {m["seq"]: m for m in recorded(tmp_path / "rec", messages.INFERENCE)}
     for _, m in live_infer:
         rec = by_seq[m["seq"]]
         assert {**m, "inference_time": 0} == {**rec, "inference_time": 0}
-    _, image = session.messages[schemas.IMAGE][0]
+    _, image = session.messages[messages.IMAGE][0]
     assert image["format"] == "jpeg" and image["timestamp"]["sec"] > 0 and len(image["data"]) > 1000
-    _, pressure = session.messages[schemas.PRESSURE][0]
-    assert 0.0 <= pressure["R"] and pressure["schema_version"] == schemas.SCHEMA_VERSION
+    _, pressure = session.messages[messages.PRESSURE][0]
+    assert 0.0 <= pressure["R"] and pressure["schema_version"] == messages.SCHEMA_VERSION
     # images at live.image_rate_hz while the recording records none
-    assert recorded(tmp_path / "rec", schemas.IMAGE) == []
+    assert recorded(tmp_path / "rec", messages.IMAGE) == []
     # the header the recording starts with, latched: this client subscribed after it was published
     for topic in live.LATCHED:
         assert [m for _, m in session.messages[topic]][-1] == recorded(tmp_path / "rec", topic)[0]
-    assert session.messages[schemas.CONFIG][-1][1]["config"]["live"]["max_clients"] == 4
+    assert session.messages[messages.CONFIG][-1][1]["config"]["live"]["max_clients"] == 4
 
 
 def assert_paired(session):
     """Each image is followed at once by its annotations, with the image's log time and stamp:
     the order in which Foxglove's Image panel pairs them (its synchronize option)."""
-    seen = [a for a in session.arrivals if a[0] in (schemas.IMAGE, schemas.ANNOTATIONS)]
-    annotations = dict(session.messages[schemas.ANNOTATIONS])
+    seen = [a for a in session.arrivals if a[0] in (messages.IMAGE, messages.ANNOTATIONS)]
+    annotations = dict(session.messages[messages.ANNOTATIONS])
     for i, (topic, log_time) in enumerate(seen[:-1]):
-        if topic == schemas.IMAGE:
-            assert seen[i + 1] == (schemas.ANNOTATIONS, log_time), seen[i : i + 2]
-            image = dict(session.messages[schemas.IMAGE])[log_time]
+        if topic == messages.IMAGE:
+            assert seen[i + 1] == (messages.ANNOTATIONS, log_time), seen[i : i + 2]
+            image = dict(session.messages[messages.IMAGE])[log_time]
             ann = annotations[log_time]
             assert all(a["timestamp"] == image["timestamp"] for a in ann["points"] + ann["texts"])
 
@@ -211,13 +211,13 @@ def noise_image():
 @needs_sdk
 def test_close_is_prompt_while_viewers_stall():
     sink = live.LiveSink(LiveConfig(enabled=True, port=0), source="test")
-    held = [stall(f"ws://127.0.0.1:{sink.port}", [schemas.IMAGE, schemas.INFERENCE]) for _ in range(2)]
+    held = [stall(f"ws://127.0.0.1:{sink.port}", [messages.IMAGE, messages.INFERENCE]) for _ in range(2)]
     # and one straight at the SDK's own loopback port, past the relay
-    held.append(stall(f"ws://127.0.0.1:{sink.server.port}", [schemas.IMAGE]))
+    held.append(stall(f"ws://127.0.0.1:{sink.server.port}", [messages.IMAGE]))
     image = noise_image()
     for _ in range(40):  # ~12 MB per viewer: far more than the sockets buffer
         sink._send_image(image, time.time_ns(), [])
-        sink._publish(schemas.INFERENCE, {"seq": 1}, time.time_ns())
+        sink._publish(messages.INFERENCE, {"seq": 1}, time.time_ns())
         time.sleep(0.02)
     closer = threading.Thread(target=sink.close, daemon=True)
     t0 = time.monotonic()
@@ -322,9 +322,9 @@ def reset(sock: socket.socket) -> None:
 def test_viewers_beyond_max_clients_are_refused_and_a_stalled_one_has_its_drops_counted(tmp_path):
     prom = tmp_path / "rams.prom"
     with rams_live(tmp_path, "live.max_clients=2", "live.client_queue_kib=64", f'metrics.textfile="{prom}"') as run:
-        held = [stall(run.url, [schemas.IMAGE, schemas.INFERENCE]) for _ in range(2)]
+        held = [stall(run.url, [messages.IMAGE, messages.INFERENCE]) for _ in range(2)]
         with pytest.raises(ConnectionError, match="503"):
-            stall(run.url, [schemas.INFERENCE])
+            stall(run.url, [messages.INFERENCE])
 
         def counted():
             st = run.status().get("live") or {}
@@ -336,8 +336,8 @@ def test_viewers_beyond_max_clients_are_refused_and_a_stalled_one_has_its_drops_
         assert samples["rams_live_refused_clients_total"] >= 1 and samples["rams_live_dropped_messages_total"] > 0
         reset(held.pop())  # a slot frees when a viewer leaves
         wait_for(lambda: (run.status().get("live") or {}).get("clients") == 1, 60, "the viewer to be gone")
-        got = asyncio.run(watch(run.url, lambda s: s.counts.get(schemas.INFERENCE, 0) >= 3, 60, keep=False))
-        assert got.counts.get(schemas.INFERENCE, 0) >= 3
+        got = asyncio.run(watch(run.url, lambda s: s.counts.get(messages.INFERENCE, 0) >= 3, 60, keep=False))
+        assert got.counts.get(messages.INFERENCE, 0) >= 3
         reset(held.pop())
 
 
@@ -346,9 +346,9 @@ def test_viewers_beyond_max_clients_are_refused_and_a_stalled_one_has_its_drops_
 def test_forty_stalled_viewers_cost_bounded_memory_and_leave_json_log_lines(tmp_path):
     # one tier: another tier's first run would add its arena (~30 MiB) to the figure
     with rams_live(tmp_path, "live.max_clients=40", "live.client_queue_kib=256", 'policy.name="fixed-nano"') as run:
-        asyncio.run(watch(run.url, lambda s: s.counts.get(schemas.IMAGE, 0) >= 2, 60, keep=False))  # warm
+        asyncio.run(watch(run.url, lambda s: s.counts.get(messages.IMAGE, 0) >= 2, 60, keep=False))  # warm
         before = run.rss_mib()
-        held = [stall(run.url, [schemas.IMAGE, schemas.ANNOTATIONS, schemas.INFERENCE]) for _ in range(40)]
+        held = [stall(run.url, [messages.IMAGE, messages.ANNOTATIONS, messages.INFERENCE]) for _ in range(40)]
         time.sleep(20)  # images at 5 Hz, every frame's inference: the queues fill
         grown = run.rss_mib() - before
         stalled = run.status().get("live")
@@ -419,17 +419,17 @@ def test_systemctl_stop_is_prompt_while_a_live_viewer_stalls(tmp_path):
 @pytest.mark.parametrize("offered", [["foxglove.websocket.v1"], ["foxglove.sdk.v1"], SUBPROTOCOLS])
 def test_a_viewer_offering_either_name_of_the_protocol_connects(shared_run, offered):
     session = asyncio.run(
-        watch(shared_run.url, lambda s: len(s.messages.get(schemas.INFERENCE, [])) >= 3, 60, subprotocols=offered)
+        watch(shared_run.url, lambda s: len(s.messages.get(messages.INFERENCE, [])) >= 3, 60, subprotocols=offered)
     )
     assert session.subprotocol == next(p for p in ("foxglove.sdk.v1", "foxglove.websocket.v1") if p in offered)
-    assert len(session.messages[schemas.INFERENCE]) >= 3 and session.server_info["name"] == "rams"
+    assert len(session.messages[messages.INFERENCE]) >= 3 and session.server_info["name"] == "rams"
 
 
 @pytest.mark.slow
 @needs_sdk
 def test_a_viewer_offering_no_foxglove_subprotocol_is_told_which(shared_run):
     with pytest.raises(ConnectionError, match="400"):
-        stall(shared_run.url, [schemas.INFERENCE], subprotocol="chat")
+        stall(shared_run.url, [messages.INFERENCE], subprotocol="chat")
 
 
 NODE = REPO / "tests" / "node"
@@ -449,7 +449,7 @@ def node_client() -> Path:
 @pytest.mark.slow
 @needs_sdk
 def test_the_npm_ws_protocol_client_receives_every_kind_of_topic(shared_run):
-    want = [schemas.IMAGE, schemas.ANNOTATIONS, schemas.INFERENCE, schemas.CALIBRATION, schemas.CONFIG]
+    want = [messages.IMAGE, messages.ANNOTATIONS, messages.INFERENCE, messages.CALIBRATION, messages.CONFIG]
     res = subprocess.run(
         ["node", str(node_client()), shared_run.url, "90", *want], capture_output=True, text=True, timeout=180
     )
@@ -458,10 +458,10 @@ def test_the_npm_ws_protocol_client_receives_every_kind_of_topic(shared_run):
     assert res.returncode == 0, (res.stdout, res.stderr)
     assert got["subprotocol"] == "foxglove.websocket.v1" and got["errors"] == [], got
     assert got["serverInfo"]["name"] == "rams"
-    image = got["first"][schemas.IMAGE]["msg"]
+    image = got["first"][messages.IMAGE]["msg"]
     assert image["format"] == "jpeg" and image["data"] > 1000
-    assert got["first"][schemas.INFERENCE]["msg"]["frame_w"] == 768
-    assert got["first"][schemas.CALIBRATION]["msg"]["theta_high"] == shared_run.status()["theta_high"]
+    assert got["first"][messages.INFERENCE]["msg"]["frame_w"] == 768
+    assert got["first"][messages.CALIBRATION]["msg"]["theta_high"] == shared_run.status()["theta_high"]
 
 
 @pytest.mark.slow
@@ -470,11 +470,13 @@ def test_a_viewer_joining_late_gets_the_calibration_and_the_configuration(shared
     wait_for(lambda: shared_run.status().get("frames", 0) > 20, 120, "the run to be well under way")
     session = asyncio.run(watch(shared_run.url, lambda s: all(s.messages.get(t) for t in live.LATCHED), 30))
     assert all(session.messages.get(t) for t in live.LATCHED), session.counts
-    (_, cal), *_ = session.messages[schemas.CALIBRATION]
-    (_, cfg), *_ = session.messages[schemas.CONFIG]
+    (_, cal), *_ = session.messages[messages.CALIBRATION]
+    (_, cfg), *_ = session.messages[messages.CONFIG]
     st = shared_run.status()
     assert (cal["theta_low"], cal["theta_high"]) == (st["theta_low"], st["theta_high"])
-    assert cfg["config"]["live"]["enabled"] and cfg["run"]["policy"] and cfg["schema_version"] == schemas.SCHEMA_VERSION
+    assert (
+        cfg["config"]["live"]["enabled"] and cfg["run"]["policy"] and cfg["schema_version"] == messages.SCHEMA_VERSION
+    )
 
 
 VIEWER_BUILD = REPO / ".cache" / "foxglove-viewer"  # where .ci/run sets the viewer up for every test
@@ -521,7 +523,7 @@ def test_foxglove_studio_lists_the_live_topics_and_shows_the_image_with_its_boxe
     assert set(rows) == set(live.TOPICS), rows  # every RAMS topic listed, with its schema name
     for topic in live.TOPICS:
         assert schemas.schema_data(topic)[0] in rows[topic]["text"], rows[topic]
-    for topic in (schemas.IMAGE, schemas.ANNOTATIONS):  # what the Image panel subscribed to
+    for topic in (messages.IMAGE, messages.ANNOTATIONS):  # what the Image panel subscribed to
         assert rows[topic]["count"] >= 3, rows[topic]
     # before: no connection at all (HTTP 400 to the subprotocol this Studio offers)
     assert got["consoleProblems"] == [] and "No problems found" in (got["problems"] or ""), got

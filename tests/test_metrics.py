@@ -15,7 +15,6 @@ from assets import RAMS, asset, dev_sets
 from rams_daemon.config import config_from_dict
 from rams_daemon.errors import ConfigError
 from rams_daemon.metrics import MetricsSink
-from rams_daemon.recording import schemas
 
 
 def parse(path: Path) -> dict[tuple[str, tuple], float]:
@@ -38,11 +37,11 @@ def recording(directory: Path) -> tuple[int, list[dict], list[dict], dict]:
             for _, ch, m in make_reader(fh).iter_messages():
                 messages += 1
                 payload = json.loads(m.data)
-                if ch.topic == schemas.INFERENCE:
+                if ch.topic == messages.INFERENCE:
                     inference.append(payload)
-                elif ch.topic == schemas.TIER_SWITCH:
+                elif ch.topic == messages.TIER_SWITCH:
                     switches.append(payload)
-                elif ch.topic == schemas.CALIBRATION:
+                elif ch.topic == messages.CALIBRATION:
                     calibration = payload
     return messages, inference, switches, calibration
 

@@ -12,7 +12,7 @@ from assets import asset, dev_overrides
 
 from rams_daemon.daemon import Daemon, RunOptions, effective_config
 from rams_daemon.pipeline import BaseSink
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 from rams_daemon.systemd import Notifier
 
 KITTI = asset("data", "kitti_object", "training", "image_2")
@@ -48,7 +48,7 @@ def on_topics(paths, *topics):
 
 
 def recorded_file(path: Path):
-    inference, events = on_topics([path], schemas.INFERENCE, schemas.EVENTS)
+    inference, events = on_topics([path], messages.INFERENCE, messages.EVENTS)
     return inference, [e["kind"] for e in events]
 
 
@@ -150,7 +150,7 @@ def test_a_reload_that_changes_the_policy_records_the_new_run_once_through_the_r
 
     daemon, code = run_daemon(tmp_path, overlap=False, frames=8, sinks=lambda d: [ChangePolicy(d)])
     assert code == 0
-    configs, pressure = on_topics(sorted((tmp_path / "rec").glob("rams-*.mcap")), schemas.CONFIG, schemas.PRESSURE)
+    configs, pressure = on_topics(sorted((tmp_path / "rec").glob("rams-*.mcap")), messages.CONFIG, messages.PRESSURE)
     assert [c["config"]["policy"]["name"] for c in configs] == ["fixed-small", "fixed-nano"]
     assert configs[0]["run"]["id"] != configs[1]["run"]["id"]
     seqs = [p["seq"] for p in pressure]

@@ -20,7 +20,7 @@ from rams_daemon.pipeline import (
     run_frames,
 )
 from rams_daemon.pressure import PressureMonitor, PressureSample
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.tiers import Tier
 
 CAL = fixed_calibration(0.3, 0.5)
@@ -202,12 +202,12 @@ def test_recorder_sink_writes_the_frame_layout_and_the_recorder_is_a_context_man
     with open(path, "rb") as fh:
         for _, ch, msg in make_reader(fh).iter_messages():
             got.setdefault(ch.topic, []).append(json.loads(msg.data))
-    assert [m["seq"] for m in got[schemas.INFERENCE]] == [1, 2, 3]
-    assert len(got[schemas.IMAGE]) == len(got[schemas.ANNOTATIONS]) == 3
-    assert [m["seq"] for m in got[schemas.GROUND_TRUTH]] == [2]
-    assert [m["seq"] for m in got[schemas.PRESSURE]] == [1, 2, 3]
-    assert [m["to"] for m in got[schemas.TIER_SWITCH]] == ["SMALL", "MEDIUM"]  # R 0.1: MEDIUM after 3 samples
-    assert [m["kind"] for m in got[schemas.EVENTS]] == ["recording-resumed"]
+    assert [m["seq"] for m in got[messages.INFERENCE]] == [1, 2, 3]
+    assert len(got[messages.IMAGE]) == len(got[messages.ANNOTATIONS]) == 3
+    assert [m["seq"] for m in got[messages.GROUND_TRUTH]] == [2]
+    assert [m["seq"] for m in got[messages.PRESSURE]] == [1, 2, 3]
+    assert [m["to"] for m in got[messages.TIER_SWITCH]] == ["SMALL", "MEDIUM"]  # R 0.1: MEDIUM after 3 samples
+    assert [m["kind"] for m in got[messages.EVENTS]] == ["recording-resumed"]
 
 
 def test_reconfigure_applies_recording_options_but_never_moves_the_directory(tmp_path):

@@ -134,3 +134,18 @@ def test_no_module_spells_a_vocabulary_out_again(words, home):
     spelled = re.compile(r"""['"]\s*,\s*['"]""".join(re.escape(w) for w in words))
     found = [name for name, text in _package_sources().items() if spelled.search(text) and name != home]
     assert found == [], f"{words} spelled out in {found}; import it from {home}"
+
+
+def test_topic_names_are_taken_from_the_codec_only():
+    """The topics are messages.X everywhere; schemas.py generates schemas and re-exports none of them."""
+    import re
+
+    from rams_daemon.recording import messages, schemas
+
+    names = [n for n in dir(messages) if n.isupper() and isinstance(getattr(messages, n), str)]
+    names = [n for n in names if getattr(messages, n).startswith(("/rams/", "/camera/"))]
+    assert "INFERENCE" in names and "IMAGE" in names
+    assert not set(names) & set(schemas.__all__)
+    used = re.compile(r"\bschemas\.(" + "|".join(names) + r")\b")
+    found = [name for name, text in _package_sources().items() if used.search(text)]
+    assert found == [], f"topic names read from schemas in {found}; use messages.X"

@@ -81,7 +81,7 @@ def test_a_stalled_source_is_in_status_and_events_and_the_pings_stop(tmp_path):
     from mcap.reader import make_reader
     from test_daemon import wait_for
 
-    from rams_daemon.recording import schemas
+    from rams_daemon.recording import messages
 
     sent = []
     notifier = Notifier(
@@ -130,7 +130,7 @@ def test_a_stalled_source_is_in_status_and_events_and_the_pings_stop(tmp_path):
     events = []
     for path in sorted((tmp_path / "rec").glob("rams-*.mcap")):
         with open(path, "rb") as fh:
-            events += [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=[schemas.EVENTS])]
+            events += [json.loads(m.data) for _, _, m in make_reader(fh).iter_messages(topics=[messages.EVENTS])]
     kinds = [e["kind"] for e in events]
     assert kinds.count("source-stalled") == 1  # the sinks were told once
     (stalled,) = [e for e in events if e["kind"] == "source-stalled"]

@@ -21,7 +21,7 @@ from typing import Any
 
 from ..errors import DataError, NoInputError, RamsError, RecordingLocked
 from ..tiers import TIER_NAMES as TIERS
-from . import damage, schemas
+from . import damage, messages
 from .read import RecordingReader
 from .recover import DAMAGED_SUFFIX  # rams recover keeps an incompletely recovered original so
 from .writer import ACTIVE_SUFFIX
@@ -169,7 +169,7 @@ def _writer_alive(directory: Path) -> bool:
 
 def _add(info: RecordingInfo, topic: str, d: dict[str, Any], state: dict[str, Any]) -> None:
     """Count one message the codec decoded (and checked, field by field)."""
-    if topic == schemas.INFERENCE:
+    if topic == messages.INFERENCE:
         tier = d["tier"]
         info.tiers[tier] += 1
         info.strips[d.get("strips", 1)] += 1  # files before the fold letterboxed every frame
@@ -185,17 +185,17 @@ def _add(info: RecordingInfo, topic: str, d: dict[str, Any], state: dict[str, An
         info.vru_frames += bool(d.get("vru"))
         if d.get("R") is not None:
             info.r_frames.add(float(d["R"]))
-    elif topic == schemas.PRESSURE:
+    elif topic == messages.PRESSURE:
         r = d.get("R")
         if isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r):
             info.r.add(float(r))
-    elif topic == schemas.CALIBRATION:
+    elif topic == messages.CALIBRATION:
         cal = {k: d.get(k) for k in ("r_idle", "theta_low", "theta_high", "mode", "host", "time_unix")}
         if cal not in info.calibrations:
             info.calibrations.append(cal)
-    elif topic == schemas.EVENTS:
+    elif topic == messages.EVENTS:
         info.events[str(d.get("kind"))] += 1
-    elif topic == schemas.CONFIG:
+    elif topic == messages.CONFIG:
         recorded = d.get("run")
         fields: dict[str, Any] = recorded if isinstance(recorded, dict) else {}
         run = {k: fields[k] for k in ("id", "kind", "pressure", "source", "layout") if isinstance(fields.get(k), str)}

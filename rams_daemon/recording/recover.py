@@ -29,6 +29,7 @@ from mcap.writer import CompressionType, Writer
 from ..atomicfile import fsync_dir
 from ..errors import RecordingError, RecordingIOError
 from ..filekind import file_kind
+from . import messages
 from . import schemas as layout
 from .dirlock import DirectoryLock
 from .messages import VERSIONS
@@ -122,7 +123,7 @@ def _write_output(walk: Walk, tmp: Path) -> tuple[int, int, int, int]:
     written = readable = restored = 0
     with open(tmp, "xb") as out:
         writer = Writer(out, compression=CompressionType.ZSTD, enable_data_crcs=True)
-        writer.start(profile=layout.PROFILE, library=f"{layout.LIBRARY} recover")
+        writer.start(profile=messages.PROFILE, library=f"{messages.LIBRARY} recover")
         for channel_id, sequence, log_time, publish_time, data in walk.messages():
             readable += 1
             if channel_id not in out_channels:

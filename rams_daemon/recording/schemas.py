@@ -24,37 +24,13 @@ import msgspec
 
 from ..tiers import SwitchReason, TierName
 from .messages import (
-    ANNOTATIONS,
-    CALIBRATION,
-    CONFIG,
-    EVENTS,
-    GROUND_TRUTH,
-    IMAGE,
-    INFERENCE,
-    LIBRARY,
-    PRESSURE,
-    PROFILE,
     SCHEMA_VERSION,
-    TIER_SWITCH,
     TOPICS,
 )
 
 __all__ = [
-    "ANNOTATIONS",
-    "CALIBRATION",
-    "CONFIG",
-    "EVENTS",
     "FOXGLOVE_DIR",
-    "GROUND_TRUTH",
-    "IMAGE",
-    "INFERENCE",
-    "LIBRARY",
-    "PRESSURE",
-    "PROFILE",
     "SCHEMAS",
-    "SCHEMA_VERSION",
-    "TIER_SWITCH",
-    "TOPICS",
     "generate",
     "schema_data",
 ]

@@ -49,7 +49,7 @@ ACTIVE_SUFFIX = ".active"
 # The latest time a recording holds: the layout's {sec, nsec} ends at sec 2**32 - 1 (2106-02-07T06:28:15Z),
 # before MCAP's uint64 log times do. A message timed outside [0, LAST_NS] is refused, not written.
 LAST_NS = 2**32 * 1_000_000_000 - 1
-_VERSIONED = frozenset(t for t, spec in schemas.TOPICS.items() if not spec.foxglove)  # carry schema_version
+_VERSIONED = frozenset(t for t, spec in messages.TOPICS.items() if not spec.foxglove)  # carry schema_version
 
 
 class RecordingTimeError(RecordingError):
@@ -128,13 +128,13 @@ class _OpenFile:
         self.writer: Writer = _ChunkWriter(
             self.fh, chunk_size=chunk_size, compression=_COMPRESSION[compression], enable_data_crcs=True
         )
-        self.writer.start(profile=schemas.PROFILE, library=schemas.LIBRARY)
+        self.writer.start(profile=messages.PROFILE, library=messages.LIBRARY)
         self.channels: dict[str, int] = {}
         for topic in schemas.SCHEMAS:
             name, data = schemas.schema_data(topic)
             sid = self.writer.register_schema(name, "jsonschema", data)
             self.channels[topic] = self.writer.register_channel(
-                topic, "json", sid, metadata={"schema_version": str(schemas.SCHEMA_VERSION)}
+                topic, "json", sid, metadata={"schema_version": str(messages.SCHEMA_VERSION)}
             )
         self.opened = time.monotonic()
         self.synced = False  # the directory entry is fsynced with the file's first fsync
@@ -273,7 +273,7 @@ class Recorder:
                 self._write(topic, payload)
             if self.degraded and self._degraded_event is not None:  # emitted while nothing could be written
                 at_ns, event = self._degraded_event
-                self._write(schemas.EVENTS, dict(event), log_time_ns=at_ns)  # this file carries it, after its header
+                self._write(messages.EVENTS, dict(event), log_time_ns=at_ns)  # this file carries it, after its header
             self._file.flush()
         except OSError as exc:
             if opened is not None:  # a failed open removes its own file (disk-full retries)
@@ -367,8 +367,8 @@ class Recorder:
         if not 0 <= now <= LAST_NS:  # checked before the chunk holds it: its index could not be written
             raise RecordingTimeError(f"{topic}: log time {now} ns is outside what a recording holds (0..{LAST_NS})")
         if topic in _VERSIONED:
-            payload.setdefault("schema_version", schemas.SCHEMA_VERSION)
-        if topic == schemas.INFERENCE and payload.get("vru"):
+            payload.setdefault("schema_version", messages.SCHEMA_VERSION)
+        if topic == messages.INFERENCE and payload.get("vru"):
             self._file.vru_frames += 1
         self._file.writer.add_message(self._file.channels[topic], log_time=now, data=encode(payload), publish_time=now)
         self.stats.messages += 1
@@ -453,18 +453,18 @@ class Recorder:
 
     # ------------------------------------------------------------ channels
     def event(self, kind: str, t: float | None = None, **detail: Any) -> bool:
-        return self.write(schemas.EVENTS, {"kind": kind, "t": time.monotonic() if t is None else t, "detail": detail})
+        return self.write(messages.EVENTS, {"kind": kind, "t": time.monotonic() if t is None else t, "detail": detail})
 
     def pressure(self, sample: Any) -> bool:
-        return self.write(schemas.PRESSURE, sample.to_dict())
+        return self.write(messages.PRESSURE, sample.to_dict())
 
     def tier_switch(self, switch: Any) -> bool:
-        return self.write(schemas.TIER_SWITCH, messages.tier_switch(switch))
+        return self.write(messages.TIER_SWITCH, messages.tier_switch(switch))
 
     def inference(self, step: Any, *, source: str, capture_ns: int) -> bool:
         """One ``/rams/inference`` message for a controller StepResult."""
         return self.write(
-            schemas.INFERENCE,
+            messages.INFERENCE,
             messages.inference(step, source=source, capture_ns=capture_ns, inference_ns=self.clock_ns()),
             log_time_ns=capture_ns,
         )
@@ -472,7 +472,7 @@ class Recorder:
     def ground_truth(self, seq: int, objects: Any, *, source: str, name: str, capture_ns: int) -> bool:
         """The labels of one replayed frame (``objects``: GTObjects), under its inference's ``seq``."""
         return self.write(
-            schemas.GROUND_TRUTH,
+            messages.GROUND_TRUTH,
             {"seq": seq, "source": source, "name": name, "objects": [o.to_dict() for o in objects]},
             log_time_ns=capture_ns,
         )
@@ -497,7 +497,7 @@ class Recorder:
             "data": jpg.tobytes(),
             "format": "jpeg",
         }
-        written = self.write(schemas.IMAGE, image, log_time_ns=capture_ns)
+        written = self.write(messages.IMAGE, image, log_time_ns=capture_ns)
         if written and icfg.annotations:
-            self.write(schemas.ANNOTATIONS, messages.image_annotations(detections, stamp), log_time_ns=capture_ns)
+            self.write(messages.ANNOTATIONS, messages.image_annotations(detections, stamp), log_time_ns=capture_ns)
         return written

@@ -228,10 +228,10 @@ class BagFrames:
             if conns[0].msgtype not in IMAGE_TYPES:
                 raise SourceError(f"{self.path}: topic {self.topic} is {conns[0].msgtype}, not an image")
             t0 = None
-            messages = reader.messages(connections=conns)
+            stream = reader.messages(connections=conns)
             while True:
                 try:
-                    conn, stamp, raw = next(messages)
+                    conn, stamp, raw = next(stream)
                 except StopIteration:
                     break
                 except Exception as exc:  # truncated bag: keep what was read
@@ -255,7 +255,7 @@ class BagFrames:
 
 
 class RamsFrames:
-    """JPEG frames recorded on ``/camera/image/compressed`` (schemas.IMAGE) in RAMS recordings.
+    """JPEG frames recorded on ``/camera/image/compressed`` (messages.IMAGE) in RAMS recordings.
 
     Read through the recordings' one reader (recording/read.py): a damaged chunk
     is skipped, counted in ``damaged_chunks`` and named in a warning, and the

@@ -33,7 +33,7 @@ from ..pipeline import (
 )
 from ..prefetch import BackgroundSink, Prefetcher
 from ..pressure import PressureMonitor, PressureSampler, PressureSource
-from ..recording import Recorder, messages, schemas
+from ..recording import Recorder, messages
 from ..recording.container import is_rams_recording
 from ..recording.run import new_run
 from ..recording.writer import LAST_NS
@@ -176,7 +176,7 @@ class _ReplayRecorder(Recorder):
 
     def inference(self, step: Any, *, source: str, capture_ns: int) -> bool:
         msg = messages.inference(step, source=source, capture_ns=capture_ns, inference_ns=time.time_ns())
-        return self.write(schemas.INFERENCE, msg, log_time_ns=capture_ns)
+        return self.write(messages.INFERENCE, msg, log_time_ns=capture_ns)
 
 
 def _output_recorder(cfg: Config, out: Path, header, clock: _SourceClock) -> tuple[Recorder, Path | None]:
@@ -269,7 +269,7 @@ def replay(
     )
 
     def header() -> dict[str, Any]:
-        return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": eff_cfg.to_dict(), "run": run}}
+        return {messages.CALIBRATION: cal.to_dict(), messages.CONFIG: {"config": eff_cfg.to_dict(), "run": run}}
 
     feed = _pipeline_frames(frames, live)
     first = next(feed, None)  # the input opens before anything is written; its first time starts the recording

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, NoInputError, OutputError
-from ..recording import damage, schemas
+from ..recording import damage, messages
 from ..recording.container import require_rams_recording
 from ..recording.messages import encode, ns_of
 from ..recording.read import RecordingReader
@@ -43,14 +43,14 @@ STORAGES = ("mcap", "sqlite3")
 
 # RAMS topic -> (bag topic, ROS type)
 TOPICS = {
-    schemas.INFERENCE: (DETECTIONS, "vision_msgs/msg/Detection2DArray"),
-    schemas.GROUND_TRUTH: (schemas.GROUND_TRUTH, "vision_msgs/msg/Detection2DArray"),
-    schemas.IMAGE: (schemas.IMAGE, "sensor_msgs/msg/CompressedImage"),
-    schemas.TIER_SWITCH: (schemas.TIER_SWITCH, "rams_msgs/msg/TierSwitch"),
-    schemas.PRESSURE: (schemas.PRESSURE, "rams_msgs/msg/Pressure"),
-    schemas.EVENTS: (schemas.EVENTS, "std_msgs/msg/String"),
-    schemas.CALIBRATION: (schemas.CALIBRATION, "std_msgs/msg/String"),
-    schemas.CONFIG: (schemas.CONFIG, "std_msgs/msg/String"),
+    messages.INFERENCE: (DETECTIONS, "vision_msgs/msg/Detection2DArray"),
+    messages.GROUND_TRUTH: (messages.GROUND_TRUTH, "vision_msgs/msg/Detection2DArray"),
+    messages.IMAGE: (messages.IMAGE, "sensor_msgs/msg/CompressedImage"),
+    messages.TIER_SWITCH: (messages.TIER_SWITCH, "rams_msgs/msg/TierSwitch"),
+    messages.PRESSURE: (messages.PRESSURE, "rams_msgs/msg/Pressure"),
+    messages.EVENTS: (messages.EVENTS, "std_msgs/msg/String"),
+    messages.CALIBRATION: (messages.CALIBRATION, "std_msgs/msg/String"),
+    messages.CONFIG: (messages.CONFIG, "std_msgs/msg/String"),
 }
 
 
@@ -317,18 +317,18 @@ def export_ros2(
                     continue
                 bag_topic, msgtype = TOPICS[topic]
                 try:
-                    if topic == schemas.INFERENCE:
+                    if topic == messages.INFERENCE:
                         put(DETECTIONS, msgtype, build.detections(d, ns), ns)
                         put(TIER, "rams_msgs/msg/TierState", build.tier(d, ns), ns)
                         if d.get("frame_w") and d.get("frame_h"):
                             put(CAMERA_INFO, "sensor_msgs/msg/CameraInfo", build.camera_info(d, ns), ns)
-                    elif topic == schemas.GROUND_TRUTH:
+                    elif topic == messages.GROUND_TRUTH:
                         put(bag_topic, msgtype, build.ground_truth(d, ns), ns)
-                    elif topic == schemas.IMAGE:
+                    elif topic == messages.IMAGE:
                         put(bag_topic, msgtype, build.image(d, ns), ns)
-                    elif topic == schemas.TIER_SWITCH:
+                    elif topic == messages.TIER_SWITCH:
                         put(bag_topic, msgtype, build.switch(d, ns), ns)
-                    elif topic == schemas.PRESSURE:
+                    elif topic == messages.PRESSURE:
                         put(bag_topic, msgtype, build.pressure(d, ns), ns)
                     else:
                         put(bag_topic, msgtype, build.string(encode(d).decode()), ns)

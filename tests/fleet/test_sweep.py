@@ -32,7 +32,7 @@ from rams_daemon.fleet.sweep import (
     to_markdown,
 )
 from rams_daemon.pressure import PressureSample
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.replay import open_input, replay
 from rams_daemon.report import build_report
 
@@ -79,7 +79,7 @@ def full_replay(workdir, overrides, library, policy, pressure, tmp_path):
         tiers = "".join(
             json.loads(m.data)["tier"][0]
             for _s, ch, m in make_reader(fh).iter_messages()
-            if ch.topic == schemas.INFERENCE
+            if ch.topic == messages.INFERENCE
         )
     return summary, tiers
 

@@ -22,7 +22,7 @@ from packaging.requirements import Requirement
 from assets import dev_sets
 
 from rams_daemon.boxes import iou
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 
 pytestmark = pytest.mark.aarch64
 
@@ -84,7 +84,7 @@ def inference_messages(path: Path) -> list[dict]:
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         assert reader.get_summary() is not None, f"{path}: no summary section"
-        return [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[schemas.INFERENCE])]
+        return [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[messages.INFERENCE])]
 
 
 def declared(name: str, text: str) -> Requirement:

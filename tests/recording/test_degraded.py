@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 
 from assets import REPO
 
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 
 SCRIPT = textwrap.dedent(
     """
@@ -51,7 +51,7 @@ def events(path):
     with open(path, "rb") as fh:
         return [
             (m.log_time, json.loads(m.data))
-            for _s, _c, m in make_reader(fh).iter_messages(topics=[schemas.EVENTS], log_time_order=False)
+            for _s, _c, m in make_reader(fh).iter_messages(topics=[messages.EVENTS], log_time_order=False)
         ]
 
 

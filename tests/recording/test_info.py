@@ -15,7 +15,7 @@ from assets import RAMS, asset, dev_overrides
 from rams_daemon import load_config
 from rams_daemon.config import RecordingConfig
 from rams_daemon.pressure import PressureSample
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.recording.info import read_info, report
 from rams_daemon.replay import open_input, replay
 
@@ -60,10 +60,12 @@ def test_info_agrees_with_the_controller_and_the_file(replayed):
         names = {c.id: c.topic for c in summary.channels.values()}
         per_topic = {names[i]: n for i, n in summary.statistics.channel_message_counts.items() if n}
         fh.seek(0)
-        inference = [json.loads(m.data) for _s, c, m in make_reader(fh).iter_messages() if c.topic == schemas.INFERENCE]
+        inference = [
+            json.loads(m.data) for _s, c, m in make_reader(fh).iter_messages() if c.topic == messages.INFERENCE
+        ]
     assert info["topics"] == per_topic and info["messages"] == summary.statistics.message_count
     assert info["probes"] == sum(m["probe"] for m in inference) > 0
-    assert info["R"]["n"] == per_topic[schemas.PRESSURE] and 0.1 <= info["R"]["min"] < info["R"]["max"] <= 0.9
+    assert info["R"]["n"] == per_topic[messages.PRESSURE] and 0.1 <= info["R"]["min"] < info["R"]["max"] <= 0.9
     assert info["calibration"][0]["mode"] == "replay"
     assert info["runs"][0]["kind"] == "replay" and info["runs"][0]["policy"] == "threshold"
     labels = Counter(d["label"] for m in inference for d in m["detections"])
@@ -125,10 +127,10 @@ def test_a_file_that_is_not_a_recording_is_named(tmp_path):
 
 def test_records_that_do_not_match_the_layout_are_counted_not_fatal(tmp_path):
     rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=dict).open()
-    rec.write(schemas.CALIBRATION, {"r_idle": "low", "theta_low": 0.2, "theta_high": 0.4, "time_unix": "x"})
-    rec.write(schemas.CONFIG, {"config": {"policy": {"name": 7}}, "run": ["not", "an", "object"]})
-    rec.write(schemas.INFERENCE, {"seq": 1, "tier": "XYZ"})
-    rec.write(schemas.PRESSURE, {"R": "high"})
+    rec.write(messages.CALIBRATION, {"r_idle": "low", "theta_low": 0.2, "theta_high": 0.4, "time_unix": "x"})
+    rec.write(messages.CONFIG, {"config": {"policy": {"name": 7}}, "run": ["not", "an", "object"]})
+    rec.write(messages.INFERENCE, {"seq": 1, "tier": "XYZ"})
+    rec.write(messages.PRESSURE, {"R": "high"})
     final = rec.close()
     text, code = report([final])
     # every RAMS channel is checked by the codec: all four are counted, the first one named

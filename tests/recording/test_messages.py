@@ -42,7 +42,7 @@ def real_header() -> dict:
         0.05, 0.15, 0.30, 60, 0.01, 0.04, 0.06, "pi5", time.time(), ("cpu", "mem"), "measured"
     )
     run = new_run("daemon", pressure="live", policy=cfg.policy, source="v4l2:///dev/video0", inference=cfg.inference)
-    return {schemas.CALIBRATION: cal.to_dict(), schemas.CONFIG: {"config": cfg.to_dict(), "run": run}}
+    return {messages.CALIBRATION: cal.to_dict(), messages.CONFIG: {"config": cfg.to_dict(), "run": run}}
 
 
 def write_every_channel(path: Path) -> Path:
@@ -104,7 +104,7 @@ def test_every_channel_round_trips_through_the_codec_and_validates(tmp_path):
             assert channel.metadata["schema_version"] == str(messages.SCHEMA_VERSION)
             seen.setdefault(channel.topic, []).append(decoded)
     assert set(seen) == set(messages.TOPICS)  # every channel was written and read back
-    inf = seen[schemas.INFERENCE][0]
+    inf = seen[messages.INFERENCE][0]
     assert inf == {
         **messages.inference(
             step(1), source="v4l2:///dev/video0", capture_ns=CAPTURE_NS, inference_ns=CAPTURE_NS + 5_000_000
@@ -114,25 +114,25 @@ def test_every_channel_round_trips_through_the_codec_and_validates(tmp_path):
     assert inf["n_detections"] == len(inf["detections"]) == 1
     assert messages.ns_of(inf["capture_time"]) == CAPTURE_NS  # exact, where a float would not be
     # an absent value is left out of the message and decoded as None
-    assert seen[schemas.INFERENCE][1]["R"] is None and seen[schemas.INFERENCE][1]["stalled"] is True
-    assert [p["throttled"] for p in seen[schemas.PRESSURE]] == [0x50005, None]
-    assert seen[schemas.PRESSURE][1]["T"] is None  # a NaN reading, left out
-    assert seen[schemas.TIER_SWITCH][0]["from"] is None and seen[schemas.TIER_SWITCH][1]["reason"] == "stall"
-    assert seen[schemas.GROUND_TRUTH][0]["name"] == "000042"
-    assert seen[schemas.GROUND_TRUTH][0]["objects"][1] == {
+    assert seen[messages.INFERENCE][1]["R"] is None and seen[messages.INFERENCE][1]["stalled"] is True
+    assert [p["throttled"] for p in seen[messages.PRESSURE]] == [0x50005, None]
+    assert seen[messages.PRESSURE][1]["T"] is None  # a NaN reading, left out
+    assert seen[messages.TIER_SWITCH][0]["from"] is None and seen[messages.TIER_SWITCH][1]["reason"] == "stall"
+    assert seen[messages.GROUND_TRUTH][0]["name"] == "000042"
+    assert seen[messages.GROUND_TRUTH][0]["objects"][1] == {
         "label": "other",
         "kitti_type": "DontCare",
         "box": [50.0, 5.0, 60.0, 20.0],
         "ignore": True,
     }
-    img = seen[schemas.IMAGE][0]
+    img = seen[messages.IMAGE][0]
     assert img["timestamp"] == {"sec": CAPTURE_NS // 10**9, "nsec": CAPTURE_NS % 10**9}
     assert cv2.imdecode(np.frombuffer(img["data"], np.uint8), cv2.IMREAD_COLOR).shape == (48, 64, 3)
-    ann = seen[schemas.ANNOTATIONS][0]
+    ann = seen[messages.ANNOTATIONS][0]
     assert [p["type"] for p in ann["points"]] == [messages.LINE_LOOP] * 2
     assert [t["text"] for t in ann["texts"]] == ["person 0.80", "car 0.50"]
-    assert seen[schemas.CONFIG][0]["run"]["kind"] == "daemon"
-    assert seen[schemas.CALIBRATION][0]["mode"] == "measured"
+    assert seen[messages.CONFIG][0]["run"]["kind"] == "daemon"
+    assert seen[messages.CALIBRATION][0]["mode"] == "measured"
     (run,) = read_runs([path])[0].values()  # the report reads the same file through the same codec
     assert run.n == 2 and run.stalls == 1 and run.series[0][0] == pytest.approx(CAPTURE_NS / 1e9)
 
@@ -245,9 +245,9 @@ def v1_file(path: Path, version_metadata: str | None = "1") -> Path:
             meta = {} if version_metadata is None else {"schema_version": version_metadata}
             ch[topic] = w.register_channel(topic, "json", sid, metadata=meta)
         msgs = [
-            (schemas.CONFIG, {"schema_version": 1, "config": {"policy": {"name": "safety2"}}}),
+            (messages.CONFIG, {"schema_version": 1, "config": {"policy": {"name": "safety2"}}}),
             (
-                schemas.CALIBRATION,
+                messages.CALIBRATION,
                 {
                     "schema_version": 1,
                     "r_idle": 0.05,
@@ -265,7 +265,7 @@ def v1_file(path: Path, version_metadata: str | None = "1") -> Path:
                 },
             ),
             (
-                schemas.PRESSURE,
+                messages.PRESSURE,
                 {
                     "schema_version": 1,
                     "seq": 1,
@@ -279,10 +279,10 @@ def v1_file(path: Path, version_metadata: str | None = "1") -> Path:
                     "cpu_source": "system",
                 },
             ),
-            (schemas.INFERENCE, V1_INFERENCE),
-            (schemas.INFERENCE, {**V1_INFERENCE, "seq": 2, "capture_ns": CAPTURE_NS + 10**8}),
+            (messages.INFERENCE, V1_INFERENCE),
+            (messages.INFERENCE, {**V1_INFERENCE, "seq": 2, "capture_ns": CAPTURE_NS + 10**8}),
             (
-                schemas.IMAGE,
+                messages.IMAGE,
                 {
                     "timestamp": {"sec": 1, "nsec": 0},
                     "frame_id": "camera",
@@ -307,7 +307,7 @@ def test_version_1_files_are_read_in_the_current_layout(tmp_path, metadata):
         decoded = [
             d
             for _, ch, _, d in make_reader(fh, decoder_factories=[messages.DecoderFactory()]).iter_decoded_messages(
-                topics=[schemas.INFERENCE]
+                topics=[messages.INFERENCE]
             )
         ]
     assert decoded[0]["capture_time"] == messages.time_of(CAPTURE_NS) and "capture_ns" not in decoded[0]
@@ -324,7 +324,7 @@ def test_version_1_files_are_read_in_the_current_layout(tmp_path, metadata):
 
 # ----------------------------------------------------------------- version 2 files: null for an absent value
 V2_NULLS = {
-    schemas.INFERENCE: {
+    messages.INFERENCE: {
         **{k: v for k, v in V1_INFERENCE.items() if k not in ("capture_ns", "inference_ns")},
         "schema_version": 2,
         "capture_time": messages.time_of(CAPTURE_NS),
@@ -332,13 +332,13 @@ V2_NULLS = {
         "R": None,
         "stalled": True,
     },
-    schemas.PRESSURE: {
+    messages.PRESSURE: {
         "schema_version": 2,
         **{"seq": 1, "t": 5.0, "R": 0.4, "c": 0.5, "m": 0.2, "T": None, "b": None, "throttled": None},
         **{"available": ["cpu", "mem"], "cpu_source": "system"},
     },
-    schemas.TIER_SWITCH: {"schema_version": 2, "t": 5.0, "from": None, "to": "MEDIUM", "R": None, "reason": "stall"},
-    schemas.CALIBRATION: {
+    messages.TIER_SWITCH: {"schema_version": 2, "t": 5.0, "from": None, "to": "MEDIUM", "R": None, "reason": "stall"},
+    messages.CALIBRATION: {
         "schema_version": 2,
         **{"r_idle": None, "theta_low": 0.15, "theta_high": 0.3, "n": 0, "std": 0.0, "min": None, "max": None},
         **{"host": "h", "time_unix": 1.0, "signals": ["cpu"], "mode": "fixed", "attempts": 0},
@@ -368,7 +368,7 @@ def test_version_2_files_with_null_values_read_as_the_left_out_values_of_version
         assert old[topic] == messages.Decoder(topic)(messages.encode({**left_out, "schema_version": 3})) | {
             "schema_version": 2
         }
-    assert old[schemas.PRESSURE]["T"] is None and old[schemas.TIER_SWITCH]["from"] is None
+    assert old[messages.PRESSURE]["T"] is None and old[messages.TIER_SWITCH]["from"] is None
     trace = TracePressure(path, clock=lambda: 0.0)
     assert [s.temp_c for s in trace.samples] == [None] and trace.calibration["r_idle"] is None
 
@@ -376,8 +376,8 @@ def test_version_2_files_with_null_values_read_as_the_left_out_values_of_version
 def test_a_newer_layout_version_is_refused_naming_it(tmp_path):
     path = v1_file(tmp_path / "v9.mcap", "9")
     summaries, files, _ = build_report([path])
-    assert files[0]["skipped"] == 3 and summaries == []  # config and two inferences
-    assert files[0]["skipped_first"] == f"{schemas.CONFIG}: unknown schema_version 9 (this RAMS reads (1, 2, 3))"
+    assert files[0]["skipped"] == 4 and summaries == []  # config, calibration and two inferences
+    assert files[0]["skipped_first"] == f"{messages.CONFIG}: unknown schema_version 9 (this RAMS reads (1, 2, 3))"
 
 
 @pytest.mark.parametrize(
@@ -394,8 +394,8 @@ def test_a_newer_layout_version_is_refused_naming_it(tmp_path):
     ],
 )
 def test_decoder_names_the_field_it_refuses(payload, why):
-    with pytest.raises(messages.BadRecord, match=re.escape(f"{schemas.INFERENCE}: {why}")):
-        messages.Decoder(schemas.INFERENCE, 1)(json.dumps(payload).encode())
+    with pytest.raises(messages.BadRecord, match=re.escape(f"{messages.INFERENCE}: {why}")):
+        messages.Decoder(messages.INFERENCE, 1)(json.dumps(payload).encode())
 
 
 # ----------------------------------------------------------------- docs/recording.md
@@ -431,7 +431,7 @@ def test_docs_list_every_topic_and_every_field():
         assert f"`{spec.schema_name}`" in row
         missing = sorted(f for f in field_names(spec.type) if f"`{f}`" not in row)
         assert missing == [], f"docs/recording.md: {topic} does not document {missing}"
-    assert "`throttled`" in doc_row(schemas.PRESSURE) and "`name`" in doc_row(schemas.GROUND_TRUTH)
+    assert "`throttled`" in doc_row(messages.PRESSURE) and "`name`" in doc_row(messages.GROUND_TRUTH)
 
 
 def emitted_event_kinds() -> set[str]:

@@ -10,7 +10,7 @@ from assets import asset
 
 from rams_daemon.config import RecordingConfig
 from rams_daemon.errors import DataError
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.recording.damage import RecordingDamaged
 from rams_daemon.recording.read import RecordingReader
 
@@ -24,22 +24,22 @@ def recording(tmp_path_factory):
 
 def test_topics_and_times_filter_and_the_codec_decodes(recording):
     reader = RecordingReader(recording)
-    got = list(reader.messages([schemas.INFERENCE], start=START_NS + 500_000_000, stop=START_NS + 1_500_000_000))
+    got = list(reader.messages([messages.INFERENCE], start=START_NS + 500_000_000, stop=START_NS + 1_500_000_000))
     assert [r.data["seq"] for r in got] == list(range(5, 15))  # frames at 0.1 s steps, stop excluded
-    assert all(r.topic == schemas.INFERENCE and r.error is None for r in got)
+    assert all(r.topic == messages.INFERENCE and r.error is None for r in got)
     assert got[0].data["latency_ms"] == {"pre": 1.0, "infer": 25.0, "post": 0.5}
     assert reader.count == sum(topic_counts(recording).values()) and reader.closed and not reader.damage
     with open(recording, "rb") as fh:  # the same as mcap's reader, decoded
-        mcap_seqs = [m.log_time for _s, c, m in make_reader(fh).iter_messages(topics=[schemas.INFERENCE])]
-    assert [r.log_time for r in RecordingReader(recording).messages({schemas.INFERENCE})] == mcap_seqs
-    (image,) = [r for r in RecordingReader(recording).messages({schemas.IMAGE})][:1]
+        mcap_seqs = [m.log_time for _s, c, m in make_reader(fh).iter_messages(topics=[messages.INFERENCE])]
+    assert [r.log_time for r in RecordingReader(recording).messages({messages.INFERENCE})] == mcap_seqs
+    (image,) = [r for r in RecordingReader(recording).messages({messages.IMAGE})][:1]
     assert image.data["data"][:2] == b"\xff\xd8"  # the JPEG's bytes (base64 in the file)
 
 
 def test_a_record_off_the_layout_is_yielded_with_its_reason(tmp_path):
     rec = Recorder(RecordingConfig(dir=str(tmp_path)), header=dict).open()
-    rec.write(schemas.INFERENCE, {"seq": 1, "tier": "XYZ"})
-    rec.write(schemas.EVENTS, {"kind": "start", "t": 0.0})
+    rec.write(messages.INFERENCE, {"seq": 1, "tier": "XYZ"})
+    rec.write(messages.EVENTS, {"kind": "start", "t": 0.0})
     (bad, good) = RecordingReader(rec.close()).messages()
     assert bad.data is None and bad.error.startswith("/rams/inference:")
     assert good.error is None and good.data["kind"] == "start"

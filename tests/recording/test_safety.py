@@ -23,7 +23,7 @@ from mcap.writer import CompressionType, Writer
 from assets import RAMS, REPO
 
 from rams_daemon.config import RecordingConfig
-from rams_daemon.recording import Recorder, recover_file, schemas
+from rams_daemon.recording import Recorder, messages, recover_file, schemas
 from rams_daemon.recording.retention import enforce_retention
 from recording.test_writer import header, step
 
@@ -200,9 +200,9 @@ def old_format_active(path, n=200):
     with open(path, "wb") as fh:
         w = Writer(fh, chunk_size=1024, compression=CompressionType.ZSTD)
         w.start(profile="rams", library="rams-daemon")
-        name, sch = schemas.SCHEMAS[schemas.EVENTS]
+        name, sch = schemas.SCHEMAS[messages.EVENTS]
         data = json.dumps(sch).encode()
-        ch = w.register_channel(schemas.EVENTS, "json", w.register_schema(name, "jsonschema", data))
+        ch = w.register_channel(messages.EVENTS, "json", w.register_schema(name, "jsonschema", data))
         for i in range(n):
             w.add_message(
                 ch, log_time=i, publish_time=i, data=json.dumps({"kind": "x", "t": i, "pad": "p" * 50}).encode()
@@ -284,7 +284,7 @@ def test_schema_lost_with_the_first_chunk_is_restored(tmp_path):
     with open(rep.output, "rb") as fh:
         summary = make_reader(fh).get_summary()
     names = {s.name: s.data for s in summary.schemas.values()}
-    assert names["rams.Inference"] == json.dumps(schemas.SCHEMAS[schemas.INFERENCE][1]).encode()
+    assert names["rams.Inference"] == json.dumps(schemas.SCHEMAS[messages.INFERENCE][1]).encode()
 
 
 # ---------------------------------------------------------------- 17. FIFO and directory leftovers

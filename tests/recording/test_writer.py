@@ -17,7 +17,7 @@ from rams_daemon.config import ImagesConfig, RecordingConfig
 from rams_daemon.controller import StepResult, TierSwitch
 from rams_daemon.models import InferenceResult, Latency
 from rams_daemon.pressure import PressureSample
-from rams_daemon.recording import Recorder, messages, recover_dir, recover_file, schemas
+from rams_daemon.recording import Recorder, messages, recover_dir, recover_file
 from rams_daemon.recording.retention import enforce_retention
 from rams_daemon.yolo import Detection
 
@@ -32,7 +32,7 @@ def step(seq, tier=Tier.SMALL, stalled=False):
 
 def header():
     return {
-        schemas.CALIBRATION: {
+        messages.CALIBRATION: {
             "r_idle": 0.05,
             "theta_low": 0.15,
             "theta_high": 0.30,
@@ -46,7 +46,7 @@ def header():
             "mode": "measured",
             "attempts": 1,
         },
-        schemas.CONFIG: {"config": {"policy": {"name": "safety2"}}},
+        messages.CONFIG: {"config": {"policy": {"name": "safety2"}}},
     }
 
 
@@ -72,18 +72,18 @@ def test_roundtrip_channels_schemas_and_payloads(tmp_path):
     assert not list(tmp_path.glob("*.active"))
     n, summary = counts(final)
     assert n == {
-        schemas.INFERENCE: 5,
-        schemas.PRESSURE: 1,
-        schemas.TIER_SWITCH: 1,
-        schemas.EVENTS: 1,
-        schemas.CALIBRATION: 1,
-        schemas.CONFIG: 1,
+        messages.INFERENCE: 5,
+        messages.PRESSURE: 1,
+        messages.TIER_SWITCH: 1,
+        messages.EVENTS: 1,
+        messages.CALIBRATION: 1,
+        messages.CONFIG: 1,
     }
     names = {s.name: s for s in summary.schemas.values()}
     assert {"rams.Inference", "rams.Pressure", "foxglove.CompressedImage"} <= set(names)
     assert json.loads(names["rams.Inference"].data)["properties"]["tier"]["enum"] == ["NANO", "SMALL", "MEDIUM"]
     with open(final, "rb") as fh:
-        msgs = [(c.topic, json.loads(m.data)) for _, c, m in make_reader(fh).iter_messages(topics=[schemas.INFERENCE])]
+        msgs = [(c.topic, json.loads(m.data)) for _, c, m in make_reader(fh).iter_messages(topics=[messages.INFERENCE])]
     first = msgs[0][1]
     assert first["seq"] == 1 and first["tier"] == "SMALL" and first["R"] == 0.42 and first["vru"]
     assert first["detections"][0] == {"label": "person", "class_id": 0, "conf": 0.8, "box": [1.0, 2.0, 30.0, 60.0]}
@@ -95,7 +95,7 @@ def test_stalled_step_records_no_pressure(tmp_path):
     rec.inference(step(1, Tier.MEDIUM, stalled=True), source="s", capture_ns=1)
     final = rec.close()
     with open(final, "rb") as fh:
-        ((_, _, m),) = make_reader(fh).iter_messages(topics=[schemas.INFERENCE])
+        ((_, _, m),) = make_reader(fh).iter_messages(topics=[messages.INFERENCE])
     assert "R" not in json.loads(m.data) and json.loads(m.data)["stalled"]  # absent: left out
 
 
@@ -112,7 +112,7 @@ def test_images_and_annotations_rate_limited(tmp_path):
     final = rec.close()
     assert written.count(True) == 2
     n, _ = counts(final)
-    assert n[schemas.IMAGE] == 2 and n[schemas.ANNOTATIONS] == 2
+    assert n[messages.IMAGE] == 2 and n[messages.ANNOTATIONS] == 2
 
 
 def test_rotation_by_size_and_every_file_self_contained(tmp_path):
@@ -125,8 +125,8 @@ def test_rotation_by_size_and_every_file_self_contained(tmp_path):
     total = 0
     for f in files:
         n, _ = counts(f)
-        assert n[schemas.CALIBRATION] == 1 and n[schemas.CONFIG] == 1
-        total += n.get(schemas.INFERENCE, 0)
+        assert n[messages.CALIBRATION] == 1 and n[messages.CONFIG] == 1
+        total += n.get(messages.INFERENCE, 0)
     assert total == 399
     assert [f.name for f in files] == sorted(f.name for f in files)
 
@@ -206,10 +206,10 @@ def test_sigkill_mid_file_recovers_everything_older_than_flush_interval(tmp_path
     report = recover_file(active)
     assert not active.exists() and report.output.exists()
     with open(report.output, "rb") as fh:
-        decode = messages.Decoder(schemas.INFERENCE)
+        decode = messages.Decoder(messages.INFERENCE)
         caps = [
             messages.ns_of(decode(m.data)["capture_time"])
-            for _, _, m in make_reader(fh).iter_messages(topics=[schemas.INFERENCE])
+            for _, _, m in make_reader(fh).iter_messages(topics=[messages.INFERENCE])
         ]
     assert caps == sorted(caps)
     written_before = kill_ns - int(0.2e9)
@@ -312,7 +312,7 @@ def test_write_errors_degrade_and_keep_closed_files(tmp_path):
     assert len(closed) >= out["closed_before"] >= 1
     for f in closed:  # every closed file is intact and readable
         n, _ = counts(f)
-        assert n[schemas.CALIBRATION] == 1
+        assert n[messages.CALIBRATION] == 1
     for a in tmp_path.glob("*.active"):  # the broken one is recoverable
         recover_file(a)
 
@@ -324,7 +324,7 @@ def test_other_compressions_round_trip(tmp_path, compression):
         rec.inference(step(i), source="s", capture_ns=i)
     final = rec.close()
     n, summary = counts(final)
-    assert n[schemas.INFERENCE] == 3
+    assert n[messages.INFERENCE] == 3
     with open(final, "rb") as fh:
         from mcap.reader import make_reader as mr
 
@@ -339,7 +339,7 @@ def test_a_non_finite_reading_is_left_out_not_dropped(tmp_path):
     final = rec.close()
     assert rec.stats.dropped == 0
     with open(final, "rb") as fh:
-        raw = [m.data for _, _, m in make_reader(fh).iter_messages(topics=[schemas.PRESSURE, schemas.EVENTS])]
+        raw = [m.data for _, _, m in make_reader(fh).iter_messages(topics=[messages.PRESSURE, messages.EVENTS])]
     assert all(b"NaN" not in d and b"Infinity" not in d for d in raw)
     pressure = json.loads(raw[0])
     assert "R" not in pressure and "T" not in pressure and pressure["c"] == 0.3

@@ -17,8 +17,8 @@ from rams_daemon import load_config
 from rams_daemon.config import ImagesConfig, RecordingConfig
 from rams_daemon.errors import SourceError
 from rams_daemon.loadgen import parse_steps
-from rams_daemon.pipeline import FrameClock
-from rams_daemon.recording import Recorder, messages, schemas
+from rams_daemon.pipeline import BaseSink, FrameClock
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.replay import detect_format, open_input, replay
 from rams_daemon.replay.pressure import PressureSpecError, make_pressure
 from rams_daemon.report import build_report
@@ -64,11 +64,11 @@ def test_kitti_object_with_labels(kitti, cfg, library, tmp_path):
     assert detect_format(root) == "kitti-object"
     s, t = run(open_input(root), cfg, library, tmp_path, policy="fixed-medium")
     assert s.frames == N and s.gt_frames == N and s.tier_counts == {"MEDIUM": N}
-    assert len(t[schemas.INFERENCE]) == N and len(t[schemas.GROUND_TRUTH]) == N
-    gt0 = t[schemas.GROUND_TRUTH][0]
+    assert len(t[messages.INFERENCE]) == N and len(t[messages.GROUND_TRUTH]) == N
+    gt0 = t[messages.GROUND_TRUTH][0]
     assert gt0["seq"] == 1 and gt0["objects"][0]["label"] == "person"
-    assert any(o["ignore"] for g in t[schemas.GROUND_TRUTH] for o in g["objects"])  # DontCare kept
-    assert t[schemas.CALIBRATION][0]["mode"] == "replay" and t[schemas.CONFIG]
+    assert any(o["ignore"] for g in t[messages.GROUND_TRUTH] for o in g["objects"])  # DontCare kept
+    assert t[messages.CALIBRATION][0]["mode"] == "replay" and t[messages.CONFIG]
 
 
 def test_kitti_object_without_labels_and_missing_label(kitti, cfg, library, tmp_path):
@@ -77,7 +77,7 @@ def test_kitti_object_without_labels_and_missing_label(kitti, cfg, library, tmp_
     for p in frames_of(kitti, 2):
         shutil.copy(p, img)
     s, t = run(open_input(img), cfg, library, tmp_path, policy="fixed-nano")
-    assert s.frames == 2 and s.gt_frames == 0 and schemas.GROUND_TRUTH not in t
+    assert s.frames == 2 and s.gt_frames == 0 and messages.GROUND_TRUTH not in t
     (img.parent / "label_2").mkdir()
     with pytest.raises(SourceError, match=r"label_2/000000.txt: label file missing"):
         open_input(img.parent)
@@ -108,7 +108,7 @@ def test_kitti_tracking(kitti, cfg, library, tmp_path):
     assert detect_format(root) == "kitti-tracking"
     s, t = run(open_input(root), cfg, library, tmp_path, policy="fixed-nano")
     assert s.frames == 3 and s.gt_frames == 3
-    assert t[schemas.GROUND_TRUTH][0]["objects"][0]["kitti_type"] == "Pedestrian"
+    assert t[messages.GROUND_TRUTH][0]["objects"][0]["kitti_type"] == "Pedestrian"
 
 
 def test_kitti_raw_with_timestamps(kitti, cfg, library, tmp_path):
@@ -126,7 +126,7 @@ def test_kitti_raw_with_timestamps(kitti, cfg, library, tmp_path):
     assert s.frames == 3 and s.gt_frames == 0
     # the drive's own times are the capture times, to the nanosecond: the detections join back to it
     drive_ns = [1317042145964389445, 1317042146068700000, 1317042146172000000]  # 2011-09-26 13:02:25.96... UTC
-    assert [messages.ns_of(m["capture_time"]) for m in t[schemas.INFERENCE]] == drive_ns
+    assert [messages.ns_of(m["capture_time"]) for m in t[messages.INFERENCE]] == drive_ns
 
 
 def test_kitti_raw_timestamps_beyond_what_a_recording_holds_are_refused_by_line(kitti, tmp_path):
@@ -211,7 +211,7 @@ def test_bags(kind, kitti, cfg, library, tmp_path):
     frames = open_input(path, topic="/kitti/camera_color_left/image_raw")
     s, t = run(frames, cfg, library, tmp_path, policy="fixed-nano")
     assert s.frames == 3
-    inf = t[schemas.INFERENCE]
+    inf = t[messages.INFERENCE]
     assert (inf[0]["frame_w"], inf[0]["frame_h"]) == (images[0].shape[1], images[0].shape[0])
     gap = messages.ns_of(inf[1]["capture_time"]) - messages.ns_of(inf[0]["capture_time"])
     assert gap == 100_000_000  # the bag's own timing
@@ -245,9 +245,9 @@ def test_rams_recording_frames(kitti, cfg, library, tmp_path):
     assert detect_format(recording) == "rams"
     s, t = run(open_input(recording), cfg, library, tmp_path, policy="fixed-nano")
     first = cv2.imread(str(frames_of(kitti, 1)[0]))
-    assert s.frames == 3 and t[schemas.INFERENCE][0]["frame_w"] == first.shape[1]
+    assert s.frames == 3 and t[messages.INFERENCE][0]["frame_w"] == first.shape[1]
     # the recorded capture times stay the capture times
-    assert [messages.ns_of(m["capture_time"]) for m in t[schemas.INFERENCE]] == [10**9, 11 * 10**8, 12 * 10**8]
+    assert [messages.ns_of(m["capture_time"]) for m in t[messages.INFERENCE]] == [10**9, 11 * 10**8, 12 * 10**8]
 
 
 def test_frames_without_times_are_timed_from_now(kitti, cfg, library, tmp_path):
@@ -256,7 +256,7 @@ def test_frames_without_times_are_timed_from_now(kitti, cfg, library, tmp_path):
 
     before = time.time_ns()
     s, t = run(open_input(kitti), cfg, library, tmp_path, policy="fixed-nano", max_frames=3)
-    got = [messages.ns_of(m["capture_time"]) for m in t[schemas.INFERENCE]]
+    got = [messages.ns_of(m["capture_time"]) for m in t[messages.INFERENCE]]
     assert before <= got[0] <= time.time_ns() and [b - a for a, b in zip(got, got[1:])] == [10**8, 10**8]
 
 
@@ -298,8 +298,8 @@ def test_trace_pressure_replays_a_device_load(kitti, cfg, library, tmp_path):
     for i, p in enumerate(sorted((kitti / "image_2").glob("*.png"))[:30]):
         shutil.copy(p, img / f"{i:06d}.png")
     s, t = run(open_input(img), cfg, library, tmp_path, policy="threshold", pressure=f"trace:{dev}", r_idle=0.0)
-    tiers = [m["tier"] for m in t[schemas.INFERENCE]]
-    stalled = [m["stalled"] for m in t[schemas.INFERENCE]]
+    tiers = [m["tier"] for m in t[messages.INFERENCE]]
+    stalled = [m["stalled"] for m in t[messages.INFERENCE]]
     assert tiers[:2] == ["SMALL", "SMALL"] and tiers[10] == "NANO"
     assert any(stalled[21:30]) and tiers[25] == "MEDIUM"  # the device's monitor gap is a stall here too
 
@@ -442,9 +442,9 @@ def test_kitti_raw_tracklets_projected_to_2d(kitti, cfg, library, tmp_path):
 
 def test_live_pressure_uses_the_real_monitor(kitti, cfg, library, tmp_path):
     s, t = run(open_input(kitti), cfg, library, tmp_path, policy="threshold", pressure="live", max_frames=5)
-    assert s.frames == 5 and t[schemas.PRESSURE]
-    assert t[schemas.CALIBRATION][0]["mode"] == "measured"
-    assert {p["cpu_source"] for p in t[schemas.PRESSURE]} == {"external"}
+    assert s.frames == 5 and t[messages.PRESSURE]
+    assert t[messages.CALIBRATION][0]["mode"] == "measured"
+    assert {p["cpu_source"] for p in t[messages.PRESSURE]} == {"external"}
 
 
 def test_probe_flag_is_recorded(kitti, cfg, library, tmp_path):
@@ -454,10 +454,10 @@ def test_probe_flag_is_recorded(kitti, cfg, library, tmp_path):
     # threshold: no VRU lock, whose MEDIUM frames would reset the probe clock (frame 000000's
     # pedestrian is "near" for safety2 and locks MEDIUM until 0.5 s)
     s, t = run(open_input(kitti), pcfg, library, tmp_path, policy="threshold", pressure="profile:burst", max_frames=25)
-    probes = [m for m in t[schemas.INFERENCE] if m["probe"]]
+    probes = [m for m in t[messages.INFERENCE] if m["probe"]]
     assert [m["seq"] for m in probes] == [1, 11, 21]  # 10 fps, interval 1 s
     assert all(m["tier"] == "MEDIUM" for m in probes)
-    assert any(sw["reason"] == "probe" for sw in t[schemas.TIER_SWITCH])
+    assert any(sw["reason"] == "probe" for sw in t[messages.TIER_SWITCH])
 
 
 def _layout(value):
@@ -488,8 +488,8 @@ def _same_layout(a, b, nullable=("R",)):
         assert a == b
 
 
-class Seen:
-    """A sink appended to the daemon's list: what it was handed."""
+class Seen(BaseSink):
+    """A sink appended to the daemon's list: what it was handed (the rest: BaseSink's no-ops)."""
 
     def __init__(self):
         self.seqs, self.switches, self.kinds, self.closed = [], [], [], False
@@ -516,13 +516,13 @@ def _validates_against_official_foxglove_schemas(path):
     checked = set()
     with open(path, "rb") as fh:
         for schema, ch, msg in make_reader(fh).iter_messages():
-            if ch.topic not in (schemas.IMAGE, schemas.ANNOTATIONS):
+            if ch.topic not in (messages.IMAGE, messages.ANNOTATIONS):
                 continue
             embedded = json.loads(schema.data)
             assert embedded == json.loads((official / f"{schema.name.split('.')[-1]}.json").read_text())
             jsonschema.Draft202012Validator(embedded).validate(json.loads(msg.data))
             checked.add(ch.topic)
-    assert checked == {schemas.IMAGE, schemas.ANNOTATIONS}
+    assert checked == {messages.IMAGE, messages.ANNOTATIONS}
 
 
 def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_layout(kitti, library, tmp_path):
@@ -538,9 +538,9 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
     cfg = load_config("/dev/null", dev_overrides(tmp_path / "r") + images)
     summary, rt = run(open_input(kitti), cfg, library, tmp_path, policy="fixed-nano", max_frames=3)
     assert summary.frames == 3
-    assert len(rt[schemas.IMAGE]) == len(rt[schemas.ANNOTATIONS]) == len(rt[schemas.INFERENCE]) == 3
+    assert len(rt[messages.IMAGE]) == len(rt[messages.ANNOTATIONS]) == len(rt[messages.INFERENCE]) == 3
     for img, ann, inf, png in zip(
-        rt[schemas.IMAGE], rt[schemas.ANNOTATIONS], rt[schemas.INFERENCE], frames_of(kitti, 3)
+        rt[messages.IMAGE], rt[messages.ANNOTATIONS], rt[messages.INFERENCE], frames_of(kitti, 3)
     ):
         jpeg = cv2.imdecode(np.frombuffer(img["data"], np.uint8), cv2.IMREAD_COLOR)  # the codec un-base64s
         assert img["format"] == "jpeg" and jpeg.shape == cv2.imread(str(png)).shape
@@ -548,8 +548,8 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
         assert len(ann["points"]) == len(ann["texts"]) == len(inf["detections"])  # one box per detection
         assert img["timestamp"] == inf["capture_time"]
     _validates_against_official_foxglove_schemas(tmp_path / "out.mcap")
-    assert sum(len(m["detections"]) for m in rt[schemas.INFERENCE]) > 0  # boxes to draw, not just empty lists
-    assert len(rt[schemas.GROUND_TRUTH]) == 3
+    assert sum(len(m["detections"]) for m in rt[messages.INFERENCE]) > 0  # boxes to draw, not just empty lists
+    assert len(rt[messages.GROUND_TRUTH]) == 3
 
     opts = RunOptions(
         "/dev/null",
@@ -567,16 +567,17 @@ def test_replayed_kitti_records_images_annotations_and_the_daemons_inference_lay
     finally:
         daemon.shutdown()
     dt = topics(daemon.final_recording)
-    assert len(dt[schemas.INFERENCE]) == 3
-    assert extra.seqs == [m["seq"] for m in dt[schemas.INFERENCE]]
-    assert extra.switches == [m["to"] for m in dt[schemas.TIER_SWITCH]]
+    assert len(dt[messages.INFERENCE]) == 3
+    assert extra.seqs == [m["seq"] for m in dt[messages.INFERENCE]]
+    assert extra.switches == [m["to"] for m in dt[messages.TIER_SWITCH]]
     assert extra.kinds[0] == "start" and extra.kinds[-1] == "stop" and extra.closed
-    assert extra.kinds == [m["kind"] for m in dt[schemas.EVENTS]]
-    for d, r in zip(dt[schemas.INFERENCE], rt[schemas.INFERENCE]):
+    assert daemon.sinks.errors == 0  # no sink call failed
+    assert extra.kinds == [m["kind"] for m in dt[messages.EVENTS]]
+    for d, r in zip(dt[messages.INFERENCE], rt[messages.INFERENCE]):
         _same_layout(_layout(d), _layout(r))
-    _same_layout(_layout(dt[schemas.IMAGE][0]), _layout(rt[schemas.IMAGE][0]))
+    _same_layout(_layout(dt[messages.IMAGE][0]), _layout(rt[messages.IMAGE][0]))
     with_boxes = [
-        (d, r) for d, r in zip(dt[schemas.ANNOTATIONS], rt[schemas.ANNOTATIONS]) if d["points"] and r["points"]
+        (d, r) for d, r in zip(dt[messages.ANNOTATIONS], rt[messages.ANNOTATIONS]) if d["points"] and r["points"]
     ]
     for d, r in with_boxes[:1]:
         _same_layout(_layout(d), _layout(r))
@@ -609,7 +610,7 @@ def test_runs_of_same_named_inputs_are_told_apart_by_their_paths(kitti, cfg, lib
 
 def _run_config(path):
     with open(path, "rb") as fh:  # the raw JSON, as any MCAP reader sees it
-        return next(json.loads(m.data) for _s, ch, m in make_reader(fh).iter_messages() if ch.topic == schemas.CONFIG)
+        return next(json.loads(m.data) for _s, ch, m in make_reader(fh).iter_messages() if ch.topic == messages.CONFIG)
 
 
 def _replay_with_label(kitti, tmp_path, label):

@@ -9,7 +9,7 @@ from assets import asset, dev_overrides
 
 from rams_daemon import load_config
 from rams_daemon.errors import DataError
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 from rams_daemon.replay import open_input, replay
 
 
@@ -28,7 +28,7 @@ class BreaksAfter:
 
 def inference_count(path):
     with open(path, "rb") as fh:
-        return sum(ch.topic == schemas.INFERENCE for _, ch, _ in make_reader(fh).iter_messages())
+        return sum(ch.topic == messages.INFERENCE for _, ch, _ in make_reader(fh).iter_messages())
 
 
 @pytest.mark.parametrize("good_frames", [0, 3])

@@ -10,7 +10,7 @@ from rams_daemon.config import Config, RecordingConfig
 from rams_daemon.models import InferenceResult, Latency
 from rams_daemon.pipeline import FrameClock, PipelineFrame, RecorderSink, build_controller, run_frames
 from rams_daemon.pressure import PressureSample
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.report.cli import main
 from rams_daemon.yolo import Detection
 
@@ -42,7 +42,7 @@ def record(tmp_path):
         PipelineFrame(np.full((48, 64, 3), i, np.uint8), i / 10, i, 10**18 + i * 10**8, source="test")
         for i in range(1, 5)
     ]
-    with Recorder(RecordingConfig(dir=str(tmp_path)), header=lambda: {schemas.CONFIG: {"config": config}}) as rec:
+    with Recorder(RecordingConfig(dir=str(tmp_path)), header=lambda: {messages.CONFIG: {"config": config}}) as rec:
         run_frames(clock.follow(frames), ctl, [RecorderSink(rec)])
     (path,) = tmp_path.glob("*.mcap")
     return path

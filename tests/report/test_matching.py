@@ -8,7 +8,7 @@ from mcap.reader import make_reader
 
 from fleet_data import write_fleet
 
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 from rams_daemon.report.matching import NUMPY_PAIRS, frame_counts, match, tally
 from rams_daemon.vru import CLASS_DETS, VRU_GT_CLASSES
 
@@ -86,9 +86,9 @@ def test_tally_equals_frame_counts_summed_on_recorded_frames(tmp_path):
         with open(path, "rb") as fh:
             for _s, ch, m in make_reader(fh).iter_messages(log_time_order=False):
                 d = json.loads(m.data)
-                if ch.topic == schemas.GROUND_TRUTH:
+                if ch.topic == messages.GROUND_TRUTH:
                     gt[d["seq"]] = d["objects"]
-                elif ch.topic == schemas.INFERENCE and d["seq"] in gt:
+                elif ch.topic == messages.INFERENCE and d["seq"] in gt:
                     frames.append((d["detections"], gt.pop(d["seq"])))
     assert len(frames) > 200
     assert fields(tally(frames, 0.25)) == plain(frames, 0.25)

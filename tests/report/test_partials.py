@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 
 from fleet_data import RECORDED_ACCURACY, same, write_fleet
 
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 from rams_daemon.report import RunStats, read_runs
 from rams_daemon.report.matching import match_vru
 from rams_daemon.report.metrics import Histogram, swas, swas_normalised, wilson
@@ -73,11 +73,11 @@ def _messages(paths):
         with open(p, "rb") as fh:
             for _s, ch, m in make_reader(fh).iter_messages(log_time_order=False):
                 d = json.loads(m.data)
-                if ch.topic == schemas.CONFIG:
+                if ch.topic == messages.CONFIG:
                     run_id = d["run"]["id"]
-                elif ch.topic == schemas.GROUND_TRUTH:
+                elif ch.topic == messages.GROUND_TRUTH:
                     gt[d["seq"]] = d["objects"]
-                elif ch.topic == schemas.INFERENCE:
+                elif ch.topic == messages.INFERENCE:
                     by_run.setdefault(run_id, []).append((d, gt.pop(d["seq"], None)))
     return by_run
 

@@ -9,7 +9,7 @@ import pytest
 from assets import RAMS, asset, dev_overrides, dev_sets
 
 from rams_daemon.config import load_config
-from rams_daemon.recording import Recorder, schemas
+from rams_daemon.recording import Recorder, messages
 from rams_daemon.replay import open_input, replay
 from rams_daemon.report import build_report
 
@@ -34,7 +34,7 @@ def header_run(path: Path) -> dict:
     from mcap.reader import make_reader
 
     with open(path, "rb") as fh:
-        for _schema, _channel, msg in make_reader(fh).iter_messages(topics=[schemas.CONFIG]):
+        for _schema, _channel, msg in make_reader(fh).iter_messages(topics=[messages.CONFIG]):
             return json.loads(msg.data).get("run")
 
 
@@ -82,11 +82,12 @@ def test_rotated_files_of_one_run_merge_and_two_runs_into_one_dir_do_not(kitti, 
 
 def test_files_without_a_run_id_are_still_read(tmp_path):
     rec = Recorder(
-        load_config("/dev/null").recording.__class__(dir=str(tmp_path)), header=lambda: {schemas.CONFIG: {"config": {}}}
+        load_config("/dev/null").recording.__class__(dir=str(tmp_path)),
+        header=lambda: {messages.CONFIG: {"config": {}}},
     ).open()
     for seq in (1, 2):
         rec.write(
-            schemas.INFERENCE,
+            messages.INFERENCE,
             {
                 "seq": seq,
                 "policy": "safety",
@@ -138,7 +139,7 @@ def test_a_run_keeps_the_thresholds_its_file_recorded(kitti, cfg, library, tmp_p
     out = tmp_path / "heavy.mcap"
     run(kitti, cfg, library, out, policy="safety2", pressure="profile:heavy", r_idle=0.13)
     with open(out, "rb") as fh:
-        (cal,) = [json.loads(m.data) for _s, _c, m in make_reader(fh).iter_messages(topics=[schemas.CALIBRATION])]
+        (cal,) = [json.loads(m.data) for _s, _c, m in make_reader(fh).iter_messages(topics=[messages.CALIBRATION])]
     (stats,) = build_report([out])[2]
     assert stats.thresholds == (cal["theta_low"], cal["theta_high"])
     assert stats.thresholds[0] == pytest.approx(0.13 + cfg.calibration.delta_low)

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from assets import RAMS, asset, dev_sets
 
-from rams_daemon.recording import schemas
+from rams_daemon.recording import messages
 
 pytestmark = pytest.mark.slow
 
@@ -66,10 +66,10 @@ def test_exported_bag_reads_back_with_identical_detections_and_images(recording,
     rec = recorded(recording)
     types, msgs = read_bag(bag)
     assert types["/rams/detections"] == "vision_msgs/msg/Detection2DArray"
-    assert types[schemas.IMAGE] == "sensor_msgs/msg/CompressedImage"
-    assert types["/rams/tier"] == "rams_msgs/msg/TierState" and types[schemas.PRESSURE] == "rams_msgs/msg/Pressure"
+    assert types[messages.IMAGE] == "sensor_msgs/msg/CompressedImage"
+    assert types["/rams/tier"] == "rams_msgs/msg/TierState" and types[messages.PRESSURE] == "rams_msgs/msg/Pressure"
 
-    inference = rec[schemas.INFERENCE]
+    inference = rec[messages.INFERENCE]
     dets = msgs["/rams/detections"]
     assert len(dets) == len(inference) == 8
     assert sum(len(m["detections"]) for m in inference) > 0
@@ -96,12 +96,12 @@ def test_exported_bag_reads_back_with_identical_detections_and_images(recording,
             assert gb == pytest.approx(wb, abs=1e-9)
     assert [s.tier for _t, s in msgs["/rams/tier"]] == [m["tier"] for m in inference]
 
-    images = rec[schemas.IMAGE]
-    assert len(images) == len(msgs[schemas.IMAGE]) > 0
-    for m, (_stamp, img) in zip(images, msgs[schemas.IMAGE]):
+    images = rec[messages.IMAGE]
+    assert len(images) == len(msgs[messages.IMAGE]) > 0
+    for m, (_stamp, img) in zip(images, msgs[messages.IMAGE]):
         assert bytes(img.data) == base64.b64decode(m["data"]) and img.format == "jpeg"
-    assert len(msgs[schemas.PRESSURE]) == len(rec[schemas.PRESSURE])
-    assert [json.loads(s.data)["kind"] for _t, s in msgs[schemas.EVENTS]] == [e["kind"] for e in rec[schemas.EVENTS]]
+    assert len(msgs[messages.PRESSURE]) == len(rec[messages.PRESSURE])
+    assert [json.loads(s.data)["kind"] for _t, s in msgs[messages.EVENTS]] == [e["kind"] for e in rec[messages.EVENTS]]
     from rams_daemon.replay import (
         open_input,  # and the bag replays: its one image topic, every frame
     )
@@ -142,9 +142,9 @@ def test_records_the_bag_cannot_hold_are_skipped_and_counted(tmp_path):
     from rams_daemon.ros2.export import export_ros2
 
     rec = Recorder(RecordingConfig(dir=str(tmp_path / "r")), header=dict).open()
-    rec.write(schemas.PRESSURE, {"seq": -1, "R": 0.5})  # uint64 seq in ROS
+    rec.write(messages.PRESSURE, {"seq": -1, "R": 0.5})  # uint64 seq in ROS
     rec.write(
-        schemas.PRESSURE,
+        messages.PRESSURE,
         {
             "seq": 2,
             "t": 1.0,
@@ -157,15 +157,15 @@ def test_records_the_bag_cannot_hold_are_skipped_and_counted(tmp_path):
             "cpu_source": "system",
         },
     )
-    rec.write(schemas.IMAGE, {"data": "not base64!", "format": "jpeg"})
-    rec.write(schemas.TIER_SWITCH, {"t": 1.0, "from": None, "to": "NANO", "R": 0.1, "reason": "start"})
+    rec.write(messages.IMAGE, {"data": "not base64!", "format": "jpeg"})
+    rec.write(messages.TIER_SWITCH, {"t": 1.0, "from": None, "to": "NANO", "R": 0.1, "reason": "start"})
     final = rec.close()
     summary = export_ros2([final], tmp_path / "bag")
-    assert summary.skipped == 2 and summary.messages == {schemas.PRESSURE: 1, schemas.TIER_SWITCH: 1}
+    assert summary.skipped == 2 and summary.messages == {messages.PRESSURE: 1, messages.TIER_SWITCH: 1}
     _types, msgs = read_bag(tmp_path / "bag")
-    ((_t, p),) = msgs[schemas.PRESSURE]
+    ((_t, p),) = msgs[messages.PRESSURE]
     assert p.seq == 2 and p.r == 0.5 and p.temperature_c != p.temperature_c  # NaN: not measured
-    ((_t, sw),) = msgs[schemas.TIER_SWITCH]
+    ((_t, sw),) = msgs[messages.TIER_SWITCH]
     assert (sw.from_tier, sw.to_tier, sw.reason) == ("", "NANO", "start")
 
 
@@ -278,8 +278,8 @@ def test_ground_truth_camera_info_and_frame_id(replayed, tmp_path):
     assert types["/rams/ground_truth"] == "vision_msgs/msg/Detection2DArray"
     assert types["/camera/camera_info"] == "sensor_msgs/msg/CameraInfo"
     gts = msgs["/rams/ground_truth"]
-    assert len(gts) == len(rec[schemas.GROUND_TRUTH]) == 3
-    for m, (_stamp, arr) in zip(rec[schemas.GROUND_TRUTH], gts):
+    assert len(gts) == len(rec[messages.GROUND_TRUTH]) == 3
+    for m, (_stamp, arr) in zip(rec[messages.GROUND_TRUTH], gts):
         got = [
             (
                 d.results[0].hypothesis.class_id,
@@ -294,7 +294,7 @@ def test_ground_truth_camera_info_and_frame_id(replayed, tmp_path):
         want = [(o["kitti_type"], 1.0, *o["box"]) for o in m["objects"]]  # DontCare regions too
         assert [g[:2] for g in got] == [w[:2] for w in want]
         assert [g[2:] for g in got] == [pytest.approx(w[2:], abs=1e-9) for w in want]
-    inference = rec[schemas.INFERENCE]
+    inference = rec[messages.INFERENCE]
     infos = msgs["/camera/camera_info"]
     assert len(infos) == len(inference) == 3
     for m, (stamp, ci), (dstamp, _arr) in zip(inference, infos, msgs["/rams/detections"]):
@@ -307,5 +307,5 @@ def test_ground_truth_camera_info_and_frame_id(replayed, tmp_path):
         for topic, entries in msgs.items()
         if hasattr(entries[0][1], "header")
     }
-    assert set(frame_ids) >= {"/rams/detections", "/rams/ground_truth", "/camera/camera_info", schemas.IMAGE}
+    assert set(frame_ids) >= {"/rams/detections", "/rams/ground_truth", "/camera/camera_info", messages.IMAGE}
     assert all(ids == {"kitti_cam2"} for ids in frame_ids.values()), frame_ids
