@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 from assets import RAMS, asset, dev_sets
 
 from rams_daemon.recording import messages
+from rams_daemon.status import read_status
 
 pytestmark = pytest.mark.slow
 
@@ -32,6 +33,14 @@ def wait_for(pred, timeout=60.0):
             return True
         time.sleep(0.1)
     return False
+
+
+def status_now(runtime_dir) -> dict:
+    """The daemon's status.json read the way ``rams status`` reads it; {} before the first one."""
+    try:
+        return dict(read_status(runtime_dir))
+    except FileNotFoundError:
+        return {}
 
 
 def frames_processed(tmp_path):

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 from sources.test_sources import huge_png
-from test_daemon import frames_processed, log_events, read_recordings, start, wait_for
+from test_daemon import frames_processed, log_events, read_recordings, start, status_now, wait_for
 
 from assets import RAMS, asset, dev_overrides, dev_sets
 
@@ -90,14 +90,12 @@ def test_looping_folder_of_unreadable_images_backs_off_and_stops_on_time(tmp_pat
         "--set",
         "source.reconnect_max_s=1.0",
     )
-    status = tmp_path / "run" / "status.json"
     # before: "connected" while spinning over the same three files
-    assert wait_for(
-        lambda: (status.exists() and '"source_state": "reconnecting"' in status.read_text()) or proc.poll() is not None,
-        120,
-    )
+    seen = set()
+    wait_for(lambda: seen.add(status_now(tmp_path / "run").get("source_state")) or proc.poll() is not None, 120)
     out, err = proc.communicate(timeout=180)
     assert proc.returncode == 75, err[-3000:]  # no frame in 4 s: EX_TEMPFAIL (earlier: rc 134, then 0)
+    assert "reconnecting" in seen and "connected" not in seen, seen
     events = log_events(err)
     skipped = [e for e in events if e.get("event") == "unreadable image skipped"]
     retries = [e for e in events if e.get("event") == "source failed, retrying"]

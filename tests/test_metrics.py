@@ -15,6 +15,7 @@ from assets import RAMS, asset, dev_sets
 from rams_daemon.config import config_from_dict
 from rams_daemon.errors import ConfigError
 from rams_daemon.metrics import MetricsSink
+from rams_daemon.recording import messages
 
 
 def parse(path: Path) -> dict[tuple[str, tuple], float]:
@@ -31,11 +32,11 @@ def by_label(samples: dict, name: str, label: str) -> dict[str, float]:
 
 
 def recording(directory: Path) -> tuple[int, list[dict], list[dict], dict]:
-    messages, inference, switches, calibration = 0, [], [], {}
+    count, inference, switches, calibration = 0, [], [], {}
     for f in sorted(directory.glob("rams-*.mcap")):
         with open(f, "rb") as fh:
             for _, ch, m in make_reader(fh).iter_messages():
-                messages += 1
+                count += 1
                 payload = json.loads(m.data)
                 if ch.topic == messages.INFERENCE:
                     inference.append(payload)
@@ -43,7 +44,7 @@ def recording(directory: Path) -> tuple[int, list[dict], list[dict], dict]:
                     switches.append(payload)
                 elif ch.topic == messages.CALIBRATION:
                     calibration = payload
-    return messages, inference, switches, calibration
+    return count, inference, switches, calibration
 
 
 @pytest.mark.slow
@@ -82,7 +83,7 @@ def test_textfile_of_a_real_run_agrees_with_the_run(tmp_path):
 
     samples = parse(prom)
     status = json.loads((tmp_path / "run" / "status.json").read_text())
-    messages, inference, switches, calibration = recording(tmp_path / "rec")
+    recorded, inference, switches, calibration = recording(tmp_path / "rec")
     frames = by_label(samples, "rams_frames_total", "tier")
     assert set(frames) == {"NANO", "SMALL", "MEDIUM"}
     assert sum(frames.values()) == status["frames"] == len(inference) == 30
@@ -99,7 +100,7 @@ def test_textfile_of_a_real_run_agrees_with_the_run(tmp_path):
     assert samples[("rams_stalls_total", ())] == status["stalls"]
     assert samples[("rams_dropped_frames_total", ())] == status["dropped"]
     assert samples[("rams_frame_errors_total", ())] == 0
-    assert samples[("rams_recording_messages_total", ())] == messages  # every message recorded, once
+    assert samples[("rams_recording_messages_total", ())] == recorded  # every message recorded, once
     assert samples[("rams_recording_degraded", ())] == 0
     assert samples[("rams_calibration_theta_low_ratio", ())] == calibration["theta_low"]
     assert samples[("rams_calibration_theta_high_ratio", ())] == calibration["theta_high"]

@@ -79,7 +79,7 @@ def test_a_stalled_source_is_in_status_and_events_and_the_pings_stop(tmp_path):
     import json
 
     from mcap.reader import make_reader
-    from test_daemon import wait_for
+    from test_daemon import status_now, wait_for
 
     from rams_daemon.recording import messages
 
@@ -107,12 +107,11 @@ def test_a_stalled_source_is_in_status_and_events_and_the_pings_stop(tmp_path):
     source.read = read
     runner = threading.Thread(target=d.run)
     runner.start()
-    status = tmp_path / "run" / "status.json"
     try:
         assert wait_for(lambda: d.controller.frames >= 3, 120)
         gate.clear()  # the next read hangs
-        assert wait_for(lambda: '"source_state": "stalled"' in status.read_text(), 60)
-        st = json.loads(status.read_text())
+        assert wait_for(lambda: status_now(tmp_path / "run").get("source_state") == "stalled", 60)
+        st = status_now(tmp_path / "run")
         assert st["source_stalls"] == 1 and st["source_errors"] >= 1
         assert st["source_waiting"].startswith(f"waiting for source file:{asset('media', 'vtest.avi')} (stalled")
         frames = d.controller.frames
@@ -120,13 +119,14 @@ def test_a_stalled_source_is_in_status_and_events_and_the_pings_stop(tmp_path):
         quiet_from = time.monotonic()
         time.sleep(1.0)
         assert not [t for t, m in sent if m == "WATCHDOG=1" and t > quiet_from]  # systemd's watchdog will fire
-    finally:
         gate.set()
-    assert wait_for(lambda: d.controller.frames > frames + 2, 60)
-    assert d.capture.state == "connected" and d.capture.stalls == 1
-    d.stop_event.set()
-    runner.join(30)
-    d.shutdown()
+        assert wait_for(lambda: d.controller.frames > frames + 2, 60)
+        assert d.capture.state == "connected" and d.capture.stalls == 1
+    finally:  # whatever failed, the daemon's thread ends with the test
+        gate.set()
+        d.stop_event.set()
+        runner.join(30)
+        d.shutdown()
     events = []
     for path in sorted((tmp_path / "rec").glob("rams-*.mcap")):
         with open(path, "rb") as fh:
