@@ -97,12 +97,16 @@ def load() -> str:
     return " / ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
+class BenchFailed(Exception):
+    """A benchmark exited non-zero; its stored result, if any, is kept."""
+
+
 def run(bench: Bench) -> dict:
     """Run one benchmark; its output and the conditions it ran under."""
     started, load_before, t0 = datetime.now(timezone.utc), load(), time.monotonic()
     res = subprocess.run([sys.executable, str(HERE / bench.args[0]), *bench.args[1:]], capture_output=True, text=True)
     if res.returncode != 0:
-        raise SystemExit(f"{bench.name}: exit {res.returncode}\n{res.stderr[-3000:]}")
+        raise BenchFailed(f"{bench.name}: exit {res.returncode}\n{res.stderr[-3000:]}")
     return {
         "command": bench.command,
         "output": res.stdout.strip(),
@@ -162,6 +166,7 @@ def main() -> None:
             print(f"{b.name:<18} {'long ' if b.long else ''}{'root ' if b.root else ''}{b.command}")
         return
     RESULTS.mkdir(exist_ok=True)
+    failed = []
     if not args.doc_only:
         for b in BENCHES:
             if args.only and b.name not in args.only:
@@ -169,10 +174,17 @@ def main() -> None:
             if not args.only and (b.long and not args.long or b.root and os.geteuid() != 0):
                 continue
             print(f"{b.name}: {b.command}", file=sys.stderr, flush=True)
-            result = run(b)
+            try:
+                result = run(b)
+            except BenchFailed as exc:  # the others still run; the document keeps this one's last result
+                print(exc, file=sys.stderr, flush=True)
+                failed.append(b.name)
+                continue
             (RESULTS / f"{b.name}.json").write_text(json.dumps(result, indent=1) + "\n")
             print(f"{b.name}: {result['seconds']} s, load {result['load']}", file=sys.stderr, flush=True)
     print(f"wrote {write_doc()}", file=sys.stderr)
+    if failed:
+        raise SystemExit(f"failed: {' '.join(failed)}")
 
 
 if __name__ == "__main__":
