@@ -98,7 +98,7 @@ class LiveCpu:
 def round_fps(d: Daemon, frames: int, cpu: LiveCpu) -> tuple[float, float, float, float]:
     """Frames per wall second, frames per CPU second of this process, the live view's share of
     that CPU time and its CPU ms per wall second, over one round."""
-    d.opts = replace(d.opts, max_frames=d.controller.frames + frames)
+    d.opts = replace(d.opts, max_frames=frames)  # a limit on this run of the loop
     start_frames, t0, c0, l0 = d.controller.frames, time.perf_counter(), time.process_time(), cpu.seconds()
     d.run()
     n, used, wall = d.controller.frames - start_frames, time.process_time() - c0, time.perf_counter() - t0

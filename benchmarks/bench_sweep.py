@@ -87,7 +87,7 @@ def main() -> None:
 
     rep = statistics.median(replay_fps)
     swp = statistics.median(per_point)
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (shared with other agents)")
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} over the minute before")
     print(
         f"cache: {n} frames x {len(cache.tiers)} tiers in {cache_s:.1f} s "
         f"({n / cache_s:.1f} frames/s), {cache_path.stat().st_size / 1024:.0f} KiB"

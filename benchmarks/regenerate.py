@@ -135,12 +135,31 @@ def blocks() -> dict[str, string.Template]:
     return {name: string.Template(body.strip("\n")) for name, body in zip(parts[1::2], parts[2::2])}
 
 
+def as_markdown(output: str) -> str:
+    """A benchmark's output as Markdown: its tables as they are, each run of two or more other
+    lines (column-aligned text, a list of counts) in a text block, which keeps its line breaks."""
+    runs: list[tuple[bool, list[str]]] = []
+    for line in output.splitlines():
+        table = line.startswith("|")
+        if runs and runs[-1][0] == table:
+            runs[-1][1].append(line)
+        else:
+            runs.append((table, [line]))
+    parts = []
+    for table, lines in runs:
+        text = "\n".join(lines).strip("\n")
+        if not table and len(text.splitlines()) > 1:
+            text = f"```text\n{text}\n```\n"
+        parts.append(text)
+    return "\n\n".join(parts)
+
+
 def section(bench: Bench, body: string.Template, result: dict | None) -> str:
     if result is None:
         shown = f"Not run yet: `{bench.command}`" + (" (as root)" if bench.root else "")
         return body.safe_substitute(command=bench.command, output=shown, when="")
     when = f"{result['date']}, commit {result['commit']}, load average {result['load']}, {result['seconds']} s."
-    return body.substitute(command=bench.command, output=result["output"], when=when)
+    return body.substitute(command=bench.command, output=as_markdown(result["output"]), when=when)
 
 
 def write_doc() -> Path:
