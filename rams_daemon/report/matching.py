@@ -98,27 +98,10 @@ def _greedy(
         return 0, 0, len(gts), 0, []
     if not gts and not ignore:
         return 0, len(dets), 0, 0, [(c, False) for c, _i in dets]
-    tp = fp = ignored = 0
-    scored: list[tuple[float, bool]] = []
-    taken: set[int] = set()
-    for conf, i in dets:
-        row = m[i]
-        best, best_iou = -1, iou_threshold
-        for j in gts:
-            if j not in taken:
-                v = row[j]
-                if v >= best_iou:
-                    best, best_iou = j, v
-        if best >= 0:
-            taken.add(best)
-            tp += 1
-            scored.append((conf, True))
-        elif any(row[k] >= iou_threshold for k in ignore):
-            ignored += 1
-        else:
-            fp += 1
-            scored.append((conf, False))
-    return tp, fp, len(gts) - tp, ignored, scored
+    outcomes = _outcomes((i for _c, i in dets), m, gts, ignore, iou_threshold)
+    scored = [(conf, hit) for (conf, _i), hit in zip(dets, outcomes) if hit is not None]
+    tp, fp = outcomes.count(True), outcomes.count(False)
+    return tp, fp, len(gts) - tp, len(outcomes) - tp - fp, scored
 
 
 _CLASSES = tuple(CLASS_DETS)
@@ -322,12 +305,12 @@ def _iou_row(b: Box, boxes: Sequence[Box]) -> list[float]:
 
 def _outcomes(
     dets: Iterable[int],
-    rows: Sequence[list[float]],
+    rows: Mapping[int, list[float]] | Sequence[list[float]],
     objects: Sequence[int],
     ignore: Sequence[int],
     iou_threshold: float,
 ) -> list[bool | None]:
-    """:func:`_greedy`'s rule, per detection (rows of ``rows``, in confidence order): True matched
+    """The greedy match, per detection (rows of ``rows``, in confidence order): True matched
     one of the ``objects`` columns, None ignored (overlaps an ``ignore`` column), False a false positive."""
     out: list[bool | None] = []
     taken: set[int] = set()
