@@ -3,25 +3,11 @@ import json
 import pytest
 
 from assets import RAMS
+from scripted_pressure import no_sleep, scripted
 
 from rams_daemon import calibration as calib
 from rams_daemon.config import CalibrationConfig
 from rams_daemon.pressure import PressureSample
-
-
-def scripted(values):
-    it = iter(values)
-    seq = [0]
-
-    def sample():
-        seq[0] += 1
-        return PressureSample(seq[0], float(seq[0]), next(it), 0.0, 0.0, None, None, ("cpu", "mem"), "system")
-
-    return sample
-
-
-def no_sleep(_s):
-    pass
 
 
 def test_thresholds_from_idle_mean_discarding_warmup():

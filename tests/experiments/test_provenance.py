@@ -7,6 +7,7 @@ import subprocess
 import pytest
 
 from assets import REPO, asset
+from scripted_pressure import no_sleep, scripted
 
 from rams_daemon import calibration as calib
 from rams_daemon.config import CalibrationConfig, Config, load_config
@@ -14,23 +15,6 @@ from rams_daemon.errors import DataError, NoInputError
 from rams_daemon.experiments import provenance
 from rams_daemon.experiments.provenance import choose_calibration, source_commit, weights, weights_sentence
 from rams_daemon.experiments.suite import header
-from rams_daemon.pressure import PressureSample
-
-
-def scripted(values):
-    it = iter(values)
-    seq = [0]
-
-    def sample():
-        seq[0] += 1
-        return PressureSample(seq[0], float(seq[0]), next(it), 0.0, 0.0, None, None, ("cpu", "mem"), "system")
-
-    return sample
-
-
-def no_sleep(_s):
-    pass
-
 
 CFG = load_config("/dev/null")  # max_theta_high 0.95, max_r_idle 0.75, deltas 0.10 / 0.25
 LOADED = [0.767] * 4  # what the audit's loaded host measured: theta 0.867 / 1.017
