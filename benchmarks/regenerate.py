@@ -103,7 +103,7 @@ class BenchFailed(Exception):
 
 def run(bench: Bench) -> dict:
     """Run one benchmark; its output and the conditions it ran under."""
-    started, load_before, t0 = datetime.now(timezone.utc), load(), time.monotonic()
+    started, load_before, t0, source = datetime.now(timezone.utc), load(), time.monotonic(), commit()
     res = subprocess.run([sys.executable, str(HERE / bench.args[0]), *bench.args[1:]], capture_output=True, text=True)
     if res.returncode != 0:
         raise BenchFailed(f"{bench.name}: exit {res.returncode}\n{res.stderr[-3000:]}")
@@ -111,7 +111,7 @@ def run(bench: Bench) -> dict:
         "command": bench.command,
         "output": res.stdout.strip(),
         "date": f"{started:%Y-%m-%d %H:%M} UTC",
-        "commit": commit(),
+        "commit": source,  # the tree it started from, not one committed while it ran
         "load": f"{load_before} before, {load()} after (1/5/15 min)",
         "seconds": round(time.monotonic() - t0),
     }
