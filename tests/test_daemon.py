@@ -44,10 +44,7 @@ def status_now(runtime_dir) -> dict:
 
 
 def frames_processed(tmp_path):
-    try:
-        return json.loads((tmp_path / "run" / "status.json").read_text()).get("frames", 0)
-    except (OSError, ValueError):
-        return 0
+    return status_now(tmp_path / "run").get("frames", 0)
 
 
 def read_recordings(directory):
